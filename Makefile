@@ -1,0 +1,25 @@
+# Two entry points: `make demo` and `make test`. Both set the machine up first.
+VENV := .venv
+STAMP := $(VENV)/.installed
+export MUJOCO_GL ?= egl
+PYTEST_ARGS ?=
+
+.PHONY: demo test lint setup clean
+
+$(STAMP): pyproject.toml deploy/setup.sh
+	bash deploy/setup.sh
+
+setup: $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/stepstone walk --course stepping-stones --summary runs/demo-summary.json
+
+test: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/python -m pytest -q $(PYTEST_ARGS)
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check . && $(VENV)/bin/ruff format --check .
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache

@@ -1,0 +1,107 @@
+"""The `stepstone` command line (INTERFACES.md §1). Each subcommand is a thin shell over a package.
+
+Exit codes: 0 success, 1 fell / timeout / stopped, 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def _courses(ns: argparse.Namespace) -> int:
+    from sim.courses import BUILTIN
+
+    for name, fn in BUILTIN.items():
+        c = fn(0)
+        print(f"{name:18s} {len(c.blocks):3d} blocks  goal x={c.goal[0]:.2f} m  {len(c.events)} events")
+    return EXIT_OK
+
+
+BENCHES: dict[str, tuple[str, str]] = {
+    "planner": ("vision_pc.planner_bench", "bench_planner"),
+    "mapping": ("vision_pc.mapping_bench", "bench_mapping"),
+    "loop": ("motion_pc.loop_bench", "bench_loop"),
+    "link": ("shared.link_bench", "bench_link"),
+}
+
+
+def _bench(ns: argparse.Namespace) -> int:
+    import importlib
+
+    names = list(BENCHES) if ns.which == "all" else [ns.which]
+    out: dict[str, object] = {}
+    for name in names:
+        mod, fn = BENCHES[name]
+        kwargs = {"seed": ns.seed}
+        if ns.n:
+            kwargs["n"] = ns.n
+        if not ns.json:
+            print(f"bench {name} ...", file=sys.stderr, flush=True)
+        out[name] = getattr(importlib.import_module(mod), fn)(**kwargs)
+        if not ns.json:
+            print(f"  {name}: {json.dumps(out[name])}", flush=True)
+    if ns.json:
+        print(json.dumps(out, indent=1))
+    return EXIT_OK
+
+
+def _lazy(module: str, func: str = "main") -> Callable[[argparse.Namespace], int]:
+    def run(ns: argparse.Namespace) -> int:
+        import importlib
+
+        return getattr(importlib.import_module(module), func)(ns)
+
+    return run
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="stepstone", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("courses", help="list built-in courses")
+    s.set_defaults(func=_courses)
+
+    s = sub.add_parser("walk", help="motion side alone: walk fixed footsteps without vision")
+    s.add_argument("--course", required=True, help="built-in course name or course JSON file")
+    s.add_argument("--steps", type=int, default=None, help="walk N straight footsteps instead of the course's footholds")
+    s.add_argument("--stride", type=float, default=None, help="forward advance per footstep [m]")
+    s.add_argument("--step-time", type=float, default=None, help="duration of one step, single + double support [s]")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--summary", default=None, help="write the summary JSON here")
+    s.add_argument("--timeout", type=float, default=None, help="sim-time limit [s]")
+    s.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
+    s.add_argument("--config", default=None, help="controller config TOML")
+    s.add_argument("--viewer", action="store_true", help="open the MuJoCo viewer (needs a display)")
+    s.set_defaults(func=_lazy("motion_pc.walk"))
+
+    s = sub.add_parser("bench", help="micro-benchmarks (INTERFACES.md §4)")
+    s.add_argument("which", nargs="?", default="all", choices=[*BENCHES, "all"])
+    s.add_argument("--json", action="store_true")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("-n", type=int, default=None, help="samples (default: each benchmark's own)")
+    s.set_defaults(func=_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    ns = parser.parse_args(argv)
+    from sim.course import CourseError
+
+    try:
+        return int(ns.func(ns) or 0)
+    except CourseError as e:
+        print(f"stepstone: bad course: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("stepstone: interrupted", file=sys.stderr)
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":
+    sys.exit(main())
