@@ -1,0 +1,155 @@
+"""`stepstone run`: the three processes on this host over Zenoh on loopback (INTERFACES.md §1).
+
+Starts `stepstone camera`, `stepstone vision` and `stepstone motion` as separate OS processes, each
+listening on its own free loopback port and connecting to the other two (no multicast scouting), passes
+through their progress output, and stops them cleanly when the motion process ends (completion, fall,
+timeout, safe stop) or on Ctrl-C. The motion process owns the result: it writes the summary and the log;
+the launcher prints a short human summary and returns motion's exit code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from shared.bus import free_tcp_port
+from sim.course import load_course
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+STOP_GRACE_S = 5.0  # how long a process gets to exit after SIGINT/SIGTERM before it is killed
+
+
+def _pump(proc: subprocess.Popen, tag: str, quiet: bool) -> threading.Thread:
+    def run() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if not quiet:
+                sys.stdout.write(f"[{tag}] {line}" if not line.startswith("[") else line)
+                sys.stdout.flush()
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    return t
+
+
+def _stop(proc: subprocess.Popen, sig: int = signal.SIGTERM) -> None:
+    if proc.poll() is not None:
+        return
+    try:
+        proc.send_signal(sig)
+        proc.wait(STOP_GRACE_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(STOP_GRACE_S)
+    except ProcessLookupError:
+        pass
+
+
+def process_commands(ns: argparse.Namespace, summary: str, log: str | None) -> dict[str, list[str]]:
+    """The three command lines, wired to each other on free loopback ports."""
+    ports = {name: free_tcp_port() for name in ("motion", "vision", "camera")}
+    exe = [sys.executable, "-m", "shared.cli"]
+    common = ["--course", str(ns.course), "--seed", str(ns.seed), "--mode", ns.mode, "--robot", ns.robot]
+    if getattr(ns, "config", None):
+        common += ["--config", ns.config]
+    cmds: dict[str, list[str]] = {}
+    for name, port in ports.items():
+        bus = ["--listen", f"tcp/127.0.0.1:{port}"]
+        for other, op in ports.items():
+            if other != name:
+                bus += ["--connect", f"tcp/127.0.0.1:{op}"]
+        cmds[name] = [*exe, name, *common, *bus]
+    cmds["motion"] += ["--summary", summary]
+    if log:
+        cmds["motion"] += ["--log", log]
+    if ns.timeout is not None:
+        cmds["motion"] += ["--timeout", str(ns.timeout)]
+    if ns.viewer:
+        cmds["motion"] += ["--viewer"]
+    if getattr(ns, "replan", None) is False:
+        cmds["vision"] += ["--no-replan"]
+    return cmds
+
+
+def print_summary(s: dict) -> None:
+    lat = s.get("latency_ms", {})
+    loop = s.get("loop", {})
+    print(
+        f"{s.get('course')} seed {s.get('seed')} ({s.get('mode')}): {s.get('result').upper()} — "
+        f"{len(s.get('steps', []))} steps, {s.get('distance_m', 0):.2f} m in {s.get('sim_time_s', 0):.1f} s sim, "
+        f"{s.get('mean_speed_mps', 0):.2f} m/s, {sum(1 for st in s.get('steps', []) if st.get('replanned_mid_swing'))} mid-swing replans"
+    )
+    for k in ("mapping", "planning", "link", "replan"):
+        e = lat.get(k, {})
+        if e.get("n"):
+            print(f"  {k:9s} p50 {e['p50']:7.2f} ms  p99 {e['p99']:7.2f} ms  max {e['max']:7.2f} ms  (n={e['n']})")
+    if loop:
+        pm, cm = loop.get("period_ms", {}), loop.get("compute_ms", {})
+        print(
+            f"  loop {loop.get('rate_hz')} Hz: period p50 {pm.get('p50', 0):.3f} p99 {pm.get('p99', 0):.3f} ms, "
+            f"compute p50 {cm.get('p50', 0):.3f} p99 {cm.get('p99', 0):.3f} ms, overruns {loop.get('overruns')} / {loop.get('ticks')}"
+        )
+    if s.get("log"):
+        print(f"  log: {s['log']}")
+
+
+def run_main(ns: argparse.Namespace) -> int:
+    load_course(ns.course, ns.seed)  # refuse a bad course before any process starts (CourseError -> 2)
+    tmpdir = tempfile.mkdtemp(prefix="stepstone-run-")
+    summary = ns.summary or os.path.join(tmpdir, "summary.json")
+    if ns.summary:
+        Path(ns.summary).parent.mkdir(parents=True, exist_ok=True)
+    if ns.log:
+        Path(ns.log).parent.mkdir(parents=True, exist_ok=True)
+    cmds = process_commands(ns, summary, ns.log)
+    env = dict(os.environ)
+    env.setdefault("MUJOCO_GL", "egl")
+    env["PYTHONUNBUFFERED"] = "1"
+    procs: dict[str, subprocess.Popen] = {}
+    pumps = []
+    interrupted = False
+    try:
+        # camera and vision first: motion waits (bounded) for both to report ready before it walks
+        for name in ("camera", "vision", "motion"):
+            procs[name] = subprocess.Popen(
+                cmds[name], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+                start_new_session=True,
+            )
+            pumps.append(_pump(procs[name], name, ns.quiet and name != "motion"))
+        while procs["motion"].poll() is None:
+            for name in ("camera", "vision"):
+                p = procs[name]
+                if p.poll() is not None and not getattr(p, "_reported", False):
+                    print(f"[run] {name} process exited with code {p.returncode}", flush=True)
+                    p._reported = True  # type: ignore[attr-defined]
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        interrupted = True
+        print("[run] interrupted: stopping the robot", flush=True)
+        _stop(procs["motion"], signal.SIGINT) if "motion" in procs else None
+    finally:
+        if "motion" in procs:
+            _stop(procs["motion"], signal.SIGINT)
+        for name in ("vision", "camera"):
+            if name in procs:
+                _stop(procs[name], signal.SIGTERM)
+        for t in pumps:
+            t.join(1.0)
+    rc = procs["motion"].returncode if "motion" in procs else EXIT_FAILED
+    try:
+        s = json.loads(Path(summary).read_text())
+        print_summary(s)
+    except (OSError, json.JSONDecodeError):
+        print("[run] no summary was written", flush=True)
+        return EXIT_FAILED
+    if interrupted and rc == EXIT_OK:
+        rc = EXIT_FAILED
+    return rc if rc in (EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT) else EXIT_FAILED
