@@ -18,7 +18,9 @@ def _courses(ns: argparse.Namespace) -> int:
 
     for name, fn in BUILTIN.items():
         c = fn(0)
-        print(f"{name:18s} {len(c.blocks):3d} blocks  goal x={c.goal[0]:.2f} m  {len(c.events)} events")
+        print(
+            f"{name:18s} {len(c.blocks):3d} blocks  goal x={c.goal[0]:.2f} m  {len(c.events)} events"
+        )
     return EXIT_OK
 
 
@@ -68,9 +70,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("walk", help="motion side alone: walk fixed footsteps without vision")
     s.add_argument("--course", required=True, help="built-in course name or course JSON file")
-    s.add_argument("--steps", type=int, default=None, help="walk N straight footsteps instead of the course's footholds")
+    s.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="walk N straight footsteps instead of the course's footholds",
+    )
     s.add_argument("--stride", type=float, default=None, help="forward advance per footstep [m]")
-    s.add_argument("--step-time", type=float, default=None, help="duration of one step, single + double support [s]")
+    s.add_argument(
+        "--step-time",
+        type=float,
+        default=None,
+        help="duration of one step, single + double support [s]",
+    )
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--summary", default=None, help="write the summary JSON here")
     s.add_argument("--timeout", type=float, default=None, help="sim-time limit [s]")
@@ -82,10 +94,22 @@ def build_parser() -> argparse.ArgumentParser:
     def bus_args(sp: argparse.ArgumentParser) -> None:
         g = sp.add_argument_group("bus (Zenoh)")
         g.add_argument("--zenoh-config", default=None, help="Zenoh JSON5 config file")
-        g.add_argument("--connect", action="append", default=[], help="endpoint to connect to, e.g. tcp/10.0.0.2:7447")
-        g.add_argument("--listen", action="append", default=[], help="endpoint to listen on, e.g. tcp/0.0.0.0:7447")
+        g.add_argument(
+            "--connect",
+            action="append",
+            default=[],
+            help="endpoint to connect to, e.g. tcp/10.0.0.2:7447",
+        )
+        g.add_argument(
+            "--listen",
+            action="append",
+            default=[],
+            help="endpoint to listen on, e.g. tcp/0.0.0.0:7447",
+        )
         g.add_argument("--zenoh-mode", choices=["peer", "client", "router"], default="peer")
-        g.add_argument("--robot", default="gazelle", help="robot name in the key prefix stepstone/<robot>")
+        g.add_argument(
+            "--robot", default="gazelle", help="robot name in the key prefix stepstone/<robot>"
+        )
 
     def run_args(sp: argparse.ArgumentParser, default_mode: str) -> None:
         sp.add_argument("--course", required=True, help="built-in course name or course JSON file")
@@ -93,7 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--seed", type=int, default=0)
         sp.add_argument("--config", default=None, help="config TOML")
 
-    s = sub.add_parser("run", help="motion, vision and camera processes on this host, walking a course")
+    s = sub.add_parser(
+        "run", help="motion, vision and camera processes on this host, walking a course"
+    )
     run_args(s, "realtime")
     s.add_argument("--log", default=None, help="MCAP log path")
     s.add_argument("--summary", default=None, help="summary JSON path")
@@ -109,7 +135,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--summary", default=None)
     s.add_argument("--timeout", type=float, default=None)
     s.add_argument("--viewer", action="store_true")
-    s.add_argument("--wait-peers", type=float, default=30.0, help="wait this long for vision and camera [s]")
+    s.add_argument(
+        "--wait-peers", type=float, default=30.0, help="wait this long for vision and camera [s]"
+    )
     bus_args(s)
     s.set_defaults(func=_lazy("motion_pc.node"))
 

@@ -51,7 +51,9 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
             return tuple(_coerce(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
         if len(args) != len(value):
             raise ConfigError(f"{where}: expected {len(args)} values, got {len(value)}")
-        return tuple(_coerce(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(args, value, strict=True)))
+        return tuple(
+            _coerce(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(args, value, strict=True))
+        )
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
@@ -90,7 +92,9 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "") -> T:
         raise ConfigError(f"{where or cls.__name__}: {e}") from None
 
 
-def load(cls: type[T], source: str | Path | dict[str, Any] | None = None, section: str | None = None) -> T:
+def load(
+    cls: type[T], source: str | Path | dict[str, Any] | None = None, section: str | None = None
+) -> T:
     """Load `cls` from a TOML path, TOML text, or dict (None gives the defaults).
 
     `section` selects a table of the document (e.g. "preview").

@@ -14,8 +14,13 @@ def summarize_ms(samples_ms: Iterable[float]) -> dict[str, float | int]:
     if a.size == 0:
         return {"p50": 0.0, "p95": 0.0, "p99": 0.0, "max": 0.0, "n": 0}
     p50, p95, p99 = np.percentile(a, [50, 95, 99])
-    return {"p50": round(float(p50), 4), "p95": round(float(p95), 4), "p99": round(float(p99), 4),
-            "max": round(float(a.max()), 4), "n": int(a.size)}
+    return {
+        "p50": round(float(p50), 4),
+        "p95": round(float(p95), 4),
+        "p99": round(float(p99), 4),
+        "max": round(float(a.max()), 4),
+        "n": int(a.size),
+    }
 
 
 def bench_entry(samples_ms: Iterable[float], **extra: object) -> dict[str, object]:

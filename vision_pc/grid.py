@@ -71,23 +71,38 @@ class SteppableMap:
         from scipy.spatial import ConvexHull, QhullError
 
         out = []
-        for rid in np.unique(self.region):
-            if rid < 0:
+        reg = self.region
+        if reg.size == 0:
+            return ()
+        # the hull of a region's cell squares is the hull of its boundary cells' squares: only those
+        # go to qhull (a 2 m x 1 m slab: 0.6 ms instead of 75 ms)
+        p = np.pad(reg, 1, constant_values=-1)
+        c = p[1:-1, 1:-1]
+        boundary = (c >= 0) & ((p[:-2, 1:-1] != c) | (p[2:, 1:-1] != c) | (p[1:-1, :-2] != c) | (p[1:-1, 2:] != c))
+        r = self.resolution_m / 2
+        for k, sl in enumerate(ndimage.find_objects(np.maximum(reg.astype(np.int32) + 1, 0))):
+            if sl is None:
                 continue
-            ii, jj = np.nonzero(self.region == rid)
-            xy = self.cells_to_world(ii, jj)
+            rid = k
+            mask = reg[sl] == rid
+            ii, jj = np.nonzero(mask)
+            ii, jj = ii + sl[0].start, jj + sl[1].start
             h = float(np.nanmean(self.height[ii, jj]))
+            centre = self.cells_to_world(np.array(ii.mean()), np.array(jj.mean()))
+            bi, bj = np.nonzero(mask & boundary[sl])
+            xy = self.cells_to_world(bi + sl[0].start, bj + sl[1].start)
             outline = xy
             if len(xy) >= 3:
                 # outline of the cell squares, not of the centres
-                r = self.resolution_m / 2
                 pts = np.concatenate([xy + [dx, dy] for dx in (-r, r) for dy in (-r, r)])
                 try:
                     outline = pts[ConvexHull(pts).vertices]
                 except QhullError:
                     outline = pts
             n = normals.get(int(rid), (0.0, 0.0, 1.0))
-            out.append(Region(int(rid), n, float(np.dot(n, [0, 0, h])), h, int(len(ii)), outline))
+            # the plane through the region's centroid (n may be tilted)
+            offset = float(np.dot(n, [float(centre[0]), float(centre[1]), h]))
+            out.append(Region(int(rid), n, offset, h, int(len(ii)), outline))
         return tuple(out)
 
     # ---- geometry -----------------------------------------------------------------------------

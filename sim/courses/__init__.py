@@ -119,33 +119,30 @@ def narrow_path(seed: int = 0) -> Course:
     rng = np.random.default_rng(seed)
     off = rng.uniform(-0.03, 0.03)
     yaw = rng.uniform(-0.02, 0.02)
-    length, width = 3.0, 0.30
-    cx = 0.2 + length / 2
-    beam = Block("beam", (cx, off + math.tan(yaw) * 0.0, -0.05), (length, width, 0.1), yaw)
-    start = _slab("start", -0.6, 0.2, 0.0, 0.8)
-    end = _slab("end", 0.2 + length, 0.2 + length + 0.9, 0.0, 0.8)
+    length, width, x0 = 3.0, 0.30, 0.13
+    cx = x0 + length / 2
+    beam = Block("beam", (cx, off, -0.05), (length, width, 0.1), yaw)
+    start = _slab("start", -0.6, x0, 0.0, 0.8)
+    end = _slab("end", x0 + length, x0 + length + 0.9, 0.0, 0.8)
     footholds = []
-    half = 0.05  # feet in line: centres 5 cm either side of the beam's axis
-    x, i = 0.0, 0
-    while x < 0.2 + length - 0.25:
-        x = 0.25 * (i + 1)
+    half = 0.05  # feet nearly in line: centres 5 cm either side of the beam's axis
+    i = 0
+    while 0.25 * (i + 1) + SOLE_LENGTH_M / 2 < x0 + length - 0.01:
+        along = 0.25 * (i + 1) - cx
         side = "left" if i % 2 == 0 else "right"
-        along = x - cx
-        px = cx + along * math.cos(yaw) - (half if side == "left" else -half) * math.sin(yaw)
-        py = off + along * math.sin(yaw) + (half if side == "left" else -half) * math.cos(yaw)
-        if x > 0.2 - SOLE_LENGTH_M / 2 - 0.02:
-            footholds.append((side, float(px), float(py), 0.0, float(yaw)))
-        else:
-            footholds.append((side, x, 0.10 if side == "left" else -0.10, 0.0, 0.0))
+        lat = half if side == "left" else -half
+        px = cx + along * math.cos(yaw) - lat * math.sin(yaw)
+        py = off + along * math.sin(yaw) + lat * math.cos(yaw)
+        footholds.append((side, float(px), float(py), 0.0, float(yaw)))
         i += 1
-    xf = 0.2 + length + 0.25
+    xf = x0 + length + 0.25
     nxt = "left" if i % 2 == 0 else "right"
     other = "right" if nxt == "left" else "left"
     footholds.append((nxt, xf, 0.10 if nxt == "left" else -0.10, 0.0, 0.0))
     footholds.append((other, xf, 0.10 if other == "left" else -0.10, 0.0, 0.0))
     return Course(
         name="narrow-path", blocks=(start, beam, end), start=(0.0, 0.0, 0.0), goal=(xf - 0.05, 0.0),
-        floor_z=PIT_FLOOR_Z, stride_m=0.25, step_time_s=0.8, step_width_m=0.2, footholds=tuple(footholds),
+        floor_z=PIT_FLOOR_Z, stride_m=0.25, step_time_s=0.8, footholds=tuple(footholds),
     )
 
 

@@ -1,0 +1,294 @@
+"""One 2 ms tick of the walking controller (paper §VI), no I/O, no MuJoCo handle.
+
+    sense -> estimate -> gait / SDB -> ZMP reference + preview (every tick: short cycle) ->
+    swing (re-targeted when footstep 0 of the SDB changed) -> stabilise -> IK -> joint set points
+
+Whole-body reference: the preview gives the CoM in x, y; its height is the constant LIPM height
+above the support height of the timeline (stairs). The torso is placed so that the model's CoM
+(`kinematics.com_in_torso` of the last commanded posture) is at that reference, upright, heading
+the feet's mean yaw; the soles are at their reference poses (stance: the SDB's measured pose plus
+the stabiliser's leg-length offset; swing: the swing trajectory), and the ankle set points get the
+stabiliser's ankle damping offsets.
+
+Footsteps come in through `write_footsteps` (validated by the SDB; during a swing it supplies the
+swing state the SDB needs for the retarget limits), at any time between ticks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from motion_pc import kinematics as kin
+from motion_pc.estimator import Estimator, EstimatorConfig
+from motion_pc.gait import FALLEN, LIFTOFF, NO_EVENT, STOPPED, TOUCHDOWN, Gait, GaitConfig
+from motion_pc.preview import PreviewConfig, PreviewController
+from motion_pc.sdb import F_X, F_YAW, NO_SIDE, SdbConfig, StepDataBuffer, SwingState, WriteResult, wrap_angle
+from motion_pc.stabilizer import Stabilizer, StabilizerConfig
+from motion_pc.swing import SwingConfig, SwingTrajectory
+from motion_pc.zmp_reference import DOUBLE, SINGLE, STANDING, ZmpReference, ZmpReferenceConfig
+from sim import robot
+
+__all__ = ["Controller", "ControllerConfig", "NO_EVENT", "LIFTOFF", "TOUCHDOWN", "STOPPED",
+           "STANDING", "DOUBLE", "SINGLE", "FALLEN"]
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    dt_s: float = robot.CONTROL_DT_S  # [s] tick
+    com_height_m: float = 0.69  # [m] LIPM height of the CoM above the support (the preview's z_c)
+    preview: PreviewConfig = field(default_factory=PreviewConfig)  # its com_height_m is overridden
+    zmp: ZmpReferenceConfig = field(default_factory=ZmpReferenceConfig)
+    sdb: SdbConfig = field(default_factory=SdbConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    stabilizer: StabilizerConfig = field(default_factory=StabilizerConfig)
+    gait: GaitConfig = field(default_factory=GaitConfig)
+    swing: SwingConfig = field(default_factory=SwingConfig)
+    servo_lead: bool = True  # add (kv + d) / kp * q'_ref to the set points (see sim.robot)
+    landing_settle_s: float = 0.04  # [s] a landed foot anchors the kinematics after this long
+    swing_in_measured_frame: bool = True  # swing-leg IK from the estimated torso pose (IMU + legs)
+    swing_frame_blend_s: float = 0.08  # [s] after lift-off, blend from the reference torso to it
+
+
+def _pose_matrix(yaw: float, out: np.ndarray) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    out[0, 0], out[0, 1], out[0, 2] = c, -s, 0.0
+    out[1, 0], out[1, 1], out[1, 2] = s, c, 0.0
+    out[2, 0], out[2, 1], out[2, 2] = 0.0, 0.0, 1.0
+    return out
+
+
+class Controller:
+    """The walking controller. `tick(obs) -> joint set points (12,)`; after a tick `event` is one of
+    NO_EVENT / LIFTOFF / TOUCHDOWN / STOPPED and `event_side` its foot (0 left, 1 right)."""
+
+    def __init__(self, cfg: ControllerConfig, left_pose: tuple[float, float, float, float],
+                 right_pose: tuple[float, float, float, float]):
+        self.cfg = cfg
+        dt = cfg.dt_s
+        zc = cfg.com_height_m
+        pcfg = cfg.preview
+        if pcfg.com_height_m != zc or pcfg.dt_s != dt:
+            pcfg = PreviewConfig(dt_s=dt, horizon_s=pcfg.horizon_s, com_height_m=zc, g=pcfg.g,
+                                 q_e=pcfg.q_e, q_x=pcfg.q_x, r=pcfg.r)
+        self.preview = PreviewController(pcfg)
+        self.zref = ZmpReference(cfg.zmp, n=self.preview.n)
+        self.sdb = StepDataBuffer(cfg.sdb, left_pose, right_pose)
+        self.estimator = Estimator(cfg.estimator, dt, zc)
+        self.omega = self.estimator.omega
+        self.stabilizer = Stabilizer(cfg.stabilizer, dt, self.omega)
+        self.gait = Gait(cfg.gait, self.zref)
+        self.swing = SwingTrajectory(cfg.swing)
+        self._start_poses = (tuple(left_pose), tuple(right_pose))
+        # preallocated per-tick state
+        self.q_cmd = np.zeros(robot.N_JOINTS)  # [rad] joint set points (the output)
+        self.q_ref = np.zeros(robot.N_JOINTS)  # [rad] posture from IK + stabiliser (before the lead)
+        self._q_ref_prev = np.zeros(robot.N_JOINTS)
+        leg = [(kv + robot.JOINT_DAMPING) / kp for kp, kv in zip(robot.SERVO_KP, robot.SERVO_KV, strict=True)]
+        self._lead = np.array(leg * 2) / dt if cfg.servo_lead else np.zeros(robot.N_JOINTS)
+        self._qd_tmp = np.zeros(robot.N_JOINTS)
+        self.feet_ref = np.zeros((2, 4))  # reference sole poses x, y, z, yaw (world)
+        self.com_ref = np.zeros(3)  # [m] commanded CoM (after the stabiliser)
+        self.p_torso_ref = np.zeros(3)
+        self.R_torso_ref = np.eye(3)
+        self._R_sole_w = np.eye(3)
+        self._R_blend = np.eye(3)
+        self._p_blend = np.zeros(3)
+        self._p_sole_w = np.zeros(3)
+        self._com_t = np.zeros(3)
+        self._anchors = np.zeros((2, 4))
+        self._weights = np.zeros(2)
+        self._swing_target = np.zeros(4)  # x, y, z, yaw the swing is heading to
+        self._swing_p0 = np.zeros(4)
+        self._swing_version = -1
+        self.event = NO_EVENT
+        self.event_side = NO_SIDE
+        self.landed_side = NO_SIDE  # set on the tick a landed pose is final (settled), else NO_SIDE
+        self._settling = NO_SIDE
+        self._settle_t = 0.0
+        self.replanned_this_swing = False
+        self.n_retargets = 0
+        self.last_target = np.zeros(4)  # the target held by the last swing when it landed
+        self.last_replanned = False
+        self.last_landed = np.zeros(4)
+        self.t_s = 0.0
+
+    # ------------------------------------------------------------------ set-up
+    def standing_posture(self) -> np.ndarray:
+        """Joint angles of the standing posture on the start poses (for `World.reset`)."""
+        self._set_feet_from_sdb()
+        mid = 0.5 * (self.feet_ref[0, :3] + self.feet_ref[1, :3])
+        self._com_t[:] = (0.0, 0.0, 0.0)
+        for _ in range(6):  # fixed point: torso such that the model CoM is over the feet midpoint
+            self._whole_body(mid[0], mid[1], mid[2] + self.cfg.com_height_m)
+        self._q_ref_prev[:] = self.q_ref
+        self.q_cmd[:] = self.q_ref
+        return self.q_cmd.copy()
+
+    def reset(self, obs: Any) -> None:
+        """Start standing on the start poses from the observation `obs` (after `World.reset`)."""
+        self.standing_posture()
+        self.gait.reset()
+        self._settling = NO_SIDE
+        self.stabilizer.reset()
+        self.estimator.reset()
+        self._update_estimate(obs)
+        mid = 0.5 * (self.feet_ref[0, :2] + self.feet_ref[1, :2])
+        self.preview.reset(mid)
+        self.zref.fill(self.sdb, STANDING, 0.0)
+        self.t_s = obs.t_s
+
+    # ------------------------------------------------------------------ footsteps in
+    def write_footsteps(self, steps: Any, *, source: str, from_index: int = 0) -> WriteResult:
+        """Validated write into the Step Data Buffer (see `StepDataBuffer.write`)."""
+        state = None
+        if self.gait.phase == SINGLE:
+            remaining = self.swing.remaining_s(self.gait.elapsed_s)
+            k = self.gait.swing_side
+            state = SwingState((float(self.feet_ref[k, 0]), float(self.feet_ref[k, 1])), remaining)
+        return self.sdb.write(steps, source=source, now_s=self.t_s, swing_state=state, from_index=from_index)
+
+    # ------------------------------------------------------------------ the tick
+    def tick(self, obs: Any) -> np.ndarray:
+        """One control period: observation in, joint set points out."""
+        cfg = self.cfg
+        self.t_s = obs.t_s
+        self.event = NO_EVENT
+        self.landed_side = NO_SIDE
+        gait, sdb = self.gait, self.sdb
+        if gait.phase == FALLEN:
+            return self.q_cmd
+        self._update_estimate(obs)
+        # gait and Step Data Buffer
+        swing_fz = self.estimator.fz[gait.swing_side] if gait.phase == SINGLE else 0.0
+        ev = gait.tick(cfg.dt_s, sdb, swing_fz)
+        if ev == TOUCHDOWN:
+            k = gait.swing_side
+            est = self.estimator
+            p, R = est.p_sole[k], est.R_sole[k]
+            landed = (float(p[0]), float(p[1]), float(p[2]), kin.yaw_of(R))
+            self.last_target[:] = self._swing_target
+            self.last_replanned = self.replanned_this_swing
+            self.last_landed[:] = landed
+            self.event, self.event_side = TOUCHDOWN, k
+            gait.touchdown(sdb, landed)
+            self._settling, self._settle_t = k, 0.0
+        elif self._settling != NO_SIDE:
+            self._settle_landing(ev == LIFTOFF)
+        if ev == LIFTOFF:
+            k = gait.swing_side
+            self._swing_p0[:] = sdb.poses[k]
+            self._swing_target[:] = sdb.buffer[0, F_X : F_YAW + 1]
+            self._swing_version = sdb.version
+            self.replanned_this_swing = False
+            self.swing.start(self._swing_p0, self._swing_target, gait.duration_s)
+            self.event, self.event_side = LIFTOFF, k
+        elif ev == STOPPED:
+            self.event, self.event_side = STOPPED, NO_SIDE
+        # reference: rebuilt from the SDB every tick (short cycle)
+        self.zref.fill(sdb, gait.phase, gait.elapsed_s, from_standing=gait.from_standing)
+        self.preview.step(self.zref.zmp)
+        # swing foot
+        self._set_feet_from_sdb()
+        if gait.phase == SINGLE:
+            k = gait.swing_side
+            if sdb.version != self._swing_version:
+                self._swing_version = sdb.version
+                tgt = sdb.buffer[0, F_X : F_YAW + 1]
+                if (abs(tgt[0] - self._swing_target[0]) > 1e-9 or abs(tgt[1] - self._swing_target[1]) > 1e-9
+                        or abs(tgt[2] - self._swing_target[2]) > 1e-9 or abs(tgt[3] - self._swing_target[3]) > 1e-9):
+                    self._swing_target[:] = tgt
+                    self.swing.retarget(self._swing_target, gait.elapsed_s)
+                    self.replanned_this_swing = True
+                    self.n_retargets += 1
+            pos, _ = self.swing.sample(gait.elapsed_s)
+            self.feet_ref[k, :] = pos
+        # stabiliser
+        contact = gait.contact()
+        est, pv = self.estimator, self.preview
+        st = self.stabilizer
+        st.update(contact, self.feet_ref, est.com, est.comd, pv.com, pv.comd, pv.zmp, est.fz, est.cop_local)
+        # offsets apply to both soles: they leak to zero in swing, so lift-off does not jump
+        self.feet_ref[0, 2] += st.dz[0]
+        self.feet_ref[1, 2] += st.dz[1]
+        cz = self.zref.support_z[0] + cfg.com_height_m
+        self._whole_body(pv.com[0] + st.dcom[0], pv.com[1] + st.dcom[1], cz)
+        # servo lead: q* = q_ref + (kv + d) / kp * dq_ref / dt
+        qd = self._qd_tmp
+        np.subtract(self.q_ref, self._q_ref_prev, out=qd)
+        qd *= self._lead
+        np.add(self.q_ref, qd, out=self.q_cmd)
+        self._q_ref_prev[:] = self.q_ref
+        return self.q_cmd
+
+    def _settle_landing(self, force_final: bool) -> None:
+        """A just-landed foot settles for `landing_settle_s` before it anchors the kinematics; then
+        its landing is final (`landed_side`: the world measures it on that tick)."""
+        k = self._settling
+        self._settle_t += self.cfg.dt_s
+        if force_final or self._settle_t + 1e-9 >= self.cfg.landing_settle_s:
+            self.landed_side = k
+            self._settling = NO_SIDE
+
+    # ------------------------------------------------------------------ parts
+    def _set_feet_from_sdb(self) -> None:
+        self.feet_ref[:, :] = self.sdb.poses
+
+    def _update_estimate(self, obs: Any) -> None:
+        c = self.gait.contact()
+        if self._settling != NO_SIDE:  # a foot still settling does not anchor the kinematics
+            c = (c[0] and self._settling != 0, c[1] and self._settling != 1)
+        self._anchors[:, :] = self.sdb.poses
+        self.estimator.anchor_weights(c, self._weights)
+        self.estimator.update(obs.q, obs.quat, obs.ft, self._anchors, self._weights)
+
+    def _whole_body(self, cx: float, cy: float, cz: float) -> None:
+        """Torso pose putting the model CoM at (cx, cy, cz), then leg IK; fills `q_ref`."""
+        fr = self.feet_ref
+        yl, yr = fr[0, 3], fr[1, 3]
+        yaw = yr + 0.5 * wrap_angle(yl - yr)
+        Rt = _pose_matrix(yaw, self.R_torso_ref)
+        ct = self._com_t
+        self.com_ref[0], self.com_ref[1], self.com_ref[2] = cx, cy, cz
+        pt = self.p_torso_ref
+        pt[0] = cx - (Rt[0, 0] * ct[0] + Rt[0, 1] * ct[1])
+        pt[1] = cy - (Rt[1, 0] * ct[0] + Rt[1, 1] * ct[1])
+        pt[2] = cz - ct[2]
+        st = self.stabilizer
+        g = self.gait
+        sw = g.swing_side if (g.phase == SINGLE and self.cfg.swing_in_measured_frame) else NO_SIDE
+        for k, side in enumerate(robot.SIDES):
+            f = fr[k]
+            Rw = _pose_matrix(f[3], self._R_sole_w)
+            p = self._p_sole_w
+            p[0], p[1], p[2] = f[0], f[1], f[2]
+            if k == sw:
+                # the swing foot goes where it should be in the world: through the torso pose the
+                # estimator measures (it tilts and lags the reference), blended in after lift-off
+                est = self.estimator
+                a = min(1.0, g.elapsed_s / self.cfg.swing_frame_blend_s)
+                Rb, pb = self._R_blend, self._p_blend
+                np.multiply(est.R_torso, a, out=Rb)
+                Rb += (1.0 - a) * Rt
+                np.multiply(est.p_torso, a, out=pb)
+                pb += (1.0 - a) * pt
+                R_s, p_s = kin.sole_in_torso(Rb, pb, Rw, p)
+            else:
+                R_s, p_s = kin.sole_in_torso(Rt, pt, Rw, p)
+            q = self.q_ref[6 * k : 6 * k + 6]
+            kin.leg_ik(side, R_s, p_s, q)
+            q[4] += st.ankle_dq[k, 0]
+            q[5] += st.ankle_dq[k, 1]
+        kin.com_in_torso(self.q_ref, self._com_t)
+
+    # ------------------------------------------------------------------ read-outs
+    @property
+    def phase(self) -> int:
+        return self.gait.phase
+
+    def fall(self) -> None:
+        """The world reported a fall: stop stepping (set points freeze)."""
+        self.gait.fall()

@@ -1,0 +1,170 @@
+"""State estimation from the robot's own sensors (no ground truth): paper §VI-B needs the CoM, its
+velocity, the measured ZMP and the capture point.
+
+- Torso orientation: the IMU's orientation estimate (quaternion).
+- Torso position and CoM: leg kinematics from the supporting sole(s), whose world poses the gait
+  keeps (the Step Data Buffer's foot poses, re-measured at each touchdown). Each sole anchors the
+  kinematics at its measured centre of pressure, not at its centre: a sole rolling onto an edge
+  turns about that edge, so the CoP point is the part of it that stays where it was put. In double
+  support the two anchors are blended by their vertical forces so the estimate does not jump.
+- CoM velocity: first-order low-pass filtered derivative of the CoM estimate.
+- Measured ZMP: the centre of pressure of each sole from its ankle F/T sensor, combined by vertical
+  force (feet under `contact_force_n` are left out).
+- Capture point xi = c + c_dot / omega (LIPM, omega = sqrt(g / z_c)).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from motion_pc import kinematics as kin
+from sim import robot
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    com_vel_cutoff_hz: float = 25.0  # [Hz] low-pass of the differentiated CoM estimate
+    contact_force_n: float = 20.0  # [N] vertical force above which a sole counts in the ZMP
+    anchor_force_n: float = 40.0  # [N] below this a sole stops anchoring the kinematics
+
+
+def quat_to_matrix(q: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a unit quaternion (w, x, y, z), written into `out` (3, 3)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    out[0, 0] = 1 - 2 * (y * y + z * z)
+    out[0, 1] = 2 * (x * y - w * z)
+    out[0, 2] = 2 * (x * z + w * y)
+    out[1, 0] = 2 * (x * y + w * z)
+    out[1, 1] = 1 - 2 * (x * x + z * z)
+    out[1, 2] = 2 * (y * z - w * x)
+    out[2, 0] = 2 * (x * z - w * y)
+    out[2, 1] = 2 * (y * z + w * x)
+    out[2, 2] = 1 - 2 * (x * x + y * y)
+    return out
+
+
+def sole_cop(ft: np.ndarray) -> tuple[float, float, float]:
+    """(fz, cop_x, cop_y): ground force [N] and centre of pressure [m] in the sole frame.
+
+    `ft` is the ankle sensor's (fx, fy, fz, tx, ty, tz): the wrench the leg applies to the foot about
+    the ankle, foot frame. The ground's wrench is its opposite (the foot's own weight neglected);
+    the CoP lies on the sole plane, `ANKLE_HEIGHT_M` below the ankle. cop = 0 when unloaded.
+    """
+    h = robot.ANKLE_HEIGHT_M
+    fx, fy, fz = -ft[0], -ft[1], -ft[2]
+    tx, ty = -ft[3], -ft[4]
+    if fz <= 1e-6:
+        return fz, 0.0, 0.0
+    return fz, (-ty - h * fx) / fz, (tx - h * fy) / fz
+
+
+class Estimator:
+    """Per-tick state estimate; every output is a preallocated attribute updated by `update`."""
+
+    def __init__(self, cfg: EstimatorConfig, dt_s: float, com_height_m: float):
+        self.cfg = cfg
+        self.dt = dt_s
+        self.omega = math.sqrt(robot.GRAVITY_MPS2 / com_height_m)
+        self._alpha = 1.0 - math.exp(-2.0 * math.pi * cfg.com_vel_cutoff_hz * dt_s)
+        self.R_torso = np.eye(3)  # torso orientation (IMU)
+        self.p_torso = np.zeros(3)  # [m] torso origin, world
+        self.com = np.zeros(3)  # [m] CoM, world
+        self.comd = np.zeros(3)  # [m/s]
+        self.cp = np.zeros(2)  # [m] capture point xy
+        self.zmp = np.zeros(2)  # [m] measured ZMP xy, world (last valid one when airborne)
+        self.zmp_valid = False
+        self.fz = np.zeros(2)  # [N] ground force on each sole (LEFT, RIGHT)
+        self.cop_local = np.zeros((2, 2))  # [m] CoP of each sole in its sole frame (clamped to it)
+        self.R_sole = np.zeros((2, 3, 3))  # measured sole orientations, world
+        self.p_sole = np.zeros((2, 3))  # [m] measured sole positions, world
+        self.R_sole_t = np.zeros((2, 3, 3))  # sole orientation in the torso frame (FK)
+        self.p_sole_t = np.zeros((2, 3))  # [m] sole position in the torso frame (FK)
+        self.com_t = np.zeros(3)  # [m] CoM in the torso frame
+        self._prev_com = np.zeros(3)
+        self._pt = np.zeros(3)
+        self._have_prev = False
+
+    def reset(self) -> None:
+        self._have_prev = False
+        self.comd[:] = 0.0
+
+    def update(self, q: np.ndarray, quat: np.ndarray, ft: np.ndarray, anchors: np.ndarray, anchor_weight: np.ndarray) -> None:
+        """One tick: joint angles `q` (12), IMU quaternion, F/T (2, 6), the supporting soles' world
+        poses `anchors` (2, 4: x, y, z, yaw, flat on the ground) and their anchoring weights (2,)
+        (0 for a swinging foot; see `anchor_weights`)."""
+        R = quat_to_matrix(quat, self.R_torso)
+        for k, side in enumerate(robot.SIDES):
+            Rs, ps = kin.leg_fk(side, q[6 * k : 6 * k + 6])
+            self.R_sole_t[k] = Rs
+            self.p_sole_t[k] = ps
+        kin.com_in_torso(q, self.com_t)
+        hx, hy = 0.5 * robot.SOLE_SIZE_M[0], 0.5 * robot.SOLE_SIZE_M[1]
+        for k in range(2):
+            fz, cx, cy = sole_cop(ft[k])
+            self.fz[k] = fz
+            if fz > self.cfg.contact_force_n:
+                cx, cy = min(hx, max(-hx, cx)), min(hy, max(-hy, cy))
+            else:
+                cx = cy = 0.0
+            self.cop_local[k, 0] = cx
+            self.cop_local[k, 1] = cy
+        # torso position from the anchoring soles, each at its CoP point
+        wsum = anchor_weight[0] + anchor_weight[1]
+        p = self.p_torso
+        p[:] = 0.0
+        pt = self._pt
+        for k in range(2):
+            w = anchor_weight[k] / wsum
+            if w > 0.0:
+                cx, cy = self.cop_local[k, 0], self.cop_local[k, 1]
+                a = anchors[k]
+                c, s = math.cos(a[3]), math.sin(a[3])
+                Rs = self.R_sole_t[k]
+                for j in range(3):  # the CoP point in the torso frame
+                    pt[j] = self.p_sole_t[k, j] + Rs[j, 0] * cx + Rs[j, 1] * cy
+                pw = R @ pt
+                p[0] += w * (a[0] + c * cx - s * cy - pw[0])
+                p[1] += w * (a[1] + s * cx + c * cy - pw[1])
+                p[2] += w * (a[2] - pw[2])
+        self.com[:] = p + R @ self.com_t
+        for k in range(2):
+            self.R_sole[k] = R @ self.R_sole_t[k]
+            self.p_sole[k] = p + R @ self.p_sole_t[k]
+        # CoM velocity
+        if self._have_prev:
+            a = self._alpha
+            self.comd += a * ((self.com - self._prev_com) / self.dt - self.comd)
+        self._prev_com[:] = self.com
+        self._have_prev = True
+        om = self.omega
+        self.cp[0] = self.com[0] + self.comd[0] / om
+        self.cp[1] = self.com[1] + self.comd[1] / om
+        # measured ZMP
+        fz_tot = zx = zy = 0.0
+        for k in range(2):
+            fz, cx, cy = self.fz[k], self.cop_local[k, 0], self.cop_local[k, 1]
+            if fz > self.cfg.contact_force_n:
+                Rk, pk = self.R_sole[k], self.p_sole[k]
+                zx += fz * (pk[0] + Rk[0, 0] * cx + Rk[0, 1] * cy)
+                zy += fz * (pk[1] + Rk[1, 0] * cx + Rk[1, 1] * cy)
+                fz_tot += fz
+        self.zmp_valid = fz_tot > 0.0
+        if self.zmp_valid:
+            self.zmp[0] = zx / fz_tot
+            self.zmp[1] = zy / fz_tot
+
+    def anchor_weights(self, in_contact: tuple[bool, bool], out: np.ndarray) -> np.ndarray:
+        """Anchoring weights for `update` from the gait's contact flags and the last forces.
+
+        A foot in contact anchors with its vertical force (at least `anchor_force_n` so a lightly
+        loaded stance foot still counts); a foot not in contact does not.
+        """
+        f = self.cfg.anchor_force_n
+        for k in range(2):
+            out[k] = max(self.fz[k], f) if in_contact[k] else 0.0
+        if out[0] + out[1] <= 0.0:
+            out[:] = 1.0
+        return out

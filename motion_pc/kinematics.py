@@ -1,0 +1,186 @@
+"""Leg kinematics of the biped (sim/robot.py): analytic IK, FK and the whole-body CoM model.
+
+Pure functions of joint angles and poses in the torso frame (x forward, y left, z up). Joint order
+per leg: hip yaw (z), hip roll (x), hip pitch (y), knee (y), ankle pitch (y), ankle roll (x); the hip
+axes intersect at the hip point and the ankle axes at the ankle point, so the 6-DoF leg has the
+closed-form inverse of Kajita et al., *Introduction to Humanoid Robotics* §2.5 (IK_leg).
+
+The scalar code (math, not numpy) is deliberate: these run twice per 2 ms tick.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sim import robot
+
+A = robot.THIGH_LENGTH_M
+B = robot.SHANK_LENGTH_M
+H = robot.ANKLE_HEIGHT_M
+MAX_REACH_M = A + B  # hip -> ankle when the knee is straight
+_LIMITS = {s: np.array(robot.JOINT_LIMITS[s], dtype=float) for s in robot.SIDES}
+_HIP = {s: robot.HIP_OFFSET_M[s] for s in robot.SIDES}
+
+
+def rot_x(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
+
+
+def yaw_of(R: np.ndarray) -> float:
+    """Heading of a rotation matrix (angle of its x axis in the world xy plane) [rad]."""
+    return math.atan2(R[1, 0], R[0, 0])
+
+
+def leg_ik(side: str, R_sole: np.ndarray, p_sole: np.ndarray, out: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+    """Joint angles placing the `side` sole at pose (R_sole, p_sole) in the torso frame.
+
+    Returns (q (6,), exact): `exact` is False when the ankle was out of reach (the knee is then
+    straight and the leg points at the target) or a joint hit its limit (the angle is clamped).
+    """
+    q = np.empty(6) if out is None else out
+    hx, hy, hz = _HIP[side]
+    # ankle = sole + R_sole (0, 0, H)
+    ax = p_sole[0] + R_sole[0, 2] * H
+    ay = p_sole[1] + R_sole[1, 2] * H
+    az = p_sole[2] + R_sole[2, 2] * H
+    dx, dy, dz = hx - ax, hy - ay, hz - az
+    # r = R_sole^T (hip - ankle): the hip seen from the ankle, in the foot frame
+    rx = R_sole[0, 0] * dx + R_sole[1, 0] * dy + R_sole[2, 0] * dz
+    ry = R_sole[0, 1] * dx + R_sole[1, 1] * dy + R_sole[2, 1] * dz
+    rz = R_sole[0, 2] * dx + R_sole[1, 2] * dy + R_sole[2, 2] * dz
+    C = math.sqrt(rx * rx + ry * ry + rz * rz)
+    exact = True
+    c5 = (C * C - A * A - B * B) / (2.0 * A * B)
+    if c5 >= 1.0:
+        knee, exact = 0.0, False
+    elif c5 <= -1.0:
+        knee, exact = math.pi, False
+    else:
+        knee = math.acos(c5)
+    q6a = math.asin(min(1.0, (A / C) * math.sin(math.pi - knee)))
+    roll = math.atan2(ry, rz)
+    if roll > math.pi / 2:
+        roll -= math.pi
+    elif roll < -math.pi / 2:
+        roll += math.pi
+    pitch = -math.atan2(rx, math.copysign(math.sqrt(ry * ry + rz * rz), rz)) - q6a
+    # R_hip = R_sole Rx(-roll) Ry(-(pitch + knee)) = Rz(yaw) Rx(hip roll) Ry(hip pitch)
+    ca, sa = math.cos(-roll), math.sin(-roll)
+    b = -(pitch + knee)
+    cb, sb = math.cos(b), math.sin(b)
+    # M = Rx(a) Ry(b); only the columns needed below
+    m00, m01, m02 = cb, 0.0, sb
+    m10, m11, m12 = sa * sb, ca, -sa * cb
+    m20, m21, m22 = -ca * sb, sa, ca * cb
+    F = R_sole
+    r01 = F[0, 0] * m01 + F[0, 1] * m11 + F[0, 2] * m21
+    r11 = F[1, 0] * m01 + F[1, 1] * m11 + F[1, 2] * m21
+    r21 = F[2, 0] * m01 + F[2, 1] * m11 + F[2, 2] * m21
+    r20 = F[2, 0] * m00 + F[2, 1] * m10 + F[2, 2] * m20
+    r22 = F[2, 0] * m02 + F[2, 1] * m12 + F[2, 2] * m22
+    yaw = math.atan2(-r01, r11)
+    cz, sz = math.cos(yaw), math.sin(yaw)
+    hip_roll = math.atan2(r21, -r01 * sz + r11 * cz)
+    hip_pitch = math.atan2(-r20, r22)
+    q[0], q[1], q[2], q[3], q[4], q[5] = yaw, hip_roll, hip_pitch, knee, pitch, roll
+    lim = _LIMITS[side]
+    for i in range(6):
+        lo, hi = lim[i, 0], lim[i, 1]
+        if q[i] < lo:
+            q[i], exact = lo, False
+        elif q[i] > hi:
+            q[i], exact = hi, False
+    return q, exact
+
+
+def leg_fk(side: str, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sole pose (R_sole (3, 3), p_sole (3,)) in the torso frame for the leg's 6 joint angles."""
+    R = rot_z(q[0]) @ rot_x(q[1]) @ rot_y(q[2] + q[3] + q[4]) @ rot_x(q[5])
+    knee, ankle = _knee_ankle(side, q)
+    p = np.array(ankle) - R[:, 2] * H
+    return R, p
+
+
+def _knee_ankle(side: str, q: np.ndarray) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    hx, hy, hz = _HIP[side]
+    cz, sz = math.cos(q[0]), math.sin(q[0])
+    cx, sx = math.cos(q[1]), math.sin(q[1])
+    t = q[2]
+    s, c = math.sin(t), math.cos(t)
+    kx = hx + A * (-cz * s - sz * sx * c)
+    ky = hy + A * (-sz * s + cz * sx * c)
+    kz = hz + A * (-cx * c)
+    t = q[2] + q[3]
+    s, c = math.sin(t), math.cos(t)
+    ax = kx + B * (-cz * s - sz * sx * c)
+    ay = ky + B * (-sz * s + cz * sx * c)
+    az = kz + B * (-cx * c)
+    return (kx, ky, kz), (ax, ay, az)
+
+
+def _leg_moment(side: str, q: np.ndarray) -> tuple[float, float, float]:
+    """Sum of m_i * c_i over one leg's links, in the torso frame [kg m]."""
+    hx, hy, hz = _HIP[side]
+    cz, sz = math.cos(q[0]), math.sin(q[0])
+    cx, sx = math.cos(q[1]), math.sin(q[1])
+    t = q[2]
+    s, c = math.sin(t), math.cos(t)
+    ux, uy, uz = -cz * s - sz * sx * c, -sz * s + cz * sx * c, -cx * c  # thigh axis (down)
+    t = q[2] + q[3]
+    s, c = math.sin(t), math.cos(t)
+    vx, vy, vz = -cz * s - sz * sx * c, -sz * s + cz * sx * c, -cx * c  # shank axis (down)
+    kx, ky, kz = hx + A * ux, hy + A * uy, hz + A * uz
+    ax, ay, az = kx + B * vx, ky + B * vy, kz + B * vz
+    # foot's own down axis: R_foot[:, 2] scaled by -1 (foot CoM is below the ankle)
+    t = q[2] + q[3] + q[4]
+    s, c = math.sin(t), math.cos(t)
+    cr, sr = math.cos(q[5]), math.sin(q[5])
+    # R_foot[:, 2] = Rz Rx Ry(t) Rx(r) e_z = Rz Rx (s cr, -sr, c cr)
+    fx0, fy0, fz0 = s * cr, -sr, c * cr
+    wy, wz = cx * fy0 - sx * fz0, sx * fy0 + cx * fz0
+    wx, wy = cz * fx0 - sz * wy, sz * fx0 + cz * wy
+    dt_, ds_, df_ = -robot.THIGH_COM_M[2], -robot.SHANK_COM_M[2], robot.FOOT_COM_M[2]
+    mh, mt, ms = robot.HIP_LINKS_MASS_KG, robot.THIGH_MASS_KG, robot.SHANK_MASS_KG
+    ma, mf = robot.ANKLE_LINK_MASS_KG, robot.FOOT_MASS_KG
+    mx = mh * hx + mt * (hx + dt_ * ux) + ms * (kx + ds_ * vx) + (ma + mf) * ax + mf * df_ * wx
+    my = mh * hy + mt * (hy + dt_ * uy) + ms * (ky + ds_ * vy) + (ma + mf) * ay + mf * df_ * wy
+    mz = mh * hz + mt * (hz + dt_ * uz) + ms * (kz + ds_ * vz) + (ma + mf) * az + mf * df_ * wz
+    return mx, my, mz
+
+
+def com_in_torso(q12: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Whole-body centre of mass in the torso frame for the 12 joint angles (left leg first)."""
+    c = np.empty(3) if out is None else out
+    lx, ly, lz = _leg_moment("left", q12[0:6])
+    rx, ry, rz = _leg_moment("right", q12[6:12])
+    mt = robot.TORSO_MASS_KG
+    tx, ty, tz = robot.TORSO_COM_M
+    inv = 1.0 / robot.TOTAL_MASS_KG
+    c[0] = (mt * tx + lx + rx) * inv
+    c[1] = (mt * ty + ly + ry) * inv
+    c[2] = (mt * tz + lz + rz) * inv
+    return c
+
+
+def sole_in_torso(R_torso: np.ndarray, p_torso: np.ndarray, R_sole: np.ndarray, p_sole: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A world-frame sole pose expressed in the torso frame."""
+    Rt = R_torso.T
+    return Rt @ R_sole, Rt @ (p_sole - p_torso)

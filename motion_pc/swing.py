@@ -1,0 +1,315 @@
+"""Swing-foot trajectory, regenerated on the fly when the landing target moves (paper §VI-A, §VII-B).
+
+Vertical: a quintic rise from the lift-off height to the apex (the higher of lift-off and landing
+heights plus `clearance_m`), a hold, and a quintic descent onto the landing height, all with zero
+velocity and acceleration at the joints. Horizontal (x, y, yaw): one quintic that starts only once
+the sole is `edge_margin_m` above the higher of the two heights and ends when the descent passes
+that level again, so the foot rises first, travels, then descends: it can neither drag over the
+edge of the block it leaves nor hit the edge of a higher block it lands on.
+
+`retarget` replans from the foot's position, velocity and acceleration at `t_now` (both parts are
+again quintics with those initial conditions), so position, velocity and acceleration stay
+continuous, and the foot still lands exactly on the new target with zero velocity at the planned
+touchdown time. Late retargets (the SDB refuses those with less than 0.08 s left) degrade
+gracefully: the descent is compressed, never below `min_segment_s`, and nothing becomes NaN.
+
+Times are measured from lift-off [s]; poses are (x, y, z, yaw) [m, rad]; z is the sole's height.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+_Coeffs = tuple[float, float, float, float, float, float]
+
+
+@dataclass(frozen=True)
+class SwingConfig:
+    """Shape of the swing."""
+
+    clearance_m: float = 0.06  # [m] apex above the higher of lift-off and landing heights
+    edge_margin_m: float = 0.02  # [m] horizontal travel only while this far above that height
+    rise_fraction: float = 0.4  # of the swing, lift-off to apex
+    descend_fraction: float = 0.4  # of the swing, apex to touchdown
+    min_segment_s: float = 0.02  # [s] shortest replanned segment
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.edge_margin_m < self.clearance_m:
+            raise ValueError("need 0 <= edge_margin_m < clearance_m")
+        if not (0.0 < self.rise_fraction and 0.0 < self.descend_fraction
+                and self.rise_fraction + self.descend_fraction <= 1.0):
+            raise ValueError("need rise_fraction, descend_fraction > 0 with a sum <= 1")
+        if self.min_segment_s <= 0:
+            raise ValueError("min_segment_s must be > 0")
+
+    @property
+    def travel_fraction_flat(self) -> float:
+        """Fraction of the swing used for horizontal travel on flat ground (derived)."""
+        s = _min_jerk_inverse(self.edge_margin_m / self.clearance_m)
+        return 1.0 - (self.rise_fraction + self.descend_fraction) * s
+
+
+def _min_jerk_inverse(f: float) -> float:
+    """tau in [0, 1] with 10 t^3 - 15 t^4 + 6 t^5 = f."""
+    lo, hi = 0.0, 1.0
+    for _ in range(60):
+        m = 0.5 * (lo + hi)
+        if m * m * m * (10.0 - 15.0 * m + 6.0 * m * m) < f:
+            lo = m
+        else:
+            hi = m
+    return 0.5 * (lo + hi)
+
+
+def quintic(p0: float, v0: float, a0: float, p1: float, v1: float, a1: float, d: float) -> _Coeffs:
+    """Coefficients c0..c5 of p(tau) = sum c_i tau^i on [0, d] meeting both boundary states."""
+    d2 = d * d
+    d3 = d2 * d
+    dp = p1 - p0
+    c3 = (20.0 * dp - (8.0 * v1 + 12.0 * v0) * d - (3.0 * a0 - a1) * d2) / (2.0 * d3)
+    c4 = (-30.0 * dp + (14.0 * v1 + 16.0 * v0) * d + (3.0 * a0 - 2.0 * a1) * d2) / (2.0 * d3 * d)
+    c5 = (12.0 * dp - 6.0 * (v1 + v0) * d + (a1 - a0) * d2) / (2.0 * d3 * d2)
+    return (p0, v0, 0.5 * a0, c3, c4, c5)
+
+
+def _eval(c: _Coeffs, t: float) -> tuple[float, float, float]:
+    c0, c1, c2, c3, c4, c5 = c
+    p = c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
+    v = c1 + t * (2.0 * c2 + t * (3.0 * c3 + t * (4.0 * c4 + t * 5.0 * c5)))
+    a = 2.0 * c2 + t * (6.0 * c3 + t * (12.0 * c4 + t * 20.0 * c5))
+    return p, v, a
+
+
+def _crossing(c: _Coeffs, d: float, level: float) -> float | None:
+    """First tau in [0, d] where the (monotone) polynomial crosses `level`, None if it does not."""
+    f0 = _eval(c, 0.0)[0] - level
+    f1 = _eval(c, d)[0] - level
+    if f0 == 0.0:
+        return 0.0
+    if (f0 > 0.0) == (f1 > 0.0):
+        return None
+    lo, hi = 0.0, d
+    for _ in range(60):
+        m = 0.5 * (lo + hi)
+        fm = _eval(c, m)[0] - level
+        if (fm > 0.0) == (f0 > 0.0):
+            lo = m
+        else:
+            hi = m
+    return 0.5 * (lo + hi)
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _pose(p: Sequence[float], name: str) -> tuple[float, float, float, float]:
+    if len(p) != 4:
+        raise ValueError(f"{name} must be (x, y, z, yaw), got {p!r}")
+    v = tuple(float(x) for x in p)
+    if not all(math.isfinite(x) for x in v):
+        raise ValueError(f"{name} must be finite, got {p!r}")
+    return v  # type: ignore[return-value]
+
+
+class SwingTrajectory:
+    """One swing, from lift-off (t = 0) to touchdown (t = `touchdown_s`).
+
+    `sample(t)` writes into and returns the preallocated `pos` (4,) and `vel` (4,) (and `acc`):
+    copy them if you keep them across calls.
+    """
+
+    def __init__(self, cfg: SwingConfig | None = None):
+        self.cfg = cfg or SwingConfig()
+        self.pos = np.zeros(4)
+        self.vel = np.zeros(4)
+        self.acc = np.zeros(4)
+        self.target = np.zeros(4)  # (x, y, z, yaw) landing pose (yaw unwrapped near lift-off)
+        self.active = False
+        self.n_retargets = 0
+        self._T = 0.0  # planned touchdown [s]
+        self._t_end = 0.0  # end of the plan (= _T unless a retarget came too late)
+        self._z0 = 0.0
+        self._t_r = 0.0  # nominal end of the rise
+        self._t_d = 0.0  # nominal start of the descent
+        # horizontal: one quintic per axis (x, y, yaw) on [h_t0, h_t0 + h_d]
+        self._h_t0 = 0.0
+        self._h_d = 1.0
+        self._h_c: list[_Coeffs] = [(0.0,) * 6] * 3  # type: ignore[list-item]
+        # vertical: up to three quintic segments
+        self._v_t0: list[float] = [0.0]
+        self._v_d: list[float] = [1.0]
+        self._v_c: list[_Coeffs] = [(0.0,) * 6]  # type: ignore[list-item]
+
+    # ------------------------------------------------------------------ info
+    @property
+    def touchdown_s(self) -> float:
+        """Time of touchdown from lift-off [s] (end of the plan)."""
+        return self._t_end
+
+    @property
+    def duration_s(self) -> float:
+        """Planned swing duration [s] given to `start`."""
+        return self._T
+
+    @property
+    def travel_window_s(self) -> tuple[float, float]:
+        """(start, end) of the current horizontal travel [s from lift-off]."""
+        return (self._h_t0, self._h_t0 + self._h_d)
+
+    @property
+    def apex_z(self) -> float:
+        """Highest planned sole height [m]."""
+        return max(max(c[0] for c in self._v_c), float(self.target[2]))
+
+    def remaining_s(self, t: float) -> float:
+        """Swing time left at t [s] (for the SDB's retarget check)."""
+        return max(self._t_end - t, 0.0)
+
+    # ------------------------------------------------------------------ planning
+    def start(self, p0: Sequence[float], p1: Sequence[float], duration_s: float) -> None:
+        """Plan a swing from lift-off pose p0 to landing pose p1 over `duration_s` [s]."""
+        cfg = self.cfg
+        a = _pose(p0, "p0")
+        b = _pose(p1, "p1")
+        T = float(duration_s)
+        if not (math.isfinite(T) and T >= 2.0 * cfg.min_segment_s):
+            raise ValueError(f"duration_s must be finite and >= {2 * cfg.min_segment_s} s, got {duration_s!r}")
+        self._T = self._t_end = T
+        self._z0 = z0 = a[2]
+        z1 = b[2]
+        hi = max(z0, z1)
+        z_top = hi + cfg.clearance_m
+        level = hi + cfg.edge_margin_m
+        self._t_r = t_r = cfg.rise_fraction * T
+        self._t_d = t_d = T - cfg.descend_fraction * T
+        rise = quintic(z0, 0.0, 0.0, z_top, 0.0, 0.0, t_r)
+        hold = (z_top, 0.0, 0.0, 0.0, 0.0, 0.0)
+        fall = quintic(z_top, 0.0, 0.0, z1, 0.0, 0.0, T - t_d)
+        self._v_t0 = [0.0, t_r, t_d]
+        self._v_d = [t_r, max(t_d - t_r, 0.0), T - t_d]
+        self._v_c = [rise, hold, fall]
+        ta = _crossing(rise, t_r, level)
+        tb = _crossing(fall, T - t_d, level)
+        t_a = ta if ta is not None else 0.0
+        t_b = t_d + tb if tb is not None else T
+        yaw1 = a[3] + _wrap(b[3] - a[3])
+        self.target[:] = (b[0], b[1], z1, yaw1)
+        self._h_t0 = t_a
+        self._h_d = max(t_b - t_a, cfg.min_segment_s)
+        self._h_c = [quintic(a[k], 0.0, 0.0, (b[0], b[1], yaw1)[i], 0.0, 0.0, self._h_d)
+                     for i, k in enumerate((0, 1, 3))]
+        self.active = True
+        self.n_retargets = 0
+
+    def retarget(self, new_p1: Sequence[float], t_now: float) -> None:
+        """Replan from the state at `t_now` [s from lift-off] to land on `new_p1` at touchdown."""
+        if not self.active:
+            raise ValueError("retarget before start")
+        cfg = self.cfg
+        b = _pose(new_p1, "new_p1")
+        t_now = float(t_now)
+        if not math.isfinite(t_now):
+            raise ValueError("t_now must be finite")
+        t_s = max(t_now, self._v_t0[0])
+        # state now
+        self._state(t_s)
+        px, py, z, yaw = self.pos
+        vx, vy, vz, vyaw = self.vel
+        ax, ay, az, ayaw = self.acc
+        T = self._T
+        ms = cfg.min_segment_s
+        R = T - t_s
+        z1 = b[2]
+        hi = max(self._z0, z1)
+        z_top = hi + cfg.clearance_m
+        level = hi + cfg.edge_margin_m
+        t_end = T
+        if R < 2.0 * ms:  # too late for a proper descent: one segment, possibly past T
+            d = max(R, ms)
+            t_end = t_s + d
+            v_t0, v_d, v_c = [t_s], [d], [quintic(z, vz, az, z1, 0.0, 0.0, d)]
+        elif t_s < self._t_d:  # before the descent: (rise to) apex, hold, descend
+            z_apex = max(z_top, z)
+            t_D = min(max(self._t_d, t_s + ms), T - ms)
+            t_A = max(self._t_r, t_s + ms) if t_s < self._t_r else t_D
+            t_A = min(t_A, t_D)
+            v_t0 = [t_s, t_A, t_D]
+            v_d = [t_A - t_s, t_D - t_A, T - t_D]
+            v_c = [
+                quintic(z, vz, az, z_apex, 0.0, 0.0, t_A - t_s),
+                (z_apex, 0.0, 0.0, 0.0, 0.0, 0.0),
+                quintic(z_apex, 0.0, 0.0, z1, 0.0, 0.0, T - t_D),
+            ]
+        elif z >= level:  # descending, still above the new edge level
+            v_t0, v_d, v_c = [t_s], [R], [quintic(z, vz, az, z1, 0.0, 0.0, R)]
+        else:  # descending below the new edge level (target moved up late): rise again, then land
+            h = 0.5 * R
+            v_t0 = [t_s, t_s + h]
+            v_d = [h, R - h]
+            v_c = [quintic(z, vz, az, z_top, 0.0, 0.0, h), quintic(z_top, 0.0, 0.0, z1, 0.0, 0.0, R - h)]
+        # horizontal: starts now if already travelling, else when the new rise passes the edge level
+        if t_s > self._h_t0 or vx != 0.0 or vy != 0.0 or vyaw != 0.0:
+            h_t0 = t_s
+            x0 = ((px, vx, ax), (py, vy, ay), (yaw, vyaw, ayaw))
+        else:
+            h_t0 = t_s
+            if z < level:
+                tc = _crossing(v_c[0], v_d[0], level)
+                if tc is not None:
+                    h_t0 = t_s + tc
+            x0 = ((px, 0.0, 0.0), (py, 0.0, 0.0), (yaw, 0.0, 0.0))
+        tb = _crossing(v_c[-1], v_d[-1], level)
+        t_b = v_t0[-1] + tb if tb is not None and v_c[-1][0] >= level else t_end
+        t_b = max(t_b, h_t0 + ms)
+        t_end = max(t_end, t_b)
+        yaw1 = yaw + _wrap(b[3] - yaw)
+        goal = (b[0], b[1], yaw1)
+        h_d = t_b - h_t0
+        self._h_t0 = h_t0
+        self._h_d = h_d
+        self._h_c = [quintic(x0[i][0], x0[i][1], x0[i][2], goal[i], 0.0, 0.0, h_d) for i in range(3)]
+        self._v_t0, self._v_d, self._v_c = v_t0, v_d, v_c
+        self._t_end = t_end
+        self.target[:] = (b[0], b[1], z1, yaw1)
+        self.n_retargets += 1
+
+    # ------------------------------------------------------------------ sampling
+    def _state(self, t: float) -> None:
+        tau = t - self._h_t0
+        if tau < 0.0:
+            tau = 0.0
+        elif tau > self._h_d:
+            tau = self._h_d
+        pos, vel, acc = self.pos, self.vel, self.acc
+        for i, k in ((0, 0), (1, 1), (2, 3)):
+            p, v, a = _eval(self._h_c[i], tau)
+            pos[k] = p
+            vel[k] = v
+            acc[k] = a
+        v_t0 = self._v_t0
+        j = len(v_t0) - 1
+        while j > 0 and t < v_t0[j]:
+            j -= 1
+        tau = t - v_t0[j]
+        if tau < 0.0:
+            tau = 0.0
+        elif tau > self._v_d[j]:
+            tau = self._v_d[j]
+        p, v, a = _eval(self._v_c[j], tau)
+        pos[2] = p
+        vel[2] = v
+        acc[2] = a
+        if t >= self._t_end:  # landed: exactly on target, at rest
+            pos[:] = self.target
+            vel[:] = 0.0
+            acc[:] = 0.0
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Pose (4,) and velocity (4,) at t [s from lift-off], written into `pos` and `vel`."""
+        self._state(t)
+        return self.pos, self.vel

@@ -1,0 +1,1127 @@
+"""MCAP flight recorder: one chunked, compressed log per run that Foxglove opens natively.
+
+`Recorder` owns the file. `record()` is what a real-time thread calls: it appends a small tuple to a
+bounded in-memory queue and returns (O(1), never blocks, never raises; a full queue counts a drop).
+A background thread turns queued items into JSON, writes them as MCAP messages, and every
+`flush_interval_s` finishes the chunk in progress and flushes it to the operating system.
+`close()` drains the queue and writes the summary section (statistics, chunk and message indexes).
+
+`RunLogger` is the typed facade the processes call, one method per channel (see `CHANNELS`);
+`read_log` / `LogReader` read a log back, also one whose writer was killed.
+
+Crash safety (how a SIGKILLed run's log is read back)
+-----------------------------------------------------
+The data section of an MCAP file is a sequence of self-delimiting records (opcode, length, body);
+the summary and footer come only at `close()`. The recorder writes small chunks (64 KiB) and
+flushes the chunk in progress every `flush_interval_s` (0.1 s), so a killed writer leaves a file
+whose data section is complete up to the last flushed chunk, followed perhaps by a partly written
+record, and no footer. `read_log(path)` walks the records from the start (like mcap's non-seeking
+`StreamReader`, without needing the summary), decodes every complete chunk (checking its CRC),
+and stops quietly at the first record that runs past the end of the file. What is lost is what had
+not been flushed: at most the last `flush_interval_s` of messages plus whatever was still queued.
+`recover_log(src, dst)` rewrites the recovered messages into a finished, indexed file for tools that
+need the index (the Go `mcap recover` CLI does the same job).
+"""
+
+from __future__ import annotations
+
+import base64
+import collections
+import dataclasses
+import io
+import json
+import math
+import os
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
+from mcap.stream_reader import MAGIC_SIZE, breakup_chunk
+from mcap.writer import CompressionType, Writer
+
+from shared import foxglove as fg
+from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+PROFILE = ""  # no ROS profile: JSON messages with JSON-schema schemas
+LIBRARY = "stepstone-recorder"
+
+
+class LogError(Exception):
+    """A log cannot be read at all (missing, not MCAP, empty); the message says why."""
+
+
+def available_compression() -> str:
+    """The best chunk compression this environment can write: "zstd", "lz4" or "none"."""
+    try:
+        import zstandard  # noqa: F401
+
+        return "zstd"
+    except ImportError:
+        pass
+    try:
+        import lz4.frame  # noqa: F401
+
+        return "lz4"
+    except ImportError:
+        return "none"
+
+
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, bytes | bytearray | memoryview):
+        return base64.b64encode(bytes(o)).decode("ascii")
+    if dataclasses.is_dataclass(o) and not isinstance(o, type):
+        return dataclasses.asdict(o)
+    if isinstance(o, set | frozenset):
+        return sorted(o)
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+def json_safe(o: Any) -> Any:
+    """Copy of a JSON-able value with NaN/inf replaced by None (JSON has no NaN)."""
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: json_safe(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [json_safe(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return json_safe(o.tolist())
+    if isinstance(o, np.generic):
+        return json_safe(o.item())
+    if dataclasses.is_dataclass(o) and not isinstance(o, type):
+        return json_safe(dataclasses.asdict(o))
+    return o
+
+
+def encode_json(obj: Any) -> bytes:
+    """Compact UTF-8 JSON; numpy values become numbers/lists, NaN and inf become null."""
+    try:
+        return json.dumps(obj, separators=(",", ":"), default=_json_default, allow_nan=False).encode()
+    except ValueError:  # a NaN or inf somewhere: take the slow path
+        return json.dumps(json_safe(obj), separators=(",", ":"), default=_json_default,
+                          allow_nan=False).encode()
+
+
+@dataclasses.dataclass
+class _Chan:
+    id: int
+    topic: str
+    schema_name: str
+    to_dict: Callable[[Any], Any] | None
+    encoding: str
+    count: int = 0
+
+
+class Recorder:
+    """One MCAP file, written on a background thread fed by a bounded queue.
+
+    `chunk_size` [bytes] bounds a chunk; `flush_interval_s` [s] bounds how long a message can sit in
+    an unflushed chunk (the crash-safety window); `queue_size` [items] bounds memory (beyond it
+    `record` drops and counts). `compression` is "zstd", "lz4", "none" or "auto" (the best available).
+    GIL etiquette: the writer thread holds the GIL for at most about `max_hold_s` [s] of writing,
+    then sleeps `yield_s` [s], so a real-time thread waiting for the GIL gets it within that time.
+    """
+
+    def __init__(self, path: str | Path, *, chunk_size: int = 64 * 1024, compression: str = "auto",
+                 flush_interval_s: float = 0.1, queue_size: int = 200_000, profile: str = PROFILE,
+                 metadata: Mapping[str, str] | None = None, max_hold_s: float = 1e-4, yield_s: float = 1e-4,
+                 poll_s: float = 0.005) -> None:
+        comp = available_compression() if compression == "auto" else compression
+        if comp not in _COMPRESSION:
+            raise ValueError(f"compression must be zstd, lz4, none or auto, got {compression!r}")
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.compression = comp
+        self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=_COMPRESSION[comp])
+        self._writer.start(profile=profile, library=LIBRARY)
+        self._writer.add_metadata("stepstone", {"started_unix_ns": str(time.time_ns()),
+                                                **{str(k): str(v) for k, v in (metadata or {}).items()}})
+        self._lock = threading.Lock()  # guards the mcap Writer (not thread-safe)
+        self._q: collections.deque = collections.deque()
+        self._cap = int(queue_size)
+        self._flush_interval_s = float(flush_interval_s)
+        self._max_hold_s, self._yield_s, self._poll_s = float(max_hold_s), float(yield_s), float(poll_s)
+        self._topics: dict[str, int] = {}
+        self._chans: dict[int, _Chan] = {}
+        self._schemas: dict[str, int] = {}
+        self._closing = False
+        self._closed = False
+        self.dropped = 0  # record() calls refused because the queue was full or the file closed
+        self.unknown = 0  # record() calls for a topic without a channel
+        self.errors = 0  # items the writer thread could not encode or write
+        self.written = 0  # messages written to the file
+        self.flushes = 0
+        self.last_error = ""
+        self._thread = threading.Thread(target=self._run, name="mcap-recorder", daemon=True)
+        self._thread.start()
+
+    # -- set-up (not real-time) -----------------------------------------------------------------
+
+    def add_channel(self, topic: str, schema_name: str, schema: Mapping[str, Any] | None, *,
+                    to_dict: Callable[[Any], Any] | None = None, message_encoding: str = "json",
+                    metadata: Mapping[str, str] | None = None) -> int:
+        """Register `topic` with a JSON schema (or reuse it if already registered); its channel id.
+
+        `to_dict`, if given, runs on the writer thread and turns the queued payload (e.g. a tuple
+        captured cheaply on the real-time thread) into the JSON object to write.
+        """
+        if topic in self._topics:
+            return self._topics[topic]
+        with self._lock:
+            if schema_name not in self._schemas:
+                data = json.dumps(schema, separators=(",", ":")).encode() if schema is not None else b""
+                self._schemas[schema_name] = self._writer.register_schema(
+                    schema_name, "jsonschema" if schema is not None else "", data)
+            cid = self._writer.register_channel(topic, message_encoding, self._schemas[schema_name],
+                                                dict(metadata or {}))
+            self._chans[cid] = _Chan(cid, topic, schema_name, to_dict, message_encoding)
+            self._topics[topic] = cid
+        return cid
+
+    def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
+        """Write an MCAP metadata record (string key/values) now; not for the real-time thread."""
+        with self._lock:
+            self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+
+    def channel_id(self, topic: str) -> int | None:
+        return self._topics.get(topic)
+
+    # -- real-time side -------------------------------------------------------------------------
+
+    def record(self, topic: str, log_time_ns: int, payload: Any) -> bool:
+        """Queue one message for `topic` (O(1); never blocks or raises). False if it was dropped."""
+        cid = self._topics.get(topic)
+        if cid is None:
+            self.unknown += 1
+            return False
+        return self.record_id(cid, log_time_ns, payload)
+
+    def record_id(self, channel_id: int, log_time_ns: int, payload: Any) -> bool:
+        """`record` by channel id (skips the topic lookup)."""
+        q = self._q
+        if len(q) >= self._cap or self._closing:
+            self.dropped += 1
+            return False
+        q.append((channel_id, log_time_ns, payload))
+        return True
+
+    # -- writer thread --------------------------------------------------------------------------
+
+    def _write_one(self, item: tuple[int, int, Any]) -> None:
+        cid, t, payload = item
+        try:
+            ch = self._chans[cid]
+            obj = ch.to_dict(payload) if ch.to_dict is not None else payload
+            data = obj if isinstance(obj, bytes) else encode_json(obj)
+            t = max(int(t), 0)
+            self._writer.add_message(cid, t, data, t, ch.count)
+            ch.count += 1
+            self.written += 1
+        except Exception as e:  # noqa: BLE001 - one bad payload must not stop the log
+            self.errors += 1
+            self.last_error = f"{type(e).__name__}: {e}"
+
+    def _flush(self) -> None:
+        try:
+            self._writer.flush()  # finishes the chunk in progress and flushes the file object
+            self.flushes += 1
+        except Exception as e:  # noqa: BLE001
+            self.errors += 1
+            self.last_error = f"flush: {type(e).__name__}: {e}"
+
+    def _run(self) -> None:
+        q, pop = self._q, self._q.popleft
+        next_flush = time.monotonic() + self._flush_interval_s
+        dirty = False
+        while True:
+            n = 0
+            if q:
+                with self._lock:
+                    until = time.monotonic() + self._max_hold_s
+                    while q:
+                        self._write_one(pop())
+                        n += 1
+                        if time.monotonic() >= until:
+                            break
+                dirty = True
+            now = time.monotonic()
+            if now >= next_flush:
+                if dirty:
+                    with self._lock:
+                        self._flush()
+                    dirty = False
+                next_flush = now + self._flush_interval_s
+            if n:
+                time.sleep(self._yield_s)  # hand the GIL to a waiting real-time thread
+            elif self._closing:
+                return
+            else:
+                time.sleep(self._poll_s)
+
+    # -- shutdown -------------------------------------------------------------------------------
+
+    def stats(self) -> dict[str, Any]:
+        return {"written": self.written, "dropped": self.dropped, "unknown_topic": self.unknown,
+                "errors": self.errors, "queued": len(self._q), "flushes": self.flushes,
+                "last_error": self.last_error, "compression": self.compression,
+                "per_topic": {c.topic: c.count for c in self._chans.values()}}
+
+    def close(self) -> dict[str, Any]:
+        """Drain the queue, write the summary section and close the file; the final stats."""
+        if self._closed:
+            return self.stats()
+        self._closing = True
+        self._thread.join()
+        with self._lock:
+            st = self.stats()
+            self._writer.add_metadata("recorder", {k: str(v) for k, v in st.items() if k != "per_topic"})
+            self._writer.finish()
+            self._file.close()
+        self._closed = True
+        return st
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading (also truncated files)
+
+
+class LogMessage(NamedTuple):
+    topic: str
+    log_time_ns: int
+    data: Any  # the decoded JSON object for "json" channels, else the raw bytes
+    schema_name: str
+    sequence: int
+
+
+@dataclasses.dataclass
+class ChannelInfo:
+    id: int
+    topic: str
+    message_encoding: str
+    schema_name: str
+    schema_encoding: str
+    schema: Any  # the parsed JSON schema (None when the channel has none)
+    count: int = 0
+
+
+class LogReader:
+    """Sequential reader of an MCAP log that needs neither the summary nor the footer.
+
+    After (or during) `messages()`: `channels` (by id), `metadata` (name -> dict), `complete`
+    (the footer was reached), `truncated_bytes` (bytes after the last complete record),
+    `bad_chunks` (chunks skipped for a bad CRC or undecodable data).
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.channels: dict[int, ChannelInfo] = {}
+        self.schemas: dict[int, Schema] = {}
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.header: Header | None = None
+        self.complete = False
+        self.truncated_bytes = 0
+        self.bad_chunks = 0
+        self.message_count = 0
+        if not self.path.exists():
+            raise LogError(f"{self.path}: no such file")
+        if not self.path.is_file():
+            raise LogError(f"{self.path}: not a file")
+        with open(self.path, "rb") as f:
+            magic = f.read(MAGIC_SIZE)
+        if len(magic) < MAGIC_SIZE:
+            raise LogError(f"{self.path}: empty or too short to be an MCAP file ({len(magic)} bytes)")
+        if magic != MCAP_MAGIC:
+            raise LogError(f"{self.path}: not an MCAP file (bad magic)")
+
+    def _records(self, f: io.BufferedReader, size: int) -> Iterator[Any]:
+        pos = MAGIC_SIZE
+        f.seek(pos)
+        while pos + 9 <= size:
+            head = f.read(9)
+            opcode, length = head[0], int.from_bytes(head[1:9], "little")
+            if pos + 9 + length > size:
+                break
+            body = f.read(length)
+            pos += 9 + length
+            stream = ReadDataStream(io.BytesIO(body))
+            try:
+                if opcode == Opcode.CHUNK:
+                    chunk = Chunk.read(stream)
+                    try:
+                        yield from breakup_chunk(chunk, validate_crc=True)
+                    except Exception:  # noqa: BLE001 - bad CRC / undecodable: skip this chunk
+                        self.bad_chunks += 1
+                elif opcode == Opcode.MESSAGE:
+                    yield Message.read(stream, length)
+                elif opcode == Opcode.SCHEMA:
+                    yield Schema.read(stream)
+                elif opcode == Opcode.CHANNEL:
+                    yield Channel.read(stream)
+                elif opcode == Opcode.METADATA:
+                    yield Metadata.read(stream)
+                elif opcode == Opcode.HEADER:
+                    self.header = Header.read(stream)
+                elif opcode == Opcode.FOOTER:
+                    self.complete = True
+                    return
+            except Exception:  # noqa: BLE001 - a malformed record body: stop reading here
+                break
+        self.truncated_bytes = max(size - pos, 0)
+
+    def messages(self, topics: Iterable[str] | None = None, decode: bool = True) -> Iterator[LogMessage]:
+        """Messages in file order (the order they were written), optionally only some topics."""
+        want = set(topics) if topics is not None else None
+        size = self.path.stat().st_size
+        with open(self.path, "rb") as f:
+            for rec in self._records(f, size):
+                if isinstance(rec, Message):
+                    ch = self.channels.get(rec.channel_id)
+                    if ch is None:
+                        continue
+                    ch.count += 1
+                    self.message_count += 1
+                    if want is not None and ch.topic not in want:
+                        continue
+                    data: Any = rec.data
+                    if decode and ch.message_encoding == "json":
+                        try:
+                            data = json.loads(rec.data)
+                        except ValueError:
+                            data = rec.data
+                    yield LogMessage(ch.topic, rec.log_time, data, ch.schema_name, rec.sequence)
+                elif isinstance(rec, Schema):
+                    self.schemas.setdefault(rec.id, rec)
+                elif isinstance(rec, Channel) and rec.id not in self.channels:
+                    sc = self.schemas.get(rec.schema_id)
+                    parsed = None
+                    if sc is not None and sc.encoding == "jsonschema" and sc.data:
+                        try:
+                            parsed = json.loads(sc.data)
+                        except ValueError:
+                            parsed = None
+                    self.channels[rec.id] = ChannelInfo(
+                        rec.id, rec.topic, rec.message_encoding, sc.name if sc else "",
+                        sc.encoding if sc else "", parsed)
+                elif isinstance(rec, Metadata):
+                    self.metadata[rec.name] = dict(rec.metadata)
+
+    def scan(self) -> LogReader:
+        """Read through the whole file (counts, channels, metadata); returns self."""
+        for _ in self.messages(decode=False):
+            pass
+        return self
+
+    def counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for c in self.channels.values():
+            out[c.topic] = out.get(c.topic, 0) + c.count
+        return out
+
+
+def read_log(path: str | Path, topics: Iterable[str] | None = None, decode: bool = True) -> Iterator[LogMessage]:
+    """Every readable message of an MCAP log, in file order, also from a truncated file.
+
+    Works without the summary section: records are walked from the start, every complete chunk is
+    decoded (CRC checked), and reading stops at the first record cut off by the end of the file, so
+    a log whose writer was SIGKILLed yields every message flushed before the kill. Raises `LogError`
+    only if the file is missing or not MCAP at all.
+    """
+    return LogReader(path).messages(topics, decode)
+
+
+def recover_log(src: str | Path, dst: str | Path) -> int:
+    """Rewrite the readable messages of `src` (e.g. a killed run) into a finished, indexed `dst`.
+
+    Channels, schemas, log times and sequences are kept; returns the number of messages written.
+    """
+    reader = LogReader(src)
+    size = reader.path.stat().st_size
+    schema_ids: dict[int, int] = {}
+    chan_ids: dict[int, int] = {}
+    n = 0
+    with open(dst, "wb") as f, open(reader.path, "rb") as fin:
+        w = Writer(f, compression=_COMPRESSION[available_compression()])
+        w.start(profile=PROFILE, library=LIBRARY)
+        for rec in reader._records(fin, size):
+            if isinstance(rec, Schema) and rec.id not in schema_ids:
+                schema_ids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+            elif isinstance(rec, Channel) and rec.id not in chan_ids:
+                chan_ids[rec.id] = w.register_channel(rec.topic, rec.message_encoding,
+                                                      schema_ids.get(rec.schema_id, 0), rec.metadata)
+            elif isinstance(rec, Message) and rec.channel_id in chan_ids:
+                w.add_message(chan_ids[rec.channel_id], rec.log_time, rec.data, rec.publish_time,
+                              rec.sequence)
+                n += 1
+            elif isinstance(rec, Metadata):
+                w.add_metadata(rec.name, dict(rec.metadata))
+        w.add_metadata("recovered", {"source": str(src), "messages": str(n),
+                                     "source_complete": str(reader.complete)})
+        w.finish()
+    return n
+
+
+# ---------------------------------------------------------------------------------------------
+# Channel schemas of the run log
+
+_SCHEMA_URI = "https://json-schema.org/draft/2020-12/schema"
+_NUM = {"type": "number"}
+_NUM_OR_NULL = {"type": ["number", "null"]}
+_INT = {"type": "integer"}
+_STR = {"type": "string"}
+_BOOL = {"type": "boolean"}
+_SIDE = {"type": "string", "enum": ["left", "right"]}
+
+
+def _vecn(n: int | None, nullable: bool = True) -> dict[str, Any]:
+    d: dict[str, Any] = {"type": "array", "items": _NUM_OR_NULL if nullable else _NUM}
+    if n is not None:
+        d["minItems"] = d["maxItems"] = n
+    return d
+
+
+def _schema(title: str, props: dict[str, Any], required: Sequence[str] | None = None,
+            description: str = "", additional: bool = True) -> dict[str, Any]:
+    d: dict[str, Any] = {"$schema": _SCHEMA_URI, "title": title, "type": "object", "properties": props,
+                         "required": list(props if required is None else required)}
+    if description:
+        d["description"] = description
+    if not additional:
+        d["additionalProperties"] = False
+    return d
+
+
+_FOOTSTEP = {"type": "array", "prefixItems": [_SIDE, _NUM, _NUM, _NUM, _NUM], "minItems": 5,
+             "maxItems": 5, "description": "[side, x, y, z, yaw] in the world frame [m, rad]"}
+_FOOTSTEPS = {"type": "array", "items": _FOOTSTEP}
+_MS_OR_NULL = {"type": ["number", "null"], "minimum": 0}
+
+SCHEMAS: dict[str, dict[str, Any]] = {
+    "stepstone.LoopTick": _schema("stepstone.LoopTick", {
+        "tick": _INT, "sim_time_s": _NUM, "period_ms": _NUM, "compute_ms": _NUM, "slack_ms": _NUM,
+        "overrun": _BOOL}, description="One 500 Hz motion-loop tick: measured period, compute, slack"),
+    "stepstone.RobotState": _schema("stepstone.RobotState", {
+        "sim_time_s": _NUM, "phase": _STR, "com_ref": _vecn(3), "com": _vecn(3), "zmp_ref": _vecn(2),
+        "zmp": _vecn(2), "cp_ref": _vecn(2), "cp": _vecn(2),
+        "swing_ref": {"type": ["array", "null"], "items": _NUM_OR_NULL},
+        "q": _vecn(None), "q_ref": _vecn(None)},
+        description="CoM, ZMP, capture point (reference and measured) [m], swing-foot reference, "
+                    "joint positions and targets [rad]"),
+    "stepstone.SdbWrite": _schema("stepstone.SdbWrite", {
+        "sim_time_s": _NUM, "source": _STR, "ok": _BOOL, "reason": _STR, "index0_changed": _BOOL,
+        "mid_swing": _BOOL, "footsteps": _FOOTSTEPS, "attempted": _FOOTSTEPS,
+        "index0_shift_m": _NUM_OR_NULL},
+        description="One Step Data Buffer write; `footsteps` is the content after it"),
+    "stepstone.FootstepsReceived": _schema("stepstone.FootstepsReceived", {
+        "sim_time_s": _NUM, "seq": _INT, "request_seq": _INT, "status": _STR, "footsteps": _FOOTSTEPS,
+        "scores": _vecn(None),
+        "stamps": _schema("stepstone.FootstepStamps", {
+            "mapping_ms": _MS_OR_NULL, "planning_ms": _MS_OR_NULL, "link_ms": _MS_OR_NULL,
+            "replan_ms": _MS_OR_NULL, "frame_age_ms": _MS_OR_NULL})},
+        description="A footstep array received by motion, with its stage stamps [ms]"),
+    "stepstone.Latency": _schema("stepstone.Latency", {
+        "sim_time_s": _NUM, "kind": {"type": "string", "minLength": 1},
+        "ms": {"type": "number", "minimum": 0}},
+        description="One latency sample [ms]; kinds mapping, planning, link, replan (INTERFACES §3)"),
+    "stepstone.StepLanded": _schema("stepstone.StepLanded", {
+        "index": _INT, "foot": _SIDE, "block": {"type": ["string", "null"]}, "target": _vecn(4),
+        "landed": _vecn(4), "edge_margin_m": _NUM_OR_NULL, "replanned_mid_swing": _BOOL,
+        "landing_error_m": _NUM_OR_NULL, "sim_time_s": _NUM},
+        description="A touchdown: the summary's step record plus landing error [m]"),
+    "stepstone.MapSummary": _schema("stepstone.MapSummary", {
+        "sim_time_s": _NUM, "frame_seq": _INT, "n_regions": _INT,
+        "timings": {"type": "object", "additionalProperties": _NUM},
+        "regions": {"type": "array", "items": _schema("stepstone.Region", {
+            "id": _INT, "height_m": _NUM,
+            "outline": {"type": "array", "items": _vecn(2, nullable=False)}})}},
+        description="What mapping made of one depth frame: regions and stage timings [ms]"),
+    "stepstone.Config": {"$schema": _SCHEMA_URI, "title": "stepstone.Config", "type": "object",
+                         "description": "The full configuration of the run"},
+    "stepstone.RunSummary": _schema("stepstone.RunSummary", {
+        "result": {"type": "string", "enum": ["completed", "fell", "timeout", "stopped"]},
+        "course": _STR, "seed": _INT, "mode": _STR, "sim_time_s": _NUM, "steps": {"type": "array"},
+        "latency_ms": {"type": "object"}, "loop": {"type": "object"}}, required=["result"],
+        description="The run's summary JSON (INTERFACES.md §3)"),
+    "stepstone.DepthInfo": _schema("stepstone.DepthInfo", {
+        "sim_time_s": _NUM, "frame_seq": _INT, "width": _INT, "height": _INT,
+        "depth_scale_m": {"type": "number", "exclusiveMinimum": 0},
+        "fx": _NUM, "fy": _NUM, "cx": _NUM, "cy": _NUM,
+        "camera_pos": _vecn(3, nullable=False), "camera_quat_wxyz": _vecn(4, nullable=False)},
+        description="Metadata of the /depth image with the same log time: uint16 depth * scale = m"),
+}
+
+# topic -> schema name: the run log's channels (the contract the processes call through RunLogger)
+CHANNELS: dict[str, str] = {
+    "/loop": "stepstone.LoopTick",
+    "/robot/state": "stepstone.RobotState",
+    "/sdb": "stepstone.SdbWrite",
+    "/footsteps/received": "stepstone.FootstepsReceived",
+    "/footsteps/poses": "foxglove.PosesInFrame",
+    "/latency": "stepstone.Latency",
+    "/steps/landed": "stepstone.StepLanded",
+    "/map/summary": "stepstone.MapSummary",
+    "/map/grid": "foxglove.Grid",
+    "/scene": "foxglove.SceneUpdate",
+    "/tf": "foxglove.FrameTransform",
+    "/events": "foxglove.Log",
+    "/config": "stepstone.Config",
+    "/summary": "stepstone.RunSummary",
+    "/depth": "foxglove.CompressedImage",
+    "/depth/info": "stepstone.DepthInfo",
+}
+
+EVENT_NAMES = ("start", "stop", "fall", "block_moved", "sdb_rejected", "vision_lost", "vision_back")
+
+# colours (r, g, b, a) of the scene
+RGBA_BLOCK = (0.55, 0.55, 0.6, 1.0)
+RGBA_MOVABLE = (0.85, 0.5, 0.25, 1.0)
+RGBA_PLANNED = (0.2, 0.45, 0.95, 0.6)
+RGBA_NEXT = (0.1, 0.8, 0.95, 0.8)
+RGBA_LANDED = (0.15, 0.75, 0.2, 0.9)
+RGBA_LANDED_BAD = (0.9, 0.15, 0.15, 0.9)
+_RATE_EPS_S = 1e-6  # [s] tolerance of the rate decimation against float drift of sim time
+FOOT_MARK_H_M = 0.01  # height of the footstep boxes drawn in the scene [m]
+
+
+def schema_of(topic: str) -> dict[str, Any]:
+    name = CHANNELS[topic]
+    return fg.SCHEMAS[name] if name.startswith("foxglove.") else SCHEMAS[name]
+
+
+# ---------------------------------------------------------------------------------------------
+# Small converters (writer-thread side unless noted)
+
+
+def _side_name(s: Any) -> str:
+    if isinstance(s, str):
+        return "left" if s.lower().startswith("l") else "right"
+    return "left" if int(s) == 0 else "right"  # motion_pc.sdb: LEFT = 0, RIGHT = 1
+
+
+def footstep_rows(steps: Any) -> list[list[Any]]:
+    """Footsteps as [[side, x, y, z, yaw], ...] from tuples, `Footstep`-like objects or an
+    (n, >= 5) array whose column 0 is the side (0 left, 1 right). Called on the caller's thread
+    (copies, so later mutation of the caller's buffers does not change the log)."""
+    if steps is None:
+        return []
+    if isinstance(steps, np.ndarray):
+        a = np.atleast_2d(np.asarray(steps, dtype=float))
+        if a.size == 0:
+            return []
+        return [[_side_name(r[0]), float(r[1]), float(r[2]), float(r[3]), float(r[4])] for r in a]
+    out = []
+    for s in steps:
+        if hasattr(s, "as_tuple"):
+            s = s.as_tuple()
+        elif hasattr(s, "side") and hasattr(s, "x"):
+            s = (s.side, s.x, s.y, s.z, s.yaw)
+        out.append([_side_name(s[0]), float(s[1]), float(s[2]), float(s[3]), float(s[4])])
+    return out
+
+
+def _copy_vec(v: Any) -> Any:
+    """A cheap snapshot of a vector for the queue (real-time side)."""
+    if v is None:
+        return None
+    if type(v) is np.ndarray:
+        return v.tolist()
+    return list(v)
+
+
+def _loop_dict(p: tuple) -> dict[str, Any]:
+    return {"tick": int(p[0]), "sim_time_s": float(p[1]), "period_ms": float(p[2]),
+            "compute_ms": float(p[3]), "slack_ms": float(p[4]), "overrun": bool(p[5])}
+
+
+_STATE_KEYS = ("sim_time_s", "phase", "com_ref", "com", "zmp_ref", "zmp", "cp_ref", "cp", "swing_ref",
+               "q", "q_ref")
+
+
+def _state_dict(p: tuple) -> dict[str, Any]:
+    d = dict(zip(_STATE_KEYS, p, strict=True))
+    d["sim_time_s"] = float(d["sim_time_s"])
+    d["phase"] = str(d["phase"])
+    return d
+
+
+def _latency_dict(p: tuple) -> dict[str, Any]:
+    return {"sim_time_s": float(p[0]), "kind": str(p[1]), "ms": float(p[2])}
+
+
+def _tf_dict(p: tuple) -> dict[str, Any]:
+    return fg.frame_transform(p[0], p[1], p[2], p[3], p[4])
+
+
+def _depth_png(p: tuple) -> dict[str, Any]:
+    t_ns, depth_m, scale = p
+    d = np.nan_to_num(np.asarray(depth_m, dtype=float) / scale, nan=0.0, posinf=0.0, neginf=0.0)
+    img = np.clip(np.rint(d), 0, 65535).astype(np.uint16)
+    return fg.compressed_image(t_ns, fg.encode_png16(img), "png", frame_id="camera")
+
+
+def _as_dict(obj: Any) -> Any:
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return dataclasses.asdict(obj)
+    if isinstance(obj, Mapping):
+        return {str(k): _as_dict(v) for k, v in obj.items()}
+    return obj
+
+
+def _region_row(r: Any) -> dict[str, Any]:
+    if isinstance(r, Mapping):
+        rid, h, outline = r.get("id", 0), r.get("height_m", r.get("height", 0.0)), r.get("outline", [])
+    else:
+        rid, h = getattr(r, "id", 0), getattr(r, "height_m", getattr(r, "height", 0.0))
+        outline = getattr(r, "outline", [])
+    pts = np.asarray(outline, dtype=float).reshape(-1, np.asarray(outline).shape[-1] if len(outline) else 2)
+    return {"id": int(rid), "height_m": float(h), "outline": pts[:, :2].tolist()}
+
+
+# ---------------------------------------------------------------------------------------------
+# The typed facade
+
+
+class RunLogger:
+    """One method per channel of the run log: the contract the motion and vision sides call.
+
+    Time axis: every message's log time is `t0_ns + sim_time_s * 1e9` (sim time, so lockstep and
+    realtime runs plot alike; `t0_ns` defaults to the wall clock at creation so Foxglove shows a
+    date). Methods whose `sim_time_s` is omitted use the latest sim time seen (from `log_tick`).
+    Every method returns whether the message was queued and never raises: a bad argument counts
+    as an error in `stats()`. The 500 Hz methods (`log_tick`, `log_state`, `log_tf`) only snapshot
+    their arguments and queue a tuple; JSON encoding happens on the recorder's thread.
+    `state_rate_hz` decimates `log_state` and `log_tf`; `depth_every` keeps every Nth depth frame
+    (0 = depth logging off, the default).
+    """
+
+    def __init__(self, recorder: Recorder, *, t0_ns: int | None = None, state_rate_hz: float = 100.0,
+                 depth_every: int = 0) -> None:
+        self.rec = recorder
+        self.t0_ns = time.time_ns() if t0_ns is None else int(t0_ns)
+        self._state_period_s = 1.0 / state_rate_hz if state_rate_hz > 0 else 0.0
+        self._next_state_s = -math.inf
+        self._next_tf_s = -math.inf
+        self.depth_every = int(depth_every)
+        self._depth_calls = 0
+        self._t_s = 0.0
+        self.errors = 0
+        self._blocks: dict[str, dict[str, Any]] = {}
+        self._block_home: dict[str, tuple[float, float, float]] = {}
+        self._landed_cubes: list[dict[str, Any]] = []
+        self._last_sdb: list[list[Any]] = []
+        conv: dict[str, Callable[[Any], Any]] = {
+            "/loop": _loop_dict, "/robot/state": _state_dict, "/latency": _latency_dict,
+            "/tf": _tf_dict, "/depth": _depth_png}
+        self._cid = {topic: recorder.add_channel(topic, CHANNELS[topic], schema_of(topic),
+                                                 to_dict=conv.get(topic))
+                     for topic in CHANNELS}
+        self._c_loop, self._c_state, self._c_tf = self._cid["/loop"], self._cid["/robot/state"], self._cid["/tf"]
+        recorder.add_metadata("run_logger", {"t0_ns": self.t0_ns, "time_axis": "sim",
+                                             "state_rate_hz": state_rate_hz, "depth_every": self.depth_every})
+
+    def _t(self, sim_time_s: float | None) -> int:
+        if sim_time_s is not None:
+            self._t_s = sim_time_s
+        return self.t0_ns + int(self._t_s * 1e9 + 0.5)
+
+    def _put(self, topic: str, sim_time_s: float | None, payload: Any) -> bool:
+        return self.rec.record_id(self._cid[topic], self._t(sim_time_s), payload)
+
+    def _fail(self) -> bool:
+        self.errors += 1
+        return False
+
+    # -- 500 Hz ---------------------------------------------------------------------------------
+
+    def log_tick(self, sim_time_s: float, period_ms: float, compute_ms: float, slack_ms: float,
+                 overrun: bool, tick: int) -> bool:
+        """`/loop`: one motion-loop tick (period, compute, slack [ms], overrun flag, tick count)."""
+        try:
+            self._t_s = sim_time_s
+            return self.rec.record_id(self._c_loop, self.t0_ns + int(sim_time_s * 1e9 + 0.5),
+                                      (tick, sim_time_s, period_ms, compute_ms, slack_ms, overrun))
+        except Exception:  # noqa: BLE001
+            return self._fail()
+
+    def log_state(self, sim_time_s: float, *, com_ref: Any, com: Any, zmp_ref: Any, zmp: Any,
+                  cp_ref: Any, cp: Any, swing_ref: Any, phase: str, q: Any, q_ref: Any,
+                  force: bool = False) -> bool:
+        """`/robot/state` at `state_rate_hz`: CoM (3), ZMP (2), capture point (2), reference and
+        measured [m]; swing-foot reference (3, or None in double support); gait phase; joint
+        positions and targets [rad]. Calls between two rate ticks return False at once."""
+        try:
+            if not force and sim_time_s < self._next_state_s - _RATE_EPS_S:
+                return False
+            nxt = self._next_state_s + self._state_period_s  # keeps the rate free of drift
+            self._next_state_s = nxt if nxt > sim_time_s else sim_time_s + self._state_period_s
+            self._t_s = sim_time_s
+            cp_ = _copy_vec
+            return self.rec.record_id(self._c_state, self.t0_ns + int(sim_time_s * 1e9 + 0.5), (
+                sim_time_s, phase, cp_(com_ref), cp_(com), cp_(zmp_ref), cp_(zmp), cp_(cp_ref), cp_(cp),
+                cp_(swing_ref), cp_(q), cp_(q_ref)))
+        except Exception:  # noqa: BLE001
+            return self._fail()
+
+    def log_tf(self, sim_time_s: float, torso_pos: Any, torso_quat_wxyz: Any,
+               camera_pos_in_torso: Any = None, camera_quat_in_torso_wxyz: Any = None,
+               force: bool = False) -> bool:
+        """`/tf`: world -> torso and (if given) torso -> camera, at `state_rate_hz`."""
+        try:
+            if not force and sim_time_s < self._next_tf_s - _RATE_EPS_S:
+                return False
+            nxt = self._next_tf_s + self._state_period_s
+            self._next_tf_s = nxt if nxt > sim_time_s else sim_time_s + self._state_period_s
+            t = self._t(sim_time_s)
+            ok = self.rec.record_id(self._c_tf, t, (t, "world", "torso", _copy_vec(torso_pos),
+                                                    _copy_vec(torso_quat_wxyz)))
+            if camera_pos_in_torso is not None:
+                qc = camera_quat_in_torso_wxyz if camera_quat_in_torso_wxyz is not None else (1, 0, 0, 0)
+                ok &= self.rec.record_id(self._c_tf, t, (t, "torso", "camera",
+                                                         _copy_vec(camera_pos_in_torso), _copy_vec(qc)))
+            return ok
+        except Exception:  # noqa: BLE001
+            return self._fail()
+
+    # -- event-rate -----------------------------------------------------------------------------
+
+    def log_sdb(self, source: str, ok: bool, reason: str, index0_changed: bool, footsteps: Any,
+                mid_swing: bool, sim_time_s: float | None = None, *, attempted: Any = None,
+                previous_index0: Sequence[Any] | None = None) -> bool:
+        """`/sdb`: one Step Data Buffer write. `footsteps` = buffer content after the write
+        ([[side, x, y, z, yaw], ...], `Footstep`s or the SDB's (n, 7) array); `attempted` = what was
+        offered (for a rejected write). `index0_shift_m` is the xy distance the landing target
+        moved: from `previous_index0` if given, else from the previous logged content's first
+        footstep of the same side. A rejected write also logs an `sdb_rejected` event; an accepted
+        one updates the planned footsteps in `/scene`."""
+        try:
+            rows = footstep_rows(footsteps)
+            shift = None
+            if index0_changed and rows:
+                prev = footstep_rows([previous_index0])[0] if previous_index0 is not None else next(
+                    (r for r in self._last_sdb if r[0] == rows[0][0]), None)
+                if prev is not None:
+                    shift = math.hypot(rows[0][1] - prev[1], rows[0][2] - prev[2])
+            t = self._t(sim_time_s)
+            msg = {"sim_time_s": self._t_s, "source": str(source), "ok": bool(ok), "reason": str(reason),
+                   "index0_changed": bool(index0_changed), "mid_swing": bool(mid_swing),
+                   "footsteps": rows, "attempted": footstep_rows(attempted), "index0_shift_m": shift}
+            queued = self.rec.record_id(self._cid["/sdb"], t, msg)
+            if ok:
+                self._last_sdb = rows
+                self._scene_planned(t, rows)
+            else:
+                self.log_event("sdb_rejected", f"SDB write from {source} rejected: {reason}",
+                               level="warning")
+            return queued
+        except Exception:  # noqa: BLE001
+            return self._fail()
+
+    def log_footsteps_received(self, seq: int, request_seq: int, footsteps: Any, scores: Any, *,
+                               mapping_ms: float | None = None, planning_ms: float | None = None,
+                               link_ms: float | None = None, replan_ms: float | None = None,
+                               frame_age_ms: float | None = None, status: str = "ok",
+                               sim_time_s: float | None = None) -> bool:
+        """`/footsteps/received` (+ `/footsteps/poses` for Foxglove): one footstep array from vision."""
+        try:
+            rows = footstep_rows(footsteps)
+            t = self._t(sim_time_s)
+
+            def ms(v: float | None) -> float | None:
+                return None if v is None else float(v)
+
+            msg = {"sim_time_s": self._t_s, "seq": int(seq), "request_seq": int(request_seq),
+                   "status": str(status), "footsteps": rows,
+                   "scores": [float(s) for s in (scores if scores is not None else [])],
+                   "stamps": {"mapping_ms": ms(mapping_ms), "planning_ms": ms(planning_ms),
+                              "link_ms": ms(link_ms), "replan_ms": ms(replan_ms),
+                              "frame_age_ms": ms(frame_age_ms)}}
+            ok = self.rec.record_id(self._cid["/footsteps/received"], t, msg)
+            poses = [fg.pose((r[1], r[2], r[3]), fg.quat_yaw(r[4])) for r in rows]
+            self.rec.record_id(self._cid["/footsteps/poses"], t, fg.poses_in_frame(t, poses))
+            return ok
+        except Exception:  # noqa: BLE001
+            return self._fail()
+
+    def log_latency(self, kind: str, ms: float, sim_time_s: float | None = None) -> bool:
+        """`/latency`: one sample [ms] of a stage (mapping, planning, link, replan)."""
+        try:
+            return self._put("/latency", sim_time_s, (self._t_s if sim_time_s is None else sim_time_s,
+                                                      kind, ms))
+        except Exception:  # noqa: BLE001
+            return self._fail()
+
+    def log_step_landed(self, step: Mapping[str, Any], sim_time_s: float | None = None) -> bool:
+        """`/steps/landed`: the summary's step record (index, foot, block, target, landed,
+        edge_margin_m, replanned_mid_swing) plus `landing_error_m` (xy distance target -> landed,
+        computed if absent) and sim time; also adds the landed sole to `/scene`."""
+        try:
+            target, landed = [float(v) for v in step["target"]], [float(v) for v in step["landed"]]
+            err = step.get("landing_error_m")
+            if err is None:
+                err = math.hypot(landed[0] - target[0], landed[1] - target[1])
+            margin = step.get("edge_margin_m")
+            t = self._t(sim_time_s)
+            msg = {"index": int(step["index"]), "foot": _side_name(step["foot"]),
+                   "block": None if step.get("block") is None else str(step["block"]),
+                   "target": target, "landed": landed,
+                   "edge_margin_m": None if margin is None else float(margin),
+                   "replanned_mid_swing": bool(step.get("replanned_mid_swing", False)),
+                   "landing_error_m": float(err), "sim_time_s": self._t_s}
+            ok = self.rec.record_id(self._cid["/steps/landed"], t, msg)
+            rgba = RGBA_LANDED if (margin is None or margin >= 0) else RGBA_LANDED_BAD
+            self._landed_cubes.append(fg.cube((landed[0], landed[1], landed[2] + FOOT_MARK_H_M / 2),
+                                              (SOLE_LENGTH_M, SOLE_WIDTH_M, FOOT_MARK_H_M), landed[3], rgba))
+            self.rec.record_id(self._cid["/scene"], t, fg.scene_update(
+                [fg.scene_entity("landed", t, cubes=list(self._landed_cubes))]))
+            return ok
+        except Exception:  # noqa: BLE001
+            return self._fail()
+
+    def log_map_summary(self, frame_seq: int, timings_ms: Mapping[str, float], regions: Iterable[Any],
+                        sim_time_s: float | None = None) -> bool:
+        """`/map/summary`: one mapped frame: stage timings [ms] and regions (id, height_m, outline
+        [[x, y], ...]) from dicts or `shared.messages.Region`-like objects."""
+        try:
+            rows = [_region_row(r) for r in regions]
+            msg = {"sim_time_s": self._t_s if sim_time_s is None else float(sim_time_s),
+                   "frame_seq": int(frame_seq), "n_regions": len(rows),
+                   "timings": {str(k): float(v) for k, v in timings_ms.items()}, "regions": rows}
+            return self._put("/map/summary", sim_time_s, msg)
+        except Exception:  # noqa: BLE001
+            return self._fail()
+
+    def log_grid(self, heights_xy: Any, origin_xy: Sequence[float], resolution_m: float,
+                 sim_time_s: float | None = None) -> bool:
+        """`/map/grid` (`foxglove.Grid`): steppable heights [m], NaN = not steppable; cell (i, j)
+        centred at origin + (i + 0.5, j + 0.5) * resolution (the MapSummary convention)."""
+        try:
+            t = self._t(sim_time_s)
+            return self.rec.record_id(self._cid["/map/grid"], t,
+                                      fg.grid(t, np.array(heights_xy, dtype=np.float32), origin_xy,
+                                              resolution_m))
+        except Exception:  # noqa: BLE001
+            return self._fail()
+
+    # -- scene ----------------------------------------------------------------------------------
+
+    def _course_entity(self, t: int) -> dict[str, Any]:
+        cubes, texts = [], []
+        for bid, b in self._blocks.items():
+            cubes.append(fg.cube(b["center"], b["size"], b["yaw"],
+                                 RGBA_MOVABLE if b["movable"] else RGBA_BLOCK))
+            top = (b["center"][0], b["center"][1], b["center"][2] + b["size"][2] / 2 + 0.03)
+            texts.append(fg.text(top, bid, (1.0, 1.0, 1.0, 0.9)))
+        return fg.scene_entity("course", t, cubes=cubes, texts=texts,
+                               metadata={"blocks": ",".join(self._blocks)})
+
+    def log_course(self, course: Any, sim_time_s: float | None = None) -> bool:
+        """`/scene`: the course's blocks as cubes (movable ones orange), from a `sim.course.Course`,
+        a list of `Block`s or of dicts with id, center, size[, yaw, movable]."""
+        try:
+            blocks = getattr(course, "blocks", course)
+            for b in blocks:
+                get = b.get if isinstance(b, Mapping) else lambda k, d=None, b=b: getattr(b, k, d)
+                bid = str(get("id"))
+                self._blocks[bid] = {"center": [float(v) for v in get("center")],
+                                     "size": [float(v) for v in get("size")],
+                                     "yaw": float(get("yaw", 0.0) or 0.0),
+                                     "movable": bool(get("movable", False))}
+                self._block_home[bid] = tuple(self._blocks[bid]["center"])
+            t = self._t(sim_time_s)
+            return self.rec.record_id(self._cid["/scene"], t, fg.scene_update([self._course_entity(t)]))
+        except Exception:  # noqa: BLE001
+            return self._fail()
+
+    def log_block_moved(self, block_id: str, center: Sequence[float], yaw: float | None = None,
+                        sim_time_s: float | None = None, *, event: bool = True) -> bool:
+        """A block's new pose: republishes the course in `/scene` and (if `event`) logs a
+        `block_moved` event with the displacement from its start pose."""
+        try:
+            b = self._blocks[block_id]
+            b["center"] = [float(v) for v in center]
+            if yaw is not None:
+                b["yaw"] = float(yaw)
+            t = self._t(sim_time_s)
+            ok = self.rec.record_id(self._cid["/scene"], t, fg.scene_update([self._course_entity(t)]))
+            if event:
+                home = self._block_home[block_id]
+                d = [b["center"][i] - home[i] for i in range(3)]
+                self.log_event("block_moved", f"block {block_id} moved by "
+                               f"[{d[0]:.3f}, {d[1]:.3f}, {d[2]:.3f}] m")
+            return ok
+        except Exception:  # noqa: BLE001
+            return self._fail()
+
+    def _scene_planned(self, t: int, rows: list[list[Any]]) -> None:
+        cubes = [fg.cube((r[1], r[2], r[3] + FOOT_MARK_H_M / 2), (SOLE_LENGTH_M, SOLE_WIDTH_M, FOOT_MARK_H_M),
+                         r[4], RGBA_NEXT if i == 0 else RGBA_PLANNED) for i, r in enumerate(rows)]
+        path = [fg.line([(r[1], r[2], r[3] + FOOT_MARK_H_M) for r in rows], RGBA_PLANNED, 0.01)] if len(rows) > 1 else []
+        self.rec.record_id(self._cid["/scene"], t, fg.scene_update(
+            [fg.scene_entity("planned", t, cubes=cubes, lines=path)]))
+
+    # -- once / rare ----------------------------------------------------------------------------
+
+    def log_event(self, name: str, message: str = "", *, level: str = "info",
+                  sim_time_s: float | None = None) -> bool:
+        """`/events` (`foxglove.Log`): `name` is one of `EVENT_NAMES` (start, stop, fall,
+        block_moved, sdb_rejected, vision_lost, vision_back) or any other short word."""
+        try:
+            t = self._t(sim_time_s)
+            return self.rec.record_id(self._cid["/events"], t, fg.log(t, level, message or name, name))
+        except Exception:  # noqa: BLE001
+            return self._fail()
+
+    def log_config(self, config: Any, sim_time_s: float | None = 0.0) -> bool:
+        """`/config`: the whole configuration (a mapping or dataclass tree), once at the start."""
+        try:
+            return self._put("/config", sim_time_s, _as_dict(config))
+        except Exception:  # noqa: BLE001
+            return self._fail()
+
+    def log_summary(self, summary: Mapping[str, Any], sim_time_s: float | None = None) -> bool:
+        """`/summary`: the run's summary JSON (INTERFACES.md §3), once at the end."""
+        try:
+            return self._put("/summary", sim_time_s, _as_dict(summary))
+        except Exception:  # noqa: BLE001
+            return self._fail()
+
+    def log_depth(self, depth_m: Any, *, frame_seq: int, intrinsics: Sequence[float],
+                  camera_pos: Sequence[float], camera_quat_wxyz: Sequence[float],
+                  sim_time_s: float | None = None, depth_scale_m: float = 0.001) -> bool:
+        """`/depth` (`foxglove.CompressedImage`, 16-bit PNG of depth / `depth_scale_m`) and
+        `/depth/info` (scale, intrinsics fx, fy, cx, cy [px], camera pose in world). Off unless
+        `depth_every` > 0; then every `depth_every`-th call is kept. The PNG is encoded on the
+        recorder's thread from a copy of `depth_m`."""
+        try:
+            if self.depth_every <= 0:
+                return False
+            self._depth_calls += 1
+            if (self._depth_calls - 1) % self.depth_every:
+                return False
+            img = np.array(depth_m, dtype=np.float32)
+            t = self._t(sim_time_s)
+            fx, fy, cx, cy = (float(v) for v in intrinsics[:4])
+            info = {"sim_time_s": self._t_s, "frame_seq": int(frame_seq), "width": int(img.shape[1]),
+                    "height": int(img.shape[0]), "depth_scale_m": float(depth_scale_m),
+                    "fx": fx, "fy": fy, "cx": cx, "cy": cy,
+                    "camera_pos": [float(v) for v in camera_pos],
+                    "camera_quat_wxyz": [float(v) for v in camera_quat_wxyz]}
+            ok = self.rec.record_id(self._cid["/depth"], t, (t, img, float(depth_scale_m)))
+            return self.rec.record_id(self._cid["/depth/info"], t, info) and ok
+        except Exception:  # noqa: BLE001
+            return self._fail()
+
+    def stats(self) -> dict[str, Any]:
+        return {**self.rec.stats(), "logger_errors": self.errors}
+
+    def close(self) -> dict[str, Any]:
+        """Close the recorder (drain, index, footer); the final stats."""
+        st = self.rec.close()
+        return {**st, "logger_errors": self.errors}
+
+
+def open_run_log(path: str | Path, *, state_rate_hz: float = 100.0, depth_every: int = 0,
+                 t0_ns: int | None = None, **recorder_kw: Any) -> RunLogger:
+    """A `RunLogger` on a new `Recorder` at `path` (keyword arguments go to `Recorder`)."""
+    return RunLogger(Recorder(path, **recorder_kw), t0_ns=t0_ns, state_rate_hz=state_rate_hz,
+                     depth_every=depth_every)
+
+
+# ---------------------------------------------------------------------------------------------
+# Benchmark: what logging costs the 500 Hz loop
+
+
+def bench_logging_overhead(n: int = 2500, seed: int = 0, rate_hz: float = 500.0, body_solves: int = 40,
+                           block: int = 100, path: str | Path | None = None) -> dict[str, Any]:
+    """What `log_tick` + `log_state` cost a paced synthetic 500 Hz tick, recorder thread live.
+
+    One paced run of 2 * `n` ticks of the same synthetic tick body (small numpy linear algebra of
+    a 12-joint controller's size), alternating blocks of `block` ticks without and with the two
+    logging calls (`log_state` decimated to 100 Hz) on a recorder writing a temporary file.
+    Interleaving exposes both halves to the same machine noise. Reports p50/p99 of the calls
+    themselves (`p50_ms`, `p99_ms`) and of the whole tick in both halves; `added_p50_ms` /
+    `added_p99_ms` are the differences, which include the writer thread's GIL interference.
+    """
+    import tempfile
+
+    from shared.stats import summarize_ms
+
+    rng = np.random.default_rng(seed)
+    a = rng.standard_normal((12, 12))
+    m = a @ a.T + 12 * np.eye(12)
+    q, q_ref = rng.standard_normal(12), np.zeros(12)
+    com, com_ref = np.array([0.0, 0.0, 0.8]), np.array([0.0, 0.0, 0.8])
+    zmp, zmp_ref, cp, cp_ref = np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)
+    swing = np.zeros(3)
+    period = 1.0 / rate_hz
+
+    def body(k: int) -> None:
+        nonlocal q
+        for _ in range(body_solves):
+            q = np.linalg.solve(m, q + 0.01 * k % 1.0)
+        q_ref[:] = 0.5 * q
+        com[0] += 1e-4
+        com_ref[0] = com[0] + 1e-3
+        zmp[:] = com[:2]
+        cp[:] = com[:2]
+        swing[:] = com
+
+    without, with_, calls = [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        p = Path(path) if path is not None else Path(tmp) / "bench.mcap"
+        logger = open_run_log(p)
+        t_next = time.perf_counter()
+        for k in range(2 * n):
+            t_next += period
+            on = (k // block) % 2 == 1
+            t0 = time.perf_counter_ns()
+            body(k)
+            t1 = time.perf_counter_ns()
+            if on:
+                st = k * period
+                logger.log_tick(st, 2.0, (t1 - t0) / 1e6, 1.5, False, k)
+                logger.log_state(st, com_ref=com_ref, com=com, zmp_ref=zmp_ref, zmp=zmp, cp_ref=cp_ref,
+                                 cp=cp, swing_ref=swing, phase="single_left", q=q, q_ref=q_ref)
+            t2 = time.perf_counter_ns()
+            if on:
+                with_.append((t2 - t0) / 1e6)
+                calls.append((t2 - t1) / 1e6)
+            else:
+                without.append((t2 - t0) / 1e6)
+            while True:  # sleep, then spin to the next tick
+                rem = t_next - time.perf_counter()
+                if rem <= 0:
+                    break
+                if rem > 3e-4:
+                    time.sleep(rem - 2e-4)
+        st = logger.close()
+        size = os.path.getsize(p)
+    b, w, c = summarize_ms(without), summarize_ms(with_), summarize_ms(calls)
+    return {"p50_ms": c["p50"], "p99_ms": c["p99"], "max_ms": c["max"], "n": c["n"],
+            "tick_without_ms": b, "tick_with_ms": w,
+            "added_p50_ms": round(w["p50"] - b["p50"], 4), "added_p99_ms": round(w["p99"] - b["p99"], 4),
+            "messages": st["written"], "dropped": st["dropped"], "file_bytes": size,
+            "compression": st["compression"], "rate_hz": rate_hz, "block_ticks": block,
+            "what": "log_tick + log_state (100 Hz) in a paced 500 Hz tick; p50/p99 = the calls"}

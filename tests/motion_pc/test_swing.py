@@ -1,0 +1,197 @@
+"""Swing-foot trajectory: landing, clearance, edge safety, continuity across retargets, late cases."""
+
+from __future__ import annotations
+
+import math
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from motion_pc.swing import SwingConfig, SwingTrajectory, quintic
+from sim.course import SOLE_LENGTH_M
+
+T = 0.6
+P0 = (0.0, 0.1, 0.0, 0.0)
+P1 = (0.6, 0.1, 0.0, 0.0)
+
+
+def samples(sw: SwingTrajectory, t0: float = 0.0, t1: float | None = None, dt: float = 1e-4):
+    t1 = sw.touchdown_s if t1 is None else t1
+    ts = np.arange(t0, t1 + 0.5 * dt, dt)
+    pos, vel = np.zeros((len(ts), 4)), np.zeros((len(ts), 4))
+    for i, t in enumerate(ts):
+        p, v = sw.sample(t)
+        pos[i], vel[i] = p, v
+    return ts, pos, vel
+
+
+def test_quintic_meets_its_boundary_conditions():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        p0, v0, a0, p1, v1, a1 = rng.uniform(-2, 2, 6)
+        d = rng.uniform(0.05, 1.0)
+        c = quintic(p0, v0, a0, p1, v1, a1, d)
+        poly = np.polynomial.Polynomial(c)
+        for t, want in ((0.0, (p0, v0, a0)), (d, (p1, v1, a1))):
+            got = (poly(t), poly.deriv(1)(t), poly.deriv(2)(t))
+            np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+@pytest.mark.parametrize("dz", [0.0, 0.10, -0.10])
+def test_lands_exactly_at_rest_and_clears_the_higher_height(dz):
+    cfg = SwingConfig()
+    sw = SwingTrajectory(cfg)
+    p1 = (0.6, 0.12, dz, 0.2)
+    sw.start(P0, p1, T)
+    p, v = sw.sample(0.0)
+    np.testing.assert_array_equal(p, P0)
+    np.testing.assert_array_equal(v, 0.0)
+    p, v = sw.sample(T)
+    np.testing.assert_allclose(p, p1, atol=1e-12)
+    np.testing.assert_allclose(v, 0.0, atol=1e-9)
+    ts, pos, vel = samples(sw)
+    assert np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))
+    hi = max(0.0, dz)
+    assert pos[:, 2].max() == pytest.approx(hi + cfg.clearance_m, abs=1e-9)
+    assert pos[:, 2].min() >= min(0.0, dz) - 1e-12  # never below the lower surface
+    # horizontal travel only while above the higher height by the edge margin
+    moving = np.hypot(vel[:, 0], vel[:, 1]) > 1e-6
+    assert moving.any()
+    assert pos[moving, 2].min() >= hi + cfg.edge_margin_m - 1e-9
+    # velocity is the derivative of position
+    fd = np.gradient(pos, ts, axis=0)
+    np.testing.assert_allclose(fd[2:-2], vel[2:-2], atol=2e-3)
+
+
+@pytest.mark.parametrize("up", [True, False])
+def test_does_not_scuff_the_edge_of_a_stone_10cm_higher_or_lower(up):
+    """Terrain: ground at z = 0 up to an edge, a stone 10 cm higher after it (or the reverse)."""
+    sw = SwingTrajectory()
+    if up:
+        p0, p1 = (0.0, 0.1, 0.0, 0.0), (0.6, 0.1, 0.10, 0.0)
+        edge = p1[0] - SOLE_LENGTH_M / 2 - 0.02  # stone starts 2 cm before the landing sole
+    else:
+        p0, p1 = (0.0, 0.1, 0.10, 0.0), (0.6, 0.1, 0.0, 0.0)
+        edge = p0[0] + SOLE_LENGTH_M / 2 + 0.02  # the block it leaves ends 2 cm past the sole
+
+    def terrain(x):  # highest surface under any part of the sole centred at x
+        lo, hi = x - SOLE_LENGTH_M / 2, x + SOLE_LENGTH_M / 2
+        if up:
+            return 0.10 if hi >= edge else 0.0
+        return 0.10 if lo <= edge else 0.0
+
+    sw.start(p0, p1, T)
+    _, pos, _ = samples(sw)
+    clearance = np.array([z - terrain(x) for x, z in zip(pos[:, 0], pos[:, 2], strict=True)])
+    assert clearance.min() >= -1e-9
+    # over the edge region itself the sole is at least the margin above the stone
+    over = np.abs(pos[:, 0] + (SOLE_LENGTH_M / 2 if up else -SOLE_LENGTH_M / 2) - edge) < 0.05
+    assert over.any() and pos[over, 2].min() >= 0.10 + SwingConfig().edge_margin_m - 1e-9
+
+
+DIRECTIONS = [(math.cos(a), math.sin(a)) for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)]
+
+
+@pytest.mark.parametrize("fraction", [0.3, 0.4, 0.5, 0.6, 0.7])
+@pytest.mark.parametrize("direction", range(len(DIRECTIONS)))
+def test_retarget_mid_swing_is_continuous_and_lands_on_the_new_target(fraction, direction):
+    cfg = SwingConfig()
+    sw = SwingTrajectory(cfg)
+    sw.start(P0, P1, T)
+    t_now = fraction * T
+    p_old, v_old = (a.copy() for a in sw.sample(t_now))
+    ux, uy = DIRECTIONS[direction]
+    new = (P1[0] + 0.10 * ux, P1[1] + 0.10 * uy, 0.0, 0.1)
+    sw.retarget(new, t_now)
+    p_new, v_new = sw.sample(t_now)
+    np.testing.assert_allclose(p_new, p_old, atol=1e-12)
+    np.testing.assert_allclose(v_new, v_old, atol=1e-9)
+    assert sw.touchdown_s == pytest.approx(T)
+    p, v = sw.sample(T)
+    np.testing.assert_allclose(p, new, atol=1e-12)
+    np.testing.assert_allclose(v, 0.0, atol=1e-9)
+    ts, pos, vel = samples(sw, t_now, T)
+    assert np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))
+    # no jump right after the retarget and no sudden velocity change (continuity, checked on the grid)
+    assert np.abs(np.diff(pos, axis=0)).max() <= np.abs(vel).max() * 1e-4 * 1.01 + 1e-12
+    assert pos[:, 2].min() >= -1e-12
+    moving = np.hypot(vel[:, 0], vel[:, 1]) > 1e-6
+    assert pos[moving, 2].min() >= cfg.edge_margin_m - 1e-9  # still no scuffing
+    # the foot lands on it with a sane speed (3 m/s SDB limit + what the swing already had)
+    assert np.hypot(vel[:, 0], vel[:, 1]).max() < 8.0
+
+
+def test_retarget_onto_a_higher_stone_rises_above_it_before_travelling_over():
+    cfg = SwingConfig()
+    sw = SwingTrajectory(cfg)
+    sw.start(P0, P1, T)
+    t_now = 0.2 * T  # before the horizontal travel has begun
+    sw.retarget((0.6, 0.1, 0.08, 0.0), t_now)
+    ts, pos, vel = samples(sw, t_now, T)
+    moving = np.hypot(vel[:, 0], vel[:, 1]) > 1e-6
+    assert pos[moving, 2].min() >= 0.08 + cfg.edge_margin_m - 1e-9
+    assert pos[:, 2].max() == pytest.approx(0.08 + cfg.clearance_m, abs=1e-6)
+    np.testing.assert_allclose(sw.sample(T)[0], (0.6, 0.1, 0.08, 0.0), atol=1e-12)
+
+
+@pytest.mark.parametrize("t_now", [T - 0.05, T - 0.001, T - 1e-9, T, T + 0.1])
+def test_late_retargets_stay_finite_and_still_land(t_now):
+    sw = SwingTrajectory()
+    sw.start(P0, P1, T)
+    new = (0.65, 0.05, 0.03, 0.1)
+    sw.retarget(new, t_now)
+    assert math.isfinite(sw.touchdown_s) and sw.touchdown_s >= t_now
+    _, pos, vel = samples(sw, max(t_now - 0.01, 0.0), sw.touchdown_s + 0.01, dt=2e-4)
+    assert np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))
+    np.testing.assert_allclose(sw.sample(sw.touchdown_s)[0], new, atol=1e-12)
+    np.testing.assert_allclose(sw.sample(sw.touchdown_s + 1.0)[1], 0.0)
+
+
+def test_repeated_retargets_keep_continuity():
+    sw = SwingTrajectory()
+    sw.start(P0, P1, T)
+    rng = np.random.default_rng(0)
+    for t_now in (0.15, 0.2, 0.25, 0.31, 0.4, 0.45):
+        p_old, v_old = (a.copy() for a in sw.sample(t_now))
+        new = (0.6 + rng.uniform(-0.1, 0.1), 0.1 + rng.uniform(-0.1, 0.1), rng.uniform(-0.03, 0.03), 0.0)
+        sw.retarget(new, t_now)
+        p, v = sw.sample(t_now)
+        np.testing.assert_allclose(p, p_old, atol=1e-12)
+        np.testing.assert_allclose(v, v_old, atol=1e-9)
+    assert sw.n_retargets == 6
+    np.testing.assert_allclose(sw.sample(T)[0], new, atol=1e-12)
+
+
+def test_yaw_takes_the_short_way_round():
+    sw = SwingTrajectory()
+    sw.start((0, 0, 0, 3.1), (0.3, 0, 0, -3.1), T)
+    _, pos, _ = samples(sw)
+    assert np.ptp(pos[:, 3]) == pytest.approx(2 * math.pi - 6.2, abs=1e-9)
+    assert math.remainder(sw.sample(T)[0][3] - (-3.1), 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_bad_inputs_are_refused():
+    sw = SwingTrajectory()
+    with pytest.raises(ValueError):
+        sw.retarget(P1, 0.1)  # not started
+    with pytest.raises(ValueError):
+        sw.start(P0, (math.nan, 0, 0, 0), T)
+    with pytest.raises(ValueError):
+        sw.start(P0, P1, 0.0)
+    with pytest.raises(ValueError):
+        SwingConfig(rise_fraction=0.7, descend_fraction=0.5)
+
+
+def test_sample_does_not_allocate_arrays():
+    sw = SwingTrajectory()
+    sw.start(P0, P1, T)
+    p, v = sw.sample(0.3)
+    tracemalloc.start()
+    base = tracemalloc.get_traced_memory()[0]
+    for i in range(500):
+        p2, v2 = sw.sample(i * 0.0012)
+    cur, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert p2 is p and v2 is v
+    assert peak - base < 1024

@@ -1,0 +1,265 @@
+"""Terrain mapping: one depth frame -> `SteppableMap` (paper §IV, Fig. 3).
+
+Rebuilt from each frame alone in the base frame at capture (no global map: drift does not accumulate
+and a moved stone shows in the next frame). Stages, each timed in `SteppableMap.timings_ms`:
+
+- points:  depth -> points in the gravity-aligned base (map) frame, cropped to the region of interest
+           (1 m wide x 2 m ahead by default) plus a margin, and to a height window around the robot
+           (drops the pit floor) [vision_pc.depth]
+- segment: height grid at the map resolution (the voxel downsample), connected components with a
+           height-continuity threshold, RANSAC plane per component, rejection of steep / small /
+           out-of-window planes [vision_pc.segmentation]
+- labels:  every pixel whose point lies within a few noise sigmas of the plane of the component
+           under (or next to) it is labelled with that plane
+- raster:  the steppable grid. Each cell centre, lifted onto a plane, is projected back into the image
+           and takes that plane if the bilinear share of the 4 surrounding pixels labelled with it is
+           at least `membership`. This places an edge half-way between the last pixel on the top and
+           the first pixel off it, whether the next pixel sees the side face (near edges) or passes
+           over the edge (far edges); labelling every cell that holds a top point instead puts ~25 %
+           of the edge cells outside the top (precision 0.95 measured), dropping mixed cells loses a
+           row of cells per edge. Occluded or unseen cells stay unlabelled. Highest plane wins.
+- map:     `SteppableMap.from_labels` (edge distance, region outlines).
+
+Heights are the plane at the cell centre (world z); region normals are in the world frame.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from vision_pc.depth import Intrinsics, depth_to_points, map_from_world
+from vision_pc.grid import SteppableMap
+from vision_pc.segmentation import Plane, SegmentationConfig, height_grid, segment_planes
+
+
+@dataclass(frozen=True)
+class MappingConfig:
+    """Terrain mapping settings (paper §IV: 1 m x 2 m region of interest, 1 cm grid)."""
+
+    roi_x_m: tuple[float, float] = (0.0, 2.0)  # map-frame x range (ahead of the base) [m]
+    roi_y_m: tuple[float, float] = (-0.5, 0.5)  # map-frame y range (left of the base) [m]
+    resolution_m: float = 0.01  # 0.005 for the narrow path
+    roi_margin_m: float = 0.03  # points this far outside the ROI still shape the planes at its border
+    min_depth_m: float = 0.25  # returns nearer / farther are ignored [m]
+    max_depth_m: float = 5.0
+    height_window_m: tuple[float, float] = (-1.35, -0.20)  # plane heights kept, relative to the camera
+    # expected depth noise of the sensor (1 sigma along the ray: sigma_m + sigma_per_m * depth);
+    # 0 for exact depth. A pixel is on a plane within inlier_min_m + inlier_sigmas * sigma.
+    sensor_sigma_m: float = 0.001
+    sensor_sigma_per_m: float = 0.0015
+    inlier_sigmas: float = 2.5
+    inlier_min_m: float = 0.003
+    label_reach_m: float = 0.02  # pixels in cells this close to a component may take its plane
+    membership: float = 0.5  # bilinear share of pixels on a plane for a cell to take it
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+
+    def __post_init__(self) -> None:
+        if not (self.resolution_m > 0 and math.isfinite(self.resolution_m)):
+            raise ValueError("resolution_m must be > 0")
+        if self.roi_x_m[1] <= self.roi_x_m[0] or self.roi_y_m[1] <= self.roi_y_m[0]:
+            raise ValueError("empty region of interest")
+        if self.height_window_m[1] <= self.height_window_m[0]:
+            raise ValueError("empty height window")
+
+    @classmethod
+    def for_exact_depth(cls, **kw: object) -> MappingConfig:
+        """Settings for noise-free depth (ground-truth renders): tight plane inlier threshold."""
+        return cls(sensor_sigma_m=0.0, sensor_sigma_per_m=0.0, **kw)  # type: ignore[arg-type]
+
+    def grid_shape(self) -> tuple[int, int]:
+        """(ny, nx) of the map."""
+        r = self.resolution_m
+        return (round((self.roi_y_m[1] - self.roi_y_m[0]) / r), round((self.roi_x_m[1] - self.roi_x_m[0]) / r))
+
+
+def _validate(depth: object, intrinsics: object, T_world_cam: object, base_pose: object) -> tuple[str | None, tuple]:
+    try:
+        d = np.asarray(depth)
+        if d.dtype.kind not in "fiu":
+            return "depth is not a numeric array", ()
+        d = d.astype(np.float32, copy=False)
+    except (TypeError, ValueError):
+        return "depth is not a numeric array", ()
+    if not isinstance(intrinsics, Intrinsics) or not intrinsics.is_sane():
+        return "bad intrinsics", ()
+    if d.ndim != 2 or d.shape != intrinsics.shape:
+        return f"depth shape {d.shape} does not match the intrinsics {intrinsics.shape}", ()
+    try:
+        T = np.asarray(T_world_cam, dtype=float)
+        b = np.asarray(base_pose, dtype=float)
+    except (TypeError, ValueError):
+        return "camera or base pose is not numeric", ()
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        return "camera pose is not a finite 4x4 matrix", ()
+    R = T[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-3:
+        return "camera pose rotation is not orthonormal", ()
+    if b.shape != (3,) or not np.isfinite(b).all():
+        return "base pose is not a finite (x, y, yaw)", ()
+    if not (np.isfinite(d) & (d > 0)).any():
+        return "depth frame has no valid pixel", ()
+    return None, (d, T, b)
+
+
+def build_map(depth: np.ndarray, intrinsics: Intrinsics, camera_pose_world: np.ndarray,
+              base_pose_world: Sequence[float], cfg: MappingConfig | None = None, frame_seq: int = -1,
+              stamp_ns: int = 0) -> SteppableMap:
+    """Depth frame -> steppable map in the base frame at capture (paper §IV).
+
+    depth: (H, W) planar depth [m], 0 / NaN = no return. camera_pose_world: 4x4 optical frame
+    (x right, y down, z forward) in the gravity-aligned world, e.g. from VIO. base_pose_world:
+    (x, y, yaw) of the base at capture: the map frame. Bad input gives `SteppableMap.empty(reason)`.
+    """
+    cfg = cfg or MappingConfig()
+    t0 = time.perf_counter()
+    res = cfg.resolution_m
+
+    def empty(reason: str) -> SteppableMap:
+        pose = tuple(float(v) for v in np.ravel(base_pose_world)[:3]) if np.size(base_pose_world) == 3 else (0.0, 0.0, 0.0)
+        if not all(math.isfinite(v) for v in pose):
+            pose = (0.0, 0.0, 0.0)
+        m = SteppableMap.empty(reason, res, pose, frame_seq, stamp_ns)
+        m.timings_ms["total"] = (time.perf_counter() - t0) * 1e3
+        return m
+
+    reason, parsed = _validate(depth, intrinsics, camera_pose_world, base_pose_world)
+    if reason:
+        return empty(reason)
+    d, T_world_cam, base = parsed
+    timings: dict[str, float] = {}
+
+    # ---- points: depth -> map frame, crop --------------------------------------------------------
+    T_map_cam = map_from_world(base) @ T_world_cam
+    cam_z = float(T_world_cam[2, 3])
+    z_lo, z_hi = cam_z + cfg.height_window_m[0], cam_z + cfg.height_window_m[1]
+    mc = int(math.ceil(cfg.roi_margin_m / res - 1e-9))
+    ny0, nx0 = cfg.grid_shape()
+    nx, ny = nx0 + 2 * mc, ny0 + 2 * mc
+    gx0 = cfg.roi_x_m[0] - mc * res
+    gy0 = cfg.roi_y_m[0] - mc * res
+    box = (gx0, gx0 + nx * res, gy0, gy0 + ny * res, z_lo - 0.05, z_hi + 0.05)
+    pc = depth_to_points(d, intrinsics, T_map_cam, cfg.min_depth_m, cfg.max_depth_m, box)
+    t1 = time.perf_counter()
+    timings["points"] = (t1 - t0) * 1e3
+    if len(pc) < 3:
+        return empty("no points in the region of interest")
+    xyz = pc.xyz
+
+    # ---- segment: height grid, components, planes -------------------------------------------------
+    grid = height_grid(xyz, gx0, gy0, nx, ny, res)
+    planes, plane_lab = segment_planes(grid, cfg.segmentation, (z_lo, z_hi))
+    t2 = time.perf_counter()
+    timings["segment"] = (t2 - t1) * 1e3
+    if not planes:
+        return _timed(empty("no traversable plane in the region of interest"), timings, t0)
+
+    # ---- labels: pixels on the plane of the component under them -------------------------------
+    reach = max(int(round(cfg.label_reach_m / res)), 1)
+    near = ndimage.grey_dilation(plane_lab, size=(2 * reach + 1, 2 * reach + 1))
+    near = np.where(plane_lab >= 0, plane_lab, near)
+    cell = grid.cell_of_point
+    cand = np.where(cell >= 0, near.ravel()[np.maximum(cell, 0)], -1)
+    A = np.array([pl.a for pl in planes] + [0.0], np.float32)
+    B = np.array([pl.b for pl in planes] + [0.0], np.float32)
+    C = np.array([pl.c for pl in planes] + [0.0], np.float32)
+    resid = xyz[:, 2] - (A[cand] * xyz[:, 0] + B[cand] * xyz[:, 1] + C[cand])
+    tau = cfg.inlier_min_m + cfg.inlier_sigmas * (cfg.sensor_sigma_m + cfg.sensor_sigma_per_m * pc.depth)
+    on = (cand >= 0) & (np.abs(resid) <= tau)
+    pixlab = np.full(intrinsics.width * intrinsics.height, -1, np.int16)
+    pixlab[pc.pixel[on]] = cand[on]
+    t3 = time.perf_counter()
+    timings["labels"] = (t3 - t2) * 1e3
+
+    # ---- raster: back-project cell centres, bilinear membership ---------------------------------
+    region, height = _rasterise(planes, near, pixlab, intrinsics, np.linalg.inv(T_map_cam), gx0, gy0, res, cfg)
+    region = region[mc:mc + ny0, mc:mc + nx0]
+    height = height[mc:mc + ny0, mc:mc + nx0]
+    # keep regions large enough to stand on a part of, renumbered 0..n-1
+    min_cells = max(int(math.ceil(cfg.segmentation.min_area_m2 / res**2)), 1)
+    counts = np.bincount(region[region >= 0].ravel(), minlength=len(planes))
+    keep_ids = np.flatnonzero(counts >= min_cells)
+    remap = np.full(len(planes) + 1, -1, np.int16)
+    remap[keep_ids] = np.arange(keep_ids.size, dtype=np.int16)
+    region = remap[region]
+    t4 = time.perf_counter()
+    timings["raster"] = (t4 - t3) * 1e3
+    if keep_ids.size == 0:
+        return _timed(empty("no traversable plane in the region of interest"), timings, t0)
+
+    # ---- map: edge distances, outlines -----------------------------------------------------------
+    c, s = math.cos(base[2]), math.sin(base[2])
+    normals = {}
+    for new, old in enumerate(keep_ids):
+        nx_, ny_, nz_ = planes[old].normal
+        normals[new] = (c * nx_ - s * ny_, s * nx_ + c * ny_, nz_)
+    m = SteppableMap.from_labels(region, height, res, tuple(float(v) for v in base), cfg.roi_x_m[0], cfg.roi_y_m[0],
+                                 normals=normals, frame_seq=frame_seq, stamp_ns=stamp_ns)
+    t5 = time.perf_counter()
+    timings["map"] = (t5 - t4) * 1e3
+    timings["total"] = (t5 - t0) * 1e3
+    m.timings_ms = timings
+    return m
+
+
+def _timed(m: SteppableMap, timings: dict[str, float], t0: float) -> SteppableMap:
+    timings["total"] = (time.perf_counter() - t0) * 1e3
+    m.timings_ms = timings
+    return m
+
+
+def _rasterise(planes: list[Plane], near: np.ndarray, pixlab: np.ndarray, k: Intrinsics, T_cam_map: np.ndarray,
+               gx0: float, gy0: float, res: float, cfg: MappingConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Cells take the plane whose pixels they project onto (bilinear share >= cfg.membership)."""
+    ny, nx = near.shape
+    region = np.full((ny, nx), -1, np.int16)
+    height = np.full((ny, nx), np.nan, np.float32)
+    W, H = k.width, k.height
+    lab2 = pixlab.reshape(H, W)
+    R = T_cam_map[:3, :3]
+    t = T_cam_map[:3, 3]
+    boxes = ndimage.find_objects(near + 1)  # label l+1 -> plane l
+    order = sorted(range(len(planes)), key=lambda i: planes[i].c)  # low to high: highest wins
+    for pid in order:
+        sl = boxes[pid] if pid < len(boxes) else None
+        if sl is None:
+            continue
+        i0, i1 = max(sl[0].start - 1, 0), min(sl[0].stop + 1, ny)
+        j0, j1 = max(sl[1].start - 1, 0), min(sl[1].stop + 1, nx)
+        pl = planes[pid]
+        xs = gx0 + (np.arange(j0, j1) + 0.5) * res
+        ys = gy0 + (np.arange(i0, i1) + 0.5) * res
+        X, Y = np.meshgrid(xs, ys)
+        Z = pl.a * X + pl.b * Y + pl.c
+        cx = R[0, 0] * X + R[0, 1] * Y + R[0, 2] * Z + t[0]
+        cy = R[1, 0] * X + R[1, 1] * Y + R[1, 2] * Z + t[1]
+        cz = R[2, 0] * X + R[2, 1] * Y + R[2, 2] * Z + t[2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = k.fx * cx / cz + k.cx
+            v = k.fy * cy / cz + k.cy
+        inside = (cz > 0) & (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)
+        if not inside.any():
+            continue
+        u = np.where(inside, u, 0.0)
+        v = np.where(inside, v, 0.0)
+        u0 = np.minimum(np.floor(u).astype(np.int64), W - 2)
+        v0 = np.minimum(np.floor(v).astype(np.int64), H - 2)
+        fu, fv = u - u0, v - v0
+        share = ((lab2[v0, u0] == pid) * ((1 - fu) * (1 - fv)) + (lab2[v0, u0 + 1] == pid) * (fu * (1 - fv))
+                 + (lab2[v0 + 1, u0] == pid) * ((1 - fu) * fv) + (lab2[v0 + 1, u0 + 1] == pid) * (fu * fv))
+        take = inside & (share >= cfg.membership)
+        region[i0:i1, j0:j1][take] = pid
+        height[i0:i1, j0:j1][take] = Z[take]
+    return region, height
+
+
+def map_from_frame(frame: object, cfg: MappingConfig | None = None) -> SteppableMap:
+    """`build_map` for a `sim.camera.DepthImage`-like frame (depth, intrinsics, camera_pose_world,
+    base_pose_world, seq, stamp_ns), using the VIO poses it carries."""
+    return build_map(frame.depth, frame.intrinsics, frame.camera_pose_world, frame.base_pose_world,  # type: ignore[attr-defined]
+                     cfg, frame_seq=getattr(frame, "seq", -1), stamp_ns=getattr(frame, "stamp_ns", 0))

@@ -1,0 +1,191 @@
+"""Validity test and safety score of a footstep on the steppable map (paper §V, Fig. 4-a/c, Eq. 2).
+
+**ValidityTest(q, G)** — the sole's footprint, inflated by `inflation_m`, lies on one steppable
+plane. It is checked with `cover_nx x cover_ny` points whose discs cover the inflated rectangle:
+every point must be on the same region and the map's edge distance there (distance from the cell
+centre to the region's outline) must be at least the disc radius plus `edge_slack_cells` cells.
+A gap or hole anywhere under the sole therefore fails the test, however thin, without testing every
+cell; the price is a conservative margin of about one centimetre beyond `inflation_m`.
+
+**Safety score (Eq. 2)** — `K` test points around the footstep (its centre and rings of points at
+`ring_margins_m` outside the sole's outline), each weighted by an RBF of its distance from the
+sole's centre; a point scores its weight when it lies on the footstep's own plane. The score is
+normalised by the sum of the weights, so it is in [0, 1] (1: everything around the sole is the same
+plane). A path's score is the sum of its footsteps' scores.
+
+`validity_test` and `safety_score` are the plain reference implementations on `SteppableMap.query`;
+`FootprintEvaluator` is the planner's batched fast path over the same definitions (tested equal).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M
+from vision_pc.grid import SteppableMap
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Footprint test points: validity cover (Fig. 4-a) and safety test points (Fig. 4-c, Eq. 2)."""
+
+    sole_length_m: float = SOLE_LENGTH_M
+    sole_width_m: float = SOLE_WIDTH_M
+    inflation_m: float = 0.005  # the validity footprint is the sole grown by this on every side
+    cover_nx: int = 7  # validity cover points along the sole
+    cover_ny: int = 4  # and across it
+    edge_slack_cells: float = 0.5  # extra edge distance required, in map cells (discretisation)
+    ring_margins_m: tuple[float, ...] = (0.02, 0.05)  # test-point rings outside the sole's outline
+    ring_points_long: int = 3  # points per long side of a ring, corners excluded
+    ring_points_short: int = 1  # points per short side of a ring, corners excluded
+    rbf_sigma_m: float = 0.12  # RBF width of the test-point weights (distance from the sole centre)
+
+    def __post_init__(self) -> None:
+        if self.cover_nx < 1 or self.cover_ny < 1:
+            raise ValueError("cover_nx and cover_ny must be >= 1")
+        if self.inflation_m < 0 or self.edge_slack_cells < 0 or self.rbf_sigma_m <= 0:
+            raise ValueError("inflation_m, edge_slack_cells must be >= 0 and rbf_sigma_m > 0")
+        if any(m <= 0 for m in self.ring_margins_m):
+            raise ValueError("ring_margins_m must be > 0")
+
+
+def cover_layout(cfg: SafetyConfig) -> tuple[np.ndarray, float]:
+    """Validity cover points (Kv, 2) in the sole frame and the radius of the disc each must clear."""
+    a = cfg.sole_length_m / 2 + cfg.inflation_m
+    b = cfg.sole_width_m / 2 + cfg.inflation_m
+    hx, hy = a / cfg.cover_nx, b / cfg.cover_ny  # half size of one covered sub-rectangle
+    xs = -a + hx * (2 * np.arange(cfg.cover_nx) + 1)
+    ys = -b + hy * (2 * np.arange(cfg.cover_ny) + 1)
+    pts = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
+    return pts, math.hypot(hx, hy)
+
+
+def test_point_layout(cfg: SafetyConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Safety test points (K, 2) in the sole frame (index 0 is the centre) and their RBF weights."""
+    pts = [np.zeros((1, 2))]
+    for m in cfg.ring_margins_m:
+        a, b = cfg.sole_length_m / 2 + m, cfg.sole_width_m / 2 + m
+        along = np.linspace(-a, a, cfg.ring_points_long + 2)
+        across = np.linspace(-b, b, cfg.ring_points_short + 2)[1:-1]
+        ring = [np.stack([along, np.full_like(along, sy)], -1) for sy in (-b, b)]
+        ring += [np.stack([np.full_like(across, sx), across], -1) for sx in (-a, a)]
+        pts.extend(ring)
+    p = np.concatenate(pts)
+    w = np.exp(-(p**2).sum(-1) / (2 * cfg.rbf_sigma_m**2))
+    return p, w / w.sum()
+
+
+def sole_points(x, y, yaw, local: np.ndarray) -> np.ndarray:
+    """World points (..., K, 2) of sole-frame points `local` (K, 2) for poses (...)."""
+    x, y, yaw = (np.asarray(v, dtype=float)[..., None] for v in (x, y, yaw))
+    c, s = np.cos(yaw), np.sin(yaw)
+    lx, ly = local[:, 0], local[:, 1]
+    return np.stack([x + c * lx - s * ly, y + s * lx + c * ly], axis=-1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Plain reference implementations (one pose or a batch of poses; use SteppableMap.query)
+
+
+def validity_test(grid: SteppableMap, x, y, yaw, cfg: SafetyConfig | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ValidityTest(q, G) for poses (N,): (valid, region id or -1, z of the sole centre or NaN)."""
+    cfg = cfg or SafetyConfig()
+    pts, radius = cover_layout(cfg)
+    need = radius + cfg.edge_slack_cells * grid.resolution_m
+    rid, _, ed = grid.query(sole_points(x, y, yaw, pts))
+    rc, hc, edc = grid.query(np.stack([np.asarray(x, float), np.asarray(y, float)], -1))
+    ok = (rc >= 0) & (rid == rc[..., None]).all(-1) & (ed >= need).all(-1) & np.isfinite(hc)
+    return ok, np.where(ok, rc, -1), np.where(ok, hc, np.nan)
+
+
+def safety_score(grid: SteppableMap, x, y, yaw, region, cfg: SafetyConfig | None = None) -> np.ndarray:
+    """Eq. 2 for single footsteps (N,): sum of RBF weights of test points on `region`, in [0, 1]."""
+    cfg = cfg or SafetyConfig()
+    pts, w = test_point_layout(cfg)
+    rid, _, _ = grid.query(sole_points(x, y, yaw, pts))
+    on = (rid == np.asarray(region)[..., None]) & (np.asarray(region)[..., None] >= 0)
+    return (on * w).sum(-1)
+
+
+def path_safety(scores) -> float:
+    """Eq. 2 summed over a path's footsteps."""
+    return float(np.sum(scores))
+
+
+# ---------------------------------------------------------------------------------------------
+# Batched fast path
+
+
+class FootprintEvaluator:
+    """The planner's batched ValidityTest + Eq. 2 on one map: a single table lookup per point.
+
+    Precomputes the map-frame transform and padded flat copies of the label and edge-distance
+    grids (a -1 border makes off-map points fall on "not steppable" without extra masking).
+    """
+
+    def __init__(self, grid: SteppableMap, cfg: SafetyConfig):
+        self.cfg = cfg
+        ny, nx = grid.region.shape
+        self.res = float(grid.resolution_m)
+        x0, y0, myaw = grid.pose_world
+        self.map_yaw = float(myaw)
+        self._c, self._s = math.cos(myaw), math.sin(myaw)
+        self._x0, self._y0 = float(x0), float(y0)
+        self._xmin, self._ymin = float(grid.x_min_m), float(grid.y_min_m)
+        self._w = nx + 2
+        self._nx, self._ny = nx, ny
+        reg = np.full((ny + 2, nx + 2), -1, np.int16)
+        reg[1:-1, 1:-1] = grid.region
+        ed = np.zeros((ny + 2, nx + 2), np.float32)
+        ed[1:-1, 1:-1] = grid.edge_distance
+        h = np.full((ny + 2, nx + 2), np.nan, np.float32)
+        h[1:-1, 1:-1] = grid.height
+        self._reg, self._ed, self._h = reg.ravel(), ed.ravel(), h.ravel()
+        cover, radius = cover_layout(cfg)
+        tp, w = test_point_layout(cfg)
+        self.need_edge_m = radius + cfg.edge_slack_cells * self.res
+        self.n_cover = len(cover)
+        # ring test points only: the centre (index 0) lies inside the validated footprint
+        local = np.concatenate([cover, tp[1:]]) / self.res
+        self._lx, self._ly = local[:, 0], local[:, 1]
+        self._w_ring = w[1:].astype(np.float64)
+        self._w_centre = float(w[0])
+
+    def _flat(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Map-frame cell coordinates -> flat indices into the padded grids."""
+        j = np.clip(u, 0.0, self._nx + 1.0).astype(np.intp)  # truncation == floor for u >= 0
+        i = np.clip(v, 0.0, self._ny + 1.0).astype(np.intp)
+        return i * self._w + j
+
+    def to_cells(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World xy -> map-frame cell coordinates, +1 for the padding border."""
+        dx, dy = x - self._x0, y - self._y0
+        u = (self._c * dx + self._s * dy - self._xmin) / self.res + 1.0
+        v = (-self._s * dx + self._c * dy - self._ymin) / self.res + 1.0
+        return u, v
+
+    def centre(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Region, edge distance and height at points (N,)."""
+        u, v = self.to_cells(x, y)
+        k = self._flat(u, v)
+        return self._reg[k], self._ed[k], self._h[k]
+
+    def footprints(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, rid0: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """ValidityTest (given the centre's region `rid0`) and Eq. 2 score for poses (N,)."""
+        u, v = self.to_cells(x, y)
+        th = yaw - self.map_yaw
+        c, s = np.cos(th)[:, None], np.sin(th)[:, None]
+        uu = u[:, None] + c * self._lx - s * self._ly
+        vv = v[:, None] + s * self._lx + c * self._ly
+        k = self._flat(uu, vv)
+        rid = self._reg[k]
+        same = rid == rid0[:, None]
+        nc = self.n_cover
+        ok = same[:, :nc].all(1) & (self._ed[k[:, :nc]] >= self.need_edge_m).all(1) & (rid0 >= 0)
+        score = self._w_centre + same[:, nc:] @ self._w_ring
+        return ok, np.where(ok, score, 0.0)
