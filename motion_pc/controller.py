@@ -49,8 +49,13 @@ class ControllerConfig:
     swing: SwingConfig = field(default_factory=SwingConfig)
     servo_lead: bool = True  # add (kv + d) / kp * q'_ref to the set points (see sim.robot)
     landing_settle_s: float = 0.04  # [s] a landed foot anchors the kinematics after this long
-    swing_in_measured_frame: bool = True  # swing-leg IK from the estimated torso pose (IMU + legs)
-    swing_frame_blend_s: float = 0.08  # [s] after lift-off, blend from the reference torso to it
+    # An unloaded foot follows its leg's set points, so it is placed through the torso pose the
+    # estimator measures (IMU attitude + leg kinematics) instead of the reference torso pose, which
+    # the real torso tracks with some error: a swing foot then lands where it should in the world,
+    # and a foot just landed stays where it landed until it carries weight.
+    unloaded_in_measured_frame: bool = True
+    frame_blend_s: float = 0.06  # [s] ramps between the two frames (after lift-off, once loaded)
+    loaded_force_ratio: float = 0.25  # a foot carrying this fraction of the weight is loaded
 
 
 def _pose_matrix(yaw: float, out: np.ndarray) -> np.ndarray:
@@ -96,6 +101,7 @@ class Controller:
         self.R_torso_ref = np.eye(3)
         self._R_sole_w = np.eye(3)
         self._R_blend = np.eye(3)
+        self.frame_weight = np.zeros(2)  # per foot: 0 = reference torso frame, 1 = measured
         self._p_blend = np.zeros(3)
         self._p_sole_w = np.zeros(3)
         self._com_t = np.zeros(3)
@@ -133,6 +139,7 @@ class Controller:
         self.standing_posture()
         self.gait.reset()
         self._settling = NO_SIDE
+        self.frame_weight[:] = 0.0
         self.stabilizer.reset()
         self.estimator.reset()
         self._update_estimate(obs)
@@ -214,6 +221,7 @@ class Controller:
         # offsets apply to both soles: they leak to zero in swing, so lift-off does not jump
         self.feet_ref[0, 2] += st.dz[0]
         self.feet_ref[1, 2] += st.dz[1]
+        self._update_frame_weights(contact)
         cz = self.zref.support_z[0] + cfg.com_height_m
         self._whole_body(pv.com[0] + st.dcom[0], pv.com[1] + st.dcom[1], cz)
         # servo lead: q* = q_ref + (kv + d) / kp * dq_ref / dt
@@ -223,6 +231,19 @@ class Controller:
         np.add(self.q_ref, qd, out=self.q_cmd)
         self._q_ref_prev[:] = self.q_ref
         return self.q_cmd
+
+    def _update_frame_weights(self, contact: tuple[bool, bool]) -> None:
+        """Per foot, ramp towards the measured frame while unloaded, back once loaded."""
+        if not self.cfg.unloaded_in_measured_frame:
+            return
+        step = self.cfg.dt_s / self.cfg.frame_blend_s
+        loaded = self.cfg.loaded_force_ratio * self.stabilizer.weight_n
+        for k in range(2):
+            w = self.frame_weight[k]
+            if not contact[k] or (w > 0.0 and self.estimator.fz[k] < loaded):
+                self.frame_weight[k] = min(1.0, w + step) if not contact[k] else w
+            else:
+                self.frame_weight[k] = max(0.0, w - step)
 
     def _settle_landing(self, force_final: bool) -> None:
         """A just-landed foot settles for `landing_settle_s` before it anchors the kinematics; then
@@ -258,18 +279,14 @@ class Controller:
         pt[1] = cy - (Rt[1, 0] * ct[0] + Rt[1, 1] * ct[1])
         pt[2] = cz - ct[2]
         st = self.stabilizer
-        g = self.gait
-        sw = g.swing_side if (g.phase == SINGLE and self.cfg.swing_in_measured_frame) else NO_SIDE
         for k, side in enumerate(robot.SIDES):
             f = fr[k]
             Rw = _pose_matrix(f[3], self._R_sole_w)
             p = self._p_sole_w
             p[0], p[1], p[2] = f[0], f[1], f[2]
-            if k == sw:
-                # the swing foot goes where it should be in the world: through the torso pose the
-                # estimator measures (it tilts and lags the reference), blended in after lift-off
+            a = self.frame_weight[k]
+            if a > 0.0:
                 est = self.estimator
-                a = min(1.0, g.elapsed_s / self.cfg.swing_frame_blend_s)
                 Rb, pb = self._R_blend, self._p_blend
                 np.multiply(est.R_torso, a, out=Rb)
                 Rb += (1.0 - a) * Rt

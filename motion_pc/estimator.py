@@ -28,7 +28,7 @@ from sim import robot
 class EstimatorConfig:
     com_vel_cutoff_hz: float = 25.0  # [Hz] low-pass of the differentiated CoM estimate
     contact_force_n: float = 20.0  # [N] vertical force above which a sole counts in the ZMP
-    anchor_force_n: float = 40.0  # [N] below this a sole stops anchoring the kinematics
+    anchor_filter_s: float = 0.02  # [s] time constant of the anchors' force weights (bouncing feet)
 
 
 def quat_to_matrix(q: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -85,11 +85,14 @@ class Estimator:
         self.com_t = np.zeros(3)  # [m] CoM in the torso frame
         self._prev_com = np.zeros(3)
         self._pt = np.zeros(3)
+        self._w_alpha = 1.0 - math.exp(-dt_s / cfg.anchor_filter_s)
+        self._w_filt = np.full(2, 0.5 * robot.TOTAL_MASS_KG * robot.GRAVITY_MPS2)
         self._have_prev = False
 
     def reset(self) -> None:
         self._have_prev = False
         self.comd[:] = 0.0
+        self._w_filt[:] = 0.5 * robot.TOTAL_MASS_KG * robot.GRAVITY_MPS2
 
     def update(self, q: np.ndarray, quat: np.ndarray, ft: np.ndarray, anchors: np.ndarray, anchor_weight: np.ndarray) -> None:
         """One tick: joint angles `q` (12), IMU quaternion, F/T (2, 6), the supporting soles' world
@@ -159,12 +162,22 @@ class Estimator:
     def anchor_weights(self, in_contact: tuple[bool, bool], out: np.ndarray) -> np.ndarray:
         """Anchoring weights for `update` from the gait's contact flags and the last forces.
 
-        A foot in contact anchors with its vertical force (at least `anchor_force_n` so a lightly
-        loaded stance foot still counts); a foot not in contact does not.
+        A foot the gait says is in contact anchors with its vertical force, low-pass filtered so a
+        bouncing foot does not make the estimate jump; a foot not in contact does not anchor. With
+        a single foot in contact that foot alone anchors.
         """
-        f = self.cfg.anchor_force_n
+        a = self._w_alpha
+        w = self._w_filt
         for k in range(2):
-            out[k] = max(self.fz[k], f) if in_contact[k] else 0.0
-        if out[0] + out[1] <= 0.0:
+            if in_contact[k]:
+                w[k] += a * (max(self.fz[k], 0.0) - w[k])
+            else:
+                w[k] = 0.0
+        n = int(in_contact[0]) + int(in_contact[1])
+        if n == 1:
+            out[0], out[1] = float(in_contact[0]), float(in_contact[1])
+        elif w[0] + w[1] > 1e-6:
+            out[:] = w
+        else:
             out[:] = 1.0
         return out

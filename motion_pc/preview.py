@@ -70,7 +70,7 @@ class PreviewGains:
 
 
 def preview_gains(cfg: PreviewConfig) -> PreviewGains:
-    """Gi, Gx, Gd from the DARE of the augmented system (Kajita 2003, eqs. 9-13)."""
+    """Gi, Gx, Gd from the DARE of the augmented system (Kajita et al. 2003; Katayama et al. 1985)."""
     a, b, c = cart_table(cfg)
     at = np.zeros((4, 4))
     at[0, 0] = 1.0

@@ -56,7 +56,7 @@ def parse_side(value: int | str) -> int:
 
 
 def side_name(side: int) -> str:
-    """"left" or "right"."""
+    """ "left" or "right"."""
     return SIDE_NAMES[side]
 
 
@@ -94,7 +94,9 @@ class SdbConfig:
     """Limits of the Step Data Buffer (paper §VI-A, §VII-B)."""
 
     capacity: int = 16  # footsteps the queue can hold
-    max_step_from_previous_m: float = 0.5  # [m] horizontal distance to the previous footstep (§VII-B)
+    max_step_from_previous_m: float = (
+        0.5  # [m] horizontal distance to the previous footstep (§VII-B)
+    )
     # reach, in the frame of the previous footstep of the sequence (index 0: the current stance foot)
     reach_dx_min_m: float = -0.25  # [m] along the previous footstep's heading
     reach_dx_max_m: float = 0.45  # [m]
@@ -193,7 +195,9 @@ def _as_rows(steps: Any, where0: int) -> np.ndarray:
         for i in range(arr.shape[0]):
             s = arr[i, F_SIDE]
             if s not in (LEFT, RIGHT):
-                raise _Refusal(where0 + i, "side", f"footstep {where0 + i}: side {s!r} is neither 0 nor 1")
+                raise _Refusal(
+                    where0 + i, "side", f"footstep {where0 + i}: side {s!r} is neither 0 nor 1"
+                )
         return arr.copy()
     rows = list(steps) if not isinstance(steps, list) else steps
     arr = np.empty((len(rows), FOOTSTEP_COLS))
@@ -204,7 +208,9 @@ def _as_rows(steps: Any, where0: int) -> np.ndarray:
         except TypeError:
             raise _Refusal(idx, "format", f"footstep {idx}: not a footstep: {r!r}") from None
         if len(vals) != FOOTSTEP_COLS:
-            raise _Refusal(idx, "format", f"footstep {idx}: expected {FOOTSTEP_COLS} fields, got {len(vals)}")
+            raise _Refusal(
+                idx, "format", f"footstep {idx}: expected {FOOTSTEP_COLS} fields, got {len(vals)}"
+            )
         try:
             arr[i, F_SIDE] = parse_side(vals[0])
         except ValueError as e:
@@ -212,7 +218,11 @@ def _as_rows(steps: Any, where0: int) -> np.ndarray:
         for c in range(1, FOOTSTEP_COLS):
             v = vals[c]
             if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
-                raise _Refusal(idx, "format", f"footstep {idx}: field {Footstep._fields[c]} is not a number: {v!r}")
+                raise _Refusal(
+                    idx,
+                    "format",
+                    f"footstep {idx}: field {Footstep._fields[c]} is not a number: {v!r}",
+                )
             arr[i, c] = float(v)
     return arr
 
@@ -230,7 +240,9 @@ class StepDataBuffer:
         for side, pose in ((LEFT, left_pose), (RIGHT, right_pose)):
             p = np.asarray(pose, dtype=float)
             if p.shape != (4,) or not np.all(np.isfinite(p)):
-                raise ValueError(f"{side_name(side)}_pose must be 4 finite numbers (x, y, z, yaw), got {pose!r}")
+                raise ValueError(
+                    f"{side_name(side)}_pose must be 4 finite numbers (x, y, z, yaw), got {pose!r}"
+                )
             self._poses[side] = p
         self._n = 0
         self._swing_side = NO_SIDE
@@ -240,7 +252,9 @@ class StepDataBuffer:
         self.history: deque[WriteRecord] = deque(maxlen=cfg.history_length)
         self.n_writes_ok = 0
         self.n_writes_refused = 0
-        self.n_midswing_retargets = 0  # accepted writes that moved the landing target during a swing
+        self.n_midswing_retargets = (
+            0  # accepted writes that moved the landing target during a swing
+        )
         self._poses_ro = self._poses.view()
         self._poses_ro.flags.writeable = False
         self._steps_ro = self._steps.view()
@@ -320,7 +334,9 @@ class StepDataBuffer:
         """Lift-off of foot `side` onto footstep 0 (called by the gait)."""
         side = parse_side(side)
         if self._swing_side != NO_SIDE:
-            raise ValueError(f"begin_swing({side_name(side)}): {side_name(self._swing_side)} is already swinging")
+            raise ValueError(
+                f"begin_swing({side_name(side)}): {side_name(self._swing_side)} is already swinging"
+            )
         if self._n == 0:
             raise ValueError(f"begin_swing({side_name(side)}): no footstep queued")
         if int(self._steps[0, F_SIDE]) != side:
@@ -395,7 +411,9 @@ class StepDataBuffer:
         except _Refusal as r:
             self.n_writes_refused += 1
             self.history.append(
-                WriteRecord(float(now_s), source, False, r.reason, self._n, False, midswing, self._version)
+                WriteRecord(
+                    float(now_s), source, False, r.reason, self._n, False, midswing, self._version
+                )
             )
             return WriteResult(False, r.reason, r.index, r.rule, False, self._version)
         n_new = from_index + new_rows.shape[0]
@@ -405,7 +423,9 @@ class StepDataBuffer:
         self.n_writes_ok += 1
         if changed and midswing:
             self.n_midswing_retargets += 1
-        self.history.append(WriteRecord(float(now_s), source, True, "", n_new, changed, midswing, self._version))
+        self.history.append(
+            WriteRecord(float(now_s), source, True, "", n_new, changed, midswing, self._version)
+        )
         return WriteResult(True, "", -1, "", changed, self._version)
 
     def _validate(self, steps: Any, k0: int, swing_state: Any) -> tuple[np.ndarray, bool]:
@@ -414,32 +434,44 @@ class StepDataBuffer:
         if isinstance(k0, bool) or not isinstance(k0, int) or k0 < 0:
             raise _Refusal(-1, "from_index", f"from_index must be an integer >= 0, got {k0!r}")
         if k0 > self._n:
-            raise _Refusal(-1, "from_index", f"from_index={k0} but only {self._n} footsteps are queued")
+            raise _Refusal(
+                -1, "from_index", f"from_index={k0} but only {self._n} footsteps are queued"
+            )
         rows = _as_rows(steps, k0)
         n_new = rows.shape[0]
         if k0 + n_new > cfg.capacity:
             raise _Refusal(
-                cfg.capacity, "capacity", f"too many footsteps: {k0 + n_new} > capacity {cfg.capacity}"
+                cfg.capacity,
+                "capacity",
+                f"too many footsteps: {k0 + n_new} > capacity {cfg.capacity}",
             )
         midswing = self._swing_side != NO_SIDE
         if midswing and k0 == 0 and n_new == 0:
-            raise _Refusal(0, "swing", "footstep 0: the swing in progress needs a landing target (got none)")
+            raise _Refusal(
+                0, "swing", "footstep 0: the swing in progress needs a landing target (got none)"
+            )
         # finite numbers and durations
         for i in range(n_new):
             idx = k0 + i
             r = rows[i]
             for c in range(1, FOOTSTEP_COLS):
                 if not math.isfinite(r[c]):
-                    raise _Refusal(idx, "finite", f"footstep {idx}: {Footstep._fields[c]} is not finite ({r[c]})")
+                    raise _Refusal(
+                        idx,
+                        "finite",
+                        f"footstep {idx}: {Footstep._fields[c]} is not finite ({r[c]})",
+                    )
             if not cfg.t_single_min_s - 1e-12 <= r[F_T_SINGLE] <= cfg.t_single_max_s + 1e-12:
                 raise _Refusal(
-                    idx, "duration",
+                    idx,
+                    "duration",
                     f"footstep {idx}: t_single_s={r[F_T_SINGLE]:.3f} outside "
                     f"[{cfg.t_single_min_s}, {cfg.t_single_max_s}] s",
                 )
             if not cfg.t_double_min_s - 1e-12 <= r[F_T_DOUBLE] <= cfg.t_double_max_s + 1e-12:
                 raise _Refusal(
-                    idx, "duration",
+                    idx,
+                    "duration",
                     f"footstep {idx}: t_double_s={r[F_T_DOUBLE]:.3f} outside "
                     f"[{cfg.t_double_min_s}, {cfg.t_double_max_s}] s",
                 )
@@ -450,14 +482,16 @@ class StepDataBuffer:
             if midswing:
                 if int(r0[F_SIDE]) != self._swing_side:
                     raise _Refusal(
-                        0, "side",
+                        0,
+                        "side",
                         f"footstep 0: the {side_name(self._swing_side)} foot is swinging, "
                         f"footstep 0 must be {side_name(self._swing_side)} (got {side_name(int(r0[F_SIDE]))})",
                     )
                 cur = self._steps[0]
                 if abs(r0[F_T_SINGLE] - cur[F_T_SINGLE]) > 1e-6:
                     raise _Refusal(
-                        0, "timing",
+                        0,
+                        "timing",
                         f"footstep 0: the swing in progress has t_single_s={cur[F_T_SINGLE]:.3f}; a mid-swing "
                         f"write may not change it (got {r0[F_T_SINGLE]:.3f})",
                     )
@@ -476,7 +510,8 @@ class StepDataBuffer:
                 req = self._required_first
                 if req != NO_SIDE and int(r0[F_SIDE]) != req:
                     raise _Refusal(
-                        0, "side",
+                        0,
+                        "side",
                         f"footstep 0: the {side_name(self._last_landed)} foot landed last, the next step "
                         f"must be {side_name(req)} (got {side_name(int(r0[F_SIDE]))})",
                     )
@@ -498,7 +533,8 @@ class StepDataBuffer:
             else:
                 if int(prev[F_SIDE]) == side:
                     raise _Refusal(
-                        idx, "side",
+                        idx,
+                        "side",
                         f"footstep {idx}: sides must alternate ({side_name(side)} after {side_name(side)})",
                     )
                 px, py, pz, pyaw = prev[F_X], prev[F_Y], prev[F_Z], prev[F_YAW]
@@ -507,7 +543,9 @@ class StepDataBuffer:
             prev = r
         return rows, changed
 
-    def _check_pair(self, idx: int, r: np.ndarray, prev: tuple[float, float, float, float], prev_name: str) -> None:
+    def _check_pair(
+        self, idx: int, r: np.ndarray, prev: tuple[float, float, float, float], prev_name: str
+    ) -> None:
         cfg = self.cfg
         px, py, pz, pyaw = prev
         side = int(r[F_SIDE])
@@ -515,7 +553,8 @@ class StepDataBuffer:
         dist = math.hypot(ddx, ddy)  # height is bounded on its own (reach_dz_max_m)
         if dist > cfg.max_step_from_previous_m + 1e-9:
             raise _Refusal(
-                idx, "distance",
+                idx,
+                "distance",
                 f"footstep {idx}: {dist:.3f} m from {prev_name} exceeds {cfg.max_step_from_previous_m} m",
             )
         c, s = math.cos(pyaw), math.sin(pyaw)
@@ -526,30 +565,37 @@ class StepDataBuffer:
         eps = 1e-9
         if not cfg.reach_dx_min_m - eps <= dx <= cfg.reach_dx_max_m + eps:
             raise _Refusal(
-                idx, "reach",
+                idx,
+                "reach",
                 f"footstep {idx}: {dx:+.3f} m ahead of {prev_name} outside "
                 f"[{cfg.reach_dx_min_m}, {cfg.reach_dx_max_m}] m",
             )
         if not cfg.reach_lateral_min_m - eps <= lateral <= cfg.reach_lateral_max_m + eps:
             raise _Refusal(
-                idx, "reach",
+                idx,
+                "reach",
                 f"footstep {idx}: {lateral:+.3f} m to the {side_name(side)} of {prev_name} outside "
                 f"[{cfg.reach_lateral_min_m}, {cfg.reach_lateral_max_m}] m",
             )
         if abs(dyaw) > cfg.reach_dyaw_max_rad + eps:
             raise _Refusal(
-                idx, "reach",
+                idx,
+                "reach",
                 f"footstep {idx}: yaw {dyaw:+.3f} rad from {prev_name} exceeds {cfg.reach_dyaw_max_rad} rad",
             )
         if abs(ddz) > cfg.reach_dz_max_m + eps:
             raise _Refusal(
-                idx, "reach",
+                idx,
+                "reach",
                 f"footstep {idx}: height {ddz:+.3f} m from {prev_name} exceeds {cfg.reach_dz_max_m} m",
             )
-        gap = sole_gap_m((px, py, pyaw), (r[F_X], r[F_Y], r[F_YAW]), cfg.sole_length_m, cfg.sole_width_m)
+        gap = sole_gap_m(
+            (px, py, pyaw), (r[F_X], r[F_Y], r[F_YAW]), cfg.sole_length_m, cfg.sole_width_m
+        )
         if gap < cfg.overlap_clearance_m - eps:
             raise _Refusal(
-                idx, "overlap",
+                idx,
+                "overlap",
                 f"footstep {idx}: footprint {'overlaps' if gap < 0 else 'is ' + format(gap, '.3f') + ' m from'} "
                 f"{prev_name}'s (min gap {cfg.overlap_clearance_m} m)",
             )
@@ -558,7 +604,8 @@ class StepDataBuffer:
         cfg = self.cfg
         if swing_state is None:
             raise _Refusal(
-                0, "retarget",
+                0,
+                "retarget",
                 "footstep 0: changing the landing target mid-swing needs swing_state (swing foot xy, remaining s)",
             )
         try:
@@ -571,7 +618,8 @@ class StepDataBuffer:
             raise _Refusal(0, "retarget", "footstep 0: swing_state is not finite")
         if remaining < cfg.min_retarget_time_s:
             raise _Refusal(
-                0, "retarget",
+                0,
+                "retarget",
                 f"footstep 0: landing target may not change with {remaining:.3f} s left in the swing "
                 f"(min {cfg.min_retarget_time_s} s)",
             )
@@ -579,7 +627,8 @@ class StepDataBuffer:
         speed = d / remaining
         if speed > cfg.max_swing_speed_mps + 1e-9:
             raise _Refusal(
-                0, "retarget",
+                0,
+                "retarget",
                 f"footstep 0: new target {d:.3f} m from the swing foot in {remaining:.3f} s needs "
                 f"{speed:.2f} m/s > {cfg.max_swing_speed_mps} m/s",
             )

@@ -39,11 +39,14 @@ LEFT, RIGHT = 0, 1
 class StabilizerConfig:
     # (a) vibration damping on the compliant LIPM
     damping_enabled: bool = True
-    clipm_stiffness_per_s2: float = 260.0  # [1/s^2] identified kappa (deflection stiffness / (m h^2))
-    clipm_damping_per_s: float = 1.2  # [1/s] identified beta (the servos' own damping)
+    # compliant LIPM identified from the free response to a small push (x, y): kappa and beta
+    # (tests/motion_pc/test_stabilizer_sim.py re-identifies them and checks these values)
+    clipm_stiffness_per_s2: tuple[float, float] = (235.0, 372.0)  # [1/s^2] kappa
+    clipm_damping_per_s: tuple[float, float] = (1.24, 2.48)  # [1/s] beta (servo + contact damping)
     damping_stiffness_ratio: float = 1.0  # new kappa / identified kappa (paper: keep or lower)
-    damping_ratio: float = 0.7  # wanted damping ratio of the deflection mode
+    damping_ratio: float = 0.5  # wanted damping ratio of the deflection mode
     damping_max_m: float = 0.04  # [m] bound of the commanded CoM correction
+    damping_cutoff_hz: float = 8.0  # [Hz] low-pass of the correction (keeps contact chatter out)
     # (b) capture-point feedback -> cZMP
     cp_feedback_enabled: bool = True
     cp_gain: float = 2.0  # k_cp (> 1: the capture-point error converges at w (k_cp - 1))
@@ -64,14 +67,15 @@ class StabilizerConfig:
     qp_cop_weight: float = 1e-2  # weight of the CoPs' distance from the sole centres
 
 
-def damping_gains(cfg: StabilizerConfig, omega: float) -> tuple[float, float]:
-    """(k_pos, k_vel) of the state feedback that gives the deflection mode of the compliant LIPM
-    the stiffness `damping_stiffness_ratio` * kappa and damping ratio `damping_ratio` (§VI-B1)."""
-    kappa, beta = cfg.clipm_stiffness_per_s2, cfg.clipm_damping_per_s
-    k_new = cfg.damping_stiffness_ratio * kappa
+def damping_gains(kappa: float, beta: float, stiffness_ratio: float, damping_ratio: float,
+                  omega: float) -> tuple[float, float]:
+    """(k_pos, k_vel) of the state feedback u = c_ref - k_pos e - k_vel e' that gives the
+    deflection mode of the compliant LIPM c'' = w^2 c - kappa (c - u) - beta c' the stiffness
+    `stiffness_ratio` * kappa and the damping ratio `damping_ratio` (§VI-B1)."""
+    k_new = stiffness_ratio * kappa
     wn = math.sqrt(max(k_new - omega * omega, 1e-6))
     k_pos = k_new / kappa - 1.0
-    k_vel = max(0.0, (2.0 * cfg.damping_ratio * wn - beta) / kappa)
+    k_vel = max(0.0, (2.0 * damping_ratio * wn - beta) / kappa)
     return k_pos, k_vel
 
 
@@ -161,8 +165,12 @@ class Stabilizer:
         self.dt = dt_s
         self.omega = omega
         self.weight_n = mass_kg * robot.GRAVITY_MPS2
-        self.k_pos, self.k_vel = damping_gains(cfg, omega)
+        gains = [damping_gains(cfg.clipm_stiffness_per_s2[j], cfg.clipm_damping_per_s[j],
+                               cfg.damping_stiffness_ratio, cfg.damping_ratio, omega) for j in range(2)]
+        self.k_pos = (gains[0][0], gains[1][0])  # per axis x, y
+        self.k_vel = (gains[0][1], gains[1][1])
         self.qp = ForceDistributionQP(cfg)
+        self._damp_alpha = 1.0 - math.exp(-2.0 * math.pi * cfg.damping_cutoff_hz * dt_s)
         self._hx = robot.SOLE_SIZE_M[0] / 2 - cfg.sole_margin_m
         self._hy = robot.SOLE_SIZE_M[1] / 2 - cfg.sole_margin_m
         self.dcom = np.zeros(2)
@@ -199,9 +207,11 @@ class Stabilizer:
         cfg, om, dt = self.cfg, self.omega, self.dt
         # (a) vibration damping: state feedback onto the commanded CoM
         if cfg.damping_enabled:
+            a = self._damp_alpha
             for j in range(2):
-                v = -self.k_pos * (com[j] - com_ref[j]) - self.k_vel * (comd[j] - comd_ref[j])
-                self.dcom[j] = min(cfg.damping_max_m, max(-cfg.damping_max_m, v))
+                v = -self.k_pos[j] * (com[j] - com_ref[j]) - self.k_vel[j] * (comd[j] - comd_ref[j])
+                v = min(cfg.damping_max_m, max(-cfg.damping_max_m, v))
+                self.dcom[j] += a * (v - self.dcom[j])
         else:
             self.dcom[:] = 0.0
         # (b) capture point feedback -> cZMP

@@ -40,8 +40,11 @@ class SwingConfig:
     def __post_init__(self) -> None:
         if not 0.0 <= self.edge_margin_m < self.clearance_m:
             raise ValueError("need 0 <= edge_margin_m < clearance_m")
-        if not (0.0 < self.rise_fraction and 0.0 < self.descend_fraction
-                and self.rise_fraction + self.descend_fraction <= 1.0):
+        if not (
+            0.0 < self.rise_fraction
+            and 0.0 < self.descend_fraction
+            and self.rise_fraction + self.descend_fraction <= 1.0
+        ):
             raise ValueError("need rise_fraction, descend_fraction > 0 with a sum <= 1")
         if self.min_segment_s <= 0:
             raise ValueError("min_segment_s must be > 0")
@@ -178,7 +181,9 @@ class SwingTrajectory:
         b = _pose(p1, "p1")
         T = float(duration_s)
         if not (math.isfinite(T) and T >= 2.0 * cfg.min_segment_s):
-            raise ValueError(f"duration_s must be finite and >= {2 * cfg.min_segment_s} s, got {duration_s!r}")
+            raise ValueError(
+                f"duration_s must be finite and >= {2 * cfg.min_segment_s} s, got {duration_s!r}"
+            )
         self._T = self._t_end = T
         self._z0 = z0 = a[2]
         z1 = b[2]
@@ -201,8 +206,10 @@ class SwingTrajectory:
         self.target[:] = (b[0], b[1], z1, yaw1)
         self._h_t0 = t_a
         self._h_d = max(t_b - t_a, cfg.min_segment_s)
-        self._h_c = [quintic(a[k], 0.0, 0.0, (b[0], b[1], yaw1)[i], 0.0, 0.0, self._h_d)
-                     for i, k in enumerate((0, 1, 3))]
+        self._h_c = [
+            quintic(a[k], 0.0, 0.0, (b[0], b[1], yaw1)[i], 0.0, 0.0, self._h_d)
+            for i, k in enumerate((0, 1, 3))
+        ]
         self.active = True
         self.n_retargets = 0
 
@@ -251,7 +258,10 @@ class SwingTrajectory:
             h = 0.5 * R
             v_t0 = [t_s, t_s + h]
             v_d = [h, R - h]
-            v_c = [quintic(z, vz, az, z_top, 0.0, 0.0, h), quintic(z_top, 0.0, 0.0, z1, 0.0, 0.0, R - h)]
+            v_c = [
+                quintic(z, vz, az, z_top, 0.0, 0.0, h),
+                quintic(z_top, 0.0, 0.0, z1, 0.0, 0.0, R - h),
+            ]
         # horizontal: starts now if already travelling, else when the new rise passes the edge level
         if t_s > self._h_t0 or vx != 0.0 or vy != 0.0 or vyaw != 0.0:
             h_t0 = t_s
@@ -272,7 +282,9 @@ class SwingTrajectory:
         h_d = t_b - h_t0
         self._h_t0 = h_t0
         self._h_d = h_d
-        self._h_c = [quintic(x0[i][0], x0[i][1], x0[i][2], goal[i], 0.0, 0.0, h_d) for i in range(3)]
+        self._h_c = [
+            quintic(x0[i][0], x0[i][1], x0[i][2], goal[i], 0.0, 0.0, h_d) for i in range(3)
+        ]
         self._v_t0, self._v_d, self._v_c = v_t0, v_d, v_c
         self._t_end = t_end
         self.target[:] = (b[0], b[1], z1, yaw1)

@@ -13,10 +13,11 @@ paper §VI-A: a footstep rewritten mid-swing shows up in the next tick's referen
   `stop_double_s` and stays (the robot stops in double support when the SDB runs out).
 
 Knots (time, x, y, support z) are built with a short scalar loop over the footsteps inside the
-horizon; the N samples are then filled in one vectorised pass (`np.interp` of the knot index, then a
-per-segment blend that is linear or minimum-jerk smooth). The same knots give the gait its timing
-(`phase_remaining_s`, `touchdown_in_s`), so reference and gait cannot disagree. `support_z` is the
-height of the support point along the same timeline: the controller keeps its LIPM height above it.
+horizon; the N samples are then filled in one vectorised pass (`np.interp` of the knot index, its
+fractional part re-shaped by a linear or minimum-jerk blend, then `np.interp` of each coordinate).
+The same knots give the gait its timing (`phase_remaining_s`, `touchdown_in_s`), so reference and
+gait cannot disagree. `support_z` is the height of the support point along the same timeline: the
+controller keeps its LIPM height above it.
 """
 
 from __future__ import annotations
@@ -100,13 +101,9 @@ class ZmpReference:
         self._smooth = self.cfg.transfer_shape == "smooth"
         self._knot_index = np.arange(k, dtype=float)
         self._u = np.zeros(self.n)
+        self._floor = np.zeros(self.n)
+        self._s = np.zeros(self.n)
         self._w = np.zeros(self.n)
-        self._tmp = np.zeros(self.n)
-        self._i0 = np.zeros(self.n, dtype=np.intp)
-        self._i1 = np.zeros(self.n, dtype=np.intp)
-        self._p0 = np.zeros((self.n, 3))
-        self._p1 = np.zeros((self.n, 3))
-        self._ref3 = np.zeros((self.n, 3))
 
     # ------------------------------------------------------------------ knots
     def _knot(self, t: float, x: float, y: float, z: float) -> None:
@@ -163,7 +160,9 @@ class ZmpReference:
             return self.n_knots
         if phase == SINGLE:
             if n == 0 or sdb.swing_side == NO_SIDE:
-                raise ValueError("SINGLE phase needs a swinging foot and its landing target in the SDB")
+                raise ValueError(
+                    "SINGLE phase needs a swinging foot and its landing target in the SDB"
+                )
             st = 1 - sdb.swing_side
             sp = poses[st]
             dur = float(steps[0, F_T_SINGLE])
@@ -263,36 +262,32 @@ class ZmpReference:
         starts at `zmp_start_xy`, default the feet midpoint). During single support index 0 of the
         SDB is the swing's landing target; otherwise it is the next step.
         """
-        k = self.build_knots(sdb, phase, elapsed_s, from_standing=from_standing, zmp_start_xy=zmp_start_xy)
+        k = self.build_knots(
+            sdb, phase, elapsed_s, from_standing=from_standing, zmp_start_xy=zmp_start_xy
+        )
         kt = self.knot_t[:k]
         kp = self.knot_p[:k]
-        # fractional knot index of every row, then a blend inside each segment
+        idx = self._knot_index[:k]
+        # fractional knot index of every row; its fractional part is re-shaped by the blend, then
+        # every coordinate is a plain interpolation over the knot index
         u = self._u
-        u[:] = np.interp(self.t, kt, self._knot_index[:k])
-        i0 = self._i0
-        np.copyto(i0, u, casting="unsafe")  # floor (u >= 0)
-        np.minimum(i0, k - 2, out=i0)
-        np.add(i0, 1, out=self._i1)
-        s = self._w
-        np.subtract(u, i0, out=s)
-        if self._smooth:  # minimum-jerk blend 10 s^3 - 15 s^4 + 6 s^5
-            tmp = self._tmp
-            np.multiply(s, 6.0, out=tmp)
-            tmp -= 15.0
-            tmp *= s
-            tmp += 10.0
-            tmp *= s
-            tmp *= s
-            tmp *= s
-            s, tmp = tmp, s
-        np.take(kp, i0, axis=0, out=self._p0)
-        np.take(kp, self._i1, axis=0, out=self._p1)
-        ref = self._ref3
-        np.subtract(self._p1, self._p0, out=ref)
-        ref *= s[:, None]
-        ref += self._p0
-        np.copyto(self.zmp, ref[:, :2])
-        np.copyto(self.support_z, ref[:, 2])
+        u[:] = np.interp(self.t, kt, idx)
+        if self._smooth:  # minimum-jerk blend 10 s^3 - 15 s^4 + 6 s^5 within each segment
+            fl, s, w = self._floor, self._s, self._w
+            np.floor(u, out=fl)
+            np.subtract(u, fl, out=s)
+            np.multiply(s, 6.0, out=w)
+            w -= 15.0
+            w *= s
+            w += 10.0
+            w *= s
+            w *= s
+            w *= s
+            w += fl
+            u = w
+        self.zmp[:, 0] = np.interp(u, idx, kp[:, 0])
+        self.zmp[:, 1] = np.interp(u, idx, kp[:, 1])
+        self.support_z[:] = np.interp(u, idx, kp[:, 2])
         return self.zmp
 
 
@@ -309,5 +304,7 @@ def reference_point(
             s = (t - a) / (b - a)
             if shape == "smooth":
                 s = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
-            return tuple(float(knot_p[i, j] + s * (knot_p[i + 1, j] - knot_p[i, j])) for j in range(3))  # type: ignore[return-value]
+            return tuple(
+                float(knot_p[i, j] + s * (knot_p[i + 1, j] - knot_p[i, j])) for j in range(3)
+            )  # type: ignore[return-value]
     return tuple(float(v) for v in knot_p[-1])  # type: ignore[return-value]

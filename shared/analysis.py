@@ -90,14 +90,23 @@ def load_run(path: str | Path) -> RunData:
                 if e.get("id") == "course":
                     run.course_versions.append((t, e))
         elif topic == "/events":
-            run.events.append({"sim_time_s": round((m.log_time_ns - run.t0_ns) / 1e9, 6),
-                               "name": d.get("name", ""), "level": d.get("level", 0),
-                               "message": d.get("message", "")})
+            run.events.append(
+                {
+                    "sim_time_s": round((m.log_time_ns - run.t0_ns) / 1e9, 6),
+                    "name": d.get("name", ""),
+                    "level": d.get("level", 0),
+                    "message": d.get("message", ""),
+                }
+            )
         elif topic == "/config":
             run.config = d
         elif topic == "/summary":
             run.summary = d
-    run.complete, run.truncated_bytes, run.bad_chunks = reader.complete, reader.truncated_bytes, reader.bad_chunks
+    run.complete, run.truncated_bytes, run.bad_chunks = (
+        reader.complete,
+        reader.truncated_bytes,
+        reader.bad_chunks,
+    )
     run.counts = reader.counts()
     run.schemas = {c.topic: c.schema_name for c in reader.channels.values()}
     run.metadata = reader.metadata
@@ -112,8 +121,12 @@ def histogram(values: list[float] | np.ndarray, hi: float, bins: int = HIST_BINS
     hi = float(hi) if hi > 0 else 1.0
     edges = np.linspace(0.0, hi, bins + 1)
     counts, _ = np.histogram(np.clip(a, 0.0, hi), bins=edges)
-    return {"edges": [round(float(e), 6) for e in edges], "counts": [int(c) for c in counts],
-            "overflow": int(np.count_nonzero(a > hi)), "n": int(a.size)}
+    return {
+        "edges": [round(float(e), 6) for e in edges],
+        "counts": [int(c) for c in counts],
+        "overflow": int(np.count_nonzero(a > hi)),
+        "n": int(a.size),
+    }
 
 
 def _hist_hi(values: np.ndarray, floor: float) -> float:
@@ -136,9 +149,15 @@ def _loop_report(run: RunData) -> dict[str, Any]:
         "tick_span": (max(ticks) - min(ticks) + 1) if ticks else 0,
         "overruns": sum(1 for r in run.loop if r.get("overrun")),
         "rate_hz": round(1000.0 / p["p50"], 3) if p["p50"] > 0 else 0.0,
-        "period_ms": p, "compute_ms": summarize_ms(compute), "slack_ms": summarize_ms(slack),
-        "period_hist": histogram(period, _hist_hi(period[np.isfinite(period)], 2.5 * NOMINAL_PERIOD_MS)),
-        "compute_hist": histogram(compute, _hist_hi(compute[np.isfinite(compute)], NOMINAL_PERIOD_MS)),
+        "period_ms": p,
+        "compute_ms": summarize_ms(compute),
+        "slack_ms": summarize_ms(slack),
+        "period_hist": histogram(
+            period, _hist_hi(period[np.isfinite(period)], 2.5 * NOMINAL_PERIOD_MS)
+        ),
+        "compute_hist": histogram(
+            compute, _hist_hi(compute[np.isfinite(compute)], 1.25 * NOMINAL_PERIOD_MS)
+        ),
     }
 
 
@@ -147,9 +166,14 @@ def _mid_swing_changes(run: RunData) -> list[dict[str, Any]]:
     for w in run.sdb:
         if w.get("ok") and w.get("index0_changed") and w.get("mid_swing"):
             fs = w.get("footsteps") or []
-            out.append({"sim_time_s": w["sim_time_s"], "source": w.get("source", ""),
-                        "shift_m": w.get("index0_shift_m"),
-                        "new_target": fs[0] if fs else None})
+            out.append(
+                {
+                    "sim_time_s": w["sim_time_s"],
+                    "source": w.get("source", ""),
+                    "shift_m": w.get("index0_shift_m"),
+                    "new_target": fs[0] if fs else None,
+                }
+            )
     return out
 
 
@@ -169,7 +193,9 @@ def _agreement(report: dict[str, Any], summary: dict[str, Any]) -> dict[str, Any
     for series in ("period_ms", "compute_ms"):
         for key, v in (loop.get(series) or {}).items():
             if key in mine_loop[series] and mine_loop[series][key] != v:
-                diffs.append({"what": f"loop.{series}.{key}", "log": mine_loop[series][key], "summary": v})
+                diffs.append(
+                    {"what": f"loop.{series}.{key}", "log": mine_loop[series][key], "summary": v}
+                )
     n_steps = len(summary.get("steps") or [])
     if "steps" in summary and n_steps != len(report["steps"]):
         diffs.append({"what": "steps", "log": len(report["steps"]), "summary": n_steps})
@@ -184,9 +210,23 @@ def analyze_run(run: RunData) -> dict[str, Any]:
     kinds = [k for k in LATENCY_KINDS] + sorted(k for k in by_kind if k not in LATENCY_KINDS)
     latency = {k: summarize_ms(by_kind.get(k, [])) for k in kinds}
     replan = np.asarray(by_kind.get("replan", []), dtype=float)
-    steps = [{k: s.get(k) for k in ("index", "foot", "block", "target", "landed", "landing_error_m",
-                                    "edge_margin_m", "replanned_mid_swing", "sim_time_s")}
-             for s in run.steps]
+    steps = [
+        {
+            k: s.get(k)
+            for k in (
+                "index",
+                "foot",
+                "block",
+                "target",
+                "landed",
+                "landing_error_m",
+                "edge_margin_m",
+                "replanned_mid_swing",
+                "sim_time_s",
+            )
+        }
+        for s in run.steps
+    ]
     errors = [s["landing_error_m"] for s in steps if s.get("landing_error_m") is not None]
     margins = [s["edge_margin_m"] for s in steps if s.get("edge_margin_m") is not None]
     rejected: dict[str, int] = {}
@@ -204,18 +244,30 @@ def analyze_run(run: RunData) -> dict[str, Any]:
         "topics": dict(sorted(run.counts.items())),
         "recorder": run.metadata.get("recorder"),
         "latency_ms": latency,
-        "replan": {"latency_ms": latency["replan"],
-                   "hist": histogram(replan, _hist_hi(replan, 1.0)),
-                   "within_120ms": (float(np.mean(replan <= 120.0)) if replan.size else None)},
+        "replan": {
+            "latency_ms": latency["replan"],
+            "hist": histogram(replan, _hist_hi(replan, 1.0)),
+            "within_120ms": (float(np.mean(replan <= 120.0)) if replan.size else None),
+        },
         "loop": _loop_report(run),
         "mid_swing_changes": mid,
         "mid_swing": {"n": len(mid), "max_shift_m": max(shifts) if shifts else None},
         "steps": steps,
-        "landing_error_m": {"p50": float(np.median(errors)) if errors else None,
-                            "max": max(errors) if errors else None, "n": len(errors)},
-        "edge_margin_m": {"min": min(margins) if margins else None,
-                          "p50": float(np.median(margins)) if margins else None, "n": len(margins)},
-        "sdb": {"writes": len(run.sdb), "rejected": sum(rejected.values()), "rejected_reasons": rejected},
+        "landing_error_m": {
+            "p50": float(np.median(errors)) if errors else None,
+            "max": max(errors) if errors else None,
+            "n": len(errors),
+        },
+        "edge_margin_m": {
+            "min": min(margins) if margins else None,
+            "p50": float(np.median(margins)) if margins else None,
+            "n": len(margins),
+        },
+        "sdb": {
+            "writes": len(run.sdb),
+            "rejected": sum(rejected.values()),
+            "rejected_reasons": rejected,
+        },
         "footsteps_received": len(run.received),
         "maps": len(run.map_summaries),
         "events": run.events,
@@ -242,47 +294,68 @@ def _fmt(v: Any, nd: int = 3) -> str:
 
 def format_report(r: dict[str, Any]) -> str:
     """The human-readable report."""
-    lines = [f"log {r['log']}: {r['messages']} messages on {len(r['topics'])} channels"
-             + ("" if r["complete"] else f"  (INCOMPLETE: recovered, {r['truncated_bytes']} bytes cut)")]
+    lines = [
+        f"log {r['log']}: {r['messages']} messages on {len(r['topics'])} channels"
+        + ("" if r["complete"] else f"  (INCOMPLETE: recovered, {r['truncated_bytes']} bytes cut)")
+    ]
     if r.get("recorder"):
         rec = r["recorder"]
-        lines.append(f"  recorder: written {rec.get('written')}, dropped {rec.get('dropped')}, "
-                     f"errors {rec.get('errors')}, compression {rec.get('compression')}")
+        lines.append(
+            f"  recorder: written {rec.get('written')}, dropped {rec.get('dropped')}, "
+            f"errors {rec.get('errors')}, compression {rec.get('compression')}"
+        )
     lines.append(f"result: {r['result'] or '(no /summary)'}")
     lines.append("latency [ms]        p50      p95      p99      max      n")
     for k, s in r["latency_ms"].items():
-        lines.append(f"  {k:14s} {s['p50']:8.2f} {s['p95']:8.2f} {s['p99']:8.2f} {s['max']:8.2f} {s['n']:6d}")
+        lines.append(
+            f"  {k:14s} {s['p50']:8.2f} {s['p95']:8.2f} {s['p99']:8.2f} {s['max']:8.2f} {s['n']:6d}"
+        )
     w = r["replan"]["within_120ms"]
     if w is not None:
         lines.append(f"  replan within 120 ms (paper §VII): {100 * w:.1f} %")
     lp = r["loop"]
-    lines.append(f"loop: {lp['ticks']} ticks (span {lp['tick_span']}), {lp['overruns']} overruns, "
-                 f"rate {lp['rate_hz']:.1f} Hz")
+    lines.append(
+        f"loop: {lp['ticks']} ticks (span {lp['tick_span']}), {lp['overruns']} overruns, "
+        f"rate {lp['rate_hz']:.1f} Hz"
+    )
     for key in ("period_ms", "compute_ms", "slack_ms"):
         s = lp[key]
         lines.append(f"  {key:12s} p50 {s['p50']:.3f}  p99 {s['p99']:.3f}  max {s['max']:.3f}")
     ms = r["mid_swing"]
-    lines.append(f"mid-swing landing changes: {ms['n']}" +
-                 (f" (largest {ms['max_shift_m']:.3f} m)" if ms["max_shift_m"] is not None else ""))
+    lines.append(
+        f"mid-swing landing changes: {ms['n']}"
+        + (f" (largest {ms['max_shift_m']:.3f} m)" if ms["max_shift_m"] is not None else "")
+    )
     for c in r["mid_swing_changes"]:
         lines.append(f"  t={c['sim_time_s']:.3f} s  moved {_fmt(c['shift_m'])} m  ({c['source']})")
-    lines.append(f"steps: {len(r['steps'])} landed; landing error p50 {_fmt(r['landing_error_m']['p50'])} m, "
-                 f"max {_fmt(r['landing_error_m']['max'])} m; worst edge margin "
-                 f"{_fmt(r['edge_margin_m']['min'])} m")
+    lines.append(
+        f"steps: {len(r['steps'])} landed; "
+        f"landing error p50 {_fmt(r['landing_error_m']['p50'])} m, "
+        f"max {_fmt(r['landing_error_m']['max'])} m; worst edge margin "
+        f"{_fmt(r['edge_margin_m']['min'])} m"
+    )
     for s in r["steps"]:
-        lines.append(f"  #{s['index']:<3} {s['foot']:5s} on {str(s['block']):10s} error "
-                     f"{_fmt(s['landing_error_m'])} m  margin {_fmt(s['edge_margin_m'])} m"
-                     + ("  replanned mid-swing" if s.get("replanned_mid_swing") else ""))
+        lines.append(
+            f"  #{s['index']:<3} {s['foot']:5s} on {str(s['block']):10s} error "
+            f"{_fmt(s['landing_error_m'])} m  margin {_fmt(s['edge_margin_m'])} m"
+            + ("  replanned mid-swing" if s.get("replanned_mid_swing") else "")
+        )
     sdb = r["sdb"]
-    lines.append(f"SDB writes: {sdb['writes']} ({sdb['rejected']} rejected"
-                 + (f": {sdb['rejected_reasons']}" if sdb["rejected"] else "") + ")")
+    lines.append(
+        f"SDB writes: {sdb['writes']} ({sdb['rejected']} rejected"
+        + (f": {sdb['rejected_reasons']}" if sdb["rejected"] else "")
+        + ")"
+    )
     if r["events"]:
         lines.append("events:")
         for e in r["events"]:
             lines.append(f"  t={e['sim_time_s']:.3f} s  {e['name']}: {e['message']}")
     ag = r.get("agreement")
     if ag is not None:
-        lines.append("agrees with /summary: " + ("yes" if ag["ok"] else f"NO, {len(ag['differences'])} differences"))
+        lines.append(
+            "agrees with /summary: "
+            + ("yes" if ag["ok"] else f"NO, {len(ag['differences'])} differences")
+        )
         for d in ag["differences"][:10]:
             lines.append(f"  {d['what']}: log {d['log']} vs summary {d['summary']}")
     return "\n".join(lines)
@@ -311,12 +384,3 @@ def main(ns: argparse.Namespace) -> int:
         if report.get("plots"):
             print("plots: " + ", ".join(report["plots"]))
     return EXIT_OK
-
-
-def add_parser(sub: Any) -> None:
-    """Register `analyze` on the `stepstone` CLI's subparsers."""
-    s = sub.add_parser("analyze", help="latency and gait analysis of a run log (MCAP)")
-    s.add_argument("log", help="the run's .mcap log")
-    s.add_argument("--json", action="store_true", help="print the report as JSON")
-    s.add_argument("--plots", default=None, metavar="DIR", help="write PNG plots into DIR")
-    s.set_defaults(func=main)

@@ -29,6 +29,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "mapping": ("vision_pc.mapping_bench", "bench_mapping"),
     "loop": ("motion_pc.loop_bench", "bench_loop"),
     "link": ("shared.link_bench", "bench_link"),
+    "logging": ("shared.recorder", "bench_logging_overhead"),
 }
 
 
@@ -92,24 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_lazy("motion_pc.walk"))
 
     def bus_args(sp: argparse.ArgumentParser) -> None:
-        g = sp.add_argument_group("bus (Zenoh)")
-        g.add_argument("--zenoh-config", default=None, help="Zenoh JSON5 config file")
-        g.add_argument(
-            "--connect",
-            action="append",
-            default=[],
-            help="endpoint to connect to, e.g. tcp/10.0.0.2:7447",
-        )
-        g.add_argument(
-            "--listen",
-            action="append",
-            default=[],
-            help="endpoint to listen on, e.g. tcp/0.0.0.0:7447",
-        )
-        g.add_argument("--zenoh-mode", choices=["peer", "client", "router"], default="peer")
-        g.add_argument(
-            "--robot", default="gazelle", help="robot name in the key prefix stepstone/<robot>"
-        )
+        from shared.bus import add_bus_args
+
+        add_bus_args(sp)
 
     def run_args(sp: argparse.ArgumentParser, default_mode: str) -> None:
         sp.add_argument("--course", required=True, help="built-in course name or course JSON file")

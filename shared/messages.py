@@ -848,6 +848,8 @@ class PlanRequest(Message):
     swing_pos: tuple[float, float, float] | None = Opt(Vec(3))  # swing foot's sole centre now [m]
     swing_remaining_s: float = Real(0.0)  # time left until the planned touchdown [s]
     goal: Goal | None = Opt(Nested(Goal))
+    # lockstep: plan on the map of the depth frame rendered from this WorldState seq (deterministic)
+    frame_world_seq: int | None = Opt(Int(0))
 
     def _invariant(self) -> str | None:
         if self.swing_side is not None and self.swing_side == self.stance.side:

@@ -37,7 +37,9 @@ def _rect(cx: float, cy: float, yaw: float, sx: float, sy: float) -> np.ndarray:
 
 
 def _quat_yaw(q: dict[str, float]) -> float:
-    return math.atan2(2.0 * (q["w"] * q["z"] + q["x"] * q["y"]), 1.0 - 2.0 * (q["y"] ** 2 + q["z"] ** 2))
+    return math.atan2(
+        2.0 * (q["w"] * q["z"] + q["x"] * q["y"]), 1.0 - 2.0 * (q["y"] ** 2 + q["z"] ** 2)
+    )
 
 
 def _series(rows: list[dict], key: str, i: int) -> np.ndarray:
@@ -64,12 +66,23 @@ def _single_support_spans(t: np.ndarray, phases: list[str]) -> list[tuple[float,
 
 
 def _mid_swing_times(run: RunData) -> list[float]:
-    return [w["sim_time_s"] for w in run.sdb if w.get("ok") and w.get("index0_changed") and w.get("mid_swing")]
+    return [
+        w["sim_time_s"]
+        for w in run.sdb
+        if w.get("ok") and w.get("index0_changed") and w.get("mid_swing")
+    ]
 
 
 def _no_data(ax: Any, what: str) -> None:
-    ax.text(0.5, 0.5, f"no {what} in this log", ha="center", va="center", transform=ax.transAxes,
-            color="0.4")
+    ax.text(
+        0.5,
+        0.5,
+        f"no {what} in this log",
+        ha="center",
+        va="center",
+        transform=ax.transAxes,
+        color="0.4",
+    )
 
 
 def plot_com_zmp(run: RunData, out: Path) -> Path:
@@ -86,11 +99,17 @@ def plot_com_zmp(run: RunData, out: Path) -> Path:
             for k, (a, b) in enumerate(spans):
                 ax.axvspan(a, b, color="0.92", zorder=0, label="single support" if k == 0 else None)
             ax.plot(t, _series(st, "com_ref", i), "--", color=C_COM, lw=1.4, label="CoM reference")
-            ax.plot(t, _series(st, "com", i), "-", color=C_COM, lw=1.0, alpha=0.85, label="CoM measured")
+            ax.plot(
+                t, _series(st, "com", i), "-", color=C_COM, lw=1.0, alpha=0.85, label="CoM measured"
+            )
             ax.plot(t, _series(st, "zmp_ref", i), "--", color=C_ZMP, lw=1.4, label="ZMP reference")
-            ax.plot(t, _series(st, "zmp", i), "-", color=C_ZMP, lw=0.8, alpha=0.75, label="ZMP measured")
+            ax.plot(
+                t, _series(st, "zmp", i), "-", color=C_ZMP, lw=0.8, alpha=0.75, label="ZMP measured"
+            )
             for k, tm in enumerate(_mid_swing_times(run)):
-                ax.axvline(tm, color="k", ls=":", lw=1.0, label="mid-swing replan" if k == 0 else None)
+                ax.axvline(
+                    tm, color="k", ls=":", lw=1.0, label="mid-swing replan" if k == 0 else None
+                )
             ax.set_ylabel(f"{axis} [m]")
             ax.grid(True, alpha=0.3)
         axes[0].legend(loc="upper left", fontsize=8, ncol=3, framealpha=0.9)
@@ -113,9 +132,18 @@ def plot_swing(run: RunData, out: Path) -> Path:
     else:
         t = np.array([r["sim_time_s"] for r in st])
         for i, (ax, axis) in enumerate(zip(axes, "xyz", strict=True)):
-            ax.plot(t, _series(st, "swing_ref", i), ".", ms=2.5, color="tab:purple", label="swing-foot reference")
+            ax.plot(
+                t,
+                _series(st, "swing_ref", i),
+                ".",
+                ms=2.5,
+                color="tab:purple",
+                label="swing-foot reference",
+            )
             for k, tm in enumerate(_mid_swing_times(run)):
-                ax.axvline(tm, color="k", ls=":", lw=1.0, label="mid-swing replan" if k == 0 else None)
+                ax.axvline(
+                    tm, color="k", ls=":", lw=1.0, label="mid-swing replan" if k == 0 else None
+                )
             ax.set_ylabel(f"{axis} [m]")
             ax.grid(True, alpha=0.3)
         axes[0].legend(loc="upper left", fontsize=8)
@@ -161,14 +189,21 @@ def plot_loop(run: RunData, out: Path) -> Path:
     """Period and compute histograms of the 500 Hz loop (log scale: the tail matters)."""
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     overruns = sum(1 for r in run.loop if r.get("overrun"))
-    for ax, key, title in ((axes[0], "period_ms", "loop period"), (axes[1], "compute_ms", "tick compute")):
+    for ax, key, title in (
+        (axes[0], "period_ms", "loop period"),
+        (axes[1], "compute_ms", "tick compute"),
+    ):
         v = np.array([r[key] for r in run.loop if r.get(key) is not None], dtype=float)
         if v.size == 0:
             _no_data(ax, "/loop")
         else:
-            hi = max(2.5 * NOMINAL_PERIOD_MS if key == "period_ms" else NOMINAL_PERIOD_MS * 1.2,
-                     float(np.percentile(v, 99.9)) * 1.1)
-            ax.hist(np.clip(v, 0, hi), bins=60, range=(0, hi), color="tab:green", alpha=0.8, log=True)
+            hi = max(
+                2.5 * NOMINAL_PERIOD_MS if key == "period_ms" else NOMINAL_PERIOD_MS * 1.2,
+                float(np.percentile(v, 99.9)) * 1.1,
+            )
+            ax.hist(
+                np.clip(v, 0, hi), bins=60, range=(0, hi), color="tab:green", alpha=0.8, log=True
+            )
             ax.axvline(NOMINAL_PERIOD_MS, color="tab:red", ls="--", lw=1.2, label="2 ms (500 Hz)")
             p50, p99 = np.percentile(v, [50, 99])
             ax.axvline(p99, color="k", ls=":", lw=1.0, label=f"p99 {p99:.3f} ms")
@@ -192,21 +227,65 @@ def plot_course_top(run: RunData, out: Path) -> Path:
     if run.course_versions:
         first, last = run.course_versions[0][1], run.course_versions[-1][1]
         labels = {i: t["text"] for i, t in enumerate(last.get("texts", []))}
-        for i, (c0, c1) in enumerate(zip(first.get("cubes", []), last.get("cubes", []), strict=False)):
+        meta = {kv["key"]: kv["value"] for kv in last.get("metadata", [])}
+        movable = set(filter(None, meta.get("movable", "").split(",")))
+        first_movable = True
+        for i, (c0, c1) in enumerate(
+            zip(first.get("cubes", []), last.get("cubes", []), strict=False)
+        ):
             p0, p1 = c0["pose"]["position"], c1["pose"]["position"]
-            corners = _rect(p1["x"], p1["y"], _quat_yaw(c1["pose"]["orientation"]), c1["size"]["x"], c1["size"]["y"])
+            corners = _rect(
+                p1["x"],
+                p1["y"],
+                _quat_yaw(c1["pose"]["orientation"]),
+                c1["size"]["x"],
+                c1["size"]["y"],
+            )
             col = c1["color"]
             face = (col["r"], col["g"], col["b"], 0.45)
-            ax.add_patch(Polygon(corners, closed=True, fc=face, ec="0.3", lw=0.8, zorder=1))
+            is_movable = labels.get(i) in movable
+            ax.add_patch(
+                Polygon(
+                    corners,
+                    closed=True,
+                    fc=face,
+                    ec="0.3",
+                    lw=0.8,
+                    zorder=1,
+                    hatch="///" if is_movable else None,
+                    label="movable block" if is_movable and first_movable else None,
+                )
+            )
+            first_movable = first_movable and not is_movable
             pts.append(corners)
             if math.hypot(p1["x"] - p0["x"], p1["y"] - p0["y"]) > 1e-4:
-                c_old = _rect(p0["x"], p0["y"], _quat_yaw(c0["pose"]["orientation"]), c0["size"]["x"], c0["size"]["y"])
-                ax.add_patch(Polygon(c_old, closed=True, fill=False, ec="0.3", ls="--", lw=1.0, zorder=1))
-                ax.annotate("", xy=(p1["x"], p1["y"]), xytext=(p0["x"], p0["y"]),
-                            arrowprops={"arrowstyle": "->", "color": "0.2"}, zorder=2)
+                c_old = _rect(
+                    p0["x"],
+                    p0["y"],
+                    _quat_yaw(c0["pose"]["orientation"]),
+                    c0["size"]["x"],
+                    c0["size"]["y"],
+                )
+                ax.add_patch(
+                    Polygon(c_old, closed=True, fill=False, ec="0.3", ls="--", lw=1.0, zorder=1)
+                )
+                ax.annotate(
+                    "",
+                    xy=(p1["x"], p1["y"]),
+                    xytext=(p0["x"], p0["y"]),
+                    arrowprops={"arrowstyle": "->", "color": "0.2"},
+                    zorder=2,
+                )
             if i in labels and c1["size"]["x"] < 0.6:
-                ax.text(p1["x"], p1["y"] + c1["size"]["y"] / 2 + 0.02, labels[i], ha="center", va="bottom",
-                        fontsize=7, color="0.25")
+                ax.text(
+                    p1["x"],
+                    p1["y"] + c1["size"]["y"] / 2 + 0.02,
+                    labels[i],
+                    ha="center",
+                    va="bottom",
+                    fontsize=7,
+                    color="0.25",
+                )
     # superseded landing targets (the index-0 target before each mid-swing change)
     prev: list[list[Any]] = []
     first_old = True
@@ -215,11 +294,25 @@ def plot_course_top(run: RunData, out: Path) -> Path:
             continue
         fs = w.get("footsteps") or []
         if w.get("index0_changed") and w.get("mid_swing") and fs:
-            old = next((r for r in prev if r[0] == fs[0][0]), None)
+            same = [r for r in prev if r[0] == fs[0][0]]
+            old = (
+                min(same, key=lambda r: math.hypot(r[1] - fs[0][1], r[2] - fs[0][2]))
+                if same
+                else None
+            )
             if old is not None:
-                ax.add_patch(Polygon(_rect(old[1], old[2], old[4], SOLE_LENGTH_M, SOLE_WIDTH_M), closed=True,
-                                     fill=False, ec="tab:purple", ls=":", lw=1.3, zorder=3,
-                                     label="target before mid-swing change" if first_old else None))
+                ax.add_patch(
+                    Polygon(
+                        _rect(old[1], old[2], old[4], SOLE_LENGTH_M, SOLE_WIDTH_M),
+                        closed=True,
+                        fill=False,
+                        ec="tab:purple",
+                        ls=":",
+                        lw=1.3,
+                        zorder=3,
+                        label="target before mid-swing change" if first_old else None,
+                    )
+                )
                 first_old = False
         prev = fs
     first_t, first_l = True, {"left": True, "right": True}
@@ -228,19 +321,43 @@ def plot_course_top(run: RunData, out: Path) -> Path:
         lx, ly, _, lyaw = s["landed"]
         side = s.get("foot", "left")
         col = C_LEFT if side == "left" else C_RIGHT
-        ax.add_patch(Polygon(_rect(tx, ty, tyaw, SOLE_LENGTH_M, SOLE_WIDTH_M), closed=True, fill=False,
-                             ec="k", ls="--", lw=1.0, zorder=4, label="planned target" if first_t else None))
+        ax.add_patch(
+            Polygon(
+                _rect(tx, ty, tyaw, SOLE_LENGTH_M, SOLE_WIDTH_M),
+                closed=True,
+                fill=False,
+                ec="k",
+                ls="--",
+                lw=1.0,
+                zorder=4,
+                label="planned target" if first_t else None,
+            )
+        )
         first_t = False
         bad = s.get("edge_margin_m") is not None and s["edge_margin_m"] < 0
-        ax.add_patch(Polygon(_rect(lx, ly, lyaw, SOLE_LENGTH_M, SOLE_WIDTH_M), closed=True,
-                             fc=(1.0, 0.2, 0.2, 0.6) if bad else col, alpha=0.55, ec=col, lw=1.0, zorder=5,
-                             label=f"landed {side}" if first_l[side] else None))
+        ax.add_patch(
+            Polygon(
+                _rect(lx, ly, lyaw, SOLE_LENGTH_M, SOLE_WIDTH_M),
+                closed=True,
+                fc=(1.0, 0.2, 0.2, 0.6) if bad else col,
+                alpha=0.55,
+                ec=col,
+                lw=1.0,
+                zorder=5,
+                label=f"landed {side}" if first_l[side] else None,
+            )
+        )
         first_l[side] = False
         ax.text(lx, ly, str(s.get("index", "")), ha="center", va="center", fontsize=6, zorder=6)
         pts.append(np.array([[lx, ly], [tx, ty]]))
     if run.state:
-        com = np.array([[r["com"][0], r["com"][1]] for r in run.state
-                        if r.get("com") and r["com"][0] is not None and r["com"][1] is not None])
+        com = np.array(
+            [
+                [r["com"][0], r["com"][1]]
+                for r in run.state
+                if r.get("com") and r["com"][0] is not None and r["com"][1] is not None
+            ]
+        )
         if com.size:
             ax.plot(com[:, 0], com[:, 1], "-", color="0.15", lw=1.0, zorder=6, label="CoM path")
             pts.append(com)
@@ -258,10 +375,12 @@ def plot_course_top(run: RunData, out: Path) -> Path:
     ax.set_title("Top view: planned vs landed footsteps (cf. paper Fig. 1, 7)")
     handles, labels_ = ax.get_legend_handles_labels()
     if handles:
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=6, fontsize=8, frameon=False)
+        ax.legend(
+            loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=6, fontsize=8, frameon=False
+        )
     fig.tight_layout()
     path = out / "course_top.png"
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, bbox_inches="tight")
     plt.close(fig)
     return path
 
@@ -271,5 +390,10 @@ def make_plots(path: str | Path, out_dir: str | Path, *, run: RunData | None = N
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     run = run if run is not None else load_run(path)
-    return [plot_com_zmp(run, out), plot_swing(run, out), plot_latency(run, out), plot_loop(run, out),
-            plot_course_top(run, out)]
+    return [
+        plot_com_zmp(run, out),
+        plot_swing(run, out),
+        plot_latency(run, out),
+        plot_loop(run, out),
+        plot_course_top(run, out),
+    ]

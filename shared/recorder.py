@@ -25,6 +25,7 @@ need the index (the Go `mcap recover` CLI does the same job).
 
 from __future__ import annotations
 
+import atexit
 import base64
 import collections
 import dataclasses
@@ -73,7 +74,11 @@ def available_compression() -> str:
         return "none"
 
 
-_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+_COMPRESSION = {
+    "zstd": CompressionType.ZSTD,
+    "lz4": CompressionType.LZ4,
+    "none": CompressionType.NONE,
+}
 
 
 def _json_default(o: Any) -> Any:
@@ -112,10 +117,13 @@ def json_safe(o: Any) -> Any:
 def encode_json(obj: Any) -> bytes:
     """Compact UTF-8 JSON; numpy values become numbers/lists, NaN and inf become null."""
     try:
-        return json.dumps(obj, separators=(",", ":"), default=_json_default, allow_nan=False).encode()
+        return json.dumps(
+            obj, separators=(",", ":"), default=_json_default, allow_nan=False
+        ).encode()
     except ValueError:  # a NaN or inf somewhere: take the slow path
-        return json.dumps(json_safe(obj), separators=(",", ":"), default=_json_default,
-                          allow_nan=False).encode()
+        return json.dumps(
+            json_safe(obj), separators=(",", ":"), default=_json_default, allow_nan=False
+        ).encode()
 
 
 @dataclasses.dataclass
@@ -133,15 +141,26 @@ class Recorder:
 
     `chunk_size` [bytes] bounds a chunk; `flush_interval_s` [s] bounds how long a message can sit in
     an unflushed chunk (the crash-safety window); `queue_size` [items] bounds memory (beyond it
-    `record` drops and counts). `compression` is "zstd", "lz4", "none" or "auto" (the best available).
+    `record` drops and counts). `compression` is "zstd", "lz4", "none" or "auto" (the best
+    available).
     GIL etiquette: the writer thread holds the GIL for at most about `max_hold_s` [s] of writing,
     then sleeps `yield_s` [s], so a real-time thread waiting for the GIL gets it within that time.
     """
 
-    def __init__(self, path: str | Path, *, chunk_size: int = 64 * 1024, compression: str = "auto",
-                 flush_interval_s: float = 0.1, queue_size: int = 200_000, profile: str = PROFILE,
-                 metadata: Mapping[str, str] | None = None, max_hold_s: float = 1e-4, yield_s: float = 1e-4,
-                 poll_s: float = 0.005) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        chunk_size: int = 64 * 1024,
+        compression: str = "auto",
+        flush_interval_s: float = 0.1,
+        queue_size: int = 200_000,
+        profile: str = PROFILE,
+        metadata: Mapping[str, str] | None = None,
+        max_hold_s: float = 5e-5,
+        yield_s: float = 1e-4,
+        poll_s: float = 0.005,
+    ) -> None:
         comp = available_compression() if compression == "auto" else compression
         if comp not in _COMPRESSION:
             raise ValueError(f"compression must be zstd, lz4, none or auto, got {compression!r}")
@@ -151,13 +170,22 @@ class Recorder:
         self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=_COMPRESSION[comp])
         self._writer.start(profile=profile, library=LIBRARY)
-        self._writer.add_metadata("stepstone", {"started_unix_ns": str(time.time_ns()),
-                                                **{str(k): str(v) for k, v in (metadata or {}).items()}})
+        self._writer.add_metadata(
+            "stepstone",
+            {
+                "started_unix_ns": str(time.time_ns()),
+                **{str(k): str(v) for k, v in (metadata or {}).items()},
+            },
+        )
         self._lock = threading.Lock()  # guards the mcap Writer (not thread-safe)
         self._q: collections.deque = collections.deque()
         self._cap = int(queue_size)
         self._flush_interval_s = float(flush_interval_s)
-        self._max_hold_s, self._yield_s, self._poll_s = float(max_hold_s), float(yield_s), float(poll_s)
+        self._max_hold_s, self._yield_s, self._poll_s = (
+            float(max_hold_s),
+            float(yield_s),
+            float(poll_s),
+        )
         self._topics: dict[str, int] = {}
         self._chans: dict[int, _Chan] = {}
         self._schemas: dict[str, int] = {}
@@ -169,14 +197,24 @@ class Recorder:
         self.written = 0  # messages written to the file
         self.flushes = 0
         self.last_error = ""
+        self._holds_ms = np.zeros(4096)  # ring of the writer's last busy stretches [ms]
+        self._n_holds = 0
         self._thread = threading.Thread(target=self._run, name="mcap-recorder", daemon=True)
         self._thread.start()
+        atexit.register(self.close)  # a normal interpreter exit still finishes the file
 
     # -- set-up (not real-time) -----------------------------------------------------------------
 
-    def add_channel(self, topic: str, schema_name: str, schema: Mapping[str, Any] | None, *,
-                    to_dict: Callable[[Any], Any] | None = None, message_encoding: str = "json",
-                    metadata: Mapping[str, str] | None = None) -> int:
+    def add_channel(
+        self,
+        topic: str,
+        schema_name: str,
+        schema: Mapping[str, Any] | None,
+        *,
+        to_dict: Callable[[Any], Any] | None = None,
+        message_encoding: str = "json",
+        metadata: Mapping[str, str] | None = None,
+    ) -> int:
         """Register `topic` with a JSON schema (or reuse it if already registered); its channel id.
 
         `to_dict`, if given, runs on the writer thread and turns the queued payload (e.g. a tuple
@@ -186,11 +224,17 @@ class Recorder:
             return self._topics[topic]
         with self._lock:
             if schema_name not in self._schemas:
-                data = json.dumps(schema, separators=(",", ":")).encode() if schema is not None else b""
+                data = (
+                    json.dumps(schema, separators=(",", ":")).encode()
+                    if schema is not None
+                    else b""
+                )
                 self._schemas[schema_name] = self._writer.register_schema(
-                    schema_name, "jsonschema" if schema is not None else "", data)
-            cid = self._writer.register_channel(topic, message_encoding, self._schemas[schema_name],
-                                                dict(metadata or {}))
+                    schema_name, "jsonschema" if schema is not None else "", data
+                )
+            cid = self._writer.register_channel(
+                topic, message_encoding, self._schemas[schema_name], dict(metadata or {})
+            )
             self._chans[cid] = _Chan(cid, topic, schema_name, to_dict, message_encoding)
             self._topics[topic] = cid
         return cid
@@ -207,7 +251,10 @@ class Recorder:
 
     def record(self, topic: str, log_time_ns: int, payload: Any) -> bool:
         """Queue one message for `topic` (O(1); never blocks or raises). False if it was dropped."""
-        cid = self._topics.get(topic)
+        try:
+            cid = self._topics.get(topic)
+        except TypeError:  # an unhashable "topic"
+            cid = None
         if cid is None:
             self.unknown += 1
             return False
@@ -246,29 +293,36 @@ class Recorder:
             self.errors += 1
             self.last_error = f"flush: {type(e).__name__}: {e}"
 
+    def _busy(self, t_start: float) -> None:
+        self._holds_ms[self._n_holds % self._holds_ms.size] = (time.perf_counter() - t_start) * 1e3
+        self._n_holds += 1
+
     def _run(self) -> None:
+        """Writer loop: short busy stretches (a batch of messages, or a flush), each followed by
+        a sleep that releases the GIL."""
         q, pop = self._q, self._q.popleft
         next_flush = time.monotonic() + self._flush_interval_s
         dirty = False
         while True:
-            n = 0
+            if time.monotonic() >= next_flush:
+                if dirty:
+                    t0 = time.perf_counter()
+                    with self._lock:
+                        self._flush()
+                    self._busy(t0)
+                    dirty = False
+                    time.sleep(self._yield_s)
+                next_flush = time.monotonic() + self._flush_interval_s
             if q:
+                t0 = time.perf_counter()
                 with self._lock:
                     until = time.monotonic() + self._max_hold_s
                     while q:
                         self._write_one(pop())
-                        n += 1
                         if time.monotonic() >= until:
                             break
+                self._busy(t0)
                 dirty = True
-            now = time.monotonic()
-            if now >= next_flush:
-                if dirty:
-                    with self._lock:
-                        self._flush()
-                    dirty = False
-                next_flush = now + self._flush_interval_s
-            if n:
                 time.sleep(self._yield_s)  # hand the GIL to a waiting real-time thread
             elif self._closing:
                 return
@@ -277,11 +331,25 @@ class Recorder:
 
     # -- shutdown -------------------------------------------------------------------------------
 
+    def writer_busy_ms(self) -> dict[str, float | int]:
+        """p50/p99/max of the writer thread's last (up to 4096) busy stretches [ms]: how long a
+        real-time thread could have waited for the GIL because of the recorder (an upper bound)."""
+        from shared.stats import summarize_ms
+
+        return summarize_ms(self._holds_ms[: min(self._n_holds, self._holds_ms.size)])
+
     def stats(self) -> dict[str, Any]:
-        return {"written": self.written, "dropped": self.dropped, "unknown_topic": self.unknown,
-                "errors": self.errors, "queued": len(self._q), "flushes": self.flushes,
-                "last_error": self.last_error, "compression": self.compression,
-                "per_topic": {c.topic: c.count for c in self._chans.values()}}
+        return {
+            "written": self.written,
+            "dropped": self.dropped,
+            "unknown_topic": self.unknown,
+            "errors": self.errors,
+            "queued": len(self._q),
+            "flushes": self.flushes,
+            "last_error": self.last_error,
+            "compression": self.compression,
+            "per_topic": {c.topic: c.count for c in self._chans.values()},
+        }
 
     def close(self) -> dict[str, Any]:
         """Drain the queue, write the summary section and close the file; the final stats."""
@@ -289,12 +357,17 @@ class Recorder:
             return self.stats()
         self._closing = True
         self._thread.join()
+        self.dropped += len(self._q)  # appended by a racing producer after the final drain
+        self._q.clear()
         with self._lock:
             st = self.stats()
-            self._writer.add_metadata("recorder", {k: str(v) for k, v in st.items() if k != "per_topic"})
+            self._writer.add_metadata(
+                "recorder", {k: str(v) for k, v in st.items() if k != "per_topic"}
+            )
             self._writer.finish()
             self._file.close()
         self._closed = True
+        atexit.unregister(self.close)
         return st
 
     def __enter__(self) -> Recorder:
@@ -352,7 +425,9 @@ class LogReader:
         with open(self.path, "rb") as f:
             magic = f.read(MAGIC_SIZE)
         if len(magic) < MAGIC_SIZE:
-            raise LogError(f"{self.path}: empty or too short to be an MCAP file ({len(magic)} bytes)")
+            raise LogError(
+                f"{self.path}: empty or too short to be an MCAP file ({len(magic)} bytes)"
+            )
         if magic != MCAP_MAGIC:
             raise LogError(f"{self.path}: not an MCAP file (bad magic)")
 
@@ -391,7 +466,9 @@ class LogReader:
                 break
         self.truncated_bytes = max(size - pos, 0)
 
-    def messages(self, topics: Iterable[str] | None = None, decode: bool = True) -> Iterator[LogMessage]:
+    def messages(
+        self, topics: Iterable[str] | None = None, decode: bool = True
+    ) -> Iterator[LogMessage]:
         """Messages in file order (the order they were written), optionally only some topics."""
         want = set(topics) if topics is not None else None
         size = self.path.stat().st_size
@@ -423,8 +500,13 @@ class LogReader:
                         except ValueError:
                             parsed = None
                     self.channels[rec.id] = ChannelInfo(
-                        rec.id, rec.topic, rec.message_encoding, sc.name if sc else "",
-                        sc.encoding if sc else "", parsed)
+                        rec.id,
+                        rec.topic,
+                        rec.message_encoding,
+                        sc.name if sc else "",
+                        sc.encoding if sc else "",
+                        parsed,
+                    )
                 elif isinstance(rec, Metadata):
                     self.metadata[rec.name] = dict(rec.metadata)
 
@@ -441,7 +523,9 @@ class LogReader:
         return out
 
 
-def read_log(path: str | Path, topics: Iterable[str] | None = None, decode: bool = True) -> Iterator[LogMessage]:
+def read_log(
+    path: str | Path, topics: Iterable[str] | None = None, decode: bool = True
+) -> Iterator[LogMessage]:
     """Every readable message of an MCAP log, in file order, also from a truncated file.
 
     Works without the summary section: records are walked from the start, every complete chunk is
@@ -469,16 +553,20 @@ def recover_log(src: str | Path, dst: str | Path) -> int:
             if isinstance(rec, Schema) and rec.id not in schema_ids:
                 schema_ids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
             elif isinstance(rec, Channel) and rec.id not in chan_ids:
-                chan_ids[rec.id] = w.register_channel(rec.topic, rec.message_encoding,
-                                                      schema_ids.get(rec.schema_id, 0), rec.metadata)
+                chan_ids[rec.id] = w.register_channel(
+                    rec.topic, rec.message_encoding, schema_ids.get(rec.schema_id, 0), rec.metadata
+                )
             elif isinstance(rec, Message) and rec.channel_id in chan_ids:
-                w.add_message(chan_ids[rec.channel_id], rec.log_time, rec.data, rec.publish_time,
-                              rec.sequence)
+                w.add_message(
+                    chan_ids[rec.channel_id], rec.log_time, rec.data, rec.publish_time, rec.sequence
+                )
                 n += 1
             elif isinstance(rec, Metadata):
                 w.add_metadata(rec.name, dict(rec.metadata))
-        w.add_metadata("recovered", {"source": str(src), "messages": str(n),
-                                     "source_complete": str(reader.complete)})
+        w.add_metadata(
+            "recovered",
+            {"source": str(src), "messages": str(n), "source_complete": str(reader.complete)},
+        )
         w.finish()
     return n
 
@@ -502,10 +590,20 @@ def _vecn(n: int | None, nullable: bool = True) -> dict[str, Any]:
     return d
 
 
-def _schema(title: str, props: dict[str, Any], required: Sequence[str] | None = None,
-            description: str = "", additional: bool = True) -> dict[str, Any]:
-    d: dict[str, Any] = {"$schema": _SCHEMA_URI, "title": title, "type": "object", "properties": props,
-                         "required": list(props if required is None else required)}
+def _schema(
+    title: str,
+    props: dict[str, Any],
+    required: Sequence[str] | None = None,
+    description: str = "",
+    additional: bool = True,
+) -> dict[str, Any]:
+    d: dict[str, Any] = {
+        "$schema": _SCHEMA_URI,
+        "title": title,
+        "type": "object",
+        "properties": props,
+        "required": list(props if required is None else required),
+    }
     if description:
         d["description"] = description
     if not additional:
@@ -513,63 +611,167 @@ def _schema(title: str, props: dict[str, Any], required: Sequence[str] | None = 
     return d
 
 
-_FOOTSTEP = {"type": "array", "prefixItems": [_SIDE, _NUM, _NUM, _NUM, _NUM], "minItems": 5,
-             "maxItems": 5, "description": "[side, x, y, z, yaw] in the world frame [m, rad]"}
+_FOOTSTEP = {
+    "type": "array",
+    "prefixItems": [_SIDE, _NUM, _NUM, _NUM, _NUM],
+    "minItems": 5,
+    "maxItems": 5,
+    "description": "[side, x, y, z, yaw] in the world frame [m, rad]",
+}
 _FOOTSTEPS = {"type": "array", "items": _FOOTSTEP}
 _MS_OR_NULL = {"type": ["number", "null"], "minimum": 0}
 
 SCHEMAS: dict[str, dict[str, Any]] = {
-    "stepstone.LoopTick": _schema("stepstone.LoopTick", {
-        "tick": _INT, "sim_time_s": _NUM, "period_ms": _NUM, "compute_ms": _NUM, "slack_ms": _NUM,
-        "overrun": _BOOL}, description="One 500 Hz motion-loop tick: measured period, compute, slack"),
-    "stepstone.RobotState": _schema("stepstone.RobotState", {
-        "sim_time_s": _NUM, "phase": _STR, "com_ref": _vecn(3), "com": _vecn(3), "zmp_ref": _vecn(2),
-        "zmp": _vecn(2), "cp_ref": _vecn(2), "cp": _vecn(2),
-        "swing_ref": {"type": ["array", "null"], "items": _NUM_OR_NULL},
-        "q": _vecn(None), "q_ref": _vecn(None)},
+    "stepstone.LoopTick": _schema(
+        "stepstone.LoopTick",
+        {
+            "tick": _INT,
+            "sim_time_s": _NUM,
+            "period_ms": _NUM,
+            "compute_ms": _NUM,
+            "slack_ms": _NUM,
+            "overrun": _BOOL,
+        },
+        description="One 500 Hz motion-loop tick: measured period, compute, slack",
+    ),
+    "stepstone.RobotState": _schema(
+        "stepstone.RobotState",
+        {
+            "sim_time_s": _NUM,
+            "phase": _STR,
+            "com_ref": _vecn(3),
+            "com": _vecn(3),
+            "zmp_ref": _vecn(2),
+            "zmp": _vecn(2),
+            "cp_ref": _vecn(2),
+            "cp": _vecn(2),
+            "swing_ref": {"type": ["array", "null"], "items": _NUM_OR_NULL},
+            "q": _vecn(None),
+            "q_ref": _vecn(None),
+        },
         description="CoM, ZMP, capture point (reference and measured) [m], swing-foot reference, "
-                    "joint positions and targets [rad]"),
-    "stepstone.SdbWrite": _schema("stepstone.SdbWrite", {
-        "sim_time_s": _NUM, "source": _STR, "ok": _BOOL, "reason": _STR, "index0_changed": _BOOL,
-        "mid_swing": _BOOL, "footsteps": _FOOTSTEPS, "attempted": _FOOTSTEPS,
-        "index0_shift_m": _NUM_OR_NULL},
-        description="One Step Data Buffer write; `footsteps` is the content after it"),
-    "stepstone.FootstepsReceived": _schema("stepstone.FootstepsReceived", {
-        "sim_time_s": _NUM, "seq": _INT, "request_seq": _INT, "status": _STR, "footsteps": _FOOTSTEPS,
-        "scores": _vecn(None),
-        "stamps": _schema("stepstone.FootstepStamps", {
-            "mapping_ms": _MS_OR_NULL, "planning_ms": _MS_OR_NULL, "link_ms": _MS_OR_NULL,
-            "replan_ms": _MS_OR_NULL, "frame_age_ms": _MS_OR_NULL})},
-        description="A footstep array received by motion, with its stage stamps [ms]"),
-    "stepstone.Latency": _schema("stepstone.Latency", {
-        "sim_time_s": _NUM, "kind": {"type": "string", "minLength": 1},
-        "ms": {"type": "number", "minimum": 0}},
-        description="One latency sample [ms]; kinds mapping, planning, link, replan (INTERFACES §3)"),
-    "stepstone.StepLanded": _schema("stepstone.StepLanded", {
-        "index": _INT, "foot": _SIDE, "block": {"type": ["string", "null"]}, "target": _vecn(4),
-        "landed": _vecn(4), "edge_margin_m": _NUM_OR_NULL, "replanned_mid_swing": _BOOL,
-        "landing_error_m": _NUM_OR_NULL, "sim_time_s": _NUM},
-        description="A touchdown: the summary's step record plus landing error [m]"),
-    "stepstone.MapSummary": _schema("stepstone.MapSummary", {
-        "sim_time_s": _NUM, "frame_seq": _INT, "n_regions": _INT,
-        "timings": {"type": "object", "additionalProperties": _NUM},
-        "regions": {"type": "array", "items": _schema("stepstone.Region", {
-            "id": _INT, "height_m": _NUM,
-            "outline": {"type": "array", "items": _vecn(2, nullable=False)}})}},
-        description="What mapping made of one depth frame: regions and stage timings [ms]"),
-    "stepstone.Config": {"$schema": _SCHEMA_URI, "title": "stepstone.Config", "type": "object",
-                         "description": "The full configuration of the run"},
-    "stepstone.RunSummary": _schema("stepstone.RunSummary", {
-        "result": {"type": "string", "enum": ["completed", "fell", "timeout", "stopped"]},
-        "course": _STR, "seed": _INT, "mode": _STR, "sim_time_s": _NUM, "steps": {"type": "array"},
-        "latency_ms": {"type": "object"}, "loop": {"type": "object"}}, required=["result"],
-        description="The run's summary JSON (INTERFACES.md §3)"),
-    "stepstone.DepthInfo": _schema("stepstone.DepthInfo", {
-        "sim_time_s": _NUM, "frame_seq": _INT, "width": _INT, "height": _INT,
-        "depth_scale_m": {"type": "number", "exclusiveMinimum": 0},
-        "fx": _NUM, "fy": _NUM, "cx": _NUM, "cy": _NUM,
-        "camera_pos": _vecn(3, nullable=False), "camera_quat_wxyz": _vecn(4, nullable=False)},
-        description="Metadata of the /depth image with the same log time: uint16 depth * scale = m"),
+        "joint positions and targets [rad]",
+    ),
+    "stepstone.SdbWrite": _schema(
+        "stepstone.SdbWrite",
+        {
+            "sim_time_s": _NUM,
+            "source": _STR,
+            "ok": _BOOL,
+            "reason": _STR,
+            "index0_changed": _BOOL,
+            "mid_swing": _BOOL,
+            "footsteps": _FOOTSTEPS,
+            "attempted": _FOOTSTEPS,
+            "index0_shift_m": _NUM_OR_NULL,
+        },
+        description="One Step Data Buffer write; `footsteps` is the content after it",
+    ),
+    "stepstone.FootstepsReceived": _schema(
+        "stepstone.FootstepsReceived",
+        {
+            "sim_time_s": _NUM,
+            "seq": _INT,
+            "request_seq": _INT,
+            "status": _STR,
+            "footsteps": _FOOTSTEPS,
+            "scores": _vecn(None),
+            "stamps": _schema(
+                "stepstone.FootstepStamps",
+                {
+                    "mapping_ms": _MS_OR_NULL,
+                    "planning_ms": _MS_OR_NULL,
+                    "link_ms": _MS_OR_NULL,
+                    "replan_ms": _MS_OR_NULL,
+                    "frame_age_ms": _MS_OR_NULL,
+                },
+            ),
+        },
+        description="A footstep array received by motion, with its stage stamps [ms]",
+    ),
+    "stepstone.Latency": _schema(
+        "stepstone.Latency",
+        {
+            "sim_time_s": _NUM,
+            "kind": {"type": "string", "minLength": 1},
+            "ms": {"type": "number", "minimum": 0},
+        },
+        description="One latency sample [ms]: mapping, planning, link, replan (INTERFACES §3)",
+    ),
+    "stepstone.StepLanded": _schema(
+        "stepstone.StepLanded",
+        {
+            "index": _INT,
+            "foot": _SIDE,
+            "block": {"type": ["string", "null"]},
+            "target": _vecn(4),
+            "landed": _vecn(4),
+            "edge_margin_m": _NUM_OR_NULL,
+            "replanned_mid_swing": _BOOL,
+            "landing_error_m": _NUM_OR_NULL,
+            "sim_time_s": _NUM,
+        },
+        description="A touchdown: the summary's step record plus landing error [m]",
+    ),
+    "stepstone.MapSummary": _schema(
+        "stepstone.MapSummary",
+        {
+            "sim_time_s": _NUM,
+            "frame_seq": _INT,
+            "n_regions": _INT,
+            "timings": {"type": "object", "additionalProperties": _NUM},
+            "regions": {
+                "type": "array",
+                "items": _schema(
+                    "stepstone.Region",
+                    {
+                        "id": _INT,
+                        "height_m": _NUM,
+                        "outline": {"type": "array", "items": _vecn(2, nullable=False)},
+                    },
+                ),
+            },
+        },
+        description="What mapping made of one depth frame: regions and stage timings [ms]",
+    ),
+    "stepstone.Config": {
+        "$schema": _SCHEMA_URI,
+        "title": "stepstone.Config",
+        "type": "object",
+        "description": "The full configuration of the run",
+    },
+    "stepstone.RunSummary": _schema(
+        "stepstone.RunSummary",
+        {
+            "result": {"type": "string", "enum": ["completed", "fell", "timeout", "stopped"]},
+            "course": _STR,
+            "seed": _INT,
+            "mode": _STR,
+            "sim_time_s": _NUM,
+            "steps": {"type": "array"},
+            "latency_ms": {"type": "object"},
+            "loop": {"type": "object"},
+        },
+        required=["result"],
+        description="The run's summary JSON (INTERFACES.md §3)",
+    ),
+    "stepstone.DepthInfo": _schema(
+        "stepstone.DepthInfo",
+        {
+            "sim_time_s": _NUM,
+            "frame_seq": _INT,
+            "width": _INT,
+            "height": _INT,
+            "depth_scale_m": {"type": "number", "exclusiveMinimum": 0},
+            "fx": _NUM,
+            "fy": _NUM,
+            "cx": _NUM,
+            "cy": _NUM,
+            "camera_pos": _vecn(3, nullable=False),
+            "camera_quat_wxyz": _vecn(4, nullable=False),
+        },
+        description="Metadata of the /depth image with the same log time: uint16 depth * scale = m",
+    ),
 }
 
 # topic -> schema name: the run log's channels (the contract the processes call through RunLogger)
@@ -596,7 +798,7 @@ EVENT_NAMES = ("start", "stop", "fall", "block_moved", "sdb_rejected", "vision_l
 
 # colours (r, g, b, a) of the scene
 RGBA_BLOCK = (0.55, 0.55, 0.6, 1.0)
-RGBA_MOVABLE = (0.85, 0.5, 0.25, 1.0)
+RGBA_MOVABLE = (0.75, 0.62, 0.4, 1.0)
 RGBA_PLANNED = (0.2, 0.45, 0.95, 0.6)
 RGBA_NEXT = (0.1, 0.8, 0.95, 0.8)
 RGBA_LANDED = (0.15, 0.75, 0.2, 0.9)
@@ -651,12 +853,29 @@ def _copy_vec(v: Any) -> Any:
 
 
 def _loop_dict(p: tuple) -> dict[str, Any]:
-    return {"tick": int(p[0]), "sim_time_s": float(p[1]), "period_ms": float(p[2]),
-            "compute_ms": float(p[3]), "slack_ms": float(p[4]), "overrun": bool(p[5])}
+    return {
+        "tick": int(p[0]),
+        "sim_time_s": float(p[1]),
+        "period_ms": float(p[2]),
+        "compute_ms": float(p[3]),
+        "slack_ms": float(p[4]),
+        "overrun": bool(p[5]),
+    }
 
 
-_STATE_KEYS = ("sim_time_s", "phase", "com_ref", "com", "zmp_ref", "zmp", "cp_ref", "cp", "swing_ref",
-               "q", "q_ref")
+_STATE_KEYS = (
+    "sim_time_s",
+    "phase",
+    "com_ref",
+    "com",
+    "zmp_ref",
+    "zmp",
+    "cp_ref",
+    "cp",
+    "swing_ref",
+    "q",
+    "q_ref",
+)
 
 
 def _state_dict(p: tuple) -> dict[str, Any]:
@@ -678,7 +897,7 @@ def _depth_png(p: tuple) -> dict[str, Any]:
     t_ns, depth_m, scale = p
     d = np.nan_to_num(np.asarray(depth_m, dtype=float) / scale, nan=0.0, posinf=0.0, neginf=0.0)
     img = np.clip(np.rint(d), 0, 65535).astype(np.uint16)
-    return fg.compressed_image(t_ns, fg.encode_png16(img), "png", frame_id="camera")
+    return fg.compressed_image(t_ns, fg.encode_png16(img, level=1), "png", frame_id="camera")
 
 
 def _as_dict(obj: Any) -> Any:
@@ -691,11 +910,17 @@ def _as_dict(obj: Any) -> Any:
 
 def _region_row(r: Any) -> dict[str, Any]:
     if isinstance(r, Mapping):
-        rid, h, outline = r.get("id", 0), r.get("height_m", r.get("height", 0.0)), r.get("outline", [])
+        rid, h, outline = (
+            r.get("id", 0),
+            r.get("height_m", r.get("height", 0.0)),
+            r.get("outline", []),
+        )
     else:
         rid, h = getattr(r, "id", 0), getattr(r, "height_m", getattr(r, "height", 0.0))
         outline = getattr(r, "outline", [])
-    pts = np.asarray(outline, dtype=float).reshape(-1, np.asarray(outline).shape[-1] if len(outline) else 2)
+    pts = np.asarray(outline, dtype=float).reshape(
+        -1, np.asarray(outline).shape[-1] if len(outline) else 2
+    )
     return {"id": int(rid), "height_m": float(h), "outline": pts[:, :2].tolist()}
 
 
@@ -716,8 +941,14 @@ class RunLogger:
     (0 = depth logging off, the default).
     """
 
-    def __init__(self, recorder: Recorder, *, t0_ns: int | None = None, state_rate_hz: float = 100.0,
-                 depth_every: int = 0) -> None:
+    def __init__(
+        self,
+        recorder: Recorder,
+        *,
+        t0_ns: int | None = None,
+        state_rate_hz: float = 100.0,
+        depth_every: int = 0,
+    ) -> None:
         self.rec = recorder
         self.t0_ns = time.time_ns() if t0_ns is None else int(t0_ns)
         self._state_period_s = 1.0 / state_rate_hz if state_rate_hz > 0 else 0.0
@@ -732,14 +963,32 @@ class RunLogger:
         self._landed_cubes: list[dict[str, Any]] = []
         self._last_sdb: list[list[Any]] = []
         conv: dict[str, Callable[[Any], Any]] = {
-            "/loop": _loop_dict, "/robot/state": _state_dict, "/latency": _latency_dict,
-            "/tf": _tf_dict, "/depth": _depth_png}
-        self._cid = {topic: recorder.add_channel(topic, CHANNELS[topic], schema_of(topic),
-                                                 to_dict=conv.get(topic))
-                     for topic in CHANNELS}
-        self._c_loop, self._c_state, self._c_tf = self._cid["/loop"], self._cid["/robot/state"], self._cid["/tf"]
-        recorder.add_metadata("run_logger", {"t0_ns": self.t0_ns, "time_axis": "sim",
-                                             "state_rate_hz": state_rate_hz, "depth_every": self.depth_every})
+            "/loop": _loop_dict,
+            "/robot/state": _state_dict,
+            "/latency": _latency_dict,
+            "/tf": _tf_dict,
+            "/depth": _depth_png,
+        }
+        self._cid = {
+            topic: recorder.add_channel(
+                topic, CHANNELS[topic], schema_of(topic), to_dict=conv.get(topic)
+            )
+            for topic in CHANNELS
+        }
+        self._c_loop, self._c_state, self._c_tf = (
+            self._cid["/loop"],
+            self._cid["/robot/state"],
+            self._cid["/tf"],
+        )
+        recorder.add_metadata(
+            "run_logger",
+            {
+                "t0_ns": self.t0_ns,
+                "time_axis": "sim",
+                "state_rate_hz": state_rate_hz,
+                "depth_every": self.depth_every,
+            },
+        )
 
     def _t(self, sim_time_s: float | None) -> int:
         if sim_time_s is not None:
@@ -755,19 +1004,42 @@ class RunLogger:
 
     # -- 500 Hz ---------------------------------------------------------------------------------
 
-    def log_tick(self, sim_time_s: float, period_ms: float, compute_ms: float, slack_ms: float,
-                 overrun: bool, tick: int) -> bool:
+    def log_tick(
+        self,
+        sim_time_s: float,
+        period_ms: float,
+        compute_ms: float,
+        slack_ms: float,
+        overrun: bool,
+        tick: int,
+    ) -> bool:
         """`/loop`: one motion-loop tick (period, compute, slack [ms], overrun flag, tick count)."""
         try:
             self._t_s = sim_time_s
-            return self.rec.record_id(self._c_loop, self.t0_ns + int(sim_time_s * 1e9 + 0.5),
-                                      (tick, sim_time_s, period_ms, compute_ms, slack_ms, overrun))
+            return self.rec.record_id(
+                self._c_loop,
+                self.t0_ns + int(sim_time_s * 1e9 + 0.5),
+                (tick, sim_time_s, period_ms, compute_ms, slack_ms, overrun),
+            )
         except Exception:  # noqa: BLE001
             return self._fail()
 
-    def log_state(self, sim_time_s: float, *, com_ref: Any, com: Any, zmp_ref: Any, zmp: Any,
-                  cp_ref: Any, cp: Any, swing_ref: Any, phase: str, q: Any, q_ref: Any,
-                  force: bool = False) -> bool:
+    def log_state(
+        self,
+        sim_time_s: float,
+        *,
+        com_ref: Any,
+        com: Any,
+        zmp_ref: Any,
+        zmp: Any,
+        cp_ref: Any,
+        cp: Any,
+        swing_ref: Any,
+        phase: str,
+        q: Any,
+        q_ref: Any,
+        force: bool = False,
+    ) -> bool:
         """`/robot/state` at `state_rate_hz`: CoM (3), ZMP (2), capture point (2), reference and
         measured [m]; swing-foot reference (3, or None in double support); gait phase; joint
         positions and targets [rad]. Calls between two rate ticks return False at once."""
@@ -778,15 +1050,35 @@ class RunLogger:
             self._next_state_s = nxt if nxt > sim_time_s else sim_time_s + self._state_period_s
             self._t_s = sim_time_s
             cp_ = _copy_vec
-            return self.rec.record_id(self._c_state, self.t0_ns + int(sim_time_s * 1e9 + 0.5), (
-                sim_time_s, phase, cp_(com_ref), cp_(com), cp_(zmp_ref), cp_(zmp), cp_(cp_ref), cp_(cp),
-                cp_(swing_ref), cp_(q), cp_(q_ref)))
+            return self.rec.record_id(
+                self._c_state,
+                self.t0_ns + int(sim_time_s * 1e9 + 0.5),
+                (
+                    sim_time_s,
+                    phase,
+                    cp_(com_ref),
+                    cp_(com),
+                    cp_(zmp_ref),
+                    cp_(zmp),
+                    cp_(cp_ref),
+                    cp_(cp),
+                    cp_(swing_ref),
+                    cp_(q),
+                    cp_(q_ref),
+                ),
+            )
         except Exception:  # noqa: BLE001
             return self._fail()
 
-    def log_tf(self, sim_time_s: float, torso_pos: Any, torso_quat_wxyz: Any,
-               camera_pos_in_torso: Any = None, camera_quat_in_torso_wxyz: Any = None,
-               force: bool = False) -> bool:
+    def log_tf(
+        self,
+        sim_time_s: float,
+        torso_pos: Any,
+        torso_quat_wxyz: Any,
+        camera_pos_in_torso: Any = None,
+        camera_quat_in_torso_wxyz: Any = None,
+        force: bool = False,
+    ) -> bool:
         """`/tf`: world -> torso and (if given) torso -> camera, at `state_rate_hz`."""
         try:
             if not force and sim_time_s < self._next_tf_s - _RATE_EPS_S:
@@ -794,56 +1086,97 @@ class RunLogger:
             nxt = self._next_tf_s + self._state_period_s
             self._next_tf_s = nxt if nxt > sim_time_s else sim_time_s + self._state_period_s
             t = self._t(sim_time_s)
-            ok = self.rec.record_id(self._c_tf, t, (t, "world", "torso", _copy_vec(torso_pos),
-                                                    _copy_vec(torso_quat_wxyz)))
+            ok = self.rec.record_id(
+                self._c_tf,
+                t,
+                (t, "world", "torso", _copy_vec(torso_pos), _copy_vec(torso_quat_wxyz)),
+            )
             if camera_pos_in_torso is not None:
-                qc = camera_quat_in_torso_wxyz if camera_quat_in_torso_wxyz is not None else (1, 0, 0, 0)
-                ok &= self.rec.record_id(self._c_tf, t, (t, "torso", "camera",
-                                                         _copy_vec(camera_pos_in_torso), _copy_vec(qc)))
+                qc = (
+                    camera_quat_in_torso_wxyz
+                    if camera_quat_in_torso_wxyz is not None
+                    else (1, 0, 0, 0)
+                )
+                ok &= self.rec.record_id(
+                    self._c_tf,
+                    t,
+                    (t, "torso", "camera", _copy_vec(camera_pos_in_torso), _copy_vec(qc)),
+                )
             return ok
         except Exception:  # noqa: BLE001
             return self._fail()
 
     # -- event-rate -----------------------------------------------------------------------------
 
-    def log_sdb(self, source: str, ok: bool, reason: str, index0_changed: bool, footsteps: Any,
-                mid_swing: bool, sim_time_s: float | None = None, *, attempted: Any = None,
-                previous_index0: Sequence[Any] | None = None) -> bool:
+    def log_sdb(
+        self,
+        source: str,
+        ok: bool,
+        reason: str,
+        index0_changed: bool,
+        footsteps: Any,
+        mid_swing: bool,
+        sim_time_s: float | None = None,
+        *,
+        attempted: Any = None,
+        previous_index0: Sequence[Any] | None = None,
+    ) -> bool:
         """`/sdb`: one Step Data Buffer write. `footsteps` = buffer content after the write
         ([[side, x, y, z, yaw], ...], `Footstep`s or the SDB's (n, 7) array); `attempted` = what was
         offered (for a rejected write). `index0_shift_m` is the xy distance the landing target
-        moved: from `previous_index0` if given, else from the previous logged content's first
-        footstep of the same side. A rejected write also logs an `sdb_rejected` event; an accepted
-        one updates the planned footsteps in `/scene`."""
+        moved: from `previous_index0` if given (preferred), else from the nearest footstep of the
+        same side in the previous accepted content. A rejected write also logs an `sdb_rejected`
+        event; an accepted one updates the planned footsteps in `/scene`."""
         try:
             rows = footstep_rows(footsteps)
             shift = None
             if index0_changed and rows:
-                prev = footstep_rows([previous_index0])[0] if previous_index0 is not None else next(
-                    (r for r in self._last_sdb if r[0] == rows[0][0]), None)
-                if prev is not None:
-                    shift = math.hypot(rows[0][1] - prev[1], rows[0][2] - prev[2])
+                if previous_index0 is not None:
+                    prev = [footstep_rows([previous_index0])[0]]
+                else:  # the previous content's nearest footstep of the same side
+                    prev = [r for r in self._last_sdb if r[0] == rows[0][0]]
+                if prev:
+                    shift = min(math.hypot(rows[0][1] - r[1], rows[0][2] - r[2]) for r in prev)
             t = self._t(sim_time_s)
-            msg = {"sim_time_s": self._t_s, "source": str(source), "ok": bool(ok), "reason": str(reason),
-                   "index0_changed": bool(index0_changed), "mid_swing": bool(mid_swing),
-                   "footsteps": rows, "attempted": footstep_rows(attempted), "index0_shift_m": shift}
+            msg = {
+                "sim_time_s": self._t_s,
+                "source": str(source),
+                "ok": bool(ok),
+                "reason": str(reason),
+                "index0_changed": bool(index0_changed),
+                "mid_swing": bool(mid_swing),
+                "footsteps": rows,
+                "attempted": footstep_rows(attempted),
+                "index0_shift_m": shift,
+            }
             queued = self.rec.record_id(self._cid["/sdb"], t, msg)
             if ok:
                 self._last_sdb = rows
                 self._scene_planned(t, rows)
             else:
-                self.log_event("sdb_rejected", f"SDB write from {source} rejected: {reason}",
-                               level="warning")
+                self.log_event(
+                    "sdb_rejected", f"SDB write from {source} rejected: {reason}", level="warning"
+                )
             return queued
         except Exception:  # noqa: BLE001
             return self._fail()
 
-    def log_footsteps_received(self, seq: int, request_seq: int, footsteps: Any, scores: Any, *,
-                               mapping_ms: float | None = None, planning_ms: float | None = None,
-                               link_ms: float | None = None, replan_ms: float | None = None,
-                               frame_age_ms: float | None = None, status: str = "ok",
-                               sim_time_s: float | None = None) -> bool:
-        """`/footsteps/received` (+ `/footsteps/poses` for Foxglove): one footstep array from vision."""
+    def log_footsteps_received(
+        self,
+        seq: int,
+        request_seq: int,
+        footsteps: Any,
+        scores: Any,
+        *,
+        mapping_ms: float | None = None,
+        planning_ms: float | None = None,
+        link_ms: float | None = None,
+        replan_ms: float | None = None,
+        frame_age_ms: float | None = None,
+        status: str = "ok",
+        sim_time_s: float | None = None,
+    ) -> bool:
+        """`/footsteps/received` (and `/footsteps/poses` for Foxglove): one footstep array."""
         try:
             rows = footstep_rows(footsteps)
             t = self._t(sim_time_s)
@@ -851,12 +1184,21 @@ class RunLogger:
             def ms(v: float | None) -> float | None:
                 return None if v is None else float(v)
 
-            msg = {"sim_time_s": self._t_s, "seq": int(seq), "request_seq": int(request_seq),
-                   "status": str(status), "footsteps": rows,
-                   "scores": [float(s) for s in (scores if scores is not None else [])],
-                   "stamps": {"mapping_ms": ms(mapping_ms), "planning_ms": ms(planning_ms),
-                              "link_ms": ms(link_ms), "replan_ms": ms(replan_ms),
-                              "frame_age_ms": ms(frame_age_ms)}}
+            msg = {
+                "sim_time_s": self._t_s,
+                "seq": int(seq),
+                "request_seq": int(request_seq),
+                "status": str(status),
+                "footsteps": rows,
+                "scores": [float(s) for s in (scores if scores is not None else [])],
+                "stamps": {
+                    "mapping_ms": ms(mapping_ms),
+                    "planning_ms": ms(planning_ms),
+                    "link_ms": ms(link_ms),
+                    "replan_ms": ms(replan_ms),
+                    "frame_age_ms": ms(frame_age_ms),
+                },
+            }
             ok = self.rec.record_id(self._cid["/footsteps/received"], t, msg)
             poses = [fg.pose((r[1], r[2], r[3]), fg.quat_yaw(r[4])) for r in rows]
             self.rec.record_id(self._cid["/footsteps/poses"], t, fg.poses_in_frame(t, poses))
@@ -867,8 +1209,9 @@ class RunLogger:
     def log_latency(self, kind: str, ms: float, sim_time_s: float | None = None) -> bool:
         """`/latency`: one sample [ms] of a stage (mapping, planning, link, replan)."""
         try:
-            return self._put("/latency", sim_time_s, (self._t_s if sim_time_s is None else sim_time_s,
-                                                      kind, ms))
+            return self._put(
+                "/latency", sim_time_s, (self._t_s if sim_time_s is None else sim_time_s, kind, ms)
+            )
         except Exception:  # noqa: BLE001
             return self._fail()
 
@@ -883,44 +1226,74 @@ class RunLogger:
                 err = math.hypot(landed[0] - target[0], landed[1] - target[1])
             margin = step.get("edge_margin_m")
             t = self._t(sim_time_s)
-            msg = {"index": int(step["index"]), "foot": _side_name(step["foot"]),
-                   "block": None if step.get("block") is None else str(step["block"]),
-                   "target": target, "landed": landed,
-                   "edge_margin_m": None if margin is None else float(margin),
-                   "replanned_mid_swing": bool(step.get("replanned_mid_swing", False)),
-                   "landing_error_m": float(err), "sim_time_s": self._t_s}
+            msg = {
+                "index": int(step["index"]),
+                "foot": _side_name(step["foot"]),
+                "block": None if step.get("block") is None else str(step["block"]),
+                "target": target,
+                "landed": landed,
+                "edge_margin_m": None if margin is None else float(margin),
+                "replanned_mid_swing": bool(step.get("replanned_mid_swing", False)),
+                "landing_error_m": float(err),
+                "sim_time_s": self._t_s,
+            }
             ok = self.rec.record_id(self._cid["/steps/landed"], t, msg)
             rgba = RGBA_LANDED if (margin is None or margin >= 0) else RGBA_LANDED_BAD
-            self._landed_cubes.append(fg.cube((landed[0], landed[1], landed[2] + FOOT_MARK_H_M / 2),
-                                              (SOLE_LENGTH_M, SOLE_WIDTH_M, FOOT_MARK_H_M), landed[3], rgba))
-            self.rec.record_id(self._cid["/scene"], t, fg.scene_update(
-                [fg.scene_entity("landed", t, cubes=list(self._landed_cubes))]))
+            self._landed_cubes.append(
+                fg.cube(
+                    (landed[0], landed[1], landed[2] + FOOT_MARK_H_M / 2),
+                    (SOLE_LENGTH_M, SOLE_WIDTH_M, FOOT_MARK_H_M),
+                    landed[3],
+                    rgba,
+                )
+            )
+            self.rec.record_id(
+                self._cid["/scene"],
+                t,
+                fg.scene_update([fg.scene_entity("landed", t, cubes=list(self._landed_cubes))]),
+            )
             return ok
         except Exception:  # noqa: BLE001
             return self._fail()
 
-    def log_map_summary(self, frame_seq: int, timings_ms: Mapping[str, float], regions: Iterable[Any],
-                        sim_time_s: float | None = None) -> bool:
+    def log_map_summary(
+        self,
+        frame_seq: int,
+        timings_ms: Mapping[str, float],
+        regions: Iterable[Any],
+        sim_time_s: float | None = None,
+    ) -> bool:
         """`/map/summary`: one mapped frame: stage timings [ms] and regions (id, height_m, outline
         [[x, y], ...]) from dicts or `shared.messages.Region`-like objects."""
         try:
             rows = [_region_row(r) for r in regions]
-            msg = {"sim_time_s": self._t_s if sim_time_s is None else float(sim_time_s),
-                   "frame_seq": int(frame_seq), "n_regions": len(rows),
-                   "timings": {str(k): float(v) for k, v in timings_ms.items()}, "regions": rows}
+            msg = {
+                "sim_time_s": self._t_s if sim_time_s is None else float(sim_time_s),
+                "frame_seq": int(frame_seq),
+                "n_regions": len(rows),
+                "timings": {str(k): float(v) for k, v in timings_ms.items()},
+                "regions": rows,
+            }
             return self._put("/map/summary", sim_time_s, msg)
         except Exception:  # noqa: BLE001
             return self._fail()
 
-    def log_grid(self, heights_xy: Any, origin_xy: Sequence[float], resolution_m: float,
-                 sim_time_s: float | None = None) -> bool:
+    def log_grid(
+        self,
+        heights_xy: Any,
+        origin_xy: Sequence[float],
+        resolution_m: float,
+        sim_time_s: float | None = None,
+    ) -> bool:
         """`/map/grid` (`foxglove.Grid`): steppable heights [m], NaN = not steppable; cell (i, j)
         centred at origin + (i + 0.5, j + 0.5) * resolution (the MapSummary convention)."""
         try:
             t = self._t(sim_time_s)
-            return self.rec.record_id(self._cid["/map/grid"], t,
-                                      fg.grid(t, np.array(heights_xy, dtype=np.float32), origin_xy,
-                                              resolution_m))
+            return self.rec.record_id(
+                self._cid["/map/grid"],
+                t,
+                fg.grid(t, np.array(heights_xy, dtype=np.float32), origin_xy, resolution_m),
+            )
         except Exception:  # noqa: BLE001
             return self._fail()
 
@@ -929,12 +1302,21 @@ class RunLogger:
     def _course_entity(self, t: int) -> dict[str, Any]:
         cubes, texts = [], []
         for bid, b in self._blocks.items():
-            cubes.append(fg.cube(b["center"], b["size"], b["yaw"],
-                                 RGBA_MOVABLE if b["movable"] else RGBA_BLOCK))
+            cubes.append(
+                fg.cube(
+                    b["center"], b["size"], b["yaw"], RGBA_MOVABLE if b["movable"] else RGBA_BLOCK
+                )
+            )
             top = (b["center"][0], b["center"][1], b["center"][2] + b["size"][2] / 2 + 0.03)
             texts.append(fg.text(top, bid, (1.0, 1.0, 1.0, 0.9)))
-        return fg.scene_entity("course", t, cubes=cubes, texts=texts,
-                               metadata={"blocks": ",".join(self._blocks)})
+        movable = ",".join(bid for bid, b in self._blocks.items() if b["movable"])
+        return fg.scene_entity(
+            "course",
+            t,
+            cubes=cubes,
+            texts=texts,
+            metadata={"blocks": ",".join(self._blocks), "movable": movable},
+        )
 
     def log_course(self, course: Any, sim_time_s: float | None = None) -> bool:
         """`/scene`: the course's blocks as cubes (movable ones orange), from a `sim.course.Course`,
@@ -944,18 +1326,29 @@ class RunLogger:
             for b in blocks:
                 get = b.get if isinstance(b, Mapping) else lambda k, d=None, b=b: getattr(b, k, d)
                 bid = str(get("id"))
-                self._blocks[bid] = {"center": [float(v) for v in get("center")],
-                                     "size": [float(v) for v in get("size")],
-                                     "yaw": float(get("yaw", 0.0) or 0.0),
-                                     "movable": bool(get("movable", False))}
+                self._blocks[bid] = {
+                    "center": [float(v) for v in get("center")],
+                    "size": [float(v) for v in get("size")],
+                    "yaw": float(get("yaw", 0.0) or 0.0),
+                    "movable": bool(get("movable", False)),
+                }
                 self._block_home[bid] = tuple(self._blocks[bid]["center"])
             t = self._t(sim_time_s)
-            return self.rec.record_id(self._cid["/scene"], t, fg.scene_update([self._course_entity(t)]))
+            return self.rec.record_id(
+                self._cid["/scene"], t, fg.scene_update([self._course_entity(t)])
+            )
         except Exception:  # noqa: BLE001
             return self._fail()
 
-    def log_block_moved(self, block_id: str, center: Sequence[float], yaw: float | None = None,
-                        sim_time_s: float | None = None, *, event: bool = True) -> bool:
+    def log_block_moved(
+        self,
+        block_id: str,
+        center: Sequence[float],
+        yaw: float | None = None,
+        sim_time_s: float | None = None,
+        *,
+        event: bool = True,
+    ) -> bool:
         """A block's new pose: republishes the course in `/scene` and (if `event`) logs a
         `block_moved` event with the displacement from its start pose."""
         try:
@@ -964,32 +1357,53 @@ class RunLogger:
             if yaw is not None:
                 b["yaw"] = float(yaw)
             t = self._t(sim_time_s)
-            ok = self.rec.record_id(self._cid["/scene"], t, fg.scene_update([self._course_entity(t)]))
+            ok = self.rec.record_id(
+                self._cid["/scene"], t, fg.scene_update([self._course_entity(t)])
+            )
             if event:
                 home = self._block_home[block_id]
                 d = [b["center"][i] - home[i] for i in range(3)]
-                self.log_event("block_moved", f"block {block_id} moved by "
-                               f"[{d[0]:.3f}, {d[1]:.3f}, {d[2]:.3f}] m")
+                self.log_event(
+                    "block_moved",
+                    f"block {block_id} moved by [{d[0]:.3f}, {d[1]:.3f}, {d[2]:.3f}] m",
+                )
             return ok
         except Exception:  # noqa: BLE001
             return self._fail()
 
     def _scene_planned(self, t: int, rows: list[list[Any]]) -> None:
-        cubes = [fg.cube((r[1], r[2], r[3] + FOOT_MARK_H_M / 2), (SOLE_LENGTH_M, SOLE_WIDTH_M, FOOT_MARK_H_M),
-                         r[4], RGBA_NEXT if i == 0 else RGBA_PLANNED) for i, r in enumerate(rows)]
-        path = [fg.line([(r[1], r[2], r[3] + FOOT_MARK_H_M) for r in rows], RGBA_PLANNED, 0.01)] if len(rows) > 1 else []
-        self.rec.record_id(self._cid["/scene"], t, fg.scene_update(
-            [fg.scene_entity("planned", t, cubes=cubes, lines=path)]))
+        cubes = [
+            fg.cube(
+                (r[1], r[2], r[3] + FOOT_MARK_H_M / 2),
+                (SOLE_LENGTH_M, SOLE_WIDTH_M, FOOT_MARK_H_M),
+                r[4],
+                RGBA_NEXT if i == 0 else RGBA_PLANNED,
+            )
+            for i, r in enumerate(rows)
+        ]
+        path = (
+            [fg.line([(r[1], r[2], r[3] + FOOT_MARK_H_M) for r in rows], RGBA_PLANNED, 0.01)]
+            if len(rows) > 1
+            else []
+        )
+        self.rec.record_id(
+            self._cid["/scene"],
+            t,
+            fg.scene_update([fg.scene_entity("planned", t, cubes=cubes, lines=path)]),
+        )
 
     # -- once / rare ----------------------------------------------------------------------------
 
-    def log_event(self, name: str, message: str = "", *, level: str = "info",
-                  sim_time_s: float | None = None) -> bool:
+    def log_event(
+        self, name: str, message: str = "", *, level: str = "info", sim_time_s: float | None = None
+    ) -> bool:
         """`/events` (`foxglove.Log`): `name` is one of `EVENT_NAMES` (start, stop, fall,
         block_moved, sdb_rejected, vision_lost, vision_back) or any other short word."""
         try:
             t = self._t(sim_time_s)
-            return self.rec.record_id(self._cid["/events"], t, fg.log(t, level, message or name, name))
+            return self.rec.record_id(
+                self._cid["/events"], t, fg.log(t, level, message or name, name)
+            )
         except Exception:  # noqa: BLE001
             return self._fail()
 
@@ -1007,9 +1421,17 @@ class RunLogger:
         except Exception:  # noqa: BLE001
             return self._fail()
 
-    def log_depth(self, depth_m: Any, *, frame_seq: int, intrinsics: Sequence[float],
-                  camera_pos: Sequence[float], camera_quat_wxyz: Sequence[float],
-                  sim_time_s: float | None = None, depth_scale_m: float = 0.001) -> bool:
+    def log_depth(
+        self,
+        depth_m: Any,
+        *,
+        frame_seq: int,
+        intrinsics: Sequence[float],
+        camera_pos: Sequence[float],
+        camera_quat_wxyz: Sequence[float],
+        sim_time_s: float | None = None,
+        depth_scale_m: float = 0.001,
+    ) -> bool:
         """`/depth` (`foxglove.CompressedImage`, 16-bit PNG of depth / `depth_scale_m`) and
         `/depth/info` (scale, intrinsics fx, fy, cx, cy [px], camera pose in world). Off unless
         `depth_every` > 0; then every `depth_every`-th call is kept. The PNG is encoded on the
@@ -1023,11 +1445,19 @@ class RunLogger:
             img = np.array(depth_m, dtype=np.float32)
             t = self._t(sim_time_s)
             fx, fy, cx, cy = (float(v) for v in intrinsics[:4])
-            info = {"sim_time_s": self._t_s, "frame_seq": int(frame_seq), "width": int(img.shape[1]),
-                    "height": int(img.shape[0]), "depth_scale_m": float(depth_scale_m),
-                    "fx": fx, "fy": fy, "cx": cx, "cy": cy,
-                    "camera_pos": [float(v) for v in camera_pos],
-                    "camera_quat_wxyz": [float(v) for v in camera_quat_wxyz]}
+            info = {
+                "sim_time_s": self._t_s,
+                "frame_seq": int(frame_seq),
+                "width": int(img.shape[1]),
+                "height": int(img.shape[0]),
+                "depth_scale_m": float(depth_scale_m),
+                "fx": fx,
+                "fy": fy,
+                "cx": cx,
+                "cy": cy,
+                "camera_pos": [float(v) for v in camera_pos],
+                "camera_quat_wxyz": [float(v) for v in camera_quat_wxyz],
+            }
             ok = self.rec.record_id(self._cid["/depth"], t, (t, img, float(depth_scale_m)))
             return self.rec.record_id(self._cid["/depth/info"], t, info) and ok
         except Exception:  # noqa: BLE001
@@ -1042,19 +1472,35 @@ class RunLogger:
         return {**st, "logger_errors": self.errors}
 
 
-def open_run_log(path: str | Path, *, state_rate_hz: float = 100.0, depth_every: int = 0,
-                 t0_ns: int | None = None, **recorder_kw: Any) -> RunLogger:
+def open_run_log(
+    path: str | Path,
+    *,
+    state_rate_hz: float = 100.0,
+    depth_every: int = 0,
+    t0_ns: int | None = None,
+    **recorder_kw: Any,
+) -> RunLogger:
     """A `RunLogger` on a new `Recorder` at `path` (keyword arguments go to `Recorder`)."""
-    return RunLogger(Recorder(path, **recorder_kw), t0_ns=t0_ns, state_rate_hz=state_rate_hz,
-                     depth_every=depth_every)
+    return RunLogger(
+        Recorder(path, **recorder_kw),
+        t0_ns=t0_ns,
+        state_rate_hz=state_rate_hz,
+        depth_every=depth_every,
+    )
 
 
 # ---------------------------------------------------------------------------------------------
 # Benchmark: what logging costs the 500 Hz loop
 
 
-def bench_logging_overhead(n: int = 2500, seed: int = 0, rate_hz: float = 500.0, body_solves: int = 40,
-                           block: int = 100, path: str | Path | None = None) -> dict[str, Any]:
+def bench_logging_overhead(
+    n: int = 2500,
+    seed: int = 0,
+    rate_hz: float = 500.0,
+    body_solves: int = 40,
+    block: int = 50,
+    path: str | Path | None = None,
+) -> dict[str, Any]:
     """What `log_tick` + `log_state` cost a paced synthetic 500 Hz tick, recorder thread live.
 
     One paced run of 2 * `n` ticks of the same synthetic tick body (small numpy linear algebra of
@@ -1102,8 +1548,19 @@ def bench_logging_overhead(n: int = 2500, seed: int = 0, rate_hz: float = 500.0,
             if on:
                 st = k * period
                 logger.log_tick(st, 2.0, (t1 - t0) / 1e6, 1.5, False, k)
-                logger.log_state(st, com_ref=com_ref, com=com, zmp_ref=zmp_ref, zmp=zmp, cp_ref=cp_ref,
-                                 cp=cp, swing_ref=swing, phase="single_left", q=q, q_ref=q_ref)
+                logger.log_state(
+                    st,
+                    com_ref=com_ref,
+                    com=com,
+                    zmp_ref=zmp_ref,
+                    zmp=zmp,
+                    cp_ref=cp_ref,
+                    cp=cp,
+                    swing_ref=swing,
+                    phase="single_left",
+                    q=q,
+                    q_ref=q_ref,
+                )
             t2 = time.perf_counter_ns()
             if on:
                 with_.append((t2 - t0) / 1e6)
@@ -1116,12 +1573,25 @@ def bench_logging_overhead(n: int = 2500, seed: int = 0, rate_hz: float = 500.0,
                     break
                 if rem > 3e-4:
                     time.sleep(rem - 2e-4)
+        busy = logger.rec.writer_busy_ms()
         st = logger.close()
         size = os.path.getsize(p)
     b, w, c = summarize_ms(without), summarize_ms(with_), summarize_ms(calls)
-    return {"p50_ms": c["p50"], "p99_ms": c["p99"], "max_ms": c["max"], "n": c["n"],
-            "tick_without_ms": b, "tick_with_ms": w,
-            "added_p50_ms": round(w["p50"] - b["p50"], 4), "added_p99_ms": round(w["p99"] - b["p99"], 4),
-            "messages": st["written"], "dropped": st["dropped"], "file_bytes": size,
-            "compression": st["compression"], "rate_hz": rate_hz, "block_ticks": block,
-            "what": "log_tick + log_state (100 Hz) in a paced 500 Hz tick; p50/p99 = the calls"}
+    return {
+        "p50_ms": c["p50"],
+        "p99_ms": c["p99"],
+        "max_ms": c["max"],
+        "n": c["n"],
+        "tick_without_ms": b,
+        "tick_with_ms": w,
+        "added_p50_ms": round(w["p50"] - b["p50"], 4),
+        "added_p99_ms": round(w["p99"] - b["p99"], 4),
+        "writer_busy_ms": busy,
+        "messages": st["written"],
+        "dropped": st["dropped"],
+        "file_bytes": size,
+        "compression": st["compression"],
+        "rate_hz": rate_hz,
+        "block_ticks": block,
+        "what": "log_tick + log_state (100 Hz) in a paced 500 Hz tick; p50/p99 = the calls",
+    }

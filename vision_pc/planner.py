@@ -60,9 +60,8 @@ from vision_pc.reachability import (
     ReachabilityConfig,
     reachable,
     relative_step,
-    wrap_angle,
 )
-from vision_pc.safety import FootprintEvaluator, SafetyConfig
+from vision_pc.safety import FootprintEvaluator, SafetyConfig, evaluator_layout
 
 FAIL_BAD_REQUEST = "bad_request"
 FAIL_EMPTY_MAP = "empty_map"
@@ -72,6 +71,12 @@ FAIL_TIME = "time_budget_exhausted"
 FAIL_LOCKED_TARGET = "locked_target_invalid"
 
 _HALF_PI = math.pi / 2
+_TWO_PI = 2 * math.pi
+
+
+def _wrap(a):
+    """Angle(s) to [-pi, pi) (arithmetic only: cheaper than `%` on small arrays)."""
+    return a - _TWO_PI * np.floor((a + math.pi) * (1 / _TWO_PI))
 
 
 @dataclass(frozen=True)
@@ -86,7 +91,7 @@ class PlannerConfig:
     batch_size: int = 128  # draws per round
     time_budget_ms: float = 0.0  # > 0: also stop after this long (realtime cap; not deterministic)
     depth_bias: float = 3.0  # RandomSupportFootstep weight per node:
-    support_pref_power: float = 1.0  # depth_bias**depth * (support_pref_floor + pref)**support_pref_power
+    support_pref_power: float = 2.0  # depth_bias**depth * (support_pref_floor + pref)**support_pref_power
     support_pref_floor: float = 0.1
     # forward-driven bias: the nominal step
     stride_m: float = 0.30  # nominal forward advance per footstep
@@ -98,8 +103,8 @@ class PlannerConfig:
     # sampling mixture (the rest is the nominal Gaussian)
     p_region: float = 0.5  # region-guided proposals
     p_uniform: float = 0.15  # uniform over the reachable box
-    region_sigma_m: float = 0.01  # position noise of region-guided proposals
-    region_sigma_yaw_rad: float = 0.03  # yaw noise of region-guided proposals
+    region_sigma_m: float = 0.004  # position noise of region-guided proposals
+    region_sigma_yaw_rad: float = 0.02  # yaw noise of region-guided proposals
     region_margin_m: float = 0.03  # sole half-extents grown by this when fitting into a region's box
     region_blend_max_slack_m: float = 0.15  # blend toward the box centre only along tighter axes
     region_choice_sigma_m: float = 0.12  # regions are chosen by distance from the nominal point
@@ -217,11 +222,11 @@ def check_request(req: PlanRequest) -> str | None:
 
 
 def region_boxes(grid: SteppableMap, min_area_m2: float) -> np.ndarray:
-    """Oriented boxes of the map's regions from their outlines: (R, 5) cx, cy, theta, half_u, half_v.
+    """Oriented boxes of the map's regions: (R, 5) rows cx, cy, theta, half_u, half_v (world frame).
 
-    theta is the dominant edge direction of the outline (length-weighted circular mean of 4*angle,
-    i.e. modulo pi/2); the box is the outline's extent along theta and theta + pi/2. Regions smaller
-    than `min_area_m2` are left out.
+    The minimum-area rectangle around each region's outline (rotating calipers: one side of it lies
+    along an outline edge), all regions at once. theta is in [-pi/4, pi/4). Regions smaller than
+    `min_area_m2` are left out.
     """
     outs = [r.outline_xy for r in grid.regions
             if r.n_cells * grid.resolution_m**2 >= min_area_m2 and len(r.outline_xy) >= 3]
@@ -229,30 +234,42 @@ def region_boxes(grid: SteppableMap, min_area_m2: float) -> np.ndarray:
         return np.zeros((0, 5))
     lens = np.fromiter((len(o) for o in outs), np.intp, len(outs))
     p = np.concatenate(outs).astype(float)
-    nreg = len(outs)
-    seg = np.repeat(np.arange(nreg), lens)
-    starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
-    nxt = np.arange(len(p)) + 1
+    nv = len(p)
+    starts = np.zeros(len(outs), np.intp)
+    np.cumsum(lens[:-1], out=starts[1:])
+    seg = np.repeat(np.arange(len(outs)), lens)
+    nxt = np.arange(1, nv + 1)
     nxt[starts + lens - 1] = starts
     e = p[nxt] - p
-    ln = np.hypot(e[:, 0], e[:, 1])
-    a4 = 4 * np.arctan2(e[:, 1], e[:, 0])
-    th = np.arctan2(np.bincount(seg, ln * np.sin(a4), nreg), np.bincount(seg, ln * np.cos(a4), nreg)) / 4
-    c, s = np.cos(th)[seg], np.sin(th)[seg]
-    u = c * p[:, 0] + s * p[:, 1]
-    v = -s * p[:, 0] + c * p[:, 1]
-    umin, umax = np.minimum.reduceat(u, starts), np.maximum.reduceat(u, starts)
-    vmin, vmax = np.minimum.reduceat(v, starts), np.maximum.reduceat(v, starts)
-    uc, vc = (umin + umax) / 2, (vmin + vmax) / 2
+    ang = np.arctan2(e[:, 1], e[:, 0]) % _HALF_PI
+    ang = np.where(ang >= math.pi / 4, ang - _HALF_PI, ang)
+    # every (edge, vertex of the same region) pair
+    cnt = lens[seg]
+    off = np.zeros(nv, np.intp)
+    np.cumsum(cnt[:-1], out=off[1:])
+    pe = np.repeat(np.arange(nv), cnt)
+    pv = starts[seg[pe]] + np.arange(int(cnt.sum())) - off[pe]
+    c, s = np.cos(ang[pe]), np.sin(ang[pe])
+    u = c * p[pv, 0] + s * p[pv, 1]
+    v = -s * p[pv, 0] + c * p[pv, 1]
+    umin, umax = np.minimum.reduceat(u, off), np.maximum.reduceat(u, off)
+    vmin, vmax = np.minimum.reduceat(v, off), np.maximum.reduceat(v, off)
+    area = np.full((len(outs), int(lens.max())), np.inf)
+    area[seg, np.arange(nv) - starts[seg]] = (umax - umin) * (vmax - vmin)
+    best = starts + np.argmin(area, axis=1)
+    th = ang[best]
+    uc, vc = (umin[best] + umax[best]) / 2, (vmin[best] + vmax[best]) / 2
     ct, st = np.cos(th), np.sin(th)
-    return np.stack([ct * uc - st * vc, st * uc + ct * vc, th, (umax - umin) / 2, (vmax - vmin) / 2], -1)
+    return np.stack([ct * uc - st * vc, st * uc + ct * vc, th, (umax[best] - umin[best]) / 2,
+                     (vmax[best] - vmin[best]) / 2], -1)
 
 
 class FootstepPlanner:
     """Algorithm 1 with a preallocated tree; `plan()` is the per-request call (not thread-safe).
 
-    Per node the tree keeps its pose, side, depth, parent, Eq. 2 score, objective, and what its
-    children are sampled from (nominal step, region-choice weights), computed once at insertion.
+    Per node the tree keeps its pose, side, depth, parent, Eq. 2 score and objective, and what its
+    children are sampled from (nominal step, support weight, region-choice weights), computed once
+    when the node is inserted. Yaws are kept unwrapped inside the tree (wrapped on output).
     """
 
     def __init__(self, cfg: PlannerConfig | None = None):
@@ -268,53 +285,55 @@ class FootstepPlanner:
         self._pow = cfg.depth_bias ** np.arange(cfg.max_footsteps + 1, dtype=float)
         self._pow[cfg.max_footsteps] = 0.0  # full-length paths are not extended
         sc = cfg.safety
+        self._layout = evaluator_layout(sc)
         self._prefilter_edge_m = sc.sole_width_m / 2 + sc.inflation_m
         b0 = cfg.batch_size
         self._n_region = round(cfg.p_region * b0)  # candidates [0, n_region) of a round: region-guided
-        n_uni = round(cfg.p_uniform * b0)  # [n_region, n_region + n_uni): uniform; the rest nominal
+        n_uni = round(cfg.p_uniform * b0)  # [n_region, n_region + n_uni): uniform; the rest: nominal
         self._uniform = np.zeros(b0, bool)
         self._uniform[self._n_region:self._n_region + n_uni] = True
-        self.collect_stats = False
+        self._uniform_if_no_regions = np.zeros(b0, bool)
+        self._uniform_if_no_regions[:n_uni] = True
+        self.collect_stats = False  # count candidates per stage into `last_stats` (debugging)
         self.last_stats: dict[str, int] = {}
 
     # ---- helpers --------------------------------------------------------------------------
     def _fail(self, reason: str, t0: float, samples: int = 0, nodes: int = 0) -> Plan:
         return Plan((), (), samples, (time.perf_counter() - t0) * 1e3, reason, nodes)
 
-    def _prepare(self, lo: int, hi: int, pref, goal, boxes: np.ndarray) -> None:
-        """Per-node data for sampling children of nodes [lo, hi): nominal step, weights."""
+    def _prepare(self, lo: int, hi: int, pref, goal: tuple[float, float, float], boxes: np.ndarray) -> None:
+        """Per-node data for sampling the children of nodes [lo, hi): nominal step and weights."""
         cfg = self.cfg
         sl = slice(lo, hi)
-        x, y, yaw, ss = self._x[sl], self._y[sl], self._yaw[sl], self._sidef[sl]
+        x, y, yaw, side = self._x[sl], self._y[sl], self._yaw[sl], self._sidef[sl]
         c, s = np.cos(yaw), np.sin(yaw)
         self._c[sl], self._s[sl] = c, s
-        # the forward-driven bias: nominal step toward the goal, from the midpoint of the feet
-        w = cfg.step_width_m
-        ex = goal[0] - (x + s * ss * (w / 2))
-        ey = goal[1] - (y - c * ss * (w / 2))
-        head = wrap_angle(np.arctan2(ey, ex) - yaw)
-        if math.isfinite(goal[2]):
-            head = np.where(ex * ex + ey * ey < cfg.stride_m**2, wrap_angle(goal[2] - yaw), head)
+        # the forward-driven bias: a nominal step toward the goal, seen from the feet's midpoint
+        hw = side * (cfg.step_width_m / 2)
+        ex = goal[0] - (x + s * hw)
+        ey = goal[1] - (y - c * hw)
+        head = _wrap(np.arctan2(ey, ex) - yaw)
+        if goal[2] == goal[2]:  # a goal yaw: turn to it near the goal
+            head = np.where(ex * ex + ey * ey < cfg.stride_m**2, _wrap(goal[2] - yaw), head)
         turn = cfg.turn_fraction * cfg.reach.dyaw_max_rad
         ndyaw = np.minimum(np.maximum(head, -turn), turn)
-        cy, sy = np.cos(yaw + ndyaw), np.sin(yaw + ndyaw)
-        step = np.minimum(np.maximum(ex * cy + ey * sy, 0.0), cfg.stride_m)
+        hy = yaw + ndyaw
+        step = np.minimum(np.maximum(ex * np.cos(hy) + ey * np.sin(hy), 0.0), cfg.stride_m)
         ch, sh = np.cos(ndyaw / 2), np.sin(ndyaw / 2)
-        lat = -ss * w  # the child's side is -ss
+        lat = side * -cfg.step_width_m  # the children are on the other side
         ndx, ndy = ch * step - sh * lat, sh * step + ch * lat
         self._ndx[sl], self._ndy[sl], self._ndyaw[sl] = ndx, ndy, ndyaw
         px, py = x + c * ndx - s * ndy, y + s * ndx + c * ndy
-        self._px[sl], self._py[sl], self._pyaw[sl] = px, py, yaw + ndyaw
+        self._px[sl], self._py[sl], self._pyaw[sl] = px, py, hy
         self._wsup[sl] = self._pow[self._depth[sl]] * (cfg.support_pref_floor + pref) ** cfg.support_pref_power
-        nb = len(boxes)
-        if nb:
-            bx, by, bth, bu, bv = boxes.T
+        if len(boxes):
+            # region choice: by the distance of each region's box from the nominal point
+            bx, by, cb, sb, bu, bv = self._box_choice
             dx, dy = px[:, None] - bx, py[:, None] - by
-            cb, sb = np.cos(bth), np.sin(bth)
             du = np.maximum(np.abs(cb * dx + sb * dy) - bu, 0.0)
-            dv = np.maximum(np.abs(-sb * dx + cb * dy) - bv, 0.0)
-            wr = np.exp((du * du + dv * dv) * (-0.5 / cfg.region_choice_sigma_m**2)) + 1e-9
-            self._rcw[sl, :nb] = np.cumsum(wr, axis=1)
+            dv = np.maximum(np.abs(cb * dy - sb * dx) - bv, 0.0)
+            wr = np.exp((du * du + dv * dv) * (-0.5 / cfg.region_choice_sigma_m**2))
+            np.cumsum(wr + 1e-9, axis=1, out=self._rcw[sl, : len(boxes)])
 
     def _insert(self, n: int, sup, x, y, z, yaw, safe, pref, region, goal, boxes) -> int:
         """Insert len(x) children of nodes `sup`; returns the new node count."""
@@ -332,23 +351,25 @@ class FootstepPlanner:
         return n + k
 
     def _preference(self, dx, dy, dyaw, sup) -> np.ndarray:
+        """exp(-d^2/2), d = scaled distance of the steps from their supports' nominal steps."""
         cfg = self.cfg
         ex = (dx - self._ndx[sup]) * (1 / cfg.sigma_dx_m)
         ey = (dy - self._ndy[sup]) * (1 / cfg.sigma_lateral_m)
-        ez = wrap_angle(dyaw - self._ndyaw[sup]) * (1 / cfg.sigma_dyaw_rad)
+        ez = (dyaw - self._ndyaw[sup]) * (1 / cfg.sigma_dyaw_rad)
         return np.exp(-0.5 * (ex * ex + ey * ey + ez * ez))
 
-    def _test_pose(self, ev: FootprintEvaluator, x: float, y: float, yaw: float
-                   ) -> tuple[bool, float, float, int, float]:
-        """Validity + reachability from the root of one pose: (ok, z, safety, region, preference)."""
+    def _test_root_child(self, ev: FootprintEvaluator, x: float, y: float, yaw: float
+                         ) -> tuple[bool, float, float, int, float, float]:
+        """ValidityTest + reachability of one pose from the root: ok, z, safety, region, pref, yaw."""
+        dx, dy, dyaw = relative_step(self._x[0], self._y[0], self._yaw[0], x, y, yaw)
+        yaw = float(self._yaw[0] + dyaw)  # continuous with the root's yaw
         xa, ya, yawa = np.array([x]), np.array([y]), np.array([yaw])
         rid, _, h = ev.centre(xa, ya)
         ok, score = ev.footprints(xa, ya, yawa, rid)
-        dx, dy, dyaw = relative_step(self._x[0], self._y[0], self._yaw[0], xa, ya, yawa)
-        dz = np.nan_to_num(h.astype(float) - self._z[0], nan=np.inf)
-        ok = ok & reachable(dx, dy, dyaw, dz, -self._sidef[0], self.cfg.reach)
-        pref = self._preference(dx, dy, dyaw, np.zeros(1, np.intp))
-        return bool(ok[0]), float(h[0]), float(score[0]), int(rid[0]), float(pref[0])
+        dz = float(h[0]) - self._z[0] if np.isfinite(h[0]) else math.inf
+        ok = bool(ok[0]) and bool(reachable(dx, dy, dyaw, dz, -self._sidef[0], self.cfg.reach))
+        pref = float(self._preference(dx, dy, dyaw, 0))
+        return ok, float(h[0]), float(score[0]), int(rid[0]), pref, yaw
 
     # ---- Algorithm 1 ----------------------------------------------------------------------
     def plan(self, grid: SteppableMap, req: PlanRequest) -> Plan:
@@ -365,26 +386,29 @@ class FootstepPlanner:
             return self._fail(f"{FAIL_EMPTY_MAP}: {detail}", t0)
         try:
             return self._plan(grid, req, t0)
-        except (ValueError, FloatingPointError, IndexError) as e:  # a map inconsistent with itself
-            return self._fail(f"{FAIL_EMPTY_MAP}: unusable map ({e})", t0)
+        except (ValueError, TypeError, FloatingPointError, IndexError) as e:  # a malformed map
+            return self._fail(f"{FAIL_EMPTY_MAP}: unusable map ({type(e).__name__}: {e})", t0)
 
     def _plan(self, grid: SteppableMap, req: PlanRequest, t0: float) -> Plan:
         cfg, rc = self.cfg, self.cfg.reach
-        ev = FootprintEvaluator(grid, cfg.safety)
+        ev = FootprintEvaluator(grid, cfg.safety, self._layout)
         boxes = region_boxes(grid, rc.sole_length_m * rc.sole_width_m) if cfg.p_region > 0 else np.zeros((0, 5))
         nbox = len(boxes)
-        if nbox > self._rcw.shape[1]:
-            self._rcw = np.empty((self._cap, max(nbox, 2 * self._rcw.shape[1])))
+        if nbox:
+            if nbox > self._rcw.shape[1]:
+                self._rcw = np.empty((self._cap, max(nbox, 2 * self._rcw.shape[1])))
+            bt = boxes.T
+            self._box_choice = (bt[0], bt[1], np.cos(bt[2]), np.sin(bt[2]), bt[3], bt[4])
         rng = np.random.default_rng(int(req.seed))
         deadline = t0 + cfg.time_budget_ms * 1e-3 if cfg.time_budget_ms > 0 else math.inf
-        stats = {"drawn": 0, "reachable": 0, "prefilter": 0, "valid": 0, "valid_region": 0}
+        stats = dict.fromkeys(("drawn", "reachable", "prefilter", "valid", "valid_region"), 0)
 
         sx0, sy0, sz0, syaw0 = (float(v) for v in req.stance_pose)
         if req.goal is None:  # walk ahead: a far goal straight along the stance foot's heading
             goal = (sx0 + 1e3 * math.cos(syaw0), sy0 + 1e3 * math.sin(syaw0), math.nan)
         else:
             g = [float(v) for v in req.goal]
-            goal = (g[0], g[1], float(wrap_angle(g[2])) if len(g) == 3 else math.nan)
+            goal = (g[0], g[1], float(_wrap(g[2])) if len(g) == 3 else math.nan)
 
         # T <- {q_init}
         self._x[0], self._y[0], self._z[0], self._yaw[0] = sx0, sy0, sz0, syaw0
@@ -394,93 +418,91 @@ class FootstepPlanner:
         self._region[0] = -1
         self._prepare(0, 1, 1.0, goal, boxes)
         n, drawn, keep = 1, 0, -1
-        root_open = True
         sw = req.swing
         swing_r2, swx, swy = math.inf, 0.0, 0.0
         if sw is not None:
             drawn += 1
             tx, ty, _, tyaw = (float(v) for v in sw.target)
-            ok, z, score, rid, pref = self._test_pose(ev, tx, ty, tyaw)
+            ok, z, score, rid, pref, tyaw = self._test_root_child(ev, tx, ty, tyaw)
             locked = sw.remaining_s < rc.retarget_lock_s
             if locked and not ok:
                 return self._fail(f"{FAIL_LOCKED_TARGET}: the landing target ({tx:.3f}, {ty:.3f}) is not valid "
-                                  f"on this map and {sw.remaining_s:.3f} s remain", t0, drawn, n)
+                                  f"on this map and only {sw.remaining_s:.3f} s remain", t0, drawn, n)
             if ok:
                 keep = n
-                n = self._insert(n, np.zeros(1, np.intp), [tx], [ty], [z], [float(wrap_angle(tyaw))], [score],
-                                 np.array([pref]), [rid], goal, boxes)
-            root_open = not locked
+                n = self._insert(n, np.zeros(1, np.intp), [tx], [ty], [z], [tyaw], [score], np.array([pref]),
+                                 [rid], goal, boxes)
+            if locked:
+                self._wsup[0] = 0.0  # the first footstep cannot change: the root has no other child
             swing_r2 = (rc.retarget_speed_max_mps * sw.remaining_s) ** 2
             swx, swy = float(sw.xy[0]), float(sw.xy[1])
+        swing_limit = sw is not None and self._wsup[0] > 0
 
         b0 = cfg.batch_size
         l2, w2 = rc.sole_length_m / 2 + cfg.region_margin_m, rc.sole_width_m / 2 + cfg.region_margin_m
-        dz_max, d2_max = rc.dz_max_m, rc.distance_max_m**2
+        d2_max = rc.distance_max_m**2
         yaw_lim = 0.95 * rc.dyaw_max_rad
-        two_pi = 2 * math.pi
+        uniform = self._uniform if nbox else self._uniform_if_no_regions
+        edge_min = self._prefilter_edge_m - ev.res
         timed_out = False
         while drawn < cfg.sample_budget:
             if time.perf_counter() > deadline:
                 timed_out = True
                 break
             B = min(b0, cfg.sample_budget - drawn)
-            U = rng.random((8, b0))[:, :B]  # fixed-size draws: a larger budget extends the same tree
+            U = rng.random((8, b0))  # fixed-size draws: a larger budget extends the same tree
             drawn += B
             # RandomSupportFootstep(T)
             cw = np.cumsum(self._wsup[:n])
-            if not root_open:
-                cw -= self._wsup[0]
-                cw[0] = 0.0
             if cw[-1] <= 0:
                 break
-            sup = np.minimum(np.searchsorted(cw, U[0] * cw[-1], side="right"), n - 1)
+            sup = np.minimum(np.searchsorted(cw, U[0, :B] * cw[-1], side="right"), n - 1)
             sx, sy, syaw = self._x[sup], self._y[sup], self._yaw[sup]
-            c, s, snew = self._c[sup], self._s[sup], -self._sidef[sup]
+            c, s, sn = self._c[sup], self._s[sup], -self._sidef[sup]
             # RandomFootstep(q_sup): nominal Gaussian / uniform box / region-guided
-            rad = np.sqrt(-2.0 * np.log1p(-U[1]))
-            g0, g1 = rad * np.cos(two_pi * U[2]), rad * np.sin(two_pi * U[2])
-            g2 = np.sqrt(-2.0 * np.log1p(-U[3])) * np.cos(two_pi * U[4])
-            uni = self._uniform[:B]
-            dx = np.where(uni, rc.dx_min_m + U[1] * (rc.dx_max_m - rc.dx_min_m), self._ndx[sup] + cfg.sigma_dx_m * g0)
-            lat = np.where(uni, rc.lateral_min_m + U[2] * (rc.lateral_max_m - rc.lateral_min_m),
-                           snew * self._ndy[sup] + cfg.sigma_lateral_m * g1)
-            dyaw = np.where(uni, (2 * U[3] - 1) * rc.dyaw_max_rad, self._ndyaw[sup] + cfg.sigma_dyaw_rad * g2)
-            dy = snew * lat
+            u1, u2, u3, u4 = U[1, :B], U[2, :B], U[3, :B], U[4, :B]
+            rad = np.sqrt(-2.0 * np.log1p(-u1))
+            t = _TWO_PI * u2
+            g0, g1 = rad * np.cos(t), rad * np.sin(t)
+            g2 = np.sqrt(-2.0 * np.log1p(-u3)) * np.cos(_TWO_PI * u4)
+            uni = uniform[:B]
+            dx = np.where(uni, rc.dx_min_m + (rc.dx_max_m - rc.dx_min_m) * u1, self._ndx[sup] + cfg.sigma_dx_m * g0)
+            dy = sn * np.where(uni, rc.lateral_min_m + (rc.lateral_max_m - rc.lateral_min_m) * u2,
+                               sn * self._ndy[sup] + cfg.sigma_lateral_m * g1)
+            dyaw = np.where(uni, rc.dyaw_max_rad * (2 * u3 - 1), self._ndyaw[sup] + cfg.sigma_dyaw_rad * g2)
             x = sx + c * dx - s * dy
             y = sy + s * dx + c * dy
-            yaw = syaw + dyaw
             br = min(self._n_region, B) if nbox else 0
             if br:
                 sr = sup[:br]
                 rcw = self._rcw[sr, :nbox]
-                r = np.minimum((rcw < (U[5, :br] * rcw[:, -1])[:, None]).sum(1), nbox - 1)
-                bx, by, bth, bu, bv = boxes[r].T
+                r = (rcw < (U[5, :br] * rcw[:, -1])[:, None]).sum(1)
+                bx, by, bth, bu, bv = bt[:, r]
                 pyaw = self._pyaw[sr]
-                k = np.round((pyaw - bth) * (1 / _HALF_PI))
-                al = bth + k * _HALF_PI
+                k = np.floor((pyaw - bth) * (1 / _HALF_PI) + 0.5)
+                al = bth + k * _HALF_PI  # the box edge direction closest to the nominal yaw
                 odd = (k.astype(np.intp) & 1).astype(bool)
                 hu, hv = np.where(odd, bv, bu), np.where(odd, bu, bv)
                 ca, sa = np.cos(al), np.sin(al)
                 ex, ey = self._px[sr] - bx, self._py[sr] - by
                 slu, slv = np.maximum(hu - l2, 0.0), np.maximum(hv - w2, 0.0)
                 qu = np.minimum(np.maximum(ca * ex + sa * ey, -slu), slu)
-                qv = np.minimum(np.maximum(-sa * ex + ca * ey, -slv), slv)
+                qv = np.minimum(np.maximum(ca * ey - sa * ex, -slv), slv)
                 lam = U[6, :br]
                 qu = np.where(slu < cfg.region_blend_max_slack_m, lam * qu, qu) + cfg.region_sigma_m * g0[:br]
                 qv = np.where(slv < cfg.region_blend_max_slack_m, lam * qv, qv) + cfg.region_sigma_m * g1[:br]
-                x[:br] = bx + ca * qu - sa * qv
-                y[:br] = by + sa * qu + ca * qv
-                ya = al + U[7, :br] ** 2 * wrap_angle(pyaw - al) - syaw[:br]
-                ya = wrap_angle(ya)
+                xr, yr = bx + ca * qu - sa * qv, by + sa * qu + ca * qv
+                mu = np.maximum(2.0 * U[7, :br] - 1.0, 0.0)
+                syr = syaw[:br]
+                ya = al + mu * mu * (pyaw - al) - syr
                 ya = np.minimum(np.maximum(ya, -yaw_lim), yaw_lim) + cfg.region_sigma_yaw_rad * g2[:br]
-                dyaw[:br] = ya
-                yaw[:br] = syaw[:br] + ya
-                ex, ey = x[:br] - sx[:br], y[:br] - sy[:br]
-                dx[:br] = c[:br] * ex + s[:br] * ey
-                dy[:br] = -s[:br] * ex + c[:br] * ey
+                x[:br], y[:br], dyaw[:br] = xr, yr, ya
+                ex, ey, cr, sr_ = xr - sx[:br], yr - sy[:br], c[:br], s[:br]
+                dx[:br] = cr * ex + sr_ * ey
+                dy[:br] = cr * ey - sr_ * ex
             # kinematic reachability (dz and the 3-D distance once z is known)
-            ok = reachable(dx, dy, dyaw, 0.0, snew, rc)
-            if sw is not None and root_open:
+            ok = reachable(dx, dy, dyaw, 0.0, sn, rc)
+            if swing_limit:
                 ok &= (sup != 0) | ((x - swx) ** 2 + (y - swy) ** 2 <= swing_r2)
             idx = np.flatnonzero(ok)
             if self.collect_stats:
@@ -489,55 +511,49 @@ class FootstepPlanner:
             if idx.size == 0:
                 continue
             # ValidityTest(q_rand, G): the sole centre first (cheap), then the whole footprint
-            xi, yi = x[idx], y[idx]
+            xi, yi, si = x[idx], y[idx], sup[idx]
             rid, ed, h = ev.centre(xi, yi)
-            si = sup[idx]
             dz = h - self._z[si]
             dxi, dyi = dx[idx], dy[idx]
-            ok2 = (ed >= self._prefilter_edge_m - ev.res) & (np.abs(dz) <= dz_max)
-            ok2 &= dxi * dxi + dyi * dyi + dz * dz <= d2_max
+            ok2 = (ed >= edge_min) & (dxi * dxi + dyi * dyi + dz * dz <= d2_max) & (np.abs(dz) <= rc.dz_max_m)
             sel = np.flatnonzero(ok2)
             if self.collect_stats:
                 stats["prefilter"] += sel.size
             if sel.size == 0:
                 continue
-            idx, rid, h = idx[sel], rid[sel], h[sel]
-            valid, score = ev.footprints(x[idx], y[idx], wrap_angle(yaw[idx]), rid)
+            idx, rid, h, si = idx[sel], rid[sel], h[sel], si[sel]
+            yawi = syaw[idx] + dyaw[idx]
+            valid, score = ev.footprints(x[idx], y[idx], yawi, rid)
             good = np.flatnonzero(valid)
             if self.collect_stats:
                 stats["valid"] += good.size
                 stats["valid_region"] += int((idx[good] < br).sum())
             if good.size == 0:
                 continue
-            ig = idx[good]
-            sg = sup[ig]
+            ig, sg = idx[good], si[good]
             pref = self._preference(dx[ig], dy[ig], dyaw[ig], sg)
-            n = self._insert(n, sg, x[ig], y[ig], h[good], wrap_angle(yaw[ig]), score[good], pref, rid[good],
-                             goal, boxes)
+            n = self._insert(n, sg, x[ig], y[ig], h[good], yawi[good], score[good], pref, rid[good], goal, boxes)
         self.last_stats = stats
 
         # FootstepPathCandidates(T) + BestFootstepPath: more footsteps first, then the objective
         if n == 1:
             return self._fail(f"{FAIL_NO_VALID_SAMPLE}: none of {drawn} samples was a valid footstep", t0, drawn, n)
-        depth = self._depth[:n]
-        key = depth * 1e3 + self._cum[:n]
+        key = self._depth[:n] * 1e3 + self._cum[:n]
         if keep > 0 and self._safe[keep] >= cfg.keep_min_safety:
-            key = key + np.where(self._first[:n] == keep, cfg.keep_bonus, 0.0)
+            key += np.where(self._first[:n] == keep, cfg.keep_bonus, 0.0)
         key[0] = -np.inf
         best = int(np.argmax(key))
-        nd = int(depth[best])
+        nd = int(self._depth[best])
         if nd < cfg.min_footsteps:
             code = FAIL_TIME if timed_out else FAIL_BUDGET
-            return self._fail(f"{code}: best path has {nd} footstep(s) after {drawn} samples "
+            return self._fail(f"{code}: the best path has {nd} footstep(s) after {drawn} samples "
                               f"(need {cfg.min_footsteps})", t0, drawn, n)
-        path = []
-        i = best
-        while i > 0:
-            path.append(i)
-            i = int(self._parent[i])
+        path = [best]
+        while self._parent[path[-1]] > 0:
+            path.append(int(self._parent[path[-1]]))
         path.reverse()
         steps = tuple(Footstep(SIDE_NAME[int(self._sidef[j])], float(self._x[j]), float(self._y[j]),
-                               float(self._z[j]), float(self._yaw[j])) for j in path)
+                               float(self._z[j]), float(_wrap(self._yaw[j]))) for j in path)
         return Plan(steps, tuple(float(self._safe[j]) for j in path), drawn, (time.perf_counter() - t0) * 1e3,
                     None, n, float(self._cum[best]), keep > 0 and path[0] == keep,
                     tuple(int(self._region[j]) for j in path))

@@ -120,53 +120,69 @@ def path_safety(scores) -> float:
 # Batched fast path
 
 
+def _padded(a: np.ndarray, pad: int, fill, dtype) -> np.ndarray:
+    """Flat copy of a 2-D grid with a border of `pad` cells of `fill`."""
+    ny, nx = a.shape
+    out = np.empty((ny + 2 * pad, nx + 2 * pad), dtype)
+    out[:pad], out[-pad:], out[:, :pad], out[:, -pad:] = fill, fill, fill, fill
+    out[pad:-pad, pad:-pad] = a
+    return out.ravel()
+
+
+def evaluator_layout(cfg: SafetyConfig) -> tuple:
+    """The evaluator's point layout (cover points then ring test points), computed once per config."""
+    cover, radius = cover_layout(cfg)
+    tp, w = test_point_layout(cfg)
+    local = np.concatenate([cover, tp[1:]])  # ring points only: the centre is inside the footprint
+    return local[:, 0].copy(), local[:, 1].copy(), radius, len(cover), w[1:].astype(np.float64), float(w[0])
+
+
 class FootprintEvaluator:
     """The planner's batched ValidityTest + Eq. 2 on one map: a single table lookup per point.
 
-    Precomputes the map-frame transform and padded flat copies of the label and edge-distance
-    grids (a -1 border makes off-map points fall on "not steppable" without extra masking).
+    Precomputes the map-frame transform and padded flat copies of the label, edge-distance and
+    height grids: a border of "not steppable" cells as wide as the footprint makes off-map points
+    fall on "not steppable" without masking, and footprint points need no clipping.
     """
 
-    def __init__(self, grid: SteppableMap, cfg: SafetyConfig):
+    def __init__(self, grid: SteppableMap, cfg: SafetyConfig, layout: tuple | None = None):
         self.cfg = cfg
         ny, nx = grid.region.shape
-        self.res = float(grid.resolution_m)
+        self.res = res = float(grid.resolution_m)
         x0, y0, myaw = grid.pose_world
         self.map_yaw = float(myaw)
-        self._c, self._s = math.cos(myaw), math.sin(myaw)
-        self._x0, self._y0 = float(x0), float(y0)
-        self._xmin, self._ymin = float(grid.x_min_m), float(grid.y_min_m)
-        self._w = nx + 2
-        self._nx, self._ny = nx, ny
-        reg = np.full((ny + 2, nx + 2), -1, np.int16)
-        reg[1:-1, 1:-1] = grid.region
-        ed = np.zeros((ny + 2, nx + 2), np.float32)
-        ed[1:-1, 1:-1] = grid.edge_distance
-        h = np.full((ny + 2, nx + 2), np.nan, np.float32)
-        h[1:-1, 1:-1] = grid.height
-        self._reg, self._ed, self._h = reg.ravel(), ed.ravel(), h.ravel()
-        cover, radius = cover_layout(cfg)
-        tp, w = test_point_layout(cfg)
-        self.need_edge_m = radius + cfg.edge_slack_cells * self.res
-        self.n_cover = len(cover)
-        # ring test points only: the centre (index 0) lies inside the validated footprint
-        local = np.concatenate([cover, tp[1:]]) / self.res
-        self._lx, self._ly = local[:, 0], local[:, 1]
-        self._w_ring = w[1:].astype(np.float64)
-        self._w_centre = float(w[0])
+        c, s = math.cos(myaw), math.sin(myaw)
+        lx, ly, self.need_edge_m, self.n_cover, self._w_ring, self._w_centre = layout or evaluator_layout(cfg)
+        self.need_edge_m += cfg.edge_slack_cells * res
+        # a border wide enough that every footprint point of a sole centred on the map is inside
+        # the padded grid: footprints() then needs no clipping
+        pad = int(math.ceil(float(np.hypot(lx, ly).max()) / res)) + 2
+        # world (x, y) -> padded cell coordinates (u, v) = A @ (x, y) + b
+        self._a = (c / res, s / res, -s / res, c / res)
+        self._b = ((-c * x0 - s * y0 - grid.x_min_m) / res + pad, (s * x0 - c * y0 - grid.y_min_m) / res + pad)
+        self._cmin, self._cumax, self._cvmax = float(pad), nx + pad - 1e-6, ny + pad - 1e-6
+        self._w = nx + 2 * pad
+        self._umax, self._vmax = nx + 2 * pad - 1.0, ny + 2 * pad - 1.0
+        self._reg = _padded(grid.region, pad, -1, np.int16)
+        self._ed = _padded(grid.edge_distance, pad, 0.0, np.float32)
+        self._h = _padded(grid.height, pad, np.nan, np.float32)
+        # footprint points in cell units, as matrices: (u, cos, sin) @ _mu, (v, cos, sin) @ _mv
+        one = np.ones_like(lx)
+        self._mu = np.stack([one, lx / res, -ly / res])
+        self._mv = np.stack([one, lx / res, ly / res])
 
     def _flat(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Map-frame cell coordinates -> flat indices into the padded grids."""
-        j = np.clip(u, 0.0, self._nx + 1.0).astype(np.intp)  # truncation == floor for u >= 0
-        i = np.clip(v, 0.0, self._ny + 1.0).astype(np.intp)
-        return i * self._w + j
+        j = np.minimum(np.maximum(u, 0.0), self._umax).astype(np.intp)  # truncation == floor for u >= 0
+        i = np.minimum(np.maximum(v, 0.0), self._vmax).astype(np.intp)
+        i *= self._w
+        i += j
+        return i
 
     def to_cells(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """World xy -> map-frame cell coordinates, +1 for the padding border."""
-        dx, dy = x - self._x0, y - self._y0
-        u = (self._c * dx + self._s * dy - self._xmin) / self.res + 1.0
-        v = (-self._s * dx + self._c * dy - self._ymin) / self.res + 1.0
-        return u, v
+        """World xy -> map-frame cell coordinates in the padded grid."""
+        a, b = self._a, self._b
+        return a[0] * x + a[1] * y + b[0], a[2] * x + a[3] * y + b[1]
 
     def centre(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Region, edge distance and height at points (N,)."""
@@ -176,13 +192,20 @@ class FootprintEvaluator:
 
     def footprints(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, rid0: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
-        """ValidityTest (given the centre's region `rid0`) and Eq. 2 score for poses (N,)."""
+        """ValidityTest (given the centre's region `rid0`) and Eq. 2 score for poses (N,).
+
+        Poses whose centre is off the map (`rid0` < 0) come out invalid with a score of 0.
+        """
         u, v = self.to_cells(x, y)
+        u = np.minimum(np.maximum(u, self._cmin), self._cumax)  # keeps every point inside the padding
+        v = np.minimum(np.maximum(v, self._cmin), self._cvmax)
         th = yaw - self.map_yaw
-        c, s = np.cos(th)[:, None], np.sin(th)[:, None]
-        uu = u[:, None] + c * self._lx - s * self._ly
-        vv = v[:, None] + s * self._lx + c * self._ly
-        k = self._flat(uu, vv)
+        c, s = np.cos(th), np.sin(th)
+        uu = np.stack([u, c, s], 1) @ self._mu
+        vv = np.stack([v, s, c], 1) @ self._mv
+        k = vv.astype(np.intp)
+        k *= self._w
+        k += uu.astype(np.intp)
         rid = self._reg[k]
         same = rid == rid0[:, None]
         nc = self.n_cover

@@ -8,7 +8,16 @@ import numpy as np
 import pytest
 
 from motion_pc.preview import PreviewConfig, PreviewController, cart_table, preview_gains
-from motion_pc.sdb import F_SIDE, F_T_SINGLE, LEFT, RIGHT, Footstep, SdbConfig, StepDataBuffer, SwingState
+from motion_pc.sdb import (
+    F_SIDE,
+    F_T_SINGLE,
+    LEFT,
+    RIGHT,
+    Footstep,
+    SdbConfig,
+    StepDataBuffer,
+    SwingState,
+)
 from motion_pc.zmp_reference import DOUBLE, SINGLE, STANDING, ZmpReference, ZmpReferenceConfig
 
 DT = 0.002
@@ -47,7 +56,7 @@ def test_p_gi_gx_equal_the_riccati_iteration():
 
 def test_preview_gains_equal_the_lqr_of_the_reference_shift_register():
     """Another formulation: the future reference increments as a shift register in the state."""
-    cfg = PreviewConfig(dt_s=0.01, horizon_s=1.0)
+    cfg = PreviewConfig(dt_s=0.02, horizon_s=1.0)
     g = preview_gains(cfg)
     at, bt = augmented(cfg)
     m = cfg.n - 1  # previewed increments dr(k+1) ... dr(k+m)
@@ -73,9 +82,9 @@ def smoothstep(s):
 def test_closed_loop_from_rest_is_the_least_squares_optimum():
     """From rest, the controller's trajectory minimises sum(q e^2 + r du^2): compare with the
     batch least-squares solution of the same problem (catches a mis-initialised integral term)."""
-    cfg = PreviewConfig(dt_s=0.01, horizon_s=2.0)
+    cfg = PreviewConfig(dt_s=0.02, horizon_s=2.0)
     pc = PreviewController(cfg)
-    k_total = 500
+    k_total = 250
     t = np.arange(k_total + cfg.n) * cfg.dt_s
     r_all = -0.1 * smoothstep((t - 0.6) / 0.6)
     pc.reset((0.0, 0.0))
@@ -101,10 +110,10 @@ def test_closed_loop_from_rest_is_the_least_squares_optimum():
     du_opt = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
     zmp_opt = g @ du_opt
     # the end of the batch window (5 s) is distorted by its finite length: compare the first 2 s
-    np.testing.assert_allclose(zmp[:200], zmp_opt[:200], atol=2e-5)
-    np.testing.assert_allclose(u[:200], np.cumsum(du_opt)[:200], atol=2e-3 * np.abs(u).max())
+    np.testing.assert_allclose(zmp[:100], zmp_opt[:100], atol=2e-5)
+    np.testing.assert_allclose(u[:100], np.cumsum(du_opt)[:100], atol=2e-3 * np.abs(u).max())
     # and the ZMP does the non-minimum-phase thing: it first moves away (by millimetres only)
-    assert 0.0 < zmp[:60].max() < 0.01
+    assert 0.0 < zmp[:30].max() < 0.01
 
 
 def test_reset_is_an_equilibrium():
@@ -135,8 +144,13 @@ class Walk:
         self.log = []  # (t, phase, com x, com y, zmp x, zmp y, ref x, ref y)
 
     def tick(self):
-        ref = self.zr.fill(self.sdb, self.phase, self.elapsed, from_standing=self.from_standing,
-                           zmp_start_xy=self.start)
+        ref = self.zr.fill(
+            self.sdb,
+            self.phase,
+            self.elapsed,
+            from_standing=self.from_standing,
+            zmp_start_xy=self.start,
+        )
         self.log.append((self.t, self.phase, *self.pc.com, *self.pc.zmp, *ref[0]))
         self.pc.step(ref)
         self.t += DT
@@ -144,7 +158,12 @@ class Walk:
         sdb = self.sdb
         if self.phase == STANDING:
             if sdb.n_steps:
-                self.phase, self.elapsed, self.from_standing, self.start = DOUBLE, DT, True, ref[0].copy()
+                self.phase, self.elapsed, self.from_standing, self.start = (
+                    DOUBLE,
+                    DT,
+                    True,
+                    ref[0].copy(),
+                )
         elif self.phase == DOUBLE:
             if self.elapsed >= self.zr.phase_duration(sdb, DOUBLE, self.from_standing) - 1e-9:
                 if sdb.n_steps:
@@ -165,9 +184,23 @@ class Walk:
 
 
 def straight(n, stride=0.3, ts=0.6, td=0.2):
-    out = [Footstep(LEFT if i % 2 == 0 else RIGHT, stride * (i + 1), 0.1 if i % 2 == 0 else -0.1, 0.0, 0.0, ts, td)
-           for i in range(n)]
-    out.append(Footstep(LEFT if n % 2 == 0 else RIGHT, stride * n, 0.1 if n % 2 == 0 else -0.1, 0.0, 0.0, ts, td))
+    out = [
+        Footstep(
+            LEFT if i % 2 == 0 else RIGHT,
+            stride * (i + 1),
+            0.1 if i % 2 == 0 else -0.1,
+            0.0,
+            0.0,
+            ts,
+            td,
+        )
+        for i in range(n)
+    ]
+    out.append(
+        Footstep(
+            LEFT if n % 2 == 0 else RIGHT, stride * n, 0.1 if n % 2 == 0 else -0.1, 0.0, 0.0, ts, td
+        )
+    )
     return out
 
 

@@ -36,7 +36,9 @@ def walk(n: int, stride: float = 0.3, first: int = LEFT, x0: float = 0.0) -> lis
     out = []
     side = first
     for i in range(n):
-        out.append(Footstep(side, x0 + stride * (i + 1), 0.10 if side == LEFT else -0.10, 0.0, 0.0, TS, TD))
+        out.append(
+            Footstep(side, x0 + stride * (i + 1), 0.10 if side == LEFT else -0.10, 0.0, 0.0, TS, TD)
+        )
         side = opposite(side)
     return out
 
@@ -102,16 +104,27 @@ def test_accepts_string_sides_and_arrays():
 BAD = {
     "nan": ([Footstep(LEFT, math.nan, 0.1, 0, 0, TS, TD)], 0, "finite", "not finite"),
     "inf-yaw": (walk(1) + [Footstep(RIGHT, 0.6, -0.1, 0, math.inf, TS, TD)], 1, "finite", "yaw"),
-    "not-alternating": (walk(2) + [Footstep(RIGHT, 0.9, -0.1, 0, 0, TS, TD)], 2, "side", "alternate"),
+    "not-alternating": (
+        walk(2) + [Footstep(RIGHT, 0.9, -0.1, 0, 0, TS, TD)],
+        2,
+        "side",
+        "alternate",
+    ),
     "too-far": ([Footstep(LEFT, 0.45, 0.35, 0, 0, TS, TD)], 0, "distance", "exceeds 0.5"),
     "too-far-ahead": ([Footstep(LEFT, 0.46, 0.0, 0, 0, TS, TD)], 0, "reach", "ahead"),
     "too-far-back": ([Footstep(LEFT, -0.26, 0.1, 0, 0, TS, TD)], 0, "reach", "ahead"),
     "crossing": ([Footstep(LEFT, 0.3, -0.04, 0, 0, TS, TD)], 0, "reach", "to the left"),
+    "crossed-over": ([Footstep(LEFT, 0.3, -0.25, 0, 0, TS, TD)], 0, "reach", "to the left"),
     "too-wide": ([Footstep(LEFT, 0.0, 0.31, 0, 0, TS, TD)], 0, "reach", "to the left"),
     "yaw": ([Footstep(LEFT, 0.3, 0.1, 0, 0.5, TS, TD)], 0, "reach", "yaw"),
     "height": ([Footstep(LEFT, 0.3, 0.1, 0.21, 0, TS, TD)], 0, "reach", "height"),
     "overlap": ([Footstep(LEFT, 0.15, 0.0, 0, 0, TS, TD)], 0, "overlap", "overlaps"),
-    "short-single": (walk(1) + [Footstep(RIGHT, 0.6, -0.1, 0, 0, 0.1, TD)], 1, "duration", "t_single_s"),
+    "short-single": (
+        walk(1) + [Footstep(RIGHT, 0.6, -0.1, 0, 0, 0.1, TD)],
+        1,
+        "duration",
+        "t_single_s",
+    ),
     "long-double": ([Footstep(LEFT, 0.3, 0.1, 0, 0, TS, 2.5)], 0, "duration", "t_double_s"),
     "bad-side": ([(3, 0.3, 0.1, 0, 0, TS, TD)], 0, "side", "unknown side"),
 }
@@ -147,8 +160,15 @@ def test_reach_limits_are_inclusive_and_in_the_previous_footsteps_frame():
     # world offset from an unturned footstep would be out of lateral reach
     yaw = 0.4
     first = Footstep(LEFT, 0.3, 0.1, 0, yaw, TS, TD)
-    ahead = Footstep(RIGHT, 0.3 + 0.3 * math.cos(yaw) + 0.2 * math.sin(yaw),
-                     0.1 + 0.3 * math.sin(yaw) - 0.2 * math.cos(yaw), 0, yaw, TS, TD)
+    ahead = Footstep(
+        RIGHT,
+        0.3 + 0.3 * math.cos(yaw) + 0.2 * math.sin(yaw),
+        0.1 + 0.3 * math.sin(yaw) - 0.2 * math.cos(yaw),
+        0,
+        yaw,
+        TS,
+        TD,
+    )
     assert sdb.write([first, ahead], source="t", now_s=0).ok
     straight = Footstep(RIGHT, ahead.x, ahead.y, 0, yaw, TS, TD)
     unturned = Footstep(LEFT, 0.3, 0.1, 0, 0.0, TS, TD)
@@ -158,8 +178,11 @@ def test_reach_limits_are_inclusive_and_in_the_previous_footsteps_frame():
 
 def test_narrow_path_in_line_needs_the_feet_apart_lengthwise():
     sdb = fresh()
-    beam = [Footstep(LEFT, 0.25, 0.05, 0, 0, TS, TD), Footstep(RIGHT, 0.5, -0.05, 0, 0, TS, TD),
-            Footstep(LEFT, 0.75, 0.05, 0, 0, TS, TD)]
+    beam = [
+        Footstep(LEFT, 0.25, 0.05, 0, 0, TS, TD),
+        Footstep(RIGHT, 0.5, -0.05, 0, 0, TS, TD),
+        Footstep(LEFT, 0.75, 0.05, 0, 0, TS, TD),
+    ]
     assert sdb.write(beam, source="t", now_s=0).ok
     cramped = beam[:1] + [Footstep(RIGHT, 0.40, -0.05, 0, 0, TS, TD)]
     res = sdb.write(cramped, source="t", now_s=0)
@@ -171,7 +194,9 @@ def test_sole_gap_reference_values():
     assert sole_gap_m((0, 0, 0), (0, 0.20, 0), L, W) == pytest.approx(0.20 - W)
     assert sole_gap_m((0, 0, 0), (0.30, 0, 0), L, W) == pytest.approx(0.30 - L)
     # rotated by 90 degrees: the second sole's length lies along y
-    assert sole_gap_m((0, 0, 0), (0, 0.30, math.pi / 2), L, W) == pytest.approx(0.30 - W / 2 - L / 2)
+    assert sole_gap_m((0, 0, 0), (0, 0.30, math.pi / 2), L, W) == pytest.approx(
+        0.30 - W / 2 - L / 2
+    )
     assert sole_gap_m((0, 0, 0), (0.05, 0.05, 0.3), L, W) < 0
 
 
@@ -200,7 +225,9 @@ def test_midswing_retarget_rules():
     res = sdb.write(walk(3, first=RIGHT), source="p", now_s=0.3, swing_state=((0.1, 0.1), 0.3))
     assert not res.ok and res.index == 0 and res.rule == "side" and "swinging" in res.reason
     # its swing time may not change
-    res = sdb.write([moved[0]._replace(t_single_s=0.5)], source="p", now_s=0.3, swing_state=((0.1, 0.1), 0.3))
+    res = sdb.write(
+        [moved[0]._replace(t_single_s=0.5)], source="p", now_s=0.3, swing_state=((0.1, 0.1), 0.3)
+    )
     assert not res.ok and res.rule == "timing"
     # and it needs a landing target
     res = sdb.write([], source="p", now_s=0.3, swing_state=((0.1, 0.1), 0.3))
@@ -257,7 +284,11 @@ def test_touchdown_pops_and_sets_measured_pose_and_side_order():
 def test_history_is_bounded_and_records_each_write():
     sdb = StepDataBuffer(SdbConfig(history_length=5), LEFT_POSE, RIGHT_POSE)
     for i in range(8):
-        sdb.write(walk(2) if i % 2 == 0 else [Footstep(LEFT, 9.0, 0, 0, 0, TS, TD)], source=f"s{i}", now_s=float(i))
+        sdb.write(
+            walk(2) if i % 2 == 0 else [Footstep(LEFT, 9.0, 0, 0, 0, TS, TD)],
+            source=f"s{i}",
+            now_s=float(i),
+        )
     assert len(sdb.history) == 5
     assert [r.source for r in sdb.history] == ["s3", "s4", "s5", "s6", "s7"]
     assert [r.ok for r in sdb.history] == [False, True, False, True, False]
@@ -279,8 +310,10 @@ def test_builtin_courses_foothold_lists_are_accepted(name):
             (x0 - hw * math.sin(yaw0), y0 + hw * math.cos(yaw0), z, yaw0),
             (x0 + hw * math.sin(yaw0), y0 - hw * math.cos(yaw0), z, yaw0),
         )
-        steps = [Footstep(parse_side(s), x, y, zz, yw, TS, TD) for (s, x, y, zz, yw) in
-                 courses.footholds_from_geometry(c)]
+        steps = [
+            Footstep(parse_side(s), x, y, zz, yw, TS, TD)
+            for (s, x, y, zz, yw) in courses.footholds_from_geometry(c)
+        ]
         res = sdb.write(steps, source="course", now_s=0.0)
         assert res.ok, f"{name} seed {seed}: {res.reason}"
         assert sdb.n_steps == len(steps)

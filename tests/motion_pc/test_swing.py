@@ -101,12 +101,14 @@ def test_retarget_mid_swing_is_continuous_and_lands_on_the_new_target(fraction, 
     sw.start(P0, P1, T)
     t_now = fraction * T
     p_old, v_old = (a.copy() for a in sw.sample(t_now))
+    a_old = sw.acc.copy()
     ux, uy = DIRECTIONS[direction]
     new = (P1[0] + 0.10 * ux, P1[1] + 0.10 * uy, 0.0, 0.1)
     sw.retarget(new, t_now)
     p_new, v_new = sw.sample(t_now)
     np.testing.assert_allclose(p_new, p_old, atol=1e-12)
     np.testing.assert_allclose(v_new, v_old, atol=1e-9)
+    np.testing.assert_allclose(sw.acc, a_old, atol=1e-6)
     assert sw.touchdown_s == pytest.approx(T)
     p, v = sw.sample(T)
     np.testing.assert_allclose(p, new, atol=1e-12)
@@ -122,15 +124,22 @@ def test_retarget_mid_swing_is_continuous_and_lands_on_the_new_target(fraction, 
     assert np.hypot(vel[:, 0], vel[:, 1]).max() < 8.0
 
 
-def test_retarget_onto_a_higher_stone_rises_above_it_before_travelling_over():
+@pytest.mark.parametrize("fraction", [0.1, 0.2, 0.3, 0.4])
+def test_retarget_onto_a_higher_stone_does_not_scuff_its_edge(fraction):
+    """The landing stone turns out 8 cm higher: the foot must be above it before its edge."""
     cfg = SwingConfig()
     sw = SwingTrajectory(cfg)
     sw.start(P0, P1, T)
-    t_now = 0.2 * T  # before the horizontal travel has begun
+    t_now = fraction * T
+    travelling = t_now > sw.travel_window_s[0]
     sw.retarget((0.6, 0.1, 0.08, 0.0), t_now)
     ts, pos, vel = samples(sw, t_now, T)
-    moving = np.hypot(vel[:, 0], vel[:, 1]) > 1e-6
-    assert pos[moving, 2].min() >= 0.08 + cfg.edge_margin_m - 1e-9
+    edge = 0.6 - SOLE_LENGTH_M / 2 - 0.02
+    toe_over = pos[:, 0] + SOLE_LENGTH_M / 2 >= edge
+    assert pos[toe_over, 2].min() >= 0.08 - 1e-9
+    if not travelling:  # not yet moving: it waits until it is above the new height
+        moving = np.hypot(vel[:, 0], vel[:, 1]) > 1e-6
+        assert pos[moving, 2].min() >= 0.08 + cfg.edge_margin_m - 1e-9
     assert pos[:, 2].max() == pytest.approx(0.08 + cfg.clearance_m, abs=1e-6)
     np.testing.assert_allclose(sw.sample(T)[0], (0.6, 0.1, 0.08, 0.0), atol=1e-12)
 
@@ -154,7 +163,12 @@ def test_repeated_retargets_keep_continuity():
     rng = np.random.default_rng(0)
     for t_now in (0.15, 0.2, 0.25, 0.31, 0.4, 0.45):
         p_old, v_old = (a.copy() for a in sw.sample(t_now))
-        new = (0.6 + rng.uniform(-0.1, 0.1), 0.1 + rng.uniform(-0.1, 0.1), rng.uniform(-0.03, 0.03), 0.0)
+        new = (
+            0.6 + rng.uniform(-0.1, 0.1),
+            0.1 + rng.uniform(-0.1, 0.1),
+            rng.uniform(-0.03, 0.03),
+            0.0,
+        )
         sw.retarget(new, t_now)
         p, v = sw.sample(t_now)
         np.testing.assert_allclose(p, p_old, atol=1e-12)

@@ -26,7 +26,11 @@ def walk(n: int, stride: float = 0.3, rise: float = 0.0) -> list[Footstep]:
     out = []
     for i in range(n):
         side = LEFT if i % 2 == 0 else RIGHT
-        out.append(Footstep(side, stride * (i + 1), 0.1 if side == LEFT else -0.1, rise * (i + 1), 0.0, TS, TD))
+        out.append(
+            Footstep(
+                side, stride * (i + 1), 0.1 if side == LEFT else -0.1, rise * (i + 1), 0.0, TS, TD
+            )
+        )
     return out
 
 
@@ -47,8 +51,15 @@ def blend(shape: str, s: float) -> float:
     return s if shape == "linear" else s**3 * (10 - 15 * s + 6 * s * s)
 
 
-def plain_reference(sdb: StepDataBuffer, phase: int, elapsed: float, cfg: ZmpReferenceConfig, t: float,
-                    from_standing: bool = False, start=None) -> np.ndarray:
+def plain_reference(
+    sdb: StepDataBuffer,
+    phase: int,
+    elapsed: float,
+    cfg: ZmpReferenceConfig,
+    t: float,
+    from_standing: bool = False,
+    start=None,
+) -> np.ndarray:
     """The timeline written out segment by segment, evaluated at one time (the slow reference)."""
     poses = sdb.poses
     n = sdb.n_steps
@@ -146,7 +157,9 @@ def test_single_support_and_touchdown_timing():
     zr.fill(sdb, SINGLE, 0.25)
     assert zr.phase_remaining_s == pytest.approx(0.35) == zr.touchdown_in_s
     assert zr.phase_duration(sdb, SINGLE) == pytest.approx(TS)
-    np.testing.assert_allclose(zr.zmp[: row(zr, 0.35) + 1], np.tile([0.0, -0.1], (row(zr, 0.35) + 1, 1)), atol=1e-12)
+    np.testing.assert_allclose(
+        zr.zmp[: row(zr, 0.35) + 1], np.tile([0.0, -0.1], (row(zr, 0.35) + 1, 1)), atol=1e-12
+    )
     np.testing.assert_allclose(zr.zmp[row(zr, 0.55)], [0.3, 0.1], atol=1e-12)  # after the transfer
     # late touchdown: nothing breaks, the ZMP waits on the stance foot
     zr.fill(sdb, SINGLE, 0.9)
@@ -161,15 +174,21 @@ def test_after_the_last_footstep_it_stops_at_the_final_feet_midpoint():
     zr.fill(sdb, SINGLE, 0.0)
     # touchdown L at 0.6, DS onto it (0.2), SS (0.6), touchdown R at 1.4, stop transfer until 1.7
     np.testing.assert_allclose(zr.zmp[row(zr, 1.4)], [0.3, 0.1], atol=1e-12)
-    np.testing.assert_allclose(zr.zmp[row(zr, 1.7):], np.tile([0.45, 0.0], (zr.n - row(zr, 1.7), 1)), atol=1e-12)
+    np.testing.assert_allclose(
+        zr.zmp[row(zr, 1.7) :], np.tile([0.45, 0.0], (zr.n - row(zr, 1.7), 1)), atol=1e-12
+    )
     # and once both have landed, in the stopping double support: from the previous support
     sdb.touchdown(LEFT)
     sdb.begin_swing(RIGHT)
     sdb.touchdown(RIGHT)
     assert sdb.n_steps == 0
     zr.fill(sdb, DOUBLE, 0.15)
-    np.testing.assert_allclose(zr.zmp[0], [0.375, 0.05], atol=1e-12)  # halfway from left foot to mid
-    np.testing.assert_allclose(zr.zmp[row(zr, 0.15):], np.tile([0.45, 0.0], (zr.n - row(zr, 0.15), 1)), atol=1e-12)
+    np.testing.assert_allclose(
+        zr.zmp[0], [0.375, 0.05], atol=1e-12
+    )  # halfway from left foot to mid
+    np.testing.assert_allclose(
+        zr.zmp[row(zr, 0.15) :], np.tile([0.45, 0.0], (zr.n - row(zr, 0.15), 1)), atol=1e-12
+    )
     assert zr.phase_remaining_s == pytest.approx(0.15) and zr.phase_duration(sdb, DOUBLE) == 0.3
 
 
@@ -179,7 +198,9 @@ def test_support_height_follows_the_stairs():
     sdb.begin_swing(LEFT)
     zr.fill(sdb, SINGLE, 0.0)
     assert zr.support_z[0] == 0.0
-    assert zr.support_z[row(zr, 0.8)] == pytest.approx(0.08)  # on the first stair after the transfer
+    assert zr.support_z[row(zr, 0.8)] == pytest.approx(
+        0.08
+    )  # on the first stair after the transfer
     assert np.all(np.diff(zr.support_z) >= -1e-15)  # going up only
 
 
@@ -203,10 +224,17 @@ def test_vectorised_fill_matches_the_plain_loop(shape, case):
     steps = []
     for i in range(6):  # an irregular walk with varied timing and heights
         side = LEFT if i % 2 == 0 else RIGHT
-        steps.append(Footstep(side, 0.25 * (i + 1) + rng.uniform(-0.03, 0.03),
-                              (0.1 if side == LEFT else -0.1) + rng.uniform(-0.02, 0.02),
-                              rng.uniform(-0.03, 0.03), rng.uniform(-0.1, 0.1),
-                              rng.uniform(0.4, 0.7), rng.uniform(0.1, 0.3)))
+        steps.append(
+            Footstep(
+                side,
+                0.25 * (i + 1) + rng.uniform(-0.03, 0.03),
+                (0.1 if side == LEFT else -0.1) + rng.uniform(-0.02, 0.02),
+                rng.uniform(-0.03, 0.03),
+                rng.uniform(-0.1, 0.1),
+                rng.uniform(0.4, 0.7),
+                rng.uniform(0.1, 0.3),
+            )
+        )
     sdb = sdb_with(steps)
     for _ in range(n_landed):
         side = int(sdb.peek(0)[F_SIDE])
@@ -220,7 +248,9 @@ def test_vectorised_fill_matches_the_plain_loop(shape, case):
     zr.fill(sdb, phase, elapsed, from_standing=from_standing, zmp_start_xy=start)
     for j in range(0, zr.n, 7):
         fs = from_standing or phase == STANDING
-        want = plain_reference(sdb, phase, elapsed, cfg, zr.t[j], from_standing, start if fs else None)
+        want = plain_reference(
+            sdb, phase, elapsed, cfg, zr.t[j], from_standing, start if fs else None
+        )
         np.testing.assert_allclose(zr.zmp[j], want[:2], atol=1e-12, err_msg=f"row {j}")
         assert zr.support_z[j] == pytest.approx(want[2], abs=1e-12)
         got = reference_point(zr.knot_t[: zr.n_knots], zr.knot_p[: zr.n_knots], zr.t[j], shape)

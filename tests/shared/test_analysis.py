@@ -28,14 +28,19 @@ def report(walk: tuple[Path, dict]) -> dict:
     return analyze(walk[0])
 
 
-def test_latency_figures_equal_summarize_ms_of_the_samples(walk: tuple[Path, dict], report: dict) -> None:
+def test_latency_figures_equal_summarize_ms_of_the_samples(
+    walk: tuple[Path, dict], report: dict
+) -> None:
     _, truth = walk
     for kind, samples in truth["latency"].items():
         assert report["latency_ms"][kind] == summarize_ms(samples)
         assert report["latency_ms"][kind]["n"] == len(samples) > 10
     assert report["replan"]["latency_ms"] == summarize_ms(truth["latency"]["replan"])
     h = report["replan"]["hist"]
-    assert sum(h["counts"]) == len(truth["latency"]["replan"]) and len(h["edges"]) == len(h["counts"]) + 1
+    assert (
+        sum(h["counts"]) == len(truth["latency"]["replan"])
+        and len(h["edges"]) == len(h["counts"]) + 1
+    )
     assert report["replan"]["within_120ms"] == 1.0  # the fake replans all take < 120 ms
 
 
@@ -68,7 +73,9 @@ def test_steps_landing_errors_and_edge_margins(walk: tuple[Path, dict], report: 
     _, truth = walk
     assert len(report["steps"]) == len(truth["steps"]) == 5
     for got, want in zip(report["steps"], truth["steps"], strict=True):
-        err = math.hypot(want["landed"][0] - want["target"][0], want["landed"][1] - want["target"][1])
+        err = math.hypot(
+            want["landed"][0] - want["target"][0], want["landed"][1] - want["target"][1]
+        )
         assert got["landing_error_m"] == pytest.approx(err)
         assert got["edge_margin_m"] == want["edge_margin_m"]
         assert got["replanned_mid_swing"] == want["replanned_mid_swing"]
@@ -77,7 +84,9 @@ def test_steps_landing_errors_and_edge_margins(walk: tuple[Path, dict], report: 
 
 def test_result_and_agreement_with_the_summary(walk: tuple[Path, dict], report: dict) -> None:
     _, truth = walk
-    assert report["result"] == "completed" and report["summary"] == json.loads(json.dumps(truth["summary"]))
+    assert report["result"] == "completed" and report["summary"] == json.loads(
+        json.dumps(truth["summary"])
+    )
     assert report["agreement"] == {"ok": True, "differences": []}
     assert report["complete"] and report["recorder"]["dropped"] == "0"
 
@@ -93,12 +102,18 @@ def test_agreement_reports_a_summary_that_differs(tmp_path: Path) -> None:
     r = analyze(tmp_path / "x.mcap")
     assert r["result"] == "fell" and not r["agreement"]["ok"]
     assert r["agreement"]["differences"] == [
-        {"what": "latency_ms.planning.p99", "log": summarize_ms([1, 2, 3])["p99"], "summary": 9.0}]
+        {"what": "latency_ms.planning.p99", "log": summarize_ms([1, 2, 3])["p99"], "summary": 9.0}
+    ]
 
 
 def test_histogram_counts_overflow_in_the_last_bin() -> None:
     h = histogram([0.5, 1.5, 2.5, 99.0, float("nan")], hi=3.0, bins=3)
-    assert h["edges"] == [0.0, 1.0, 2.0, 3.0] and h["counts"] == [1, 1, 2] and h["overflow"] == 1 and h["n"] == 4
+    assert (
+        h["edges"] == [0.0, 1.0, 2.0, 3.0]
+        and h["counts"] == [1, 1, 2]
+        and h["overflow"] == 1
+        and h["n"] == 4
+    )
 
 
 def test_truncated_log_is_analysed(walk: tuple[Path, dict], tmp_path: Path) -> None:
@@ -115,8 +130,9 @@ def _ns(log: Path, **kw: object) -> argparse.Namespace:
 
 
 @pytest.mark.parametrize("content", [None, b"", b"\x89MCAP0\r\n", b"garbage, not a log"])
-def test_unreadable_log_exits_2_with_a_message(tmp_path: Path, capsys: pytest.CaptureFixture,
-                                               content: bytes | None) -> None:
+def test_unreadable_log_exits_2_with_a_message(
+    tmp_path: Path, capsys: pytest.CaptureFixture, content: bytes | None
+) -> None:
     log = tmp_path / "bad.mcap"
     if content is not None:
         log.write_bytes(content)
@@ -145,10 +161,14 @@ def test_plots_are_produced(walk: tuple[Path, dict], tmp_path: Path) -> None:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 20_000
 
 
-def test_cli_analyze_with_plots(walk: tuple[Path, dict], tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_cli_analyze_with_plots(
+    walk: tuple[Path, dict], tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
     from shared.cli import build_parser
 
-    ns = build_parser().parse_args(["analyze", str(walk[0]), "--json", "--plots", str(tmp_path / "p")])
+    ns = build_parser().parse_args(
+        ["analyze", str(walk[0]), "--json", "--plots", str(tmp_path / "p")]
+    )
     assert ns.func(ns) == 0
     out = json.loads(capsys.readouterr().out)
     assert len(out["plots"]) == 5 and all(Path(p).exists() for p in out["plots"])

@@ -50,13 +50,22 @@ MOVED_BLOCK, MOVE_DY_M = "s3", 0.08
 def fake_course() -> list[dict]:
     blocks = [{"id": "start", "center": [0.0, 0.0, -0.05], "size": [0.8, 0.8, 0.1]}]
     for k in range(1, 6):
-        blocks.append({"id": f"s{k}", "center": [0.3 + 0.3 * k, 0.1 if k % 2 else -0.1, -0.04],
-                       "size": [0.28, 0.26, 0.1], "yaw": 0.05 * k, "movable": k == 3})
+        blocks.append(
+            {
+                "id": f"s{k}",
+                "center": [0.3 + 0.3 * k, 0.1 if k % 2 else -0.1, -0.04],
+                "size": [0.28, 0.26, 0.1],
+                "yaw": 0.05 * k,
+                "movable": k == 3,
+            }
+        )
     blocks.append({"id": "end", "center": [2.3, 0.0, -0.05], "size": [0.8, 0.8, 0.1]})
     return blocks
 
 
-def write_fake_walk(path: Path, seed: int = 0, duration_s: float = 3.0, depth_every: int = 3) -> dict:
+def write_fake_walk(
+    path: Path, seed: int = 0, duration_s: float = 3.0, depth_every: int = 3
+) -> dict:
     """Log a plausible 3 s walk with every channel; returns what was written (the ground truth)."""
     rng = np.random.default_rng(seed)
     lg = open_run_log(path, t0_ns=1_700_000_000_000_000_000, depth_every=depth_every)
@@ -65,8 +74,16 @@ def write_fake_walk(path: Path, seed: int = 0, duration_s: float = 3.0, depth_ev
     lg.log_course(blocks, sim_time_s=0.0)
     lg.log_event("start", "walk started", sim_time_s=0.0)
     # footholds: one per stone, alternating, left first (s1 at y=+0.1)
-    plan = [["left" if k % 2 else "right", b["center"][0], b["center"][1], b["center"][2] + 0.05, b["yaw"]]
-            for k, b in enumerate(blocks[1:6], start=1)]
+    plan = [
+        [
+            "left" if k % 2 else "right",
+            b["center"][0],
+            b["center"][1],
+            b["center"][2] + 0.05,
+            b["yaw"],
+        ]
+        for k, b in enumerate(blocks[1:6], start=1)
+    ]
     lat: dict[str, list[float]] = {"mapping": [], "planning": [], "link": [], "replan": []}
     period_ms, compute_ms, overruns, steps, mid_swing = [], [], 0, [], []
     n_ticks = int(round(duration_s * 500))
@@ -89,7 +106,7 @@ def write_fake_walk(path: Path, seed: int = 0, duration_s: float = 3.0, depth_ev
         # gait: step k is in single support on [k*T, k*T + Ts), landing at k*T + Ts
         k, tau = int(t // STEP_T_S), t % STEP_T_S
         single = tau < SINGLE_T_S and k < len(plan)
-        com_ref = np.array([0.15 * t, 0.05 * math.sin(math.pi * t / STEP_T_S), 0.8])
+        com_ref = np.array([0.6 * t, 0.05 * math.sin(math.pi * t / STEP_T_S), 0.8])
         com = com_ref + rng.normal(0, 0.002, 3)
         support = plan[k - 1] if 0 < k <= len(plan) else ["both", 0.0, 0.0, 0.0, 0.0]
         zmp_ref = np.array([support[1], support[2]])
@@ -98,10 +115,23 @@ def write_fake_walk(path: Path, seed: int = 0, duration_s: float = 3.0, depth_ev
         if single:
             tgt = plan[k]
             s = tau / SINGLE_T_S
-            swing = np.array([tgt[1] - 0.6 * (1 - s), tgt[2], tgt[3] + 0.05 * math.sin(math.pi * s)])
+            swing = np.array(
+                [tgt[1] - 0.6 * (1 - s), tgt[2], tgt[3] + 0.05 * math.sin(math.pi * s)]
+            )
         q[:] = 0.1 * np.sin(t + np.arange(12))
-        lg.log_state(t, com_ref=com_ref, com=com, zmp_ref=zmp_ref, zmp=zmp, cp_ref=com_ref[:2], cp=com[:2],
-                     swing_ref=swing, phase=f"single_{plan[k][0]}" if single else "double", q=q, q_ref=q * 0.9)
+        lg.log_state(
+            t,
+            com_ref=com_ref,
+            com=com,
+            zmp_ref=zmp_ref,
+            zmp=zmp,
+            cp_ref=com_ref[:2],
+            cp=com[:2],
+            swing_ref=swing,
+            phase=f"single_{plan[k][0]}" if single else "double",
+            q=q,
+            q_ref=q * 0.9,
+        )
         lg.log_tf(t, com, (1.0, 0.0, 0.0, 0.0), (0.1, 0.0, 0.3), (0.96, 0.0, 0.28, 0.0))
         # the movable stone is pulled 0.1 s into the swing onto it; vision replans mid-swing
         if single and plan[k][0] and k == 2 and not moved and tau >= 0.1:
@@ -109,19 +139,37 @@ def write_fake_walk(path: Path, seed: int = 0, duration_s: float = 3.0, depth_ev
             b = blocks[3]
             new_c = [b["center"][0], b["center"][1] + MOVE_DY_M, b["center"][2]]
             lg.log_block_moved(MOVED_BLOCK, new_c, sim_time_s=t)
-            lg.log_sdb("vision", False, "reach: footstep 0 too far", False, plan[k:], True, sim_time_s=t + 0.01,
-                       attempted=[[plan[k][0], 5.0, 0.0, 0.0, 0.0]])
+            lg.log_sdb(
+                "vision",
+                False,
+                "reach: footstep 0 too far",
+                False,
+                plan[k:],
+                True,
+                sim_time_s=t + 0.01,
+                attempted=[[plan[k][0], 5.0, 0.0, 0.0, 0.0]],
+            )
             old = list(plan[k])
             plan[k] = [old[0], old[1], old[2] + MOVE_DY_M, old[3], old[4]]
             lg.log_sdb("vision", True, "", True, plan[k:], True, sim_time_s=t + 0.03)
             mid_swing.append({"sim_time_s": t + 0.03, "shift_m": MOVE_DY_M})
         if single and tau + 0.002 >= SINGLE_T_S - 1e-9 and k == step_k:
             tgt = plan[k]
-            landed = [tgt[1] + float(rng.normal(0, 0.004)), tgt[2] + float(rng.normal(0, 0.004)), tgt[3],
-                      tgt[4] + float(rng.normal(0, 0.01))]
-            rec = {"index": k, "foot": tgt[0], "block": f"s{k + 1}", "target": [tgt[1], tgt[2], tgt[3], tgt[4]],
-                   "landed": landed, "edge_margin_m": round(0.13 / 2 - 0.03 - abs(landed[1] - tgt[2]), 4),
-                   "replanned_mid_swing": k == 2}
+            landed = [
+                tgt[1] + float(rng.normal(0, 0.004)),
+                tgt[2] + float(rng.normal(0, 0.004)),
+                tgt[3],
+                tgt[4] + float(rng.normal(0, 0.01)),
+            ]
+            rec = {
+                "index": k,
+                "foot": tgt[0],
+                "block": f"s{k + 1}",
+                "target": [tgt[1], tgt[2], tgt[3], tgt[4]],
+                "landed": landed,
+                "edge_margin_m": round(0.13 / 2 - 0.03 - abs(landed[1] - tgt[2]), 4),
+                "replanned_mid_swing": k == 2,
+            }
             rec["landing_error_m"] = math.hypot(landed[0] - tgt[1], landed[1] - tgt[2])
             lg.log_step_landed(rec, sim_time_s=t + 0.002)
             steps.append(rec)
@@ -130,47 +178,115 @@ def write_fake_walk(path: Path, seed: int = 0, duration_s: float = 3.0, depth_ev
         if t >= next_map:
             next_map += 1 / 15
             map_seq += 1
-            m_ms, pl_ms, li_ms = float(rng.lognormal(np.log(30), 0.2)), float(rng.lognormal(np.log(5), 0.3)), \
-                float(rng.lognormal(np.log(0.4), 0.3))
+            m_ms, pl_ms, li_ms = (
+                float(rng.lognormal(np.log(30), 0.2)),
+                float(rng.lognormal(np.log(5), 0.3)),
+                float(rng.lognormal(np.log(0.4), 0.3)),
+            )
             rp_ms = 33.0 + m_ms + pl_ms + li_ms + float(rng.uniform(0, 2))
-            lg.log_map_summary(map_seq, {"points": 4.0, "segment": m_ms - 8, "grid": 4.0},
-                               [{"id": i, "height_m": b["center"][2] + 0.05,
-                                 "outline": [[x, y] for x, y in np.array(b["center"][:2]) + 0.13 * np.array(
-                                     [[1, 1], [-1, 1], [-1, -1], [1, -1]])]}
-                                for i, b in enumerate(blocks[1:4])], sim_time_s=t)
+            lg.log_map_summary(
+                map_seq,
+                {"points": 4.0, "segment": m_ms - 8, "grid": 4.0},
+                [
+                    {
+                        "id": i,
+                        "height_m": b["center"][2] + 0.05,
+                        "outline": [
+                            [x, y]
+                            for x, y in np.array(b["center"][:2])
+                            + 0.13 * np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]])
+                        ],
+                    }
+                    for i, b in enumerate(blocks[1:4])
+                ],
+                sim_time_s=t,
+            )
             depth = np.full((48, 64), 1.2) + 0.01 * rng.standard_normal((48, 64))
-            lg.log_depth(depth, frame_seq=map_seq, intrinsics=(50.0, 50.0, 32.0, 24.0), camera_pos=(t * 0.15, 0, 1.1),
-                         camera_quat_wxyz=(0.96, 0.0, 0.28, 0.0), sim_time_s=t)
-            for kind, v in (("mapping", m_ms), ("planning", pl_ms), ("link", li_ms), ("replan", rp_ms)):
+            lg.log_depth(
+                depth,
+                frame_seq=map_seq,
+                intrinsics=(50.0, 50.0, 32.0, 24.0),
+                camera_pos=(t * 0.6, 0, 1.1),
+                camera_quat_wxyz=(0.96, 0.0, 0.28, 0.0),
+                sim_time_s=t,
+            )
+            for kind, v in (
+                ("mapping", m_ms),
+                ("planning", pl_ms),
+                ("link", li_ms),
+                ("replan", rp_ms),
+            ):
                 lg.log_latency(kind, v, sim_time_s=t)
                 lat[kind].append(v)
             plan_seq += 1
-            lg.log_footsteps_received(plan_seq, plan_seq, plan[min(k, len(plan) - 1):],
-                                      [0.9] * len(plan[min(k, len(plan) - 1):]), mapping_ms=m_ms,
-                                      planning_ms=pl_ms, link_ms=li_ms, replan_ms=rp_ms, frame_age_ms=40.0,
-                                      sim_time_s=t)
+            lg.log_footsteps_received(
+                plan_seq,
+                plan_seq,
+                plan[min(k, len(plan) - 1) :],
+                [0.9] * len(plan[min(k, len(plan) - 1) :]),
+                mapping_ms=m_ms,
+                planning_ms=pl_ms,
+                link_ms=li_ms,
+                replan_ms=rp_ms,
+                frame_age_ms=40.0,
+                sim_time_s=t,
+            )
         if t >= next_grid:
             next_grid += 0.5
             h = np.full((40, 30), np.nan)
             h[5:20, 5:25] = -0.0
-            lg.log_grid(h, (t * 0.15, -0.15), 0.01, sim_time_s=t)
+            lg.log_grid(h, (t * 0.6, -0.15), 0.01, sim_time_s=t)
     lg.log_event("stop", "reached the goal", sim_time_s=duration_s)
     summary = {
-        "course": "fake", "seed": seed, "mode": "lockstep", "result": "completed", "sim_time_s": duration_s,
-        "distance_m": 1.5, "mean_speed_mps": 0.5,
-        "steps": [{k: s[k] for k in ("index", "foot", "block", "target", "landed", "edge_margin_m",
-                                     "replanned_mid_swing")} for s in steps],
-        "latency_ms": {k: {kk: summarize_ms(v)[kk] for kk in ("p50", "p99", "max", "n")} for k, v in lat.items()},
-        "loop": {"rate_hz": 500, "period_ms": {kk: summarize_ms(period_ms)[kk] for kk in ("p50", "p99", "max")},
-                 "compute_ms": {kk: summarize_ms(compute_ms)[kk] for kk in ("p50", "p99", "max")},
-                 "overruns": overruns, "ticks": n_ticks},
+        "course": "fake",
+        "seed": seed,
+        "mode": "lockstep",
+        "result": "completed",
+        "sim_time_s": duration_s,
+        "distance_m": 1.5,
+        "mean_speed_mps": 0.5,
+        "steps": [
+            {
+                k: s[k]
+                for k in (
+                    "index",
+                    "foot",
+                    "block",
+                    "target",
+                    "landed",
+                    "edge_margin_m",
+                    "replanned_mid_swing",
+                )
+            }
+            for s in steps
+        ],
+        "latency_ms": {
+            k: {kk: summarize_ms(v)[kk] for kk in ("p50", "p99", "max", "n")}
+            for k, v in lat.items()
+        },
+        "loop": {
+            "rate_hz": 500,
+            "period_ms": {kk: summarize_ms(period_ms)[kk] for kk in ("p50", "p99", "max")},
+            "compute_ms": {kk: summarize_ms(compute_ms)[kk] for kk in ("p50", "p99", "max")},
+            "overruns": overruns,
+            "ticks": n_ticks,
+        },
         "log": str(path),
     }
     lg.log_summary(summary, sim_time_s=duration_s)
     stats = lg.close()
-    return {"latency": lat, "period_ms": period_ms, "compute_ms": compute_ms, "overruns": overruns,
-            "ticks": n_ticks, "steps": steps, "mid_swing": mid_swing, "summary": summary, "stats": stats,
-            "blocks": blocks}
+    return {
+        "latency": lat,
+        "period_ms": period_ms,
+        "compute_ms": compute_ms,
+        "overruns": overruns,
+        "ticks": n_ticks,
+        "steps": steps,
+        "mid_swing": mid_swing,
+        "summary": summary,
+        "stats": stats,
+        "blocks": blocks,
+    }
 
 
 @pytest.fixture(scope="module")
@@ -182,8 +298,10 @@ def walk(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
 def _mcap_messages(path: Path) -> list[tuple]:
     with open(path, "rb") as f:
         reader = make_reader(f)
-        return [(ch.topic, msg.log_time, msg.data, sc.name if sc else None)
-                for sc, ch, msg in reader.iter_messages(log_time_order=False)]
+        return [
+            (ch.topic, msg.log_time, msg.data, sc.name if sc else None)
+            for sc, ch, msg in reader.iter_messages(log_time_order=False)
+        ]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -216,7 +334,12 @@ def test_foxglove_well_known_schemas_are_used(walk: tuple[Path, dict]) -> None:
     path, _ = walk
     r = LogReader(path).scan()
     used = {c.schema_name for c in r.channels.values() if c.schema_name.startswith("foxglove.")}
-    assert used >= {"foxglove.SceneUpdate", "foxglove.FrameTransform", "foxglove.Grid", "foxglove.Log"}
+    assert used >= {
+        "foxglove.SceneUpdate",
+        "foxglove.FrameTransform",
+        "foxglove.Grid",
+        "foxglove.Log",
+    }
     for c in r.channels.values():
         if c.schema_name.startswith("foxglove."):
             assert c.schema == fg.SCHEMAS[c.schema_name]
@@ -231,7 +354,9 @@ def test_every_payload_validates_against_its_channel_schema(walk: tuple[Path, di
     for m in reader.messages():
         if m.topic not in validators:
             ch = next(c for c in reader.channels.values() if c.topic == m.topic)
-            cls = jsonschema.validators.validator_for(ch.schema, default=jsonschema.Draft202012Validator)
+            cls = jsonschema.validators.validator_for(
+                ch.schema, default=jsonschema.Draft202012Validator
+            )
             cls.check_schema(ch.schema)
             validators[m.topic] = cls(ch.schema)
         validators[m.topic].validate(m.data)
@@ -243,8 +368,16 @@ def test_every_payload_validates_against_its_channel_schema(walk: tuple[Path, di
     assert v.is_valid(good)
     assert not v.is_valid({k: val for k, val in good.items() if k != "rotation"})
     loop = jsonschema.Draft202012Validator(schema_of("/loop"))
-    assert not loop.is_valid({"tick": 1, "sim_time_s": 0.0, "period_ms": "2", "compute_ms": 0.1,
-                              "slack_ms": 1.9, "overrun": False})
+    assert not loop.is_valid(
+        {
+            "tick": 1,
+            "sim_time_s": 0.0,
+            "period_ms": "2",
+            "compute_ms": 0.1,
+            "slack_ms": 1.9,
+            "overrun": False,
+        }
+    )
 
 
 def test_scene_and_grid_contents(walk: tuple[Path, dict]) -> None:
@@ -264,7 +397,10 @@ def test_scene_and_grid_contents(walk: tuple[Path, dict]) -> None:
     assert h.shape == (40, 30) and res == 0.01 and origin[1] == -0.15
     assert np.isnan(h[0, 0]) and h[10, 10] == 0.0
     tfs = [m.data for m in read_log(path, topics=["/tf"])]
-    assert {(t["parent_frame_id"], t["child_frame_id"]) for t in tfs} == {("world", "torso"), ("torso", "camera")}
+    assert {(t["parent_frame_id"], t["child_frame_id"]) for t in tfs} == {
+        ("world", "torso"),
+        ("torso", "camera"),
+    }
 
 
 def test_depth_frames_are_16bit_pngs(walk: tuple[Path, dict]) -> None:
@@ -294,7 +430,9 @@ def test_read_log_matches_the_mcap_reader(walk: tuple[Path, dict]) -> None:
     ours = [(m.topic, m.log_time_ns, encode_json(m.data)) for m in read_log(path)]
     theirs = [(t, lt, data) for t, lt, data, _ in _mcap_messages(path)]
     assert [(t, lt) for t, lt, _ in ours] == [(t, lt) for t, lt, _ in theirs]
-    assert all(json.loads(a) == json.loads(b) for (_, _, a), (_, _, b) in zip(ours, theirs, strict=True))
+    assert all(
+        json.loads(a) == json.loads(b) for (_, _, a), (_, _, b) in zip(ours, theirs, strict=True)
+    )
     r = LogReader(path).scan()
     assert r.complete and r.truncated_bytes == 0 and r.bad_chunks == 0
     assert r.metadata["recorder"]["dropped"] == "0"
@@ -304,7 +442,9 @@ def test_read_log_matches_the_mcap_reader(walk: tuple[Path, dict]) -> None:
 # Crash safety
 
 
-def test_truncated_log_yields_a_prefix_of_the_messages(walk: tuple[Path, dict], tmp_path: Path) -> None:
+def test_truncated_log_yields_a_prefix_of_the_messages(
+    walk: tuple[Path, dict], tmp_path: Path
+) -> None:
     path, _ = walk
     full = [(m.topic, m.log_time_ns, m.sequence) for m in read_log(path)]
     data = path.read_bytes()
@@ -314,7 +454,7 @@ def test_truncated_log_yields_a_prefix_of_the_messages(walk: tuple[Path, dict], 
         p = tmp_path / "cut.mcap"
         p.write_bytes(data[:cut])
         got = [(m.topic, m.log_time_ns, m.sequence) for m in read_log(p)]
-        assert got == full[:len(got)]
+        assert got == full[: len(got)]
         assert len(got) >= last  # more file, never fewer messages
         last = len(got)
     assert last == len(full)  # cut inside the summary section: every message is still there
@@ -402,7 +542,9 @@ def test_record_drops_and_counts_instead_of_blocking_or_raising(tmp_path: Path) 
     assert rec.record_id(cid, 9, object()) is True  # queued; fails to encode on the writer thread
     assert rec.record_id(cid, 10, {"nan": float("nan"), "arr": np.arange(3)}) is True
     st = rec.close()
-    assert st["dropped"] == 3 and st["unknown_topic"] == 1 and st["errors"] == 1 and st["written"] == 6
+    assert (
+        st["dropped"] == 3 and st["unknown_topic"] == 1 and st["errors"] == 1 and st["written"] == 6
+    )
     assert rec.record("/x", 11, {}) is False  # after close: dropped, not raised
     msgs = list(read_log(tmp_path / "q.mcap"))
     assert [m.data for m in msgs][-1] == {"nan": None, "arr": [0, 1, 2]}
@@ -411,8 +553,22 @@ def test_record_drops_and_counts_instead_of_blocking_or_raising(tmp_path: Path) 
 def test_run_logger_never_raises_on_bad_arguments(tmp_path: Path) -> None:
     lg = open_run_log(tmp_path / "bad.mcap")
     assert lg.log_tick(float("nan"), 2.0, 0.3, 1.7, False, 0) is False
-    assert lg.log_state(0.0, com_ref=None, com=1, zmp_ref=(0, 0), zmp=(0, 0), cp_ref=(0, 0), cp=(0, 0),
-                        swing_ref=None, phase="x", q=(), q_ref=()) is False
+    assert (
+        lg.log_state(
+            0.0,
+            com_ref=None,
+            com=1,
+            zmp_ref=(0, 0),
+            zmp=(0, 0),
+            cp_ref=(0, 0),
+            cp=(0, 0),
+            swing_ref=None,
+            phase="x",
+            q=(),
+            q_ref=(),
+        )
+        is False
+    )
     assert lg.log_step_landed({"index": 0}) is False
     assert lg.log_block_moved("no-such-block", (0, 0, 0)) is False
     assert lg.log_sdb("v", True, "", True, [("left", "a", 0, 0, 0)], False) is False
@@ -423,11 +579,26 @@ def test_run_logger_never_raises_on_bad_arguments(tmp_path: Path) -> None:
 def test_state_is_decimated_to_its_rate(tmp_path: Path) -> None:
     lg = RunLogger(Recorder(tmp_path / "rate.mcap"), state_rate_hz=100.0, t0_ns=0)
     z3, z2 = np.zeros(3), np.zeros(2)
-    kept = sum(lg.log_state(k * 0.002, com_ref=z3, com=z3, zmp_ref=z2, zmp=z2, cp_ref=z2, cp=z2,
-                            swing_ref=None, phase="double", q=np.zeros(12), q_ref=np.zeros(12))
-               for k in range(1000))
+    kept = sum(
+        lg.log_state(
+            k * 0.002,
+            com_ref=z3,
+            com=z3,
+            zmp_ref=z2,
+            zmp=z2,
+            cp_ref=z2,
+            cp=z2,
+            swing_ref=None,
+            phase="double",
+            q=np.zeros(12),
+            q_ref=np.zeros(12),
+        )
+        for k in range(1000)
+    )
     lg.close()
-    times = [m.data["sim_time_s"] for m in read_log(tmp_path / "rate.mcap", topics=["/robot/state"])]
+    times = [
+        m.data["sim_time_s"] for m in read_log(tmp_path / "rate.mcap", topics=["/robot/state"])
+    ]
     assert kept == len(times) == 200  # 2 s at 100 Hz
     assert np.allclose(np.diff(times), 0.01)
 
@@ -436,8 +607,19 @@ def test_state_snapshot_is_taken_at_the_call(tmp_path: Path) -> None:
     """The controller reuses its arrays every tick: the log must hold the values at call time."""
     lg = RunLogger(Recorder(tmp_path / "snap.mcap"), t0_ns=0)
     com, z2 = np.array([1.0, 2.0, 3.0]), np.zeros(2)
-    lg.log_state(0.0, com_ref=com, com=com, zmp_ref=z2, zmp=z2, cp_ref=z2, cp=z2, swing_ref=None,
-                 phase="double", q=np.zeros(12), q_ref=np.zeros(12))
+    lg.log_state(
+        0.0,
+        com_ref=com,
+        com=com,
+        zmp_ref=z2,
+        zmp=z2,
+        cp_ref=z2,
+        cp=z2,
+        swing_ref=None,
+        phase="double",
+        q=np.zeros(12),
+        q_ref=np.zeros(12),
+    )
     com[:] = -1.0
     lg.close()
     (m,) = list(read_log(tmp_path / "snap.mcap", topics=["/robot/state"]))
@@ -458,7 +640,9 @@ def test_unreadable_files_raise_log_error(tmp_path: Path) -> None:
 def test_bench_logging_overhead_reports_its_figures() -> None:
     r = bench_logging_overhead(n=40, block=10)
     assert r["n"] == 40 and r["tick_without_ms"]["n"] == 40 and r["dropped"] == 0
-    assert r["messages"] == 40 + 8  # 40 ticks, state at 100 Hz over 40 ticks at 500 Hz in blocks of 10
+    assert (
+        r["messages"] == 40 + 8
+    )  # 40 ticks, state at 100 Hz over 40 ticks at 500 Hz in blocks of 10
     assert {"p50_ms", "p99_ms", "added_p50_ms", "added_p99_ms"} <= set(r)
 
 
@@ -473,8 +657,14 @@ def _ts_reader_ready() -> str | None:
         return "node/npm not installed"
     if (TS_READER / "node_modules" / "@mcap" / "core").is_dir():
         return None
-    cmd = [npm, "ci" if (TS_READER / "package-lock.json").exists() else "install", "--ignore-scripts",
-           "--no-audit", "--no-fund", "--loglevel=error"]
+    cmd = [
+        npm,
+        "ci" if (TS_READER / "package-lock.json").exists() else "install",
+        "--ignore-scripts",
+        "--no-audit",
+        "--no-fund",
+        "--loglevel=error",
+    ]
     try:
         r = subprocess.run(cmd, cwd=TS_READER, capture_output=True, text=True, timeout=180)
     except (OSError, subprocess.TimeoutExpired) as e:
@@ -489,11 +679,17 @@ def test_typescript_mcap_reader_agrees(walk: tuple[Path, dict]) -> None:
     if why is not None:
         pytest.skip(f"independent TypeScript reader unavailable: {why}")
     path, truth = walk
-    r = subprocess.run(["node", str(TS_READER / "read_mcap.mjs"), str(path)], capture_output=True,
-                       text=True, timeout=120)
+    r = subprocess.run(
+        ["node", str(TS_READER / "read_mcap.mjs"), str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     python_counts = LogReader(path).scan().counts()
     assert out["indexed"] == python_counts == out["stream"]
     assert out["statisticsMessageCount"] == truth["stats"]["written"] and out["streamDone"]
-    assert all(c["schemaEncoding"] == "jsonschema" and c["schemaName"] for c in out["channels"].values())
+    assert all(
+        c["schemaEncoding"] == "jsonschema" and c["schemaName"] for c in out["channels"].values()
+    )

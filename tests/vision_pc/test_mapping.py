@@ -117,7 +117,7 @@ def truth_map(blocks: list[Block], base_pose, cfg: MappingConfig) -> tuple[np.nd
         region[upd] = group[k]
         height[upd] = z[upd]
     if not any(b.tilt != (0.0, 0.0) for b in blocks):  # same raster as the project's reference
-        assert ((region >= 0) == (gt.region >= 0)).mean() > 0.999
+        assert ((region >= 0) != (gt.region >= 0)).sum() <= max(region.shape)  # ties on an edge
     groups = [[tops[k] for k in range(len(blocks)) if group[k] == g] for g in range(max(group) + 1)]
     return region, np.where(region >= 0, height, np.nan), groups
 
