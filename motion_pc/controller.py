@@ -26,7 +26,16 @@ from motion_pc import kinematics as kin
 from motion_pc.estimator import Estimator, EstimatorConfig
 from motion_pc.gait import FALLEN, LIFTOFF, NO_EVENT, STOPPED, TOUCHDOWN, Gait, GaitConfig
 from motion_pc.preview import PreviewConfig, PreviewController
-from motion_pc.sdb import F_X, F_YAW, NO_SIDE, SdbConfig, StepDataBuffer, SwingState, WriteResult, wrap_angle
+from motion_pc.sdb import (
+    F_X,
+    F_YAW,
+    NO_SIDE,
+    SdbConfig,
+    StepDataBuffer,
+    SwingState,
+    WriteResult,
+    wrap_angle,
+)
 from motion_pc.stabilizer import Stabilizer, StabilizerConfig
 from motion_pc.swing import SwingConfig, SwingTrajectory
 from motion_pc.zmp_reference import DOUBLE, SINGLE, STANDING, ZmpReference, ZmpReferenceConfig
@@ -39,7 +48,7 @@ __all__ = ["Controller", "ControllerConfig", "NO_EVENT", "LIFTOFF", "TOUCHDOWN",
 @dataclass(frozen=True)
 class ControllerConfig:
     dt_s: float = robot.CONTROL_DT_S  # [s] tick
-    com_height_m: float = 0.69  # [m] LIPM height of the CoM above the support (the preview's z_c)
+    com_height_m: float = 0.66  # [m] LIPM height of the CoM above the mean support height (z_c)
     preview: PreviewConfig = field(default_factory=PreviewConfig)  # its com_height_m is overridden
     zmp: ZmpReferenceConfig = field(default_factory=ZmpReferenceConfig)
     sdb: SdbConfig = field(default_factory=SdbConfig)
@@ -47,8 +56,11 @@ class ControllerConfig:
     stabilizer: StabilizerConfig = field(default_factory=StabilizerConfig)
     gait: GaitConfig = field(default_factory=GaitConfig)
     swing: SwingConfig = field(default_factory=SwingConfig)
-    servo_lead: bool = True  # add (kv + d) / kp * q'_ref to the set points (see sim.robot)
-    landing_settle_s: float = 0.04  # [s] a landed foot anchors the kinematics after this long
+    # a landed foot settles (it may bounce and skid a little before it carries weight): it joins
+    # the kinematic anchors, and its pose in the SDB is re-measured, once it has been down at least
+    # landing_settle_s and carries loaded_force_ratio of the weight (at the latest at the next lift-off)
+    landing_settle_s: float = 0.04  # [s]
+    remeasure_landing: bool = True
     # An unloaded foot follows its leg's set points, so it is placed through the torso pose the
     # estimator measures (IMU attitude + leg kinematics) instead of the reference torso pose, which
     # the real torso tracks with some error: a swing foot then lands where it should in the world,
@@ -63,6 +75,17 @@ def _pose_matrix(yaw: float, out: np.ndarray) -> np.ndarray:
     out[0, 0], out[0, 1], out[0, 2] = c, -s, 0.0
     out[1, 0], out[1, 1], out[1, 2] = s, c, 0.0
     out[2, 0], out[2, 1], out[2, 2] = 0.0, 0.0, 1.0
+    return out
+
+
+def _tilted_sole(yaw: float, pitch: float, roll: float, out: np.ndarray) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll), written into `out`."""
+    cz, sz = math.cos(yaw), math.sin(yaw)
+    cy, sy = math.cos(pitch), math.sin(pitch)
+    cx, sx = math.cos(roll), math.sin(roll)
+    out[0, 0], out[0, 1], out[0, 2] = cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx
+    out[1, 0], out[1, 1], out[1, 2] = sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx
+    out[2, 0], out[2, 1], out[2, 2] = -sy, cy * sx, cy * cx
     return out
 
 
@@ -90,11 +113,6 @@ class Controller:
         self._start_poses = (tuple(left_pose), tuple(right_pose))
         # preallocated per-tick state
         self.q_cmd = np.zeros(robot.N_JOINTS)  # [rad] joint set points (the output)
-        self.q_ref = np.zeros(robot.N_JOINTS)  # [rad] posture from IK + stabiliser (before the lead)
-        self._q_ref_prev = np.zeros(robot.N_JOINTS)
-        leg = [(kv + robot.JOINT_DAMPING) / kp for kp, kv in zip(robot.SERVO_KP, robot.SERVO_KV, strict=True)]
-        self._lead = np.array(leg * 2) / dt if cfg.servo_lead else np.zeros(robot.N_JOINTS)
-        self._qd_tmp = np.zeros(robot.N_JOINTS)
         self.feet_ref = np.zeros((2, 4))  # reference sole poses x, y, z, yaw (world)
         self.com_ref = np.zeros(3)  # [m] commanded CoM (after the stabiliser)
         self.p_torso_ref = np.zeros(3)
@@ -130,8 +148,6 @@ class Controller:
         self._com_t[:] = (0.0, 0.0, 0.0)
         for _ in range(6):  # fixed point: torso such that the model CoM is over the feet midpoint
             self._whole_body(mid[0], mid[1], mid[2] + self.cfg.com_height_m)
-        self._q_ref_prev[:] = self.q_ref
-        self.q_cmd[:] = self.q_ref
         return self.q_cmd.copy()
 
     def reset(self, obs: Any) -> None:
@@ -222,15 +238,21 @@ class Controller:
         self.feet_ref[0, 2] += st.dz[0]
         self.feet_ref[1, 2] += st.dz[1]
         self._update_frame_weights(contact)
-        cz = self.zref.support_z[0] + cfg.com_height_m
-        self._whole_body(pv.com[0] + st.dcom[0], pv.com[1] + st.dcom[1], cz)
-        # servo lead: q* = q_ref + (kv + d) / kp * dq_ref / dt
-        qd = self._qd_tmp
-        np.subtract(self.q_ref, self._q_ref_prev, out=qd)
-        qd *= self._lead
-        np.add(self.q_ref, qd, out=self.q_cmd)
-        self._q_ref_prev[:] = self.q_ref
+        self._whole_body(pv.com[0] + st.dcom[0], pv.com[1] + st.dcom[1], self._support_height() + cfg.com_height_m)
         return self.q_cmd
+
+    def _support_height(self) -> float:
+        """Mean height of the two feet's supports [m]: in single support the swing foot counts with
+        a height moving smoothly from its lift-off height to its target's, so the CoM steps up or
+        down with the feet (stairs, uneven stones) and is continuous at lift-off and touchdown."""
+        g, poses = self.gait, self.sdb.poses
+        if g.phase != SINGLE:
+            return 0.5 * (poses[0, 2] + poses[1, 2])
+        k = g.swing_side
+        s = min(1.0, max(0.0, g.elapsed_s / g.duration_s))
+        s = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+        z_swing = self._swing_p0[2] + s * (self._swing_target[2] - self._swing_p0[2])
+        return 0.5 * (poses[1 - k, 2] + z_swing)
 
     def _update_frame_weights(self, contact: tuple[bool, bool]) -> None:
         """Per foot, ramp towards the measured frame while unloaded, back once loaded."""
@@ -246,11 +268,18 @@ class Controller:
                 self.frame_weight[k] = max(0.0, w - step)
 
     def _settle_landing(self, force_final: bool) -> None:
-        """A just-landed foot settles for `landing_settle_s` before it anchors the kinematics; then
-        its landing is final (`landed_side`: the world measures it on that tick)."""
+        """End the settling of a just-landed foot once it is down `landing_settle_s` and loaded:
+        re-measure its pose from the other foot's kinematics into the SDB; the landing is then
+        final (`landed_side`: the world measures it on that tick)."""
         k = self._settling
         self._settle_t += self.cfg.dt_s
-        if force_final or self._settle_t + 1e-9 >= self.cfg.landing_settle_s:
+        loaded = self.estimator.fz[k] >= self.cfg.loaded_force_ratio * self.stabilizer.weight_n
+        if force_final or (self._settle_t + 1e-9 >= self.cfg.landing_settle_s and loaded):
+            if self.cfg.remeasure_landing:
+                est = self.estimator
+                p, pose = est.p_sole[k], self.last_landed
+                pose[0], pose[1], pose[2], pose[3] = p[0], p[1], p[2], kin.yaw_of(est.R_sole[k])
+                self.sdb.set_pose(k, pose)
             self.landed_side = k
             self._settling = NO_SIDE
 
@@ -267,7 +296,7 @@ class Controller:
         self.estimator.update(obs.q, obs.quat, obs.ft, self._anchors, self._weights)
 
     def _whole_body(self, cx: float, cy: float, cz: float) -> None:
-        """Torso pose putting the model CoM at (cx, cy, cz), then leg IK; fills `q_ref`."""
+        """Torso pose putting the model CoM at (cx, cy, cz), then leg IK; fills `q_cmd`."""
         fr = self.feet_ref
         yl, yr = fr[0, 3], fr[1, 3]
         yaw = yr + 0.5 * wrap_angle(yl - yr)
@@ -281,9 +310,13 @@ class Controller:
         st = self.stabilizer
         for k, side in enumerate(robot.SIDES):
             f = fr[k]
-            Rw = _pose_matrix(f[3], self._R_sole_w)
             p = self._p_sole_w
-            p[0], p[1], p[2] = f[0], f[1], f[2]
+            # the ankle damping offsets tilt the commanded sole about the ankle (torso held): on a
+            # sole flat on the ground this becomes ankle torque, not a lean of the whole body
+            Rw = _tilted_sole(f[3], st.ankle_dq[k, 0], st.ankle_dq[k, 1], self._R_sole_w)
+            p[0] = f[0] + Rw[0, 2] * -kin.H
+            p[1] = f[1] + Rw[1, 2] * -kin.H
+            p[2] = f[2] + kin.H + Rw[2, 2] * -kin.H
             a = self.frame_weight[k]
             if a > 0.0:
                 est = self.estimator
@@ -295,11 +328,9 @@ class Controller:
                 R_s, p_s = kin.sole_in_torso(Rb, pb, Rw, p)
             else:
                 R_s, p_s = kin.sole_in_torso(Rt, pt, Rw, p)
-            q = self.q_ref[6 * k : 6 * k + 6]
+            q = self.q_cmd[6 * k : 6 * k + 6]
             kin.leg_ik(side, R_s, p_s, q)
-            q[4] += st.ankle_dq[k, 0]
-            q[5] += st.ankle_dq[k, 1]
-        kin.com_in_torso(self.q_ref, self._com_t)
+        kin.com_in_torso(self.q_cmd, self._com_t)
 
     # ------------------------------------------------------------------ read-outs
     @property

@@ -33,7 +33,7 @@ NO_EVENT, LIFTOFF, TOUCHDOWN, STOPPED = 0, 1, 2, 3
 @dataclass(frozen=True)
 class GaitConfig:
     min_steps_to_start: int = 2  # footsteps queued before walking starts (paper §VI-A: two)
-    early_touchdown_ratio: float = 0.8  # fraction of the swing after which F/T contact ends it
+    early_touchdown_ratio: float = 1.0  # fraction of the swing after which F/T contact ends it
     touchdown_force_n: float = 60.0  # [N] ankle vertical force that means the swing sole landed
 
 

@@ -184,3 +184,4 @@ def sole_in_torso(R_torso: np.ndarray, p_torso: np.ndarray, R_sole: np.ndarray, 
     """A world-frame sole pose expressed in the torso frame."""
     Rt = R_torso.T
     return Rt @ R_sole, Rt @ (p_sole - p_torso)
+

@@ -41,19 +41,19 @@ class StabilizerConfig:
     damping_enabled: bool = True
     # compliant LIPM identified from the free response to a small push (x, y): kappa and beta
     # (tests/motion_pc/test_stabilizer_sim.py re-identifies them and checks these values)
-    clipm_stiffness_per_s2: tuple[float, float] = (235.0, 372.0)  # [1/s^2] kappa
-    clipm_damping_per_s: tuple[float, float] = (1.24, 2.48)  # [1/s] beta (servo + contact damping)
+    clipm_stiffness_per_s2: tuple[float, float] = (257.0, 385.0)  # [1/s^2] kappa
+    clipm_damping_per_s: tuple[float, float] = (1.43, 2.61)  # [1/s] beta (servo + contact damping)
     damping_stiffness_ratio: float = 1.0  # new kappa / identified kappa (paper: keep or lower)
     damping_ratio: float = 0.5  # wanted damping ratio of the deflection mode
     damping_max_m: float = 0.04  # [m] bound of the commanded CoM correction
-    damping_cutoff_hz: float = 8.0  # [Hz] low-pass of the correction (keeps contact chatter out)
+    damping_cutoff_hz: float = 20.0  # [Hz] low-pass of the correction (keeps contact chatter out)
     # (b) capture-point feedback -> cZMP
     cp_feedback_enabled: bool = True
-    cp_gain: float = 2.0  # k_cp (> 1: the capture-point error converges at w (k_cp - 1))
+    cp_gain: float = 1.5  # k_cp (> 1: the capture-point error converges at w (k_cp - 1))
     sole_margin_m: float = 0.015  # [m] CoP targets stay this far inside the sole
     # (b) ankle damping control (CoP tracking)
     ankle_enabled: bool = True
-    ankle_gain_rad_per_nms: float = 0.02  # [rad / (N m s)] d(theta)/dt per N m of torque error
+    ankle_gain_rad_per_nms: float = 0.05  # [rad / (N m s)] d(theta)/dt per N m of torque error
     ankle_leak_s: float = 0.5  # [s] time constant pulling the correction back to zero
     ankle_max_rad: float = 0.15  # [rad]
     # (b) foot force difference control (leg length) in double support

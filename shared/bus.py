@@ -369,7 +369,8 @@ class Mailbox(Generic[M]):
     Zenoh's thread runs `_on_sample`: it stamps the arrival (`clock`, monotonic ns), decodes, and
     swaps one slot under a lock, never waiting on the reader. The reader calls `take()` (never
     blocks) or `wait(timeout_s)` (blocks the reader only). A payload that does not decode is
-    counted and never replaces the newest valid message.
+    counted and never replaces the newest valid message. `wake`, an event shared by several
+    mailboxes, is also set on every valid message: one reader waits on it for any of them.
     """
 
     def __init__(
@@ -379,10 +380,12 @@ class Mailbox(Generic[M]):
         msg_cls: type[M],
         *,
         clock: Callable[[], int] = time.monotonic_ns,
+        wake: threading.Event | None = None,
     ):
         self.key_expr, self.msg_cls, self._clock = key_expr, msg_cls, clock
         self._lock = threading.Lock()
         self._ready = threading.Event()
+        self._wake = wake
         self._msg: M | None = None
         self._stamp_ns = 0
         self._received = self._taken = self._dropped = self._failures = 0
@@ -407,6 +410,8 @@ class Mailbox(Generic[M]):
             self._msg, self._stamp_ns = msg, stamp
             self._received += 1
             self._ready.set()
+        if self._wake is not None:
+            self._wake.set()
 
     def _fail(self, reason: str) -> None:
         with self._lock:
@@ -529,11 +534,15 @@ def topic_publisher(
     return Publisher(session, key, TOPIC_MESSAGE[topic], TOPIC_QOS[topic])
 
 
-def topic_mailbox(session: zenoh.Session, keys: Keys, topic: str) -> Mailbox[Any]:
-    """A newest-only mailbox for a topic; for "status" use `StatusBoard` (one slot per process)."""
+def topic_mailbox(
+    session: zenoh.Session, keys: Keys, topic: str, *, wake: threading.Event | None = None
+) -> Mailbox[Any]:
+    """A newest-only mailbox for a topic; for "status" use `StatusBoard` (one slot per process).
+
+    `wake`: an event set on every valid message (shared by mailboxes a loop waits on together)."""
     if topic == "status":
         raise ValueError("use StatusBoard for the status topic: a single slot would mix processes")
-    return Mailbox(session, keys.topic(topic), TOPIC_MESSAGE[topic])
+    return Mailbox(session, keys.topic(topic), TOPIC_MESSAGE[topic], wake=wake)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -184,8 +184,12 @@ class SimulatedVio:
 # Noise
 
 
-def apply_depth_noise(depth: np.ndarray, cfg: DepthNoiseConfig, rng: np.random.Generator) -> np.ndarray:
-    """The ToF error model on an exact planar depth image (0 = no return); returns a new image."""
+def apply_depth_noise(depth: np.ndarray, cfg: DepthNoiseConfig, rng: np.random.Generator,
+                      ray_norm: np.ndarray | None = None) -> np.ndarray:
+    """The ToF error model on an exact planar depth image (0 = no return); returns a new image.
+
+    `ray_norm` (H*W,): |(x/z, y/z, 1)| per pixel, to turn planar depth into range (1 if None).
+    """
     z = depth.astype(np.float32, copy=True)
     if not cfg.enabled:
         return z
@@ -216,8 +220,10 @@ def apply_depth_noise(depth: np.ndarray, cfg: DepthNoiseConfig, rng: np.random.G
         zf[ii[fly]] += (mix[fly] * jf[ii[fly]])
         drop = (r >= cfg.flying_pixel_prob) & (r < cfg.flying_pixel_prob + cfg.edge_dropout_prob)
         zf[ii[drop]] = 0.0
-    # range-dependent Gaussian (applied along the ray: the planar depth scales with the range)
-    sig = cfg.sigma_m + cfg.sigma_per_m * z
+    # range-dependent Gaussian along the ray: range r = Z * |ray|, sigma(r) = sigma_m + sigma_per_m * r,
+    # which moves the planar depth by N(0, sigma(r)) / |ray|
+    ray_len = ray_norm.reshape(H, W) if ray_norm is not None else np.float32(1.0)
+    sig = (cfg.sigma_m + cfg.sigma_per_m * z * ray_len) / ray_len
     z += np.where(valid, rng.standard_normal(z.shape, dtype=np.float32) * sig, 0.0).astype(np.float32)
     if cfg.dropout_prob > 0:
         z[rng.random(z.shape, dtype=np.float32) < cfg.dropout_prob] = 0.0
@@ -270,6 +276,7 @@ class DepthCamera:
         n = self.intrinsics.width * self.intrinsics.height
         self._dist = np.empty(n, np.float64)
         self._geomid = np.empty(n, np.int32)
+        self._ray_norm = np.linalg.norm(self.intrinsics.rays(), axis=1).astype(np.float32)
 
     def _body_id(self, name: str) -> int:
         i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, name)
@@ -311,6 +318,11 @@ class DepthCamera:
         if quat_wxyz is not None:
             self.data.mocap_quat[mid] = np.asarray(quat_wxyz, dtype=float)
 
+    def reseed_noise(self, seed: int | Sequence[int]) -> None:
+        """Restart the depth-noise generator from `seed` (e.g. (run seed, frame number) for frames
+        that must not depend on what was rendered before them)."""
+        self._rng = np.random.default_rng(seed)
+
     def movable_blocks(self) -> list[str]:
         return [b.id for b in self.course.blocks if b.movable]
 
@@ -348,7 +360,7 @@ class DepthCamera:
         T_torso = as_pose_matrix(torso_pose_world)
         T_cam = T_torso @ cfg.T_torso_cam()
         z = self.render_exact(T_cam)
-        z = apply_depth_noise(z, cfg.noise, self._rng)
+        z = apply_depth_noise(z, cfg.noise, self._rng, self._ray_norm)
         z[(z < cfg.min_range_m) | (z > cfg.max_range_m)] = 0.0
         T_torso_est = self.vio.estimate(T_torso, stamp_ns * 1e-9)
         img = DepthImage(

@@ -31,9 +31,8 @@ JOINT_LIMITS = {
     "right": ((-0.6, 0.6), (-0.6, 0.5), (-1.9, 0.9), (0.0, 2.4), (-1.2, 1.2), (-0.6, 0.6)),
 }
 
-# Position servos (MuJoCo <position> actuators + joint properties), per leg in JOINTS_PER_LEG order.
-# A MuJoCo position servo damps the absolute joint velocity (force = kp (q* - q) - kv q' - d q'), so a
-# moving set point is followed with a lag of (kv + d) / kp * q'; the controller can lead by that much.
+# Position servos (MuJoCo <position> actuators + joint properties), per leg in JOINTS_PER_LEG order:
+# force = kp (q* - q) - kv q' - d q', clipped to the torque limit.
 SERVO_KP = (1500.0, 3000.0, 3000.0, 3000.0, 2000.0, 2000.0)  # [N m / rad]
 SERVO_KV = (6.0, 8.0, 8.0, 8.0, 8.0, 8.0)  # [N m s / rad]
 TORQUE_LIMIT_NM = (60.0, 150.0, 150.0, 200.0, 100.0, 100.0)  # [N m]

@@ -55,8 +55,10 @@ class MappingConfig:
     sensor_sigma_per_m: float = 0.0015
     inlier_sigmas: float = 2.5
     inlier_min_m: float = 0.003
-    label_reach_m: float = 0.02  # pixels in cells this close to a component may take its plane
-    membership: float = 0.5  # bilinear share of pixels on a plane for a cell to take it
+    label_reach_m: float = 0.01  # cells this close to a component (its mixed edge cells) may take its plane
+    membership: float = 0.75  # bilinear share of pixels on a plane for a cell to take it
+    edge_margin_m: float = 0.002  # outlines are drawn this much inside the estimated edge
+    fill_notch_passes: int = 2  # empty cells with >= 3 of 4 neighbours on one region join it (noise holes)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
 
     def __post_init__(self) -> None:
@@ -169,7 +171,11 @@ def build_map(depth: np.ndarray, intrinsics: Intrinsics, camera_pose_world: np.n
     B = np.array([pl.b for pl in planes] + [0.0], np.float32)
     C = np.array([pl.c for pl in planes] + [0.0], np.float32)
     resid = xyz[:, 2] - (A[cand] * xyz[:, 0] + B[cand] * xyz[:, 1] + C[cand])
-    tau = cfg.inlier_min_m + cfg.inlier_sigmas * (cfg.sensor_sigma_m + cfg.sensor_sigma_per_m * pc.depth)
+    # range noise seen vertically: sigma(range) * |sin(elevation of the ray)|
+    cam = T_map_cam[:3, 3].astype(np.float32)
+    dz = cam[2] - xyz[:, 2]
+    rng_m = np.sqrt((xyz[:, 0] - cam[0]) ** 2 + (xyz[:, 1] - cam[1]) ** 2 + dz * dz)
+    tau = cfg.inlier_min_m + cfg.inlier_sigmas * (cfg.sensor_sigma_m + cfg.sensor_sigma_per_m * rng_m) * (np.abs(dz) / rng_m)
     on = (cand >= 0) & (np.abs(resid) <= tau)
     pixlab = np.full(intrinsics.width * intrinsics.height, -1, np.int16)
     pixlab[pc.pixel[on]] = cand[on]
@@ -178,6 +184,8 @@ def build_map(depth: np.ndarray, intrinsics: Intrinsics, camera_pose_world: np.n
 
     # ---- raster: back-project cell centres, bilinear membership ---------------------------------
     region, height = _rasterise(planes, near, pixlab, intrinsics, np.linalg.inv(T_map_cam), gx0, gy0, res, cfg)
+    if cfg.fill_notch_passes:
+        region, height = _fill_notches(region, height, planes, gx0, gy0, res, cfg.fill_notch_passes)
     region = region[mc:mc + ny0, mc:mc + nx0]
     height = height[mc:mc + ny0, mc:mc + nx0]
     # keep regions large enough to stand on a part of, renumbered 0..n-1
@@ -220,6 +228,7 @@ def _rasterise(planes: list[Plane], near: np.ndarray, pixlab: np.ndarray, k: Int
     region = np.full((ny, nx), -1, np.int16)
     height = np.full((ny, nx), np.nan, np.float32)
     W, H = k.width, k.height
+    fmax = max(k.fx, k.fy)
     lab2 = pixlab.reshape(H, W)
     R = T_cam_map[:3, :3]
     t = T_cam_map[:3, 3]
@@ -250,11 +259,44 @@ def _rasterise(planes: list[Plane], near: np.ndarray, pixlab: np.ndarray, k: Int
         u0 = np.minimum(np.floor(u).astype(np.int64), W - 2)
         v0 = np.minimum(np.floor(v).astype(np.int64), H - 2)
         fu, fv = u - u0, v - v0
-        share = ((lab2[v0, u0] == pid) * ((1 - fu) * (1 - fv)) + (lab2[v0, u0 + 1] == pid) * (fu * (1 - fv))
-                 + (lab2[v0 + 1, u0] == pid) * ((1 - fu) * fv) + (lab2[v0 + 1, u0 + 1] == pid) * (fu * fv))
-        take = inside & (share >= cfg.membership)
+        m00, m01 = lab2[v0, u0] == pid, lab2[v0, u0 + 1] == pid
+        m10, m11 = lab2[v0 + 1, u0] == pid, lab2[v0 + 1, u0 + 1] == pid
+        share = m00 * ((1 - fu) * (1 - fv)) + m01 * (fu * (1 - fv)) + m10 * ((1 - fu) * fv) + m11 * (fu * fv)
+        # safety margin: the share must still reach the threshold edge_margin_m closer to the edge
+        # (first order: |grad share| [1/px] times the margin in pixels at this depth)
+        gu = (1 - fv) * (m01.astype(np.float32) - m00) + fv * (m11.astype(np.float32) - m10)
+        gv = (1 - fu) * (m10.astype(np.float32) - m00) + fu * (m11.astype(np.float32) - m01)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            margin_px = cfg.edge_margin_m * fmax / cz
+        take = (inside & (share - margin_px * np.sqrt(gu * gu + gv * gv) >= cfg.membership)
+                & (near[i0:i1, j0:j1] == pid))
         region[i0:i1, j0:j1][take] = pid
         height[i0:i1, j0:j1][take] = Z[take]
+    return region, height
+
+
+def _fill_notches(region: np.ndarray, height: np.ndarray, planes: list[Plane], gx0: float, gy0: float,
+                  res: float, passes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Give an empty cell to the region that holds at least 3 of its 4 neighbours, `passes` times.
+
+    Fills the holes and notches that noisy or dropped pixels leave; never grows a straight or
+    convex outline (a cell outside such an edge has at most 2 neighbours inside).
+    """
+    A = np.array([p.a for p in planes]), np.array([p.b for p in planes]), np.array([p.c for p in planes])
+    for _ in range(passes):
+        p = np.pad(region, 1, constant_values=-1)
+        nb = (p[:-2, 1:-1], p[2:, 1:-1], p[1:-1, :-2], p[1:-1, 2:])
+        fill = np.full(region.shape, -1, np.int16)
+        for a in nb[:2]:  # a label held by >= 3 of 4 neighbours is held by the first or second one
+            cnt = sum((b == a).astype(np.int8) for b in nb)
+            np.copyto(fill, a, where=(cnt >= 3) & (a >= 0) & (fill < 0))
+        new = (region < 0) & (fill >= 0)
+        if not new.any():
+            break
+        ii, jj = np.nonzero(new)
+        r = fill[ii, jj]
+        region[ii, jj] = r
+        height[ii, jj] = A[0][r] * (gx0 + (jj + 0.5) * res) + A[1][r] * (gy0 + (ii + 0.5) * res) + A[2][r]
     return region, height
 
 

@@ -88,7 +88,7 @@ class PlannerConfig:
     max_footsteps: int = 4  # path length wanted (paper: max 4)
     min_footsteps: int = 2  # fewer is a failure (the preview controller needs two)
     sample_budget: int = 768  # RandomFootstep draws per plan (deterministic termination)
-    batch_size: int = 128  # draws per round
+    batch_size: int = 192  # draws per round
     time_budget_ms: float = 0.0  # > 0: also stop after this long (realtime cap; not deterministic)
     depth_bias: float = 3.0  # RandomSupportFootstep weight per node:
     support_pref_power: float = 2.0  # depth_bias**depth * (support_pref_floor + pref)**support_pref_power
@@ -109,7 +109,10 @@ class PlannerConfig:
     region_blend_max_slack_m: float = 0.15  # blend toward the box centre only along tighter axes
     region_choice_sigma_m: float = 0.12  # regions are chosen by distance from the nominal point
     # objective
-    preference_weight: float = 1.0
+    progress_weight: float = 1.0  # per footstep, times min(1, advance toward the goal / progress_step_m)
+    progress_step_m: float = 0.18  # advance per footstep that earns the full progress term
+    goal_tolerance_m: float = 0.05  # closer than this to the goal, every footstep earns it
+    preference_weight: float = 0.3  # per footstep, times the preference for the nominal step
     # mid-swing hysteresis
     keep_bonus: float = 0.3  # added to the objective of paths that keep the current target
     keep_min_safety: float = 0.6  # ... if the current target's own safety score is at least this
@@ -221,17 +224,20 @@ def check_request(req: PlanRequest) -> str | None:
     return None
 
 
+_NO_BOXES = np.zeros((0, 6))
+
+
 def region_boxes(grid: SteppableMap, min_area_m2: float) -> np.ndarray:
-    """Oriented boxes of the map's regions: (R, 5) rows cx, cy, theta, half_u, half_v (world frame).
+    """Oriented boxes of the map's regions: (R, 6) rows cx, cy, theta, half_u, half_v, region id.
 
     The minimum-area rectangle around each region's outline (rotating calipers: one side of it lies
     along an outline edge), all regions at once. theta is in [-pi/4, pi/4). Regions smaller than
     `min_area_m2` are left out.
     """
-    outs = [r.outline_xy for r in grid.regions
-            if r.n_cells * grid.resolution_m**2 >= min_area_m2 and len(r.outline_xy) >= 3]
-    if not outs:
-        return np.zeros((0, 5))
+    regs = [r for r in grid.regions if r.n_cells * grid.resolution_m**2 >= min_area_m2 and len(r.outline_xy) >= 3]
+    if not regs:
+        return _NO_BOXES
+    outs = [r.outline_xy for r in regs]
     lens = np.fromiter((len(o) for o in outs), np.intp, len(outs))
     p = np.concatenate(outs).astype(float)
     nv = len(p)
@@ -261,39 +267,93 @@ def region_boxes(grid: SteppableMap, min_area_m2: float) -> np.ndarray:
     uc, vc = (umin[best] + umax[best]) / 2, (vmin[best] + vmax[best]) / 2
     ct, st = np.cos(th), np.sin(th)
     return np.stack([ct * uc - st * vc, st * uc + ct * vc, th, (umax[best] - umin[best]) / 2,
-                     (vmax[best] - vmin[best]) / 2], -1)
+                     (vmax[best] - vmin[best]) / 2, np.array([r.id for r in regs], float)], -1)
+
+
+@dataclass
+class PreparedMap:
+    """What the planner derives from one map, once: the footprint evaluator and the region boxes."""
+
+    evaluator: FootprintEvaluator
+    boxes: np.ndarray  # (R, 6) region_boxes rows
+    box_row: np.ndarray  # region id + 1 -> row of `boxes`, -1 for none
+    proposal: np.ndarray  # (7, R): cx, cy, theta, then the room the sole has along u, v (k even) and v, u
+    prepare_ms: float = 0.0
+
+
+def prepare_map(grid: SteppableMap, cfg: PlannerConfig | None = None) -> PreparedMap:
+    """Per-map preprocessing for the planner, cached on the map object (a map is not changed once built).
+
+    A node can call this as soon as a map arrives so that the first plan request on it does not pay
+    for it; `plan_footsteps` calls it anyway.
+    """
+    cfg = cfg or PlannerConfig()
+    key = (cfg.safety, cfg.reach.sole_length_m, cfg.reach.sole_width_m, cfg.p_region > 0, cfg.region_margin_m)
+    store = getattr(grid, "__dict__", None)
+    cached = store.get("_planner_prepared") if store is not None else None
+    if cached is not None and cached[0] == key and cached[1] is grid.regions and cached[2] is grid.region:
+        return cached[3]
+    t0 = time.perf_counter()
+    ev = FootprintEvaluator(grid, cfg.safety, _layout_for(cfg.safety))
+    rc = cfg.reach
+    boxes = region_boxes(grid, rc.sole_length_m * rc.sole_width_m) if cfg.p_region > 0 else _NO_BOXES
+    box_row = np.full(int(boxes[:, 5].max()) + 2 if len(boxes) else 1, -1, np.intp)
+    if len(boxes):
+        box_row[boxes[:, 5].astype(np.intp) + 1] = np.arange(len(boxes))
+    l2, w2 = rc.sole_length_m / 2 + cfg.region_margin_m, rc.sole_width_m / 2 + cfg.region_margin_m
+    bx, by, th, hu, hv = boxes[:, :5].T
+    room = np.maximum(np.stack([hu - l2, hv - w2, hv - l2, hu - w2]), 0.0)
+    proposal = np.concatenate([np.stack([bx, by, th]), room])
+    pm = PreparedMap(ev, boxes, box_row, proposal, (time.perf_counter() - t0) * 1e3)
+    if store is not None:
+        store["_planner_prepared"] = (key, grid.regions, grid.region, pm)
+    return pm
+
+
+_LAYOUTS: dict[SafetyConfig, tuple] = {}
+
+
+def _layout_for(sc: SafetyConfig) -> tuple:
+    lay = _LAYOUTS.get(sc)
+    if lay is None:
+        lay = _LAYOUTS[sc] = evaluator_layout(sc)
+    return lay
+
+
+# node table columns
+_X, _Y, _Z, _YAW, _C, _S, _SIDE, _NDX, _NDY, _NDYAW, _PX, _PY, _PYAW, _GX, _GY, _NEED, _CUM, _SAFE, _WSUP = range(19)
+_NCOL = 19
+_NORMALS = np.random.default_rng(0x5EED).standard_normal(1 << 16)  # normal variates by table lookup
 
 
 class FootstepPlanner:
     """Algorithm 1 with a preallocated tree; `plan()` is the per-request call (not thread-safe).
 
-    Per node the tree keeps its pose, side, depth, parent, Eq. 2 score and objective, and what its
-    children are sampled from (nominal step, support weight, region-choice weights), computed once
-    when the node is inserted. Yaws are kept unwrapped inside the tree (wrapped on output).
+    The tree is one (capacity, 19) float table (pose, side, the nominal step its children are
+    sampled around, progress direction, objective, Eq. 2 score, support weight) plus int arrays
+    (parent, depth, depth-1 ancestor, region). Node data needed to sample children is computed
+    once, when a node is inserted. Yaws are kept unwrapped inside the tree (wrapped on output).
     """
 
     def __init__(self, cfg: PlannerConfig | None = None):
         self.cfg = cfg = cfg or PlannerConfig()
         cap = cfg.sample_budget + 2
-        self._cap = cap
-        (self._x, self._y, self._z, self._yaw, self._c, self._s, self._sidef, self._cum, self._safe,
-         self._wsup, self._ndx, self._ndy, self._ndyaw, self._px, self._py, self._pyaw) = np.empty((16, cap))
-        self._depth = np.empty(cap, np.intp)
-        self._parent, self._first = np.empty(cap, np.intp), np.empty(cap, np.intp)
-        self._region = np.empty(cap, np.int16)
-        self._rcw = np.empty((cap, 8))  # cumulative region-choice weights (grown with the map)
+        self._t = np.zeros((cap, _NCOL))
+        self._depth = np.zeros(cap, np.intp)
+        self._parent = np.zeros(cap, np.intp)
+        self._first = np.zeros(cap, np.intp)
+        self._region = np.zeros(cap, np.int16)
         self._pow = cfg.depth_bias ** np.arange(cfg.max_footsteps + 1, dtype=float)
         self._pow[cfg.max_footsteps] = 0.0  # full-length paths are not extended
         sc = cfg.safety
-        self._layout = evaluator_layout(sc)
         self._prefilter_edge_m = sc.sole_width_m / 2 + sc.inflation_m
         b0 = cfg.batch_size
         self._n_region = round(cfg.p_region * b0)  # candidates [0, n_region) of a round: region-guided
         n_uni = round(cfg.p_uniform * b0)  # [n_region, n_region + n_uni): uniform; the rest: nominal
         self._uniform = np.zeros(b0, bool)
         self._uniform[self._n_region:self._n_region + n_uni] = True
-        self._uniform_if_no_regions = np.zeros(b0, bool)
-        self._uniform_if_no_regions[:n_uni] = True
+        self._goal: tuple[float, float, float] = (0.0, 0.0, math.nan)
+        self._ahead = True  # no goal: walk along the stance foot's heading
         self.collect_stats = False  # count candidates per stage into `last_stats` (debugging)
         self.last_stats: dict[str, int] = {}
 
@@ -301,75 +361,79 @@ class FootstepPlanner:
     def _fail(self, reason: str, t0: float, samples: int = 0, nodes: int = 0) -> Plan:
         return Plan((), (), samples, (time.perf_counter() - t0) * 1e3, reason, nodes)
 
-    def _prepare(self, lo: int, hi: int, pref, goal: tuple[float, float, float], boxes: np.ndarray) -> None:
-        """Per-node data for sampling the children of nodes [lo, hi): nominal step and weights."""
+    def _prepare(self, lo: int, hi: int) -> None:
+        """Per-node data for sampling the children of nodes [lo, hi): the nominal step and progress."""
         cfg = self.cfg
-        sl = slice(lo, hi)
-        x, y, yaw, side = self._x[sl], self._y[sl], self._yaw[sl], self._sidef[sl]
+        t = self._t[lo:hi]
+        x, y, yaw, side = t[:, _X], t[:, _Y], t[:, _YAW], t[:, _SIDE]
         c, s = np.cos(yaw), np.sin(yaw)
-        self._c[sl], self._s[sl] = c, s
-        # the forward-driven bias: a nominal step toward the goal, seen from the feet's midpoint
-        hw = side * (cfg.step_width_m / 2)
-        ex = goal[0] - (x + s * hw)
-        ey = goal[1] - (y - c * hw)
-        head = _wrap(np.arctan2(ey, ex) - yaw)
-        if goal[2] == goal[2]:  # a goal yaw: turn to it near the goal
-            head = np.where(ex * ex + ey * ey < cfg.stride_m**2, _wrap(goal[2] - yaw), head)
+        t[:, _C], t[:, _S] = c, s
         turn = cfg.turn_fraction * cfg.reach.dyaw_max_rad
-        ndyaw = np.minimum(np.maximum(head, -turn), turn)
-        hy = yaw + ndyaw
-        step = np.minimum(np.maximum(ex * np.cos(hy) + ey * np.sin(hy), 0.0), cfg.stride_m)
-        ch, sh = np.cos(ndyaw / 2), np.sin(ndyaw / 2)
+        if self._ahead:  # the forward-driven bias: straight along the root's heading
+            ndyaw = np.minimum(np.maximum(self._t[0, _YAW] - yaw, -turn), turn)
+            step = cfg.stride_m
+        else:  # toward the goal, seen from the feet's midpoint; its yaw near it
+            gx, gy, gyaw = self._goal
+            hw = side * (cfg.step_width_m / 2)
+            ex = gx - (x + s * hw)
+            ey = gy - (y - c * hw)
+            dist = np.sqrt(ex * ex + ey * ey)
+            inv = 1.0 / np.maximum(dist, 1e-9)
+            t[:, _GX], t[:, _GY] = ex * inv, ey * inv  # direction in which the children's progress counts
+            t[:, _NEED] = np.where(dist < cfg.goal_tolerance_m, 0.0, np.minimum(dist, cfg.progress_step_m))
+            head = _wrap(np.arctan2(ey, ex) - yaw)
+            if gyaw == gyaw:
+                head = np.where(dist < cfg.stride_m, _wrap(gyaw - yaw), head)
+            ndyaw = np.minimum(np.maximum(head, -turn), turn)
+            hy = yaw + ndyaw
+            step = np.minimum(np.maximum(ex * np.cos(hy) + ey * np.sin(hy), 0.0), cfg.stride_m)
+        ch, sh = np.cos(0.5 * ndyaw), np.sin(0.5 * ndyaw)
         lat = side * -cfg.step_width_m  # the children are on the other side
         ndx, ndy = ch * step - sh * lat, sh * step + ch * lat
-        self._ndx[sl], self._ndy[sl], self._ndyaw[sl] = ndx, ndy, ndyaw
-        px, py = x + c * ndx - s * ndy, y + s * ndx + c * ndy
-        self._px[sl], self._py[sl], self._pyaw[sl] = px, py, hy
-        self._wsup[sl] = self._pow[self._depth[sl]] * (cfg.support_pref_floor + pref) ** cfg.support_pref_power
-        if len(boxes):
-            # region choice: by the distance of each region's box from the nominal point
-            bx, by, cb, sb, bu, bv = self._box_choice
-            dx, dy = px[:, None] - bx, py[:, None] - by
-            du = np.maximum(np.abs(cb * dx + sb * dy) - bu, 0.0)
-            dv = np.maximum(np.abs(cb * dy - sb * dx) - bv, 0.0)
-            wr = np.exp((du * du + dv * dv) * (-0.5 / cfg.region_choice_sigma_m**2))
-            np.cumsum(wr + 1e-9, axis=1, out=self._rcw[sl, : len(boxes)])
+        t[:, _NDX], t[:, _NDY], t[:, _NDYAW] = ndx, ndy, ndyaw
+        t[:, _PX], t[:, _PY], t[:, _PYAW] = x + c * ndx - s * ndy, y + s * ndx + c * ndy, yaw + ndyaw
 
-    def _insert(self, n: int, sup, x, y, z, yaw, safe, pref, region, goal, boxes) -> int:
-        """Insert len(x) children of nodes `sup`; returns the new node count."""
+    def _insert(self, n: int, sup, sp: np.ndarray, x, y, z, yaw, dx, dy, dyaw, safe, region) -> int:
+        """Insert children (x, y, z, yaw) of nodes `sup` (whose table rows are `sp`); new node count."""
+        cfg = self.cfg
         k = len(x)
-        sl = slice(n, n + k)
-        self._x[sl], self._y[sl], self._z[sl], self._yaw[sl] = x, y, z, yaw
-        self._sidef[sl] = -self._sidef[sup]
-        self._parent[sl] = sup
-        self._depth[sl] = self._depth[sup] + 1
-        self._safe[sl] = safe
-        self._cum[sl] = self._cum[sup] + safe + self.cfg.preference_weight * pref
-        self._first[sl] = np.where(sup == 0, np.arange(n, n + k), self._first[sup])
-        self._region[sl] = region
-        self._prepare(n, n + k, pref, goal, boxes)
+        # the objective's bias terms: preference for the nominal step, progress toward the goal
+        ex = (dx - sp[:, _NDX]) * (1 / cfg.sigma_dx_m)
+        ey = (dy - sp[:, _NDY]) * (1 / cfg.sigma_lateral_m)
+        ez = (dyaw - sp[:, _NDYAW]) * (1 / cfg.sigma_dyaw_rad)
+        pref = np.exp(-0.5 * (ex * ex + ey * ey + ez * ez))
+        need = sp[:, _NEED]
+        adv = (x - sp[:, _X]) * sp[:, _GX] + (y - sp[:, _Y]) * sp[:, _GY]
+        prog = np.minimum(adv / np.maximum(need, 1e-9), 1.0)
+        np.maximum(prog, -1.0, out=prog)
+        if not self._ahead:
+            prog[need <= 0] = 1.0  # at the goal every footstep earns it
+        t = self._t[n:n + k]
+        t[:, _X], t[:, _Y], t[:, _Z], t[:, _YAW] = x, y, z, yaw
+        t[:, _SIDE] = -sp[:, _SIDE]
+        t[:, _SAFE] = safe
+        t[:, _CUM] = sp[:, _CUM] + safe + cfg.progress_weight * prog + cfg.preference_weight * pref
+        depth = self._depth[sup] + 1
+        self._depth[n:n + k] = depth
+        t[:, _WSUP] = self._pow[depth] * (cfg.support_pref_floor + pref) ** cfg.support_pref_power
+        self._parent[n:n + k] = sup
+        self._first[n:n + k] = np.where(sup == 0, np.arange(n, n + k), self._first[sup])
+        self._region[n:n + k] = region
+        self._prepare(n, n + k)
         return n + k
 
-    def _preference(self, dx, dy, dyaw, sup) -> np.ndarray:
-        """exp(-d^2/2), d = scaled distance of the steps from their supports' nominal steps."""
-        cfg = self.cfg
-        ex = (dx - self._ndx[sup]) * (1 / cfg.sigma_dx_m)
-        ey = (dy - self._ndy[sup]) * (1 / cfg.sigma_lateral_m)
-        ez = (dyaw - self._ndyaw[sup]) * (1 / cfg.sigma_dyaw_rad)
-        return np.exp(-0.5 * (ex * ex + ey * ey + ez * ez))
-
     def _test_root_child(self, ev: FootprintEvaluator, x: float, y: float, yaw: float
-                         ) -> tuple[bool, float, float, int, float, float]:
-        """ValidityTest + reachability of one pose from the root: ok, z, safety, region, pref, yaw."""
-        dx, dy, dyaw = relative_step(self._x[0], self._y[0], self._yaw[0], x, y, yaw)
-        yaw = float(self._yaw[0] + dyaw)  # continuous with the root's yaw
+                         ) -> tuple[bool, float, float, int, tuple[float, float, float], float]:
+        """ValidityTest + reachability of one pose from the root: ok, z, safety, region, step, yaw."""
+        r = self._t[0]
+        dx, dy, dyaw = (float(v) for v in relative_step(r[_X], r[_Y], r[_YAW], x, y, yaw))
+        yaw = float(r[_YAW] + dyaw)  # continuous with the root's yaw
         xa, ya, yawa = np.array([x]), np.array([y]), np.array([yaw])
         rid, _, h = ev.centre(xa, ya)
         ok, score = ev.footprints(xa, ya, yawa, rid)
-        dz = float(h[0]) - self._z[0] if np.isfinite(h[0]) else math.inf
-        ok = bool(ok[0]) and bool(reachable(dx, dy, dyaw, dz, -self._sidef[0], self.cfg.reach))
-        pref = float(self._preference(dx, dy, dyaw, 0))
-        return ok, float(h[0]), float(score[0]), int(rid[0]), pref, yaw
+        dz = float(h[0]) - r[_Z] if np.isfinite(h[0]) else math.inf
+        ok = bool(ok[0]) and bool(reachable(dx, dy, dyaw, dz, -r[_SIDE], self.cfg.reach))
+        return ok, float(h[0]), float(score[0]), int(rid[0]), (dx, dy, dyaw), yaw
 
     # ---- Algorithm 1 ----------------------------------------------------------------------
     def plan(self, grid: SteppableMap, req: PlanRequest) -> Plan:
@@ -385,123 +449,142 @@ class FootstepPlanner:
             detail = getattr(grid, "reason", None) or "no steppable cell"
             return self._fail(f"{FAIL_EMPTY_MAP}: {detail}", t0)
         try:
-            return self._plan(grid, req, t0)
+            return self._plan(prepare_map(grid, self.cfg), req, t0)
         except (ValueError, TypeError, FloatingPointError, IndexError) as e:  # a malformed map
             return self._fail(f"{FAIL_EMPTY_MAP}: unusable map ({type(e).__name__}: {e})", t0)
 
-    def _plan(self, grid: SteppableMap, req: PlanRequest, t0: float) -> Plan:
+    def _plan(self, pm: PreparedMap, req: PlanRequest, t0: float) -> Plan:
         cfg, rc = self.cfg, self.cfg.reach
-        ev = FootprintEvaluator(grid, cfg.safety, self._layout)
-        boxes = region_boxes(grid, rc.sole_length_m * rc.sole_width_m) if cfg.p_region > 0 else np.zeros((0, 5))
-        nbox = len(boxes)
-        if nbox:
-            if nbox > self._rcw.shape[1]:
-                self._rcw = np.empty((self._cap, max(nbox, 2 * self._rcw.shape[1])))
-            bt = boxes.T
-            self._box_choice = (bt[0], bt[1], np.cos(bt[2]), np.sin(bt[2]), bt[3], bt[4])
+        T = self._t
+        ev, box_row, bt = pm.evaluator, pm.box_row, pm.proposal
+        nbox = len(pm.boxes)
         rng = np.random.default_rng(int(req.seed))
         deadline = t0 + cfg.time_budget_ms * 1e-3 if cfg.time_budget_ms > 0 else math.inf
         stats = dict.fromkeys(("drawn", "reachable", "prefilter", "valid", "valid_region"), 0)
 
         sx0, sy0, sz0, syaw0 = (float(v) for v in req.stance_pose)
-        if req.goal is None:  # walk ahead: a far goal straight along the stance foot's heading
-            goal = (sx0 + 1e3 * math.cos(syaw0), sy0 + 1e3 * math.sin(syaw0), math.nan)
+        self._ahead = req.goal is None
+        if self._ahead:  # progress counts along the stance foot's heading, a full step per footstep
+            T[:, _GX], T[:, _GY], T[:, _NEED] = math.cos(syaw0), math.sin(syaw0), cfg.progress_step_m
         else:
             g = [float(v) for v in req.goal]
-            goal = (g[0], g[1], float(_wrap(g[2])) if len(g) == 3 else math.nan)
+            self._goal = (g[0], g[1], float(_wrap(g[2])) if len(g) == 3 else math.nan)
 
         # T <- {q_init}
-        self._x[0], self._y[0], self._z[0], self._yaw[0] = sx0, sy0, sz0, syaw0
-        self._sidef[0] = SIDE_SIGN[req.stance_side]
-        self._parent[0], self._first[0], self._depth[0] = -1, -1, 0
-        self._cum[0] = self._safe[0] = 0.0
-        self._region[0] = -1
-        self._prepare(0, 1, 1.0, goal, boxes)
+        T[0] = 0.0
+        T[0, _X], T[0, _Y], T[0, _Z], T[0, _YAW] = sx0, sy0, sz0, syaw0
+        T[0, _SIDE] = SIDE_SIGN[req.stance_side]
+        T[0, _WSUP] = self._pow[0] * (cfg.support_pref_floor + 1.0) ** cfg.support_pref_power
+        if self._ahead:
+            T[0, _GX], T[0, _GY], T[0, _NEED] = math.cos(syaw0), math.sin(syaw0), cfg.progress_step_m
+        self._parent[0], self._first[0], self._depth[0], self._region[0] = -1, -1, 0, -1
+        self._prepare(0, 1)
         n, drawn, keep = 1, 0, -1
         sw = req.swing
         swing_r2, swx, swy = math.inf, 0.0, 0.0
         if sw is not None:
             drawn += 1
             tx, ty, _, tyaw = (float(v) for v in sw.target)
-            ok, z, score, rid, pref, tyaw = self._test_root_child(ev, tx, ty, tyaw)
+            ok, z, score, rid, (dx, dy, dyaw), tyaw = self._test_root_child(ev, tx, ty, tyaw)
             locked = sw.remaining_s < rc.retarget_lock_s
             if locked and not ok:
                 return self._fail(f"{FAIL_LOCKED_TARGET}: the landing target ({tx:.3f}, {ty:.3f}) is not valid "
                                   f"on this map and only {sw.remaining_s:.3f} s remain", t0, drawn, n)
             if ok:
                 keep = n
-                n = self._insert(n, np.zeros(1, np.intp), [tx], [ty], [z], [tyaw], [score], np.array([pref]),
-                                 [rid], goal, boxes)
+                a = np.array
+                n = self._insert(n, np.zeros(1, np.intp), T[:1], a([tx]), a([ty]), a([z]), a([tyaw]), a([dx]),
+                                 a([dy]), a([dyaw]), a([score]), a([rid]))
             if locked:
-                self._wsup[0] = 0.0  # the first footstep cannot change: the root has no other child
+                T[0, _WSUP] = 0.0  # the first footstep cannot change: the root has no other child
             swing_r2 = (rc.retarget_speed_max_mps * sw.remaining_s) ** 2
             swx, swy = float(sw.xy[0]), float(sw.xy[1])
-        swing_limit = sw is not None and self._wsup[0] > 0
+        swing_limit = sw is not None and T[0, _WSUP] > 0
 
+        # constants of the loop
         b0 = cfg.batch_size
-        l2, w2 = rc.sole_length_m / 2 + cfg.region_margin_m, rc.sole_width_m / 2 + cfg.region_margin_m
-        d2_max = rc.distance_max_m**2
-        yaw_lim = 0.95 * rc.dyaw_max_rad
-        uniform = self._uniform if nbox else self._uniform_if_no_regions
+        hl, hw = rc.sole_length_m / 2, rc.sole_width_m / 2
+        dx_lo, dx_span = rc.dx_min_m, rc.dx_max_m - rc.dx_min_m
+        lat_lo, lat_span = rc.lateral_min_m, rc.lateral_max_m - rc.lateral_min_m
+        dxmin, dxmax, latmin, latmax = rc.dx_min_m, rc.dx_max_m, rc.lateral_min_m, rc.lateral_max_m
+        yaw_max, dz_max, d2_max, clear = rc.dyaw_max_rad, rc.dz_max_m, rc.distance_max_m**2, rc.sole_clearance_m
+        yaw_lim = 0.95 * yaw_max
+        sig_dx, sig_lat, sig_yaw = cfg.sigma_dx_m, cfg.sigma_lateral_m, cfg.sigma_dyaw_rad
+        sig_choice, sig_pos = cfg.region_choice_sigma_m, cfg.region_sigma_m
+        yaw_per_pos = cfg.region_sigma_yaw_rad / cfg.region_sigma_m
+        blend_max = cfg.region_blend_max_slack_m
         edge_min = self._prefilter_edge_m - ev.res
+        uniform = self._uniform
+        n_region = self._n_region if nbox else 0
         timed_out = False
         while drawn < cfg.sample_budget:
             if time.perf_counter() > deadline:
                 timed_out = True
                 break
             B = min(b0, cfg.sample_budget - drawn)
-            U = rng.random((8, b0))  # fixed-size draws: a larger budget extends the same tree
+            U = rng.random((12, b0))[:, :B]  # fixed-size draws: a larger budget extends the same tree
             drawn += B
             # RandomSupportFootstep(T)
-            cw = np.cumsum(self._wsup[:n])
+            cw = np.cumsum(T[:n, _WSUP])
             if cw[-1] <= 0:
                 break
-            sup = np.minimum(np.searchsorted(cw, U[0, :B] * cw[-1], side="right"), n - 1)
-            sx, sy, syaw = self._x[sup], self._y[sup], self._yaw[sup]
-            c, s, sn = self._c[sup], self._s[sup], -self._sidef[sup]
-            # RandomFootstep(q_sup): nominal Gaussian / uniform box / region-guided
-            u1, u2, u3, u4 = U[1, :B], U[2, :B], U[3, :B], U[4, :B]
-            rad = np.sqrt(-2.0 * np.log1p(-u1))
-            t = _TWO_PI * u2
-            g0, g1 = rad * np.cos(t), rad * np.sin(t)
-            g2 = np.sqrt(-2.0 * np.log1p(-u3)) * np.cos(_TWO_PI * u4)
+            sup = np.searchsorted(cw, U[0] * cw[-1], side="right")
+            np.minimum(sup, n - 1, out=sup)
+            S = T[sup]
+            sx, sy, syaw, c, s = S[:, _X], S[:, _Y], S[:, _YAW], S[:, _C], S[:, _S]
+            sn = -S[:, _SIDE]
+            # RandomFootstep(q_sup): nominal Gaussian / uniform over the box / region-guided
+            G = _NORMALS[(U[7:12] * 65535.999).astype(np.intp)]
             uni = uniform[:B]
-            dx = np.where(uni, rc.dx_min_m + (rc.dx_max_m - rc.dx_min_m) * u1, self._ndx[sup] + cfg.sigma_dx_m * g0)
-            dy = sn * np.where(uni, rc.lateral_min_m + (rc.lateral_max_m - rc.lateral_min_m) * u2,
-                               sn * self._ndy[sup] + cfg.sigma_lateral_m * g1)
-            dyaw = np.where(uni, rc.dyaw_max_rad * (2 * u3 - 1), self._ndyaw[sup] + cfg.sigma_dyaw_rad * g2)
+            dx = np.where(uni, dx_lo + dx_span * U[1], S[:, _NDX] + sig_dx * G[0])
+            dy = np.where(uni, sn * (lat_lo + lat_span * U[2]), S[:, _NDY] + sig_lat * G[1])
+            dyaw = np.where(uni, yaw_max * (2.0 * U[3] - 1.0), S[:, _NDYAW] + sig_yaw * G[2])
             x = sx + c * dx - s * dy
             y = sy + s * dx + c * dy
-            br = min(self._n_region, B) if nbox else 0
+            br = min(n_region, B)
             if br:
-                sr = sup[:br]
-                rcw = self._rcw[sr, :nbox]
-                r = (rcw < (U[5, :br] * rcw[:, -1])[:, None]).sum(1)
-                bx, by, bth, bu, bv = bt[:, r]
-                pyaw = self._pyaw[sr]
+                # the region under a random point around the nominal one, then a pose in its box
+                Sr = S[:br]
+                px, py, pyaw = Sr[:, _PX], Sr[:, _PY], Sr[:, _PYAW]
+                row = box_row[ev.region_at(px + sig_choice * G[3, :br], py + sig_choice * G[4, :br]) + 1]
+                bx, by, bth, ru0, rv0, ru1, rv1 = bt[:, row]
                 k = np.floor((pyaw - bth) * (1 / _HALF_PI) + 0.5)
                 al = bth + k * _HALF_PI  # the box edge direction closest to the nominal yaw
                 odd = (k.astype(np.intp) & 1).astype(bool)
-                hu, hv = np.where(odd, bv, bu), np.where(odd, bu, bv)
+                slu, slv = np.where(odd, ru1, ru0), np.where(odd, rv1, rv0)
                 ca, sa = np.cos(al), np.sin(al)
-                ex, ey = self._px[sr] - bx, self._py[sr] - by
-                slu, slv = np.maximum(hu - l2, 0.0), np.maximum(hv - w2, 0.0)
+                ex, ey = px - bx, py - by
+                # a quarter exactly at the box centre (the safest place on a convex stone), the
+                # rest between it and the nominal point (clamped to fit), with noise; the yaw along
+                # the box's edge, turned toward the nominal yaw for half of them
+                u6 = U[6, :br]
+                exact = u6 < 0.25
+                lam = np.where(exact, 0.0, U[5, :br])
+                noise = np.where(exact, 0.0, sig_pos)
                 qu = np.minimum(np.maximum(ca * ex + sa * ey, -slu), slu)
                 qv = np.minimum(np.maximum(ca * ey - sa * ex, -slv), slv)
-                lam = U[6, :br]
-                qu = np.where(slu < cfg.region_blend_max_slack_m, lam * qu, qu) + cfg.region_sigma_m * g0[:br]
-                qv = np.where(slv < cfg.region_blend_max_slack_m, lam * qv, qv) + cfg.region_sigma_m * g1[:br]
-                xr, yr = bx + ca * qu - sa * qv, by + sa * qu + ca * qv
-                mu = np.maximum(2.0 * U[7, :br] - 1.0, 0.0)
+                qu = np.where(slu < blend_max, lam * qu, qu) + noise * G[0, :br]
+                qv = np.where(slv < blend_max, lam * qv, qv) + noise * G[1, :br]
+                mu = np.maximum(2.0 * u6 - 1.0, 0.0)
                 syr = syaw[:br]
-                ya = al + mu * mu * (pyaw - al) - syr
-                ya = np.minimum(np.maximum(ya, -yaw_lim), yaw_lim) + cfg.region_sigma_yaw_rad * g2[:br]
-                x[:br], y[:br], dyaw[:br] = xr, yr, ya
-                ex, ey, cr, sr_ = xr - sx[:br], yr - sy[:br], c[:br], s[:br]
-                dx[:br] = cr * ex + sr_ * ey
-                dy[:br] = cr * ey - sr_ * ex
-            # kinematic reachability (dz and the 3-D distance once z is known)
-            ok = reachable(dx, dy, dyaw, 0.0, sn, rc)
+                ya = np.minimum(np.maximum(al + mu * mu * (pyaw - al) - syr, -yaw_lim), yaw_lim)
+                ya += (noise * yaw_per_pos) * G[2, :br]
+                has = row >= 0
+                xr = np.where(has, bx + ca * qu - sa * qv, x[:br])
+                yr = np.where(has, by + sa * qu + ca * qv, y[:br])
+                x[:br], y[:br] = xr, yr
+                dyaw[:br] = np.where(has, ya, dyaw[:br])
+                ex, ey, cr, sr = xr - sx[:br], yr - sy[:br], c[:br], s[:br]
+                dx[:br] = cr * ex + sr * ey
+                dy[:br] = cr * ey - sr * ex
+            # kinematic reachability (reachability.reachable, inlined; dz once z is known). The
+            # soles' separation is taken on the support sole's axes only: a lower bound of the
+            # separating-axis gap, so the test is slightly conservative
+            lat = sn * dy
+            ok = (dx >= dxmin) & (dx <= dxmax) & (lat >= latmin) & (lat <= latmax) & (np.abs(dyaw) <= yaw_max)
+            ca, sa = np.abs(np.cos(dyaw)), np.abs(np.sin(dyaw))
+            gap = np.maximum(np.abs(dx) - (hl + hl * ca + hw * sa), np.abs(dy) - (hw + hl * sa + hw * ca))
+            ok &= gap >= clear
             if swing_limit:
                 ok &= (sup != 0) | ((x - swx) ** 2 + (y - swy) ** 2 <= swing_r2)
             idx = np.flatnonzero(ok)
@@ -511,35 +594,34 @@ class FootstepPlanner:
             if idx.size == 0:
                 continue
             # ValidityTest(q_rand, G): the sole centre first (cheap), then the whole footprint
-            xi, yi, si = x[idx], y[idx], sup[idx]
-            rid, ed, h = ev.centre(xi, yi)
-            dz = h - self._z[si]
-            dxi, dyi = dx[idx], dy[idx]
-            ok2 = (ed >= edge_min) & (dxi * dxi + dyi * dyi + dz * dz <= d2_max) & (np.abs(dz) <= rc.dz_max_m)
+            xi, yi, dxi, dyi = x[idx], y[idx], dx[idx], dy[idx]
+            rid, h = ev.centre_region(xi, yi, edge_min)  # -1 where a sole cannot be centred
+            dz = h - S[idx, _Z]
+            ok2 = (rid >= 0) & (dxi * dxi + dyi * dyi + dz * dz <= d2_max) & (np.abs(dz) <= dz_max)
             sel = np.flatnonzero(ok2)
             if self.collect_stats:
                 stats["prefilter"] += sel.size
             if sel.size == 0:
                 continue
-            idx, rid, h, si = idx[sel], rid[sel], h[sel], si[sel]
+            idx = idx[sel]
             yawi = syaw[idx] + dyaw[idx]
-            valid, score = ev.footprints(x[idx], y[idx], yawi, rid)
+            valid, score = ev.footprints(xi[sel], yi[sel], yawi, rid[sel])
             good = np.flatnonzero(valid)
             if self.collect_stats:
                 stats["valid"] += good.size
                 stats["valid_region"] += int((idx[good] < br).sum())
             if good.size == 0:
                 continue
-            ig, sg = idx[good], si[good]
-            pref = self._preference(dx[ig], dy[ig], dyaw[ig], sg)
-            n = self._insert(n, sg, x[ig], y[ig], h[good], yawi[good], score[good], pref, rid[good], goal, boxes)
+            ig, sg = idx[good], sel[good]
+            n = self._insert(n, sup[ig], S[ig], x[ig], y[ig], h[sg], yawi[good], dx[ig], dy[ig], dyaw[ig],
+                             score[good], rid[sg])
         self.last_stats = stats
 
         # FootstepPathCandidates(T) + BestFootstepPath: more footsteps first, then the objective
         if n == 1:
             return self._fail(f"{FAIL_NO_VALID_SAMPLE}: none of {drawn} samples was a valid footstep", t0, drawn, n)
-        key = self._depth[:n] * 1e3 + self._cum[:n]
-        if keep > 0 and self._safe[keep] >= cfg.keep_min_safety:
+        key = self._depth[:n] * 1e3 + T[:n, _CUM]
+        if keep > 0 and T[keep, _SAFE] >= cfg.keep_min_safety:
             key += np.where(self._first[:n] == keep, cfg.keep_bonus, 0.0)
         key[0] = -np.inf
         best = int(np.argmax(key))
@@ -552,10 +634,10 @@ class FootstepPlanner:
         while self._parent[path[-1]] > 0:
             path.append(int(self._parent[path[-1]]))
         path.reverse()
-        steps = tuple(Footstep(SIDE_NAME[int(self._sidef[j])], float(self._x[j]), float(self._y[j]),
-                               float(self._z[j]), float(_wrap(self._yaw[j]))) for j in path)
-        return Plan(steps, tuple(float(self._safe[j]) for j in path), drawn, (time.perf_counter() - t0) * 1e3,
-                    None, n, float(self._cum[best]), keep > 0 and path[0] == keep,
+        P = T[path].tolist()
+        steps = tuple(Footstep(SIDE_NAME[int(r[_SIDE])], r[_X], r[_Y], r[_Z], float(_wrap(r[_YAW]))) for r in P)
+        return Plan(steps, tuple(r[_SAFE] for r in P), drawn, (time.perf_counter() - t0) * 1e3,
+                    None, n, float(T[best, _CUM]), keep > 0 and path[0] == keep,
                     tuple(int(self._region[j]) for j in path))
 
 

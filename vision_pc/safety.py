@@ -153,6 +153,7 @@ class FootprintEvaluator:
         self.map_yaw = float(myaw)
         c, s = math.cos(myaw), math.sin(myaw)
         lx, ly, self.need_edge_m, self.n_cover, self._w_ring, self._w_centre = layout or evaluator_layout(cfg)
+        self._ones_cover = np.ones(self.n_cover)
         self.need_edge_m += cfg.edge_slack_cells * res
         # a border wide enough that every footprint point of a sole centred on the map is inside
         # the padded grid: footprints() then needs no clipping
@@ -166,10 +167,17 @@ class FootprintEvaluator:
         self._reg = _padded(grid.region, pad, -1, np.int16)
         self._ed = _padded(grid.edge_distance, pad, 0.0, np.float32)
         self._h = _padded(grid.height, pad, np.nan, np.float32)
-        # footprint points in cell units, as matrices: (u, cos, sin) @ _mu, (v, cos, sin) @ _mv
+        # the region id where the edge distance clears a cover disc, -2 elsewhere: one lookup per
+        # cover point tests both "same region" and "far enough from the edge"
+        self._deep = np.where(self._ed >= self.need_edge_m, self._reg, np.int16(-2)).astype(np.int16)
+        self._centre_edge_m = -1.0
+        self._centre_lab = self._reg
+        # footprint points in padded cell units as one matrix product per axis:
+        # (x, y, 1, cos, sin) @ _mu = u of every point, (x, y, 1, cos, sin) @ _mv = v
+        a, b = self._a, self._b
         one = np.ones_like(lx)
-        self._mu = np.stack([one, lx / res, -ly / res])
-        self._mv = np.stack([one, lx / res, ly / res])
+        self._mu = np.stack([a[0] * one, a[1] * one, b[0] * one, lx / res, -ly / res])
+        self._mv = np.stack([a[2] * one, a[3] * one, b[1] * one, ly / res, lx / res])
 
     def _flat(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Map-frame cell coordinates -> flat indices into the padded grids."""
@@ -190,25 +198,45 @@ class FootprintEvaluator:
         k = self._flat(u, v)
         return self._reg[k], self._ed[k], self._h[k]
 
+    def region_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Region id at points (N,) (-1: off the map or not steppable)."""
+        u, v = self.to_cells(x, y)
+        return self._reg[self._flat(u, v)]
+
+    def centre_region(self, x: np.ndarray, y: np.ndarray, min_edge_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """Region id at points whose edge distance is at least `min_edge_m` (-1 elsewhere), and height."""
+        if min_edge_m != self._centre_edge_m:
+            self._centre_edge_m = min_edge_m
+            self._centre_lab = np.where(self._ed >= min_edge_m, self._reg, np.int16(-1)).astype(np.int16)
+        u, v = self.to_cells(x, y)
+        k = self._flat(u, v)
+        return self._centre_lab[k], self._h[k]
+
     def footprints(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, rid0: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
         """ValidityTest (given the centre's region `rid0`) and Eq. 2 score for poses (N,).
 
-        Poses whose centre is off the map (`rid0` < 0) come out invalid with a score of 0.
+        Poses whose centre is not on a steppable cell (`rid0` < 0) come out invalid with a score of 0.
         """
-        u, v = self.to_cells(x, y)
-        u = np.minimum(np.maximum(u, self._cmin), self._cumax)  # keeps every point inside the padding
-        v = np.minimum(np.maximum(v, self._cmin), self._cvmax)
-        th = yaw - self.map_yaw
-        c, s = np.cos(th), np.sin(th)
-        uu = np.stack([u, c, s], 1) @ self._mu
-        vv = np.stack([v, s, c], 1) @ self._mv
-        k = vv.astype(np.intp)
+        x, y = np.asarray(x, float), np.asarray(y, float)
+        rid0 = np.asarray(rid0)
+        if (rid0 < 0).any():  # their points may lie beyond the padding: move those centres onto the map
+            u, v = self.to_cells(x, y)
+            u = np.minimum(np.maximum(u, self._cmin), self._cumax)
+            v = np.minimum(np.maximum(v, self._cmin), self._cvmax)
+            a = self._a
+            det = a[0] * a[3] - a[1] * a[2]
+            u, v = u - self._b[0], v - self._b[1]
+            x, y = (a[3] * u - a[1] * v) / det, (a[0] * v - a[2] * u) / det
+        th = np.asarray(yaw, float) - self.map_yaw
+        X = np.stack([x, y, np.ones_like(x), np.cos(th), np.sin(th)], 1)
+        vv = X @ self._mv
+        k = vv.astype(np.intp)  # a centre on the map keeps every point inside the padding
         k *= self._w
-        k += uu.astype(np.intp)
-        rid = self._reg[k]
-        same = rid == rid0[:, None]
+        k += (X @ self._mu).astype(np.intp)
         nc = self.n_cover
-        ok = same[:, :nc].all(1) & (self._ed[k[:, :nc]] >= self.need_edge_m).all(1) & (rid0 >= 0)
-        score = self._w_centre + same[:, nc:] @ self._w_ring
+        r0 = rid0[:, None]
+        miss = (self._deep[k[:, :nc]] != r0) @ self._ones_cover  # cover points failing the test
+        ok = (miss == 0) & (rid0 >= 0)
+        score = self._w_centre + (self._reg[k[:, nc:]] == r0) @ self._w_ring
         return ok, np.where(ok, score, 0.0)

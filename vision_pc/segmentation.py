@@ -132,7 +132,7 @@ def _fill_runs(z: np.ndarray, ok: np.ndarray, max_run: int, max_step_m: float) -
     r, col = np.nonzero(cand)
     zp, zn = z[r, prev[r, col]], z[r, nxt[r, col]]
     span = (nxt[r, col] - prev[r, col]).astype(float)
-    good = np.abs(zn - zp) <= max_step_m * span
+    good = np.abs(zn - zp) <= max_step_m  # the two ends must be neighbours of one surface already
     w = (col - prev[r, col]) / span
     out[r[good], col[good]] = (zp + w * (zn - zp))[good]
     return out
@@ -254,7 +254,7 @@ def segment_planes(grid: HeightGrid, cfg: SegmentationConfig, z_window: tuple[fl
                 continue
             frac = w[inl].sum() / w.sum()
             if frac < cfg.min_inlier_fraction:
-                # keep the inliers' connected part as this plane, segment the outliers again
+                # this plane keeps its inliers (below); the outliers are segmented again
                 rest = np.zeros_like(m)
                 rest[fit_m] = ~inl
                 rl, rn = ndimage.label(rest)
@@ -262,12 +262,15 @@ def segment_planes(grid: HeightGrid, cfg: SegmentationConfig, z_window: tuple[fl
                     piece = rl == r
                     if piece.sum() >= min_cells:
                         pending.append(piece)
-                keep = np.zeros_like(m)
-                keep[fit_m] = inl
-                m = keep | (m & ~has[sl] & ~ndimage.binary_dilation(rest))
             a, b, c = (float(v) for v in coef)
             if math.hypot(a, b) > tan_max:
                 continue
+            # the plane's cells: those of the piece within plane_tol of it (drops mixed cells and
+            # flying pixels that joined the piece through small steps)
+            Y, X = np.mgrid[sl]
+            xs = np.where(has[sl], grid.x[sl], grid.x_min_m + (X + 0.5) * res)
+            ys = np.where(has[sl], grid.y[sl], grid.y_min_m + (Y + 0.5) * res)
+            m = m & (np.abs(z[sl] - (a * xs + b * ys + c)) <= cfg.plane_tol_m)
             cells = int(m.sum())
             if cells < min_cells:
                 continue

@@ -168,7 +168,10 @@ def score(m: SteppableMap, blocks: list[Block], frame, exact_depth: np.ndarray, 
     assert m.shape == region.shape
     mr = m.region
     steppable = mr >= 0
-    # match each map region to the top under most of its cells
+    # match each map region to the top under most of its cells; it spans several tops when it holds
+    # cells more than tol inside another top
+    ii, jj = np.nonzero(steppable)
+    xy = ref.cells_to_world(ii, jj)
     match: dict[int, int] = {}
     merged = []
     for rid in np.unique(mr[steppable]):
@@ -178,9 +181,13 @@ def score(m: SteppableMap, blocks: list[Block], frame, exact_depth: np.ndarray, 
             match[int(rid)] = -1
             continue
         cnt = np.bincount(under)
-        match[int(rid)] = int(np.argmax(cnt))
-        if (cnt > 0.02 * under.size + 5).sum() > 1:
-            merged.append((int(rid), [int(i) for i in np.flatnonzero(cnt > 0.02 * under.size + 5)]))
+        k = int(np.argmax(cnt))
+        match[int(rid)] = k
+        sel = mr[ii, jj] == rid
+        others = [g for g in range(len(tops)) if g != k and cnt.size > g and cnt[g] > 0
+                  and (group_edge_distance(tops[g], xy[sel]) > tol_m).sum() > 5]
+        if others:
+            merged.append((int(rid), [k, *others]))
     mapped_top = np.full(mr.shape, -1)
     for rid, k in match.items():
         mapped_top[mr == rid] = k
@@ -189,8 +196,6 @@ def score(m: SteppableMap, blocks: list[Block], frame, exact_depth: np.ndarray, 
     recall = (tp & vis).sum() / max(vis.sum(), 1)
     herr = np.abs(m.height[tp] - height[tp])
     # outward: every steppable cell centre within tol of its own top
-    ii, jj = np.nonzero(steppable)
-    xy = ref.cells_to_world(ii, jj)
     out_err = 0.0
     for rid, k in match.items():
         sel = mr[ii, jj] == rid

@@ -1,0 +1,493 @@
+"""`stepstone motion`: the Motion PC process — MuJoCo world + 500 Hz loop, wired to the bus.
+
+A thin shell around `motion_pc.loop.Loop` (the stages live in their own files). What it adds:
+- plan requests (paper §III): at every lift-off and every `refresh_period_s` during single support,
+  so the vision side can re-target the landing foot mid-swing (§VI-A, VII-B);
+- footstep arrays from the vision process land in a newest-only mailbox that the tick reads without
+  blocking, and go into the Step Data Buffer through its validated, all-or-nothing write;
+- the world state for the depth camera (62.5 Hz in realtime);
+- safety: a new step starts only with footsteps from a plan accepted within `plan_timeout_s`; otherwise
+  the robot finishes the step it is in and stands in double support, keeps asking, resumes when plans
+  come back, and ends the run `stopped` after `stop_timeout_s` without any;
+- lockstep (deterministic) mode per /work protocol (README "Two-process protocol"): world state and request
+  only at request instants, a bounded wait for the answer, and the plan applied `lockstep_latency_s` of
+  sim time after the request;
+- latencies on one clock (link = half the round trip less vision's own time; replan = frame capture →
+  applied in the SDB), the summary JSON and the MCAP log.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from motion_pc.controller import LIFTOFF, SINGLE, STANDING, TOUCHDOWN, Controller, ControllerConfig
+from motion_pc.loop import Loop, LoopConfig
+from motion_pc.walk import start_poses
+from shared import config as shared_config
+from shared.bus import (
+    BusError,
+    StatusBoard,
+    bus_config_from_args,
+    keys_from_args,
+    open_session,
+    topic_mailbox,
+    topic_publisher,
+)
+from shared.messages import (
+    BlockPose,
+    Footstep,
+    FootstepArray,
+    Goal,
+    PlanRequest,
+    Pose,
+    Status,
+    WorldState,
+    link_one_way_ns,
+    replan_latency_ns,
+)
+from shared.summary import (
+    build_summary,
+    forward_progress_m,
+    latency_block,
+    loop_block,
+    write_summary,
+)
+from sim import robot
+from sim.course import Course, load_course
+from sim.world import World
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+SIDE_INDEX = {"left": 0, "right": 1}
+
+
+@dataclass(frozen=True)
+class MotionNodeConfig:
+    world_state_every_ticks: int = 8  # realtime world-state rate = 500 / 8 = 62.5 Hz
+    refresh_period_s: float = 1.0 / 30.0  # [s] plan refresh during single support (camera rate)
+    plan_timeout_s: float = 0.6  # [s] sim: a step starts only with a plan accepted this recently
+    stop_timeout_s: float = 3.0  # [s] sim: standing this long without an accepted plan -> "stopped"
+    standing_request_period_s: float = 0.25  # [s] sim: requests while standing without footsteps
+    lockstep_latency_s: float = 0.05  # [s] sim: request -> plan applied, in lockstep
+    lockstep_reply_timeout_s: float = 20.0  # [s] wall: wait for the answer to a request, in lockstep
+    double_support_ratio: float = 0.2  # double-support share of each step's duration
+    goal_lateral_m: float = 0.5  # [m] |midpoint y - goal.y| allowed at the goal (INTERFACES.md §2)
+    time_limit_s: float = 90.0  # [s] sim-time limit when no --timeout is given
+    status_period_s: float = 0.5  # [s] wall: heartbeat period
+    progress_period_s: float = 2.0  # [s] wall: progress line period
+    log_state_hz: float = 100.0  # /robot/state rate in the MCAP log
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+
+
+@dataclass
+class _Request:
+    seq: int
+    sim_time_s: float
+    phase_single: bool
+    liftoffs: int  # lift-offs counted when it was sent
+
+
+class MotionNode:
+    """The bus side of the motion process: requests out, footsteps in, world state out."""
+
+    def __init__(self, ns: argparse.Namespace, cfg: MotionNodeConfig, course: Course, session, keys, logger):
+        self.ns, self.cfg, self.course = ns, cfg, course
+        self.lockstep = ns.mode == "lockstep"
+        self.session, self.keys, self.logger = session, keys, logger
+        self.pub_world = topic_publisher(session, keys, "world_state")
+        self.pub_request = topic_publisher(session, keys, "plan_request")
+        self.pub_status = topic_publisher(session, keys, "status", process="motion")
+        self.steps_in = topic_mailbox(session, keys, "footsteps")
+        self.board = StatusBoard(session, keys)
+        left, right = start_poses(course)
+        self.world = World(course)
+        self.controller = Controller(cfg.controller, left, right)
+        self.dt = self.controller.cfg.dt_s
+        self.max_sim_s = ns.timeout if ns.timeout is not None else cfg.time_limit_s
+        self.loop = Loop(self.controller, self.world,
+                         LoopConfig(mode=ns.mode, max_ticks=int(self.max_sim_s / self.dt) + 10))
+        t_step = course.step_time_s
+        self.t_double = cfg.double_support_ratio * t_step
+        self.t_single = t_step - self.t_double
+        # bookkeeping
+        self.world_seq = 0
+        self.req_seq = 0
+        self.requests: dict[int, _Request] = {}
+        self.pending: list[tuple[float, FootstepArray, int]] = []  # lockstep: (apply at sim t, msg, rx ns)
+        self.liftoffs = 0
+        self.next_refresh_s = math.inf
+        self.next_standing_request_s = 0.0
+        self.last_plan_ok_s = -math.inf
+        self.standing_since_s: float | None = 0.0
+        self.goal_reached = False
+        self.stop_reason: str | None = None
+        self.stop_requested = False
+        self.vision_lost = False
+        self.latency: dict[str, list[float]] = {"mapping": [], "planning": [], "link": [], "replan": []}
+        self.n_plans = self.n_refused = self.n_failed_plans = self.n_no_answer = 0
+        self.midswing_replans = 0
+        self._logged_steps = 0
+        self._t_status = 0.0
+        self._t_progress = time.monotonic()
+        self._rows = np.zeros((16, 7))
+        self._log_every = max(1, round(1.0 / (cfg.log_state_hz * self.dt))) if cfg.log_state_hz > 0 else 0
+
+    # ------------------------------------------------------------------ messages out
+    def _status(self, state: str, detail: str = "") -> None:
+        self.pub_status.put(Status(seq=0, stamp_ns=time.monotonic_ns(), sim_time_s=max(self.world.t_s, 0.0),
+                                   process="motion", state=state, pid=os.getpid(), detail=detail[:200]))
+
+    def world_state_msg(self) -> WorldState:
+        ws = self.world.world_state()
+        c = self.controller
+        self.world_seq += 1
+
+        def pose(p4) -> Pose:
+            return Pose(pos=(p4[0], p4[1], p4[2]), quat=(math.cos(p4[3] / 2), 0.0, 0.0, math.sin(p4[3] / 2)))
+
+        blocks = tuple(
+            BlockPose(id=bid, pos=(b[0], b[1], b[2]), quat=(math.cos(b[3] / 2), 0.0, 0.0, math.sin(b[3] / 2)))
+            for bid, b in ws.blocks.items()
+        )
+        q = ws.torso_quat / np.linalg.norm(ws.torso_quat)
+        phase = {STANDING: "standing", SINGLE: "single"}.get(c.gait.phase, "double")
+        single = c.gait.phase == SINGLE
+        prog = 0.0
+        if math.isfinite(c.gait.duration_s) and c.gait.duration_s > 0:
+            prog = min(max(c.gait.elapsed_s / c.gait.duration_s, 0.0), 1.0)
+        return WorldState(
+            seq=self.world_seq, stamp_ns=time.monotonic_ns(), sim_time_s=max(ws.t_s, 0.0),
+            torso=Pose(pos=tuple(float(v) for v in ws.torso_pos), quat=tuple(float(v) for v in q)),
+            left_foot=pose(ws.feet["left"]), right_foot=pose(ws.feet["right"]),
+            left_contact=not (single and c.gait.swing_side == 0), right_contact=not (single and c.gait.swing_side == 1),
+            blocks=blocks, phase=phase, swing_side=robot.SIDES[c.gait.swing_side] if single else None,
+            phase_progress=prog, step_index=self.liftoffs, qpos=None,
+        )
+
+    def request_msg(self, reason: str, frame_world_seq: int | None) -> PlanRequest:
+        c, sdb = self.controller, self.controller.sdb
+        single = c.gait.phase == SINGLE
+        if single:
+            swing = c.gait.swing_side
+            stance = 1 - swing
+            t = sdb.peek(0)
+            target = Footstep(side=robot.SIDES[swing], x=float(t[1]), y=float(t[2]), z=float(t[3]), yaw=float(t[4]))
+            sp = c.feet_ref[swing]
+            swing_pos = (float(sp[0]), float(sp[1]), float(sp[2]))
+            remaining = max(float(c.swing.remaining_s(c.gait.elapsed_s)), 0.0)
+        else:
+            first = sdb.required_first_side
+            swing = first if first in (0, 1) else 0  # from standing: left first
+            stance = 1 - swing
+            target, swing_pos, remaining = None, None, 0.0
+        sp = sdb.stance_pose(stance)
+        self.req_seq += 1
+        self.requests[self.req_seq] = _Request(self.req_seq, self.world.t_s, single, self.liftoffs)
+        for old in [k for k in self.requests if k < self.req_seq - 64]:
+            del self.requests[old]
+        return PlanRequest(
+            seq=self.req_seq, stamp_ns=time.monotonic_ns(), sim_time_s=max(self.world.t_s, 0.0), reason=reason,
+            phase="single" if single else ("standing" if c.gait.phase == STANDING else "double"),
+            swing_side=robot.SIDES[swing] if single else None, step_index=self.liftoffs, target=target,
+            stance=Footstep(side=robot.SIDES[stance], x=float(sp[0]), y=float(sp[1]), z=float(sp[2]), yaw=float(sp[3])),
+            swing_pos=swing_pos, swing_remaining_s=remaining, goal=Goal(x=self.course.goal[0], y=self.course.goal[1]),
+            frame_world_seq=frame_world_seq,
+        )
+
+    def send_request(self, reason: str) -> None:
+        if self.lockstep:
+            ws = self.world_state_msg()
+            self.pub_world.put(ws)
+            req = self.request_msg(reason, ws.seq)
+            self.pub_request.put(req)
+            msg, rx = self._await_reply(req.seq)
+            if msg is None:
+                self.n_no_answer += 1
+                return
+            self.pending.append((self.world.t_s + self.cfg.lockstep_latency_s, msg, rx))
+        else:
+            self.pub_request.put(self.request_msg(reason, None))
+
+    def _await_reply(self, seq: int) -> tuple[FootstepArray | None, int]:
+        deadline = time.monotonic() + self.cfg.lockstep_reply_timeout_s
+        while not self.stop_requested:
+            msg, rx = self.steps_in.take()
+            if msg is not None and msg.request_seq == seq:
+                return msg, rx
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None, 0
+            self.steps_in.wait(min(left, 0.5))
+        return None, 0
+
+    # ------------------------------------------------------------------ footsteps in
+    def apply_plan(self, msg: FootstepArray, rx_ns: int) -> None:
+        """Footstep array → SDB (validated). Skips footsteps that were landed since the request."""
+        c, sdb, lg = self.controller, self.controller.sdb, self.logger
+        req = self.requests.get(msg.request_seq)
+        self.n_plans += 1
+        if msg.mapping_ns is not None:
+            self.latency["mapping"].append(msg.mapping_ns / 1e6)
+        self.latency["planning"].append(msg.planning_ns / 1e6)
+        link_ms = link_one_way_ns(msg, rx_ns) / 1e6
+        self.latency["link"].append(link_ms)
+        if lg:
+            lg.log_latency("mapping", msg.mapping_ns / 1e6) if msg.mapping_ns is not None else None
+            lg.log_latency("planning", msg.planning_ns / 1e6)
+            lg.log_latency("link", link_ms)
+        if msg.status == "failed" or not msg.footsteps or req is None or self.goal_reached:
+            if msg.status == "failed":
+                self.n_failed_plans += 1
+                if lg:
+                    lg.log_event("stop", f"planner found no path: {msg.reason}", level="warning")
+            return
+        single_now = c.gait.phase == SINGLE
+        first_plan = req.liftoffs if req.phase_single else req.liftoffs + 1  # lift-off number of footsteps[0]
+        first_now = self.liftoffs if single_now else self.liftoffs + 1
+        skip = first_now - first_plan
+        steps = msg.footsteps[skip:] if skip >= 0 else ()
+        if not steps:
+            return
+        n = min(len(steps), self._rows.shape[0])
+        rows = self._rows[:n]
+        for i in range(n):
+            f = steps[i]
+            rows[i] = (SIDE_INDEX[f.side], f.x, f.y, f.z, f.yaw, self.t_single, self.t_double)
+        if single_now and sdb.n_steps > 0:
+            rows[0, 5:7] = sdb.peek(0)[5:7]  # the swing under way keeps its timing
+        prev0 = sdb.peek(0).copy() if sdb.n_steps > 0 else None
+        res = c.write_footsteps(rows, source="planner", from_index=0)
+        applied_ns = time.monotonic_ns()
+        mid = bool(res.ok and single_now and res.index0_changed)
+        if lg:
+            lg.log_sdb("planner", bool(res.ok), res.reason or "", bool(res.index0_changed), rows.tolist(), mid,
+                       self.world.t_s, previous_index0=None if prev0 is None else prev0.tolist())
+        if not res.ok:
+            self.n_refused += 1
+            print(f"[motion] t={self.world.t_s:6.2f} s plan {msg.seq} refused: {res.reason}", flush=True)
+            return
+        self.last_plan_ok_s = self.world.t_s
+        if mid:
+            self.midswing_replans += 1
+        if self.vision_lost:
+            self.vision_lost = False
+            print(f"[motion] t={self.world.t_s:6.2f} s plans are back: walking on", flush=True)
+            if lg:
+                lg.log_event("vision_back", "plans are back")
+        replan_ms = replan_latency_ns(msg, rx_ns, applied_ns) / 1e6
+        if msg.frame_age_ns is not None:
+            self.latency["replan"].append(replan_ms)
+            if lg:
+                lg.log_latency("replan", replan_ms)
+        if lg:
+            lg.log_footsteps_received(
+                msg.seq, msg.request_seq, [f.as_tuple() for f in msg.footsteps], list(msg.safety),
+                mapping_ms=(msg.mapping_ns or 0) / 1e6, planning_ms=msg.planning_ns / 1e6, link_ms=link_ms,
+                replan_ms=replan_ms, frame_age_ms=(msg.frame_age_ns or 0) / 1e6, status=msg.status,
+            )
+
+    def _truncate(self, why: str) -> None:
+        sdb = self.controller.sdb
+        if sdb.n_steps == 0:
+            return
+        res = self.controller.write_footsteps(self._rows[:0], source="safety", from_index=0)
+        if self.logger:
+            self.logger.log_sdb("safety", bool(res.ok), res.reason or why, bool(res.index0_changed), [], False,
+                                self.world.t_s)
+
+    # ------------------------------------------------------------------ loop hooks
+    def pre_tick(self, lp: Loop) -> None:
+        c, t = self.controller, self.world.t_s
+        if self.lockstep:
+            while self.pending and self.pending[0][0] <= t:
+                _, msg, rx = self.pending.pop(0)
+                self.apply_plan(msg, rx)
+        else:
+            msg, rx = self.steps_in.take()
+            if msg is not None:
+                self.apply_plan(msg, rx)
+        if self.goal_reached or self.stop_requested:
+            return
+        if c.gait.phase == SINGLE:
+            if t >= self.next_refresh_s and (self.ns.mode == "realtime" or not self.pending):
+                self.next_refresh_s = t + self.cfg.refresh_period_s
+                if c.swing.remaining_s(c.gait.elapsed_s) > 0.1:
+                    self.send_request("swing_refresh")
+        elif c.sdb.n_steps == 0 and t >= self.next_standing_request_s and not self.pending:
+            self.next_standing_request_s = t + self.cfg.standing_request_period_s
+            self.send_request("startup")
+
+    def on_event(self, lp: Loop, ev: int, side: int) -> None:
+        t = self.world.t_s
+        if ev == LIFTOFF:
+            self.liftoffs += 1
+            self.standing_since_s = None
+            self.next_refresh_s = t + self.cfg.refresh_period_s
+            if not self.goal_reached:
+                self.send_request("single_support_start")
+        elif ev == TOUCHDOWN:
+            mid = self._feet_mid()
+            gx, gy = self.course.goal
+            if mid[0] > gx and abs(mid[1] - gy) <= self.cfg.goal_lateral_m:
+                self.goal_reached = True
+                self._truncate("goal reached")
+            elif t - self.last_plan_ok_s > self.cfg.plan_timeout_s:
+                if not self.vision_lost:
+                    print(f"[motion] t={t:6.2f} s no fresh plan for {t - self.last_plan_ok_s:.2f} s: "
+                          "stopping in double support", flush=True)
+                    if self.logger:
+                        self.logger.log_event("vision_lost", "no fresh plan: stopping in double support", level="warning")
+                self.vision_lost = True
+                self._truncate("no fresh plan")
+
+    def post_tick(self, lp: Loop) -> None:
+        c, t, lg = self.controller, self.world.t_s, self.logger
+        if not self.lockstep and lp.ticks % self.cfg.world_state_every_ticks == 0:
+            self.pub_world.put(self.world_state_msg())
+        if c.gait.phase == STANDING and c.sdb.n_steps == 0:
+            if self.standing_since_s is None:
+                self.standing_since_s = t
+        if lg:
+            st = lp.stats
+            if st.n:
+                i = st.n - 1
+                lg.log_tick(t, float(st.period_ms[i]), float(st.compute_ms[i]), float(st.slack_ms[i]),
+                            bool(st.compute_ms[i] > 2.0), lp.ticks)
+            if self._log_every and lp.ticks % self._log_every == 0:
+                e = c.estimator
+                lg.log_state(t, com_ref=c.com_ref.tolist(), com=e.com.tolist(), zmp_ref=c.zref.zmp[0].tolist(),
+                             zmp=e.zmp.tolist(), cp_ref=c.preview.com.tolist(), cp=e.cp.tolist(),
+                             swing_ref=c.feet_ref[c.gait.swing_side, :3].tolist() if c.gait.phase == SINGLE else [0.0, 0.0, 0.0],
+                             phase=int(c.gait.phase), q=self.loop.obs.q.tolist() if hasattr(self.loop.obs, "q") else [],
+                             q_ref=c.q_cmd.tolist())
+            while self._logged_steps < len(lp.steps):
+                s = lp.steps[self._logged_steps]
+                rec = s.to_json()
+                rec["landing_error_m"] = round(math.hypot(s.landed[0] - s.target[0], s.landed[1] - s.target[1]), 4)
+                lg.log_step_landed(rec, s.t_s)
+                self._logged_steps += 1
+        now = time.monotonic()
+        if now - self._t_status >= self.cfg.status_period_s:
+            self._t_status = now
+            self._status("running")
+        if now - self._t_progress >= self.cfg.progress_period_s:
+            self._t_progress = now
+            mid = self._feet_mid()
+            print(f"[motion] t={t:6.2f} s  steps {len(lp.steps):3d}  x={mid[0]:5.2f} m  plans {self.n_plans} "
+                  f"(refused {self.n_refused}, failed {self.n_failed_plans})  mid-swing replans {self.midswing_replans}",
+                  flush=True)
+
+    def done(self, lp: Loop) -> bool:
+        if self.stop_requested:
+            self.stop_reason = self.stop_reason or "stop requested"
+            return True
+        c = self.controller
+        if self.goal_reached and c.gait.phase == STANDING:
+            return True
+        if self.standing_since_s is not None and c.gait.phase == STANDING and c.sdb.n_steps == 0:
+            if self.world.t_s - self.standing_since_s > self.cfg.stop_timeout_s:
+                self.stop_reason = f"no accepted plan for {self.cfg.stop_timeout_s:.1f} s"
+                return True
+        return False
+
+    def _feet_mid(self) -> tuple[float, float]:
+        a, b = self.world.sole_pose("left"), self.world.sole_pose("right")
+        return (0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]))
+
+    # ------------------------------------------------------------------ run
+    def run(self) -> dict:
+        lp = self.loop
+        lp.reset()
+        lp.pre_tick, lp.post_tick, lp.on_event = self.pre_tick, self.post_tick, self.on_event
+        if self.logger:
+            self.logger.log_course(self.course)
+        mid0 = self._feet_mid()
+        self._status("ready")
+        print(f"[motion] {self.course.name} (seed {self.ns.seed}), mode {self.ns.mode}, goal x={self.course.goal[0]:.2f} m",
+              flush=True)
+        result = lp.run(self.done, self.max_sim_s)
+        if result == "completed":
+            result = "completed" if self.goal_reached else "stopped"
+        mid1 = self._feet_mid()
+        st = lp.stats
+        distance = forward_progress_m(mid0, mid1, self.course.start[2])
+        return build_summary(
+            course=self.course.name, seed=self.ns.seed, mode=self.ns.mode, result=result, sim_time_s=self.world.t_s,
+            distance_m=distance, first_liftoff_s=lp.first_liftoff_s, last_touchdown_s=lp.last_touchdown_s,
+            steps=[s.to_json() for s in lp.steps],
+            loop=loop_block(st.period_ms[: st.n], st.compute_ms[: st.n], st.overruns),
+            latency=latency_block(self.latency), log=self.ns.log,
+            extra={"motion": {
+                "plans_received": self.n_plans, "plans_refused": self.n_refused, "plans_failed": self.n_failed_plans,
+                "requests": self.req_seq, "requests_unanswered": self.n_no_answer,
+                "mid_swing_replans": self.midswing_replans, "stop_reason": self.stop_reason,
+                "fall_reason": self.world.fall_reason, "skipped_ticks": st.skipped,
+                "footsteps_decode_failures": self.steps_in.decode_failures,
+                "lockstep_latency_s": self.cfg.lockstep_latency_s if self.lockstep else None,
+            }},
+        )
+
+
+def main(ns: argparse.Namespace) -> int:
+    """Entry point of `stepstone motion` (arguments: shared/cli.py)."""
+    try:
+        cfg = shared_config.load(MotionNodeConfig, ns.config)
+    except (shared_config.ConfigError, OSError) as e:
+        print(f"stepstone motion: bad config: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if ns.timeout is not None and not (math.isfinite(ns.timeout) and ns.timeout > 0):
+        print(f"stepstone motion: --timeout must be > 0 s, got {ns.timeout}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    course = load_course(ns.course, ns.seed)
+    try:
+        session = open_session(bus_config_from_args(ns))
+    except BusError as e:
+        print(f"stepstone motion: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    keys = keys_from_args(ns)
+    logger = None
+    if ns.log:
+        from shared.recorder import open_run_log
+
+        logger = open_run_log(ns.log, state_rate_hz=cfg.log_state_hz)
+        logger.log_config({"motion": dataclasses.asdict(cfg),
+                           "course": course.to_json(), "seed": ns.seed, "mode": ns.mode})
+    node = MotionNode(ns, cfg, course, session, keys, logger)
+
+    def on_signal(signum, frame):  # noqa: ARG001 - signal handler signature
+        node.stop_requested = True
+        node.stop_reason = f"signal {signal.Signals(signum).name}"
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    node._status("starting")
+    t0 = time.monotonic()
+    ok = node.board.wait_for(["vision", "camera"], ["ready", "running"], ns.wait_peers)
+    if not ok:
+        print(f"[motion] vision/camera not ready after {ns.wait_peers:.0f} s; walking starts only with plans",
+              flush=True)
+    else:
+        print(f"[motion] peers ready after {time.monotonic() - t0:.1f} s", flush=True)
+    try:
+        summary = node.run()
+    finally:
+        node._status("stopped")
+    if logger:
+        logger.log_summary(summary)
+        logger.close()
+    if ns.summary:
+        write_summary(ns.summary, summary)
+    print(f"[motion] result: {summary['result']}"
+          + (f" ({summary['motion']['stop_reason']})" if summary["motion"]["stop_reason"] else "")
+          + (f" ({summary['motion']['fall_reason']})" if summary["result"] == "fell" else ""), flush=True)
+    node.world.close()
+    session.close()
+    return EXIT_OK if summary["result"] == "completed" else EXIT_FAILED

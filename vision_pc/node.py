@@ -1,0 +1,568 @@
+"""`stepstone vision`: the Vision PC process — depth frame -> steppable map -> footstep plan (paper
+Fig. 2, §IV–V), wired to the bus as /work/notes/protocol.md says.
+
+Three layers, so that everything but the last can be tested without Zenoh:
+- pure conversions between bus messages and the stages' own types: `mapping_inputs_from_frame`,
+  `plan_request_from_msg`, `footstep_array_from_plan`, `map_summary_from_map`, `planner_seed`;
+- `VisionCore`: the protocol's state machine (newest map, lockstep wait for the frame of
+  `frame_world_seq`, `--no-replan`), messages in, messages out, clock injected;
+- `main(ns)`: the shell. Zenoh callbacks only fill newest-only mailboxes that share one wake event;
+  the loop blocks on it (no polling), takes the newest request and the newest frame, and publishes.
+
+Realtime: every new frame is mapped (older unread frames are dropped by the mailbox), every new
+request is planned at once on the newest map, with the planner's time budget as a cap. Lockstep: a
+request waits (bounded) for the map of the frame rendered from its `frame_world_seq`; the planner is
+seeded by (run seed, request seq) and stops on its sample budget only, so equal inputs give equal
+footsteps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import dataclasses
+import math
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shared import messages as msgs
+from shared.config import ConfigError, load
+from sim.course import Course, load_course
+from vision_pc.depth import Intrinsics, base_pose_of, pose_matrix
+from vision_pc.grid import SteppableMap, ground_truth_map
+from vision_pc.mapping import MappingConfig, build_map
+from vision_pc.planner import FootstepPlanner, Plan, PlannerConfig, PlanRequest, SwingState
+
+PROCESS = "vision"
+DEPTH_SCALE_M = 0.001  # DepthFrame.depth is uint16 millimetres
+EXIT_OK, EXIT_BAD_INPUT = 0, 2
+
+
+@dataclass(frozen=True)
+class VisionConfig:
+    """The vision process (section [vision] of the run's config TOML)."""
+
+    mapping: MappingConfig = field(default_factory=MappingConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    realtime_time_budget_ms: float = 30.0  # planner cap in realtime; lockstep: sample budget only
+    lockstep_frame_wait_s: float = 15.0  # lockstep: longest wait for the frame a request names
+    maps_kept: int = 8  # recent maps kept by world seq (lockstep requests name one)
+    map_summary_every: int = 3  # publish a MapSummary for every Nth map (the first included)
+    summary_grid_resolution_m: float = 0.02  # MapSummary.grid_z cell size; 0 = no grid
+    progress_period_s: float = 5.0  # one progress line this often
+
+    def __post_init__(self) -> None:
+        if self.maps_kept < 1 or self.map_summary_every < 0:
+            raise ValueError("maps_kept must be >= 1 and map_summary_every >= 0")
+        if self.lockstep_frame_wait_s <= 0 or self.realtime_time_budget_ms < 0:
+            raise ValueError("lockstep_frame_wait_s must be > 0, realtime_time_budget_ms >= 0")
+        if self.summary_grid_resolution_m < 0:
+            raise ValueError("summary_grid_resolution_m must be >= 0")
+
+
+# ---------------------------------------------------------------------------------------------
+# Pure conversions: bus messages <-> stage types
+
+
+def depth_u16_to_m(depth: np.ndarray, scale_m: float = DEPTH_SCALE_M) -> np.ndarray:
+    """uint16 depth counts -> float32 metres (0 stays 0 = no return)."""
+    return np.asarray(depth, dtype=np.float32) * np.float32(scale_m)
+
+
+def intrinsics_from_msg(k: msgs.Intrinsics) -> Intrinsics:
+    return Intrinsics(k.width, k.height, k.fx, k.fy, k.cx, k.cy)
+
+
+def mapping_inputs_from_frame(
+    frame: msgs.DepthFrame,
+) -> tuple[np.ndarray, Intrinsics, np.ndarray, tuple[float, float, float]]:
+    """A DepthFrame as `build_map` inputs: depth [m], intrinsics, 4x4 optical frame in world (VIO)
+    and the base pose (x, y, yaw) of the torso at capture (VIO): the map frame (paper §IV)."""
+    depth = depth_u16_to_m(frame.depth)
+    T_world_cam = pose_matrix(frame.camera.pos, frame.camera.quat)
+    base = base_pose_of(pose_matrix(frame.base.pos, frame.base.quat))
+    return depth, intrinsics_from_msg(frame.intrinsics), T_world_cam, base
+
+
+def planner_seed(run_seed: int, request_seq: int) -> int:
+    """The planner's seed for one request: a hash of (run seed, request seq), >= 0."""
+    ss = np.random.SeedSequence([int(run_seed) & 0xFFFFFFFFFFFFFFFF, int(request_seq)])
+    return int(ss.generate_state(1, np.uint64)[0] & np.uint64(2**63 - 1))
+
+
+def plan_request_from_msg(
+    msg: msgs.PlanRequest, *, seed: int = 0, default_goal: tuple[float, float] | None = None
+) -> PlanRequest:
+    """A bus PlanRequest as the planner's request (paper §III gait event -> Alg. 1 input).
+
+    The stance foot is the tree's root. In single support with a landing target the swing is
+    passed on (first footstep = that swing's landing; `swing_pos` missing: the target's xy).
+    The goal is the request's, else `default_goal` (the course's). `seed` is the planner seed.
+    """
+    st = msg.stance
+    swing = None
+    if msg.phase == "single" and msg.swing_side is not None and msg.target is not None:
+        t = msg.target
+        xy = (msg.swing_pos[0], msg.swing_pos[1]) if msg.swing_pos is not None else (t.x, t.y)
+        swing = SwingState(msg.swing_side, xy, (t.x, t.y, t.z, t.yaw), msg.swing_remaining_s)
+    goal = (msg.goal.x, msg.goal.y) if msg.goal is not None else default_goal
+    return PlanRequest(st.side, (st.x, st.y, st.z, st.yaw), swing, goal, seed)
+
+
+@dataclass(frozen=True)
+class MapEntry:
+    """A built map and where it came from (stamps: monotonic ns of the Vision PC host)."""
+
+    grid: SteppableMap
+    frame_seq: int
+    world_seq: int | None
+    sim_time_s: float
+    capture_ns: int  # DepthFrame.stamp_ns (camera clock = this host's)
+    mapping_ns: int  # compute of the map
+    ready_ns: int  # when the map was done
+    valid_pixels: int
+
+
+@dataclass(frozen=True)
+class PlanTimings:
+    """Stamps of one answer (vision clock, monotonic ns) and the map it used (None: no map)."""
+
+    received_ns: int  # request receipt
+    publish_ns: int
+    planning_ns: int
+    map: MapEntry | None = None
+
+
+def failed_plan(reason: str) -> Plan:
+    """A Plan that carries only why there is none."""
+    return Plan((), (), 0, 0.0, reason=reason)
+
+
+def footstep_array_from_plan(
+    plan: Plan,
+    request: msgs.PlanRequest,
+    timings: PlanTimings,
+    *,
+    seq: int,
+    max_footsteps: int = 4,
+) -> msgs.FootstepArray:
+    """The bus answer to `request`: the plan's footsteps (paper Alg. 1 output) with the request echo
+    and the vision-clock durations of INTERFACES.md §3 (all clamped at 0).
+
+    status: "ok" (max_footsteps found), "partial" (fewer, still a valid path), "failed" (none;
+    `reason` says why, the footstep list is empty).
+    """
+    m = timings.map
+    steps: tuple[msgs.Footstep, ...] = ()
+    safety: tuple[float, ...] = ()
+    if plan.found and plan.footsteps:
+        steps = tuple(
+            msgs.Footstep(side=f.side, x=f.x, y=f.y, z=f.z, yaw=f.yaw) for f in plan.footsteps
+        )[: msgs.MAX_FOOTSTEPS]
+        safety = tuple(float(s) for s in plan.safety)[: len(steps)]
+        if len(steps) >= max_footsteps:
+            status, reason = "ok", ""
+        else:
+            status, reason = "partial", f"{len(steps)} of {max_footsteps} footsteps"
+    else:
+        status, reason = "failed", plan.reason or "no plan"
+    score = float(plan.objective) if steps and math.isfinite(plan.objective) else 0.0
+    pub = timings.publish_ns
+    return msgs.FootstepArray(
+        seq=seq,
+        stamp_ns=pub,
+        sim_time_s=m.sim_time_s if m is not None else 0.0,
+        request_seq=request.seq,
+        request_stamp_ns=request.stamp_ns,
+        request_sim_time_s=request.sim_time_s,
+        frame_seq=m.frame_seq if m is not None else None,
+        request_to_publish_ns=max(0, pub - timings.received_ns),
+        planning_ns=max(0, timings.planning_ns),
+        mapping_ns=max(0, m.mapping_ns) if m is not None else None,
+        capture_to_map_ns=max(0, m.ready_ns - m.capture_ns) if m is not None else None,
+        frame_age_ns=max(0, pub - m.capture_ns) if m is not None else None,
+        footsteps=steps,
+        safety=safety,
+        score=score,
+        samples=max(0, int(plan.samples)),
+        status=status,
+        reason=reason[: msgs.MAX_TEXT_LEN],
+    )
+
+
+def _unit(v: tuple[float, float, float]) -> tuple[float, float, float]:
+    n = math.sqrt(sum(x * x for x in v))
+    if not (n > 0 and math.isfinite(n)):
+        return (0.0, 0.0, 1.0)
+    return (v[0] / n, v[1] / n, v[2] / n)
+
+
+def world_height_grid(
+    grid: SteppableMap, resolution_m: float, max_cells: int = 512
+) -> tuple[np.ndarray, tuple[float, float]] | None:
+    """The map's heights resampled on a world-aligned grid (MapSummary.grid_z convention: cell
+    (i, j) centred at origin + ((i + 0.5) r, (j + 0.5) r), NaN = not steppable); None if empty."""
+    if grid.region.size == 0 or resolution_m <= 0:
+        return None
+    ny, nx = grid.region.shape
+    r0 = grid.resolution_m
+    cx = np.array([grid.x_min_m, grid.x_min_m + nx * r0])
+    cy = np.array([grid.y_min_m, grid.y_min_m + ny * r0])
+    corners = grid.map_to_world(np.stack(np.meshgrid(cx, cy), -1).reshape(-1, 2))
+    lo, hi = corners.min(0), corners.max(0)
+    n_x = min(max(int(math.ceil((hi[0] - lo[0]) / resolution_m)), 1), max_cells)
+    n_y = min(max(int(math.ceil((hi[1] - lo[1]) / resolution_m)), 1), max_cells)
+    xs = lo[0] + (np.arange(n_x) + 0.5) * resolution_m
+    ys = lo[1] + (np.arange(n_y) + 0.5) * resolution_m
+    xy = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1)
+    z = grid.height_at(xy).astype(np.float32)
+    return z, (float(lo[0]), float(lo[1]))
+
+
+def map_summary_from_map(
+    entry: MapEntry, *, seq: int, publish_ns: int, grid_resolution_m: float = 0.0
+) -> msgs.MapSummary:
+    """What mapping made of one frame (paper §IV) for the recorder: regions (plane height and
+    normal, convex outline, area), stage timings, and optionally a coarse world-aligned height grid.
+
+    `points` is the number of valid depth pixels of the frame (the mapping stage does not report
+    how many of them survived its region-of-interest crop)."""
+    g = entry.grid
+    res2 = g.resolution_m**2
+    regions = []
+    for r in g.regions[: msgs.MAX_REGIONS]:
+        outline = np.asarray(r.outline_xy, dtype=np.float64).reshape(-1, 2)
+        if len(outline) < 3 or not np.isfinite(outline).all() or not math.isfinite(r.height_m):
+            continue
+        regions.append(
+            msgs.Region(
+                id=int(r.id),
+                height_m=float(r.height_m),
+                normal=_unit(tuple(float(v) for v in r.normal)),  # type: ignore[arg-type]
+                outline=outline[: msgs.MAX_POLYGON_VERTICES],
+                area_m2=float(r.n_cells * res2),
+            )
+        )
+    stage_ns = {
+        str(k)[: msgs.MAX_NAME_LEN]: max(0, int(round(v * 1e6)))
+        for k, v in g.timings_ms.items()
+        if k != "total" and math.isfinite(v)
+    }
+    hz = world_height_grid(g, grid_resolution_m) if grid_resolution_m > 0 else None
+    return msgs.MapSummary(
+        seq=seq,
+        stamp_ns=publish_ns,
+        sim_time_s=entry.sim_time_s,
+        frame_seq=entry.frame_seq,
+        capture_stamp_ns=entry.capture_ns,
+        mapping_ns=max(0, entry.mapping_ns),
+        stage_ns=dict(list(stage_ns.items())[:32]),
+        points=entry.valid_pixels,
+        regions=tuple(regions),
+        grid_z=hz[0] if hz is not None else None,
+        grid_origin_xy=hz[1] if hz is not None else (0.0, 0.0),
+        grid_resolution_m=grid_resolution_m if hz is not None else 0.0,
+    )
+
+
+def map_frame(frame: msgs.DepthFrame, cfg: MappingConfig, clock: Callable[[], int]) -> MapEntry:
+    """Build the map of one DepthFrame (paper §IV) and stamp it."""
+    t0 = clock()
+    depth, k, T_world_cam, base = mapping_inputs_from_frame(frame)
+    grid = build_map(depth, k, T_world_cam, base, cfg, frame_seq=frame.seq, stamp_ns=frame.stamp_ns)
+    ready = clock()
+    total = grid.timings_ms.get("total")
+    mapping_ns = (
+        int(round(total * 1e6)) if total is not None and math.isfinite(total) else ready - t0
+    )
+    return MapEntry(
+        grid,
+        frame.seq,
+        frame.world_seq,
+        frame.sim_time_s,
+        frame.stamp_ns,
+        mapping_ns,
+        ready,
+        int(np.count_nonzero(frame.depth)),
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# The protocol's state machine, without the bus
+
+
+@dataclass
+class _Pending:
+    request: msgs.PlanRequest
+    received_ns: int
+    deadline_ns: int
+
+
+class VisionCore:
+    """Maps frames and answers plan requests as protocol.md says; returns the messages to publish.
+
+    `on_frame` -> (MapSummary or None, answers), `on_request` -> answers, `expire` -> answers
+    (lockstep requests whose frame never came). Never raises on a message: a failure becomes a
+    "failed" FootstepArray (requests) or a counted error (frames).
+    """
+
+    def __init__(
+        self,
+        cfg: VisionConfig,
+        course: Course | None,
+        *,
+        mode: str = "realtime",
+        seed: int = 0,
+        replan: bool = True,
+        clock: Callable[[], int] = time.monotonic_ns,
+        log: Callable[[str], None] | None = None,
+    ):
+        if mode not in ("realtime", "lockstep"):
+            raise ValueError(f"mode {mode!r}: expected realtime or lockstep")
+        self.cfg, self.mode, self.seed, self.replan = cfg, mode, int(seed), replan
+        budget = 0.0 if mode == "lockstep" else cfg.realtime_time_budget_ms
+        self.planner_cfg = dataclasses.replace(cfg.planner, time_budget_ms=budget)
+        self.planner = FootstepPlanner(self.planner_cfg)
+        self.goal = (float(course.goal[0]), float(course.goal[1])) if course is not None else None
+        self._clock = clock
+        self._log = log or (lambda _s: None)
+        self.newest: MapEntry | None = None
+        self._by_world: collections.OrderedDict[int, MapEntry] = collections.OrderedDict()
+        self.pending: _Pending | None = None
+        self._held: dict[int, tuple[Plan, MapEntry | None]] = {}  # --no-replan: plan per step
+        self._seq_steps = 0
+        self._seq_summary = 0
+        # counters and recent timings [ms] for the progress line
+        self.frames = self.maps = self.empty_maps = self.frame_errors = 0
+        self.plans = self.failed = self.partial = self.resent = self.superseded = 0
+        self.timeouts = 0
+        self.map_ms: collections.deque[float] = collections.deque(maxlen=300)
+        self.plan_ms: collections.deque[float] = collections.deque(maxlen=300)
+        self.last_error = ""
+
+    # ---- frames -----------------------------------------------------------------------------
+    def on_frame(
+        self, frame: msgs.DepthFrame, received_ns: int
+    ) -> tuple[msgs.MapSummary | None, list[msgs.FootstepArray]]:
+        """Map a new frame (paper §IV); answer a lockstep request that waited for it."""
+        del received_ns
+        self.frames += 1
+        try:
+            entry = map_frame(frame, self.cfg.mapping, self._clock)
+        except Exception as e:  # noqa: BLE001 - a frame that decoded but cannot be mapped
+            self.frame_errors += 1
+            self.last_error = f"frame {frame.seq}: {type(e).__name__}: {e}"
+            self._log(f"cannot map depth frame {frame.seq}: {type(e).__name__}: {e}")
+            return None, []
+        self.maps += 1
+        self.empty_maps += entry.grid.is_empty
+        self.map_ms.append(entry.mapping_ns * 1e-6)
+        self.newest = entry
+        if entry.world_seq is not None:
+            self._by_world[entry.world_seq] = entry
+            self._by_world.move_to_end(entry.world_seq)
+            while len(self._by_world) > self.cfg.maps_kept:
+                self._by_world.popitem(last=False)
+        summary = None
+        every = self.cfg.map_summary_every
+        if every and (self.maps - 1) % every == 0:
+            self._seq_summary += 1
+            summary = map_summary_from_map(
+                entry,
+                seq=self._seq_summary,
+                publish_ns=self._clock(),
+                grid_resolution_m=self.cfg.summary_grid_resolution_m,
+            )
+        out = []
+        p = self.pending
+        if p is not None and p.request.frame_world_seq == entry.world_seq:
+            self.pending = None
+            out.append(self._answer(p.request, p.received_ns, entry))
+        return summary, out
+
+    # ---- requests ---------------------------------------------------------------------------
+    def on_request(self, req: msgs.PlanRequest, received_ns: int) -> list[msgs.FootstepArray]:
+        """Plan now on the newest map (realtime), or on the map of `frame_world_seq` once it
+        exists (lockstep); with replanning off, a swing refresh gets the step's plan again."""
+        if not self.replan and req.reason == "swing_refresh":
+            held = self._held.get(req.step_index)
+            if held is not None:
+                self.resent += 1
+                plan, entry = held
+                return [self._publishable(plan, req, received_ns, 0, entry)]
+        w = req.frame_world_seq
+        if self.mode == "lockstep" and w is not None:
+            entry = self._by_world.get(w)
+            if entry is None:
+                if self.pending is not None:
+                    self.superseded += 1
+                    self._log(
+                        f"request {self.pending.request.seq} superseded by {req.seq} before its "
+                        f"frame (world seq {self.pending.request.frame_world_seq}) came"
+                    )
+                wait_ns = int(self.cfg.lockstep_frame_wait_s * 1e9)
+                self.pending = _Pending(req, received_ns, received_ns + wait_ns)
+                return []
+            return [self._answer(req, received_ns, entry)]
+        return [self._answer(req, received_ns, self.newest)]
+
+    def expire(self) -> list[msgs.FootstepArray]:
+        """Answer "failed" to a lockstep request whose frame did not come in time."""
+        p = self.pending
+        if p is None or self._clock() < p.deadline_ns:
+            return []
+        self.pending = None
+        self.timeouts += 1
+        s = self.cfg.lockstep_frame_wait_s
+        reason = f"no_frame: no depth frame of world seq {p.request.frame_world_seq} within {s:g} s"
+        self._log(f"request {p.request.seq}: {reason}")
+        return [self._publishable(failed_plan(reason), p.request, p.received_ns, 0, None)]
+
+    def next_deadline_s(self) -> float | None:
+        """Seconds until the pending lockstep request expires (None: nothing pending)."""
+        if self.pending is None:
+            return None
+        return max(0.0, (self.pending.deadline_ns - self._clock()) * 1e-9)
+
+    def _answer(
+        self, req: msgs.PlanRequest, received_ns: int, entry: MapEntry | None
+    ) -> msgs.FootstepArray:
+        t0 = self._clock()
+        if entry is None:
+            plan = failed_plan("no_map: no depth frame has been mapped yet")
+        else:
+            try:
+                preq = plan_request_from_msg(
+                    req, seed=planner_seed(self.seed, req.seq), default_goal=self.goal
+                )
+                plan = self.planner.plan(entry.grid, preq)
+            except Exception as e:  # noqa: BLE001 - never let one request kill the process
+                self.last_error = f"request {req.seq}: {type(e).__name__}: {e}"
+                self._log(f"planning failed on request {req.seq}: {type(e).__name__}: {e}")
+                plan = failed_plan(f"internal: {type(e).__name__}: {e}")
+        planning_ns = self._clock() - t0
+        self.plans += 1
+        self.plan_ms.append(planning_ns * 1e-6)
+        if req.reason != "swing_refresh":
+            self._held = {req.step_index: (plan, entry)}
+        return self._publishable(plan, req, received_ns, planning_ns, entry)
+
+    def _publishable(
+        self,
+        plan: Plan,
+        req: msgs.PlanRequest,
+        received_ns: int,
+        planning_ns: int,
+        entry: MapEntry | None,
+    ) -> msgs.FootstepArray:
+        self._seq_steps += 1
+        timings = PlanTimings(received_ns, self._clock(), planning_ns, entry)
+        arr = footstep_array_from_plan(
+            plan, req, timings, seq=self._seq_steps, max_footsteps=self.planner_cfg.max_footsteps
+        )
+        self.failed += arr.status == "failed"
+        self.partial += arr.status == "partial"
+        return arr
+
+    # ---- reporting ----------------------------------------------------------------------------
+    def progress(self) -> str:
+        def p50(d: collections.deque[float]) -> str:
+            return f"{statistics.median(d):.1f}" if d else "-"
+
+        return (
+            f"frames {self.frames}, maps {self.maps} (empty {self.empty_maps}), plans {self.plans} "
+            f"(failed {self.failed}, partial {self.partial}, resent {self.resent}), "
+            f"p50 mapping {p50(self.map_ms)} ms, planning {p50(self.plan_ms)} ms"
+        )
+
+    def warm_up(self, course: Course) -> None:
+        """One plan on the course's ground truth (imports, first-call costs) before "ready"."""
+        x, y, yaw = course.start
+        g = ground_truth_map(course.blocks, (x, y, yaw), (-0.3, 1.7), (-0.5, 0.5))
+        self.planner.plan(g, PlanRequest("right", (x, y - 0.1, 0.0, yaw), None, self.goal, 0))
+
+
+# ---------------------------------------------------------------------------------------------
+# The process
+
+
+def load_vision_config(source: str | None) -> VisionConfig:
+    """Section [vision] of the run's config TOML (defaults without one)."""
+    return load(VisionConfig, source, section="vision") if source else VisionConfig()
+
+
+def main(ns: argparse.Namespace) -> int:
+    """Run the vision process until SIGTERM/SIGINT or Control("shutdown"); 0 then, 2 on bad
+    configuration."""
+    from shared.bus import (
+        BusError,
+        bus_config_from_args,
+        keys_from_args,
+        open_session,
+        topic_mailbox,
+        topic_publisher,
+    )
+    from shared.process import ProcessShell, RateLimiter
+
+    try:
+        cfg = load_vision_config(getattr(ns, "config", None))
+        bus_cfg = bus_config_from_args(ns)
+        keys = keys_from_args(ns)
+    except (ConfigError, BusError, ValueError, OSError) as e:
+        print(f"[{PROCESS}] bad configuration: {e}", flush=True)
+        return EXIT_BAD_INPUT
+    course = load_course(ns.course, ns.seed)  # CourseError -> exit 2 in shared.cli
+    try:
+        session = open_session(bus_cfg)
+    except BusError as e:
+        print(f"[{PROCESS}] {e}", flush=True)
+        return EXIT_BAD_INPUT
+    with session:
+        shell = ProcessShell(session, keys, PROCESS)
+        frames = topic_mailbox(session, keys, "depth_frame", wake=shell.wake)
+        requests = topic_mailbox(session, keys, "plan_request", wake=shell.wake)
+        shell.watch("depth_frame", frames)
+        shell.watch("plan_request", requests)
+        steps_out = topic_publisher(session, keys, "footsteps")
+        summary_out = topic_publisher(session, keys, "map_summary")
+        core = VisionCore(
+            cfg, course, mode=ns.mode, seed=ns.seed, replan=not ns.no_replan, log=shell.log
+        )
+        core.warm_up(course)
+        shell.log(
+            f"ready: {course.name} seed {ns.seed}, {ns.mode}, replan {'off' if ns.no_replan else 'on'}"
+            f", {bus_cfg.describe()}"
+        )
+        shell.set_state("ready", detail=core.progress())
+        progress = RateLimiter(cfg.progress_period_s)
+        while not shell.stop.is_set():
+            wait = core.next_deadline_s()
+            shell.wait(0.5 if wait is None else min(0.5, wait))
+            out: list[msgs.FootstepArray] = []
+            # the request first: it is planned on the newest map already built, at once
+            req, req_ns = requests.take()
+            if req is not None:
+                out += core.on_request(req, req_ns)
+            frame, frame_ns = frames.take()
+            if frame is not None:
+                summary, answers = core.on_frame(frame, frame_ns)
+                out += answers
+                if summary is not None:
+                    summary_out.put(summary)
+            out += core.expire()
+            for arr in out:
+                steps_out.put(arr)
+            shell.tick(detail=core.progress())
+            if progress.due():
+                shell.log(core.progress() + f", bad inputs {shell.bad_inputs}")
+        shell.log(f"stopping ({shell.stop_reason}): {core.progress()}")
+        shell.finish()
+        for p in (steps_out, summary_out):
+            p.close()
+        frames.close()
+        requests.close()
+    return EXIT_OK
