@@ -3,12 +3,18 @@
     sense -> estimate -> gait / SDB -> ZMP reference + preview (every tick: short cycle) ->
     swing (re-targeted when footstep 0 of the SDB changed) -> stabilise -> IK -> joint set points
 
-Whole-body reference: the preview gives the CoM in x, y; its height is the constant LIPM height
-above the support height of the timeline (stairs). The torso is placed so that the model's CoM
-(`kinematics.com_in_torso` of the last commanded posture) is at that reference, upright, heading
-the feet's mean yaw; the soles are at their reference poses (stance: the SDB's measured pose plus
-the stabiliser's leg-length offset; swing: the swing trajectory), and the ankle set points get the
-stabiliser's ankle damping offsets.
+Whole-body reference: the preview gives the CoM in x, y (plus the stabiliser's damping correction);
+its height is the constant LIPM height above the mean support height of the two feet (the swing
+foot's share moves from its lift-off height to its target's: stairs, uneven stones). The torso is
+placed so that the model's CoM (`kinematics.com_in_torso` of the last commanded posture) is at that
+reference, upright, heading the feet's mean yaw. The soles are at their reference poses (stance: the
+SDB's measured pose plus the leg-length offset; swing: the swing trajectory), tilted by the ankle
+damping offsets. A foot not carrying weight is placed through the *measured* torso pose instead of
+the reference one, so that it lands (and stays) where it should in the world.
+
+Landings: the gait ends a swing at its planned time; the landed pose is measured from the other
+foot's kinematics at touchdown and again once the foot has settled and carries weight (it may
+bounce and skid a few mm first), which keeps the odometry from drifting.
 
 Footsteps come in through `write_footsteps` (validated by the SDB; during a swing it supplies the
 swing state the SDB needs for the retarget limits), at any time between ticks.
@@ -110,7 +116,6 @@ class Controller:
         self.stabilizer = Stabilizer(cfg.stabilizer, dt, self.omega)
         self.gait = Gait(cfg.gait, self.zref)
         self.swing = SwingTrajectory(cfg.swing)
-        self._start_poses = (tuple(left_pose), tuple(right_pose))
         # preallocated per-tick state
         self.q_cmd = np.zeros(robot.N_JOINTS)  # [rad] joint set points (the output)
         self.feet_ref = np.zeros((2, 4))  # reference sole poses x, y, z, yaw (world)
@@ -119,6 +124,8 @@ class Controller:
         self.R_torso_ref = np.eye(3)
         self._R_sole_w = np.eye(3)
         self._R_blend = np.eye(3)
+        self._R_tmp = np.eye(3)
+        self._p_tmp = np.zeros(3)
         self.frame_weight = np.zeros(2)  # per foot: 0 = reference torso frame, 1 = measured
         self._p_blend = np.zeros(3)
         self._p_sole_w = np.zeros(3)
@@ -322,9 +329,11 @@ class Controller:
                 est = self.estimator
                 Rb, pb = self._R_blend, self._p_blend
                 np.multiply(est.R_torso, a, out=Rb)
-                Rb += (1.0 - a) * Rt
+                np.multiply(Rt, 1.0 - a, out=self._R_tmp)
+                Rb += self._R_tmp
                 np.multiply(est.p_torso, a, out=pb)
-                pb += (1.0 - a) * pt
+                np.multiply(pt, 1.0 - a, out=self._p_tmp)
+                pb += self._p_tmp
                 R_s, p_s = kin.sole_in_torso(Rb, pb, Rw, p)
             else:
                 R_s, p_s = kin.sole_in_torso(Rt, pt, Rw, p)

@@ -439,7 +439,7 @@ class MotionNode:
 def main(ns: argparse.Namespace) -> int:
     """Entry point of `stepstone motion` (arguments: shared/cli.py)."""
     try:
-        cfg = shared_config.load(MotionNodeConfig, ns.config)
+        cfg = shared_config.load(MotionNodeConfig, ns.config, section="motion")
     except (shared_config.ConfigError, OSError) as e:
         print(f"stepstone motion: bad config: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

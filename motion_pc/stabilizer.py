@@ -33,6 +33,7 @@ import scipy.sparse as sp
 from sim import robot
 
 LEFT, RIGHT = 0, 1
+_SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
 
 @dataclass(frozen=True)
@@ -147,8 +148,8 @@ class ForceDistributionQP:
         q[1] = -2.0 * cfg.qp_split_weight * (1.0 - f_pref_left / F)
         self._l[0] = self._u[0] = 1.0
         self.solver.update(Px=H[self._rows, self._cols], q=q, l=self._l, u=self._u)
-        res = self.solver.solve()
-        self.ok = res.info.status_val == 1 or res.info.status == "solved"
+        res = self.solver.solve(raise_error=False)
+        self.ok = res.info.status_val in _SOLVED
         if self.ok:
             self.x[:] = res.x
             self.x *= F

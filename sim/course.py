@@ -158,7 +158,7 @@ def _vec(v: Any, n: int, where: str, **kw: bool) -> tuple[float, ...]:
 
 def _keys(d: Any, where: str, allowed: set[str], required: set[str]) -> dict[str, Any]:
     if not isinstance(d, dict):
-        raise CourseError(where, f"expected an object, got {json.dumps(d)[:40]}")
+        raise CourseError(where or "course", f"expected an object, got {json.dumps(d)[:40]}")
     for k in d:
         if k not in allowed:
             raise CourseError(f"{where}.{k}" if where else k, "unknown field")

@@ -315,8 +315,14 @@ class World:
                 best = b
         return best
 
+    def _sync(self) -> None:
+        """Positions of bodies and sites from the current qpos (after mj_step they lag it by one
+        physics step); for the ground-truth read-outs, not the controller's path."""
+        mujoco.mj_kinematics(self.model, self.data)
+
     def sole_pose(self, side: str) -> tuple[float, float, float, float]:
         """Ground-truth sole (bottom centre) pose x, y, z, yaw."""
+        self._sync()
         k = robot.SIDES.index(side)
         sid = self._sole_site[k]
         p = self.data.site_xpos[sid]

@@ -48,7 +48,7 @@ from sim.camera_node import (
     depth_m_to_u16,
     load_camera_config,
 )
-from sim.course import Block, Course, load_course
+from sim.course import Block, Course, load_course, sole_corners
 from vision_pc.depth import pose_matrix
 from vision_pc.node import (
     MapEntry,
@@ -161,6 +161,11 @@ def start_stance(course: Course) -> tuple:
 
 def on_block(block: Block, f: m.Footstep | PlanFootstep) -> bool:
     return bool(block.contains_xy(np.array([[f.x, f.y]]))[0])
+
+
+def sole_on(block: Block, f: m.Footstep | PlanFootstep) -> bool:
+    """The whole sole (0.22 x 0.13 m) on the block's top."""
+    return bool(block.contains_xy(sole_corners(f.x, f.y, f.yaw)).all())
 
 
 def steps_of(arr: m.FootstepArray) -> list[tuple]:
@@ -353,6 +358,12 @@ def test_vision_core_no_replan_resends_the_step_plan(rendered: dict) -> None:
     (b,) = core.on_request(refresh, 0)
     assert b.request_seq == 2 and steps_of(b) == steps_of(a) and b.planning_ns == 0
     assert core.resent == 1
+    # with replanning the same refresh follows the moved stone instead
+    live = VisionCore(cfg, course, mode="lockstep", seed=SEED)
+    live.on_frame(frames[2], 0)
+    (c,) = live.on_request(refresh, 0)
+    assert on_block(rendered["moved_s5"], c.footsteps[0])
+    assert not sole_on(rendered["moved_s5"], a.footsteps[0])  # the old landing overhangs it
 
 
 # ---------------------------------------------------------------------------------------------

@@ -53,7 +53,7 @@ class VisionConfig:
     maps_kept: int = 8  # recent maps kept by world seq (lockstep requests name one)
     map_summary_every: int = 3  # publish a MapSummary for every Nth map (the first included)
     summary_grid_resolution_m: float = 0.02  # MapSummary.grid_z cell size; 0 = no grid
-    progress_period_s: float = 5.0  # one progress line this often
+    progress_period_s: float = 5.0  # one progress line (and one of problems) this often
 
     def __post_init__(self) -> None:
         if self.maps_kept < 1 or self.map_summary_every < 0:
@@ -343,6 +343,8 @@ class VisionCore:
         self.map_ms: collections.deque[float] = collections.deque(maxlen=300)
         self.plan_ms: collections.deque[float] = collections.deque(maxlen=300)
         self.last_error = ""
+        self.last_failure = ""  # why the last failed plan failed
+        self.last_empty = ""  # why the last empty map is empty
 
     # ---- frames -----------------------------------------------------------------------------
     def on_frame(
@@ -359,7 +361,9 @@ class VisionCore:
             self._log(f"cannot map depth frame {frame.seq}: {type(e).__name__}: {e}")
             return None, []
         self.maps += 1
-        self.empty_maps += entry.grid.is_empty
+        if entry.grid.is_empty:
+            self.empty_maps += 1
+            self.last_empty = f"frame {frame.seq}: {entry.grid.reason or 'no steppable cell'}"
         self.map_ms.append(entry.mapping_ns * 1e-6)
         self.newest = entry
         if entry.world_seq is not None:
@@ -466,6 +470,8 @@ class VisionCore:
         )
         self.failed += arr.status == "failed"
         self.partial += arr.status == "partial"
+        if arr.status == "failed":
+            self.last_failure = f"request {req.seq}: {arr.reason}"
         return arr
 
     # ---- reporting ----------------------------------------------------------------------------
@@ -478,6 +484,13 @@ class VisionCore:
             f"(failed {self.failed}, partial {self.partial}, resent {self.resent}), "
             f"p50 mapping {p50(self.map_ms)} ms, planning {p50(self.plan_ms)} ms"
         )
+
+    def problems(self) -> str:
+        """The last failed plan's and empty map's reasons (for the progress line)."""
+        parts = [f"last failed plan: {self.last_failure[:120]}"] if self.last_failure else []
+        if self.last_empty:
+            parts.append(f"last empty map: {self.last_empty[:80]}")
+        return "; ".join(parts)
 
     def warm_up(self, course: Course) -> None:
         """One plan on the course's ground truth (imports, first-call costs) before "ready"."""
@@ -542,23 +555,26 @@ def main(ns: argparse.Namespace) -> int:
         while not shell.stop.is_set():
             wait = core.next_deadline_s()
             shell.wait(0.5 if wait is None else min(0.5, wait))
-            out: list[msgs.FootstepArray] = []
-            # the request first: it is planned on the newest map already built, at once
-            req, req_ns = requests.take()
-            if req is not None:
-                out += core.on_request(req, req_ns)
+            # the newest frame first: a request waiting meanwhile is planned on its fresh map
             frame, frame_ns = frames.take()
             if frame is not None:
                 summary, answers = core.on_frame(frame, frame_ns)
-                out += answers
+                for arr in answers:
+                    steps_out.put(arr)
                 if summary is not None:
                     summary_out.put(summary)
-            out += core.expire()
-            for arr in out:
+            req, req_ns = requests.take()
+            if req is not None:
+                for arr in core.on_request(req, req_ns):
+                    steps_out.put(arr)
+            for arr in core.expire():
                 steps_out.put(arr)
             shell.tick(detail=core.progress())
             if progress.due():
                 shell.log(core.progress() + f", bad inputs {shell.bad_inputs}")
+                if core.problems():
+                    shell.log(core.problems())
+                core.last_failure = core.last_empty = ""
         shell.log(f"stopping ({shell.stop_reason}): {core.progress()}")
         shell.finish()
         for p in (steps_out, summary_out):

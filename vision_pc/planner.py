@@ -277,7 +277,8 @@ class PreparedMap:
     evaluator: FootprintEvaluator
     boxes: np.ndarray  # (R, 6) region_boxes rows
     box_row: np.ndarray  # region id + 1 -> row of `boxes`, -1 for none
-    proposal: np.ndarray  # (7, R): cx, cy, theta, then the room the sole has along u, v (k even) and v, u
+    proposal: np.ndarray  # (9, R): cx, cy, theta, cos, sin, the sole's room along the box's u, v
+    #                      when its long axis is along u, then when it is along v
     prepare_ms: float = 0.0
 
 
@@ -302,8 +303,8 @@ def prepare_map(grid: SteppableMap, cfg: PlannerConfig | None = None) -> Prepare
         box_row[boxes[:, 5].astype(np.intp) + 1] = np.arange(len(boxes))
     l2, w2 = rc.sole_length_m / 2 + cfg.region_margin_m, rc.sole_width_m / 2 + cfg.region_margin_m
     bx, by, th, hu, hv = boxes[:, :5].T
-    room = np.maximum(np.stack([hu - l2, hv - w2, hv - l2, hu - w2]), 0.0)
-    proposal = np.concatenate([np.stack([bx, by, th]), room])
+    room = np.maximum(np.stack([hu - l2, hv - w2, hu - w2, hv - l2]), 0.0)
+    proposal = np.concatenate([np.stack([bx, by, th, np.cos(th), np.sin(th)]), room])
     pm = PreparedMap(ev, boxes, box_row, proposal, (time.perf_counter() - t0) * 1e3)
     if store is not None:
         store["_planner_prepared"] = (key, grid.regions, grid.region, pm)
@@ -321,15 +322,15 @@ def _layout_for(sc: SafetyConfig) -> tuple:
 
 
 # node table columns
-_X, _Y, _Z, _YAW, _C, _S, _SIDE, _NDX, _NDY, _NDYAW, _PX, _PY, _PYAW, _GX, _GY, _NEED, _CUM, _SAFE, _WSUP = range(19)
-_NCOL = 19
+_X, _Y, _Z, _YAW, _C, _S, _SIDE, _NDX, _NDY, _NDYAW, _GX, _GY, _NEED, _CUM, _SAFE, _WSUP = range(16)
+_NCOL = 16
 _NORMALS = np.random.default_rng(0x5EED).standard_normal(1 << 16)  # normal variates by table lookup
 
 
 class FootstepPlanner:
     """Algorithm 1 with a preallocated tree; `plan()` is the per-request call (not thread-safe).
 
-    The tree is one (capacity, 19) float table (pose, side, the nominal step its children are
+    The tree is one (capacity, 16) float table (pose, side, the nominal step its children are
     sampled around, progress direction, objective, Eq. 2 score, support weight) plus int arrays
     (parent, depth, depth-1 ancestor, region). Node data needed to sample children is computed
     once, when a node is inserted. Yaws are kept unwrapped inside the tree (wrapped on output).
@@ -391,7 +392,6 @@ class FootstepPlanner:
         lat = side * -cfg.step_width_m  # the children are on the other side
         ndx, ndy = ch * step - sh * lat, sh * step + ch * lat
         t[:, _NDX], t[:, _NDY], t[:, _NDYAW] = ndx, ndy, ndyaw
-        t[:, _PX], t[:, _PY], t[:, _PYAW] = x + c * ndx - s * ndy, y + s * ndx + c * ndy, yaw + ndyaw
 
     def _insert(self, n: int, sup, sp: np.ndarray, x, y, z, yaw, dx, dy, dyaw, safe, region) -> int:
         """Insert children (x, y, z, yaw) of nodes `sup` (whose table rows are `sp`); new node count."""
@@ -402,12 +402,13 @@ class FootstepPlanner:
         ey = (dy - sp[:, _NDY]) * (1 / cfg.sigma_lateral_m)
         ez = (dyaw - sp[:, _NDYAW]) * (1 / cfg.sigma_dyaw_rad)
         pref = np.exp(-0.5 * (ex * ex + ey * ey + ez * ez))
-        need = sp[:, _NEED]
         adv = (x - sp[:, _X]) * sp[:, _GX] + (y - sp[:, _Y]) * sp[:, _GY]
-        prog = np.minimum(adv / np.maximum(need, 1e-9), 1.0)
+        if self._ahead:
+            prog = np.minimum(adv * (1 / cfg.progress_step_m), 1.0)
+        else:
+            need = sp[:, _NEED]
+            prog = np.where(need > 0, np.minimum(adv / np.maximum(need, 1e-9), 1.0), 1.0)  # 1 at the goal
         np.maximum(prog, -1.0, out=prog)
-        if not self._ahead:
-            prog[need <= 0] = 1.0  # at the goal every footstep earns it
         t = self._t[n:n + k]
         t[:, _X], t[:, _Y], t[:, _Z], t[:, _YAW] = x, y, z, yaw
         t[:, _SIDE] = -sp[:, _SIDE]
@@ -415,7 +416,8 @@ class FootstepPlanner:
         t[:, _CUM] = sp[:, _CUM] + safe + cfg.progress_weight * prog + cfg.preference_weight * pref
         depth = self._depth[sup] + 1
         self._depth[n:n + k] = depth
-        t[:, _WSUP] = self._pow[depth] * (cfg.support_pref_floor + pref) ** cfg.support_pref_power
+        w = cfg.support_pref_floor + pref
+        t[:, _WSUP] = self._pow[depth] * (w * w if cfg.support_pref_power == 2.0 else w**cfg.support_pref_power)
         self._parent[n:n + k] = sup
         self._first[n:n + k] = np.where(sup == 0, np.arange(n, n + k), self._first[sup])
         self._region[n:n + k] = region
@@ -544,15 +546,14 @@ class FootstepPlanner:
             br = min(n_region, B)
             if br:
                 # the region under a random point around the nominal one, then a pose in its box
-                Sr = S[:br]
-                px, py, pyaw = Sr[:, _PX], Sr[:, _PY], Sr[:, _PYAW]
+                Sr, cr, sr, syr = S[:br], c[:br], s[:br], syaw[:br]
+                ndx, ndy = Sr[:, _NDX], Sr[:, _NDY]
+                px, py, pyaw = sx[:br] + cr * ndx - sr * ndy, sy[:br] + sr * ndx + cr * ndy, syr + Sr[:, _NDYAW]
                 row = box_row[ev.region_at(px + sig_choice * G[3, :br], py + sig_choice * G[4, :br]) + 1]
-                bx, by, bth, ru0, rv0, ru1, rv1 = bt[:, row]
-                k = np.floor((pyaw - bth) * (1 / _HALF_PI) + 0.5)
-                al = bth + k * _HALF_PI  # the box edge direction closest to the nominal yaw
-                odd = (k.astype(np.intp) & 1).astype(bool)
-                slu, slv = np.where(odd, ru1, ru0), np.where(odd, rv1, rv0)
-                ca, sa = np.cos(al), np.sin(al)
+                bx, by, bth, cb, sb, rue, rve, ruo, rvo = bt[:, row]
+                k = np.floor((pyaw - bth) * (1 / _HALF_PI) + 0.5)  # the box edge closest to the nominal yaw
+                odd = (k.astype(np.intp) & 1).astype(bool)  # the sole's long axis along the box's v
+                ru, rv = np.where(odd, ruo, rue), np.where(odd, rvo, rve)
                 ex, ey = px - bx, py - by
                 # a quarter exactly at the box centre (the safest place on a convex stone), the
                 # rest between it and the nominal point (clamped to fit), with noise; the yaw along
@@ -561,20 +562,20 @@ class FootstepPlanner:
                 exact = u6 < 0.25
                 lam = np.where(exact, 0.0, U[5, :br])
                 noise = np.where(exact, 0.0, sig_pos)
-                qu = np.minimum(np.maximum(ca * ex + sa * ey, -slu), slu)
-                qv = np.minimum(np.maximum(ca * ey - sa * ex, -slv), slv)
-                qu = np.where(slu < blend_max, lam * qu, qu) + noise * G[0, :br]
-                qv = np.where(slv < blend_max, lam * qv, qv) + noise * G[1, :br]
+                qu = np.minimum(np.maximum(cb * ex + sb * ey, -ru), ru)
+                qv = np.minimum(np.maximum(cb * ey - sb * ex, -rv), rv)
+                qu = np.where(ru < blend_max, lam * qu, qu) + noise * G[0, :br]
+                qv = np.where(rv < blend_max, lam * qv, qv) + noise * G[1, :br]
+                al = bth + k * _HALF_PI
                 mu = np.maximum(2.0 * u6 - 1.0, 0.0)
-                syr = syaw[:br]
                 ya = np.minimum(np.maximum(al + mu * mu * (pyaw - al) - syr, -yaw_lim), yaw_lim)
                 ya += (noise * yaw_per_pos) * G[2, :br]
                 has = row >= 0
-                xr = np.where(has, bx + ca * qu - sa * qv, x[:br])
-                yr = np.where(has, by + sa * qu + ca * qv, y[:br])
+                xr = np.where(has, bx + cb * qu - sb * qv, x[:br])
+                yr = np.where(has, by + sb * qu + cb * qv, y[:br])
                 x[:br], y[:br] = xr, yr
                 dyaw[:br] = np.where(has, ya, dyaw[:br])
-                ex, ey, cr, sr = xr - sx[:br], yr - sy[:br], c[:br], s[:br]
+                ex, ey = xr - sx[:br], yr - sy[:br]
                 dx[:br] = cr * ex + sr * ey
                 dy[:br] = cr * ey - sr * ex
             # kinematic reachability (reachability.reachable, inlined; dz once z is known). The

@@ -45,7 +45,7 @@ from shared.foxglove import decode_png16
 from shared.recorder import LogError, json_safe, read_log
 from shared.stats import summarize_ms
 from sim.camera import CameraConfig
-from sim.course import CourseError, load_course
+from sim.course import CourseError, load_course, parse_course
 from vision_pc.depth import Intrinsics, base_pose_of, pose_matrix
 from vision_pc.grid import SteppableMap
 from vision_pc.mapping import build_map
@@ -215,13 +215,15 @@ def compare_regions(logged: list[dict], replayed: SteppableMap) -> dict[str, Any
 def _course_of(run: LoggedRun) -> tuple[Any, int, str | None]:
     """(course or None, run seed, why not) from /summary, else /config."""
     for src in (run.summary, run.config):
-        if isinstance(src, dict) and isinstance(src.get("course"), str):
-            seed = src.get("seed", 0)
-            seed = seed if isinstance(seed, int) else 0
-            try:
-                return load_course(src["course"], seed), seed, None
-            except CourseError as e:
-                return None, seed, f"course of the log unusable: {e}"
+        if not isinstance(src, dict) or not isinstance(src.get("course"), str | dict):
+            continue
+        seed = src.get("seed", 0)
+        seed = seed if isinstance(seed, int) else 0
+        try:  # a course name (the summary) or the course document itself (motion's /config)
+            c = src["course"]
+            return (load_course(c, seed) if isinstance(c, str) else parse_course(c)), seed, None
+        except CourseError as e:
+            return None, seed, f"course of the log unusable: {e}"
     return None, 0, "the log names no course (/summary, /config)"
 
 

@@ -13,6 +13,12 @@ sole's centre; a point scores its weight when it lies on the footstep's own plan
 normalised by the sum of the weights, so it is in [0, 1] (1: everything around the sole is the same
 plane). A path's score is the sum of its footsteps' scores.
 
+One change to Eq. 2: with a plain 0/1 indicator the score is piecewise constant, and on a stone a
+little longer than the sole it is highest 1–2 cm off centre (one end's outer ring comes on, the
+other's is off either way). The indicator is therefore graded by the point's distance `d` from its
+plane's edge, `I * g(d)` with the concave `g(d) = 1 - (1 - min(d / grade_distance_m, 1))**2`, which
+makes the centre the best place between two edges. `grade_distance_m = 0` is the paper's indicator.
+
 `validity_test` and `safety_score` are the plain reference implementations on `SteppableMap.query`;
 `FootprintEvaluator` is the planner's batched fast path over the same definitions (tested equal).
 """
@@ -42,12 +48,17 @@ class SafetyConfig:
     ring_points_long: int = 3  # points per long side of a ring, corners excluded
     ring_points_short: int = 1  # points per short side of a ring, corners excluded
     rbf_sigma_m: float = 0.12  # RBF width of the test-point weights (distance from the sole centre)
+    grade_distance_m: float = 0.04  # a point's indicator grows (concavely) with its edge distance up
+    #                                 to this; 0 gives the paper's plain 0/1 indicator
 
     def __post_init__(self) -> None:
         if self.cover_nx < 1 or self.cover_ny < 1:
             raise ValueError("cover_nx and cover_ny must be >= 1")
-        if self.inflation_m < 0 or self.edge_slack_cells < 0 or self.rbf_sigma_m <= 0:
-            raise ValueError("inflation_m, edge_slack_cells must be >= 0 and rbf_sigma_m > 0")
+        if self.inflation_m < 0 or self.edge_slack_cells < 0 or self.rbf_sigma_m <= 0 or self.grade_distance_m < 0:
+            raise ValueError("inflation_m, edge_slack_cells, grade_distance_m must be >= 0 and rbf_sigma_m > 0")
+        if self.grade_distance_m > self.sole_width_m / 2:
+            raise ValueError("grade_distance_m must be <= half the sole width (the centre of a valid sole "
+                             "is then always fully graded)")
         if any(m <= 0 for m in self.ring_margins_m):
             raise ValueError("ring_margins_m must be > 0")
 
@@ -63,7 +74,7 @@ def cover_layout(cfg: SafetyConfig) -> tuple[np.ndarray, float]:
     return pts, math.hypot(hx, hy)
 
 
-def test_point_layout(cfg: SafetyConfig) -> tuple[np.ndarray, np.ndarray]:
+def safety_point_layout(cfg: SafetyConfig) -> tuple[np.ndarray, np.ndarray]:
     """Safety test points (K, 2) in the sole frame (index 0 is the centre) and their RBF weights."""
     pts = [np.zeros((1, 2))]
     for m in cfg.ring_margins_m:
@@ -102,13 +113,21 @@ def validity_test(grid: SteppableMap, x, y, yaw, cfg: SafetyConfig | None = None
     return ok, np.where(ok, rc, -1), np.where(ok, hc, np.nan)
 
 
+def indicator_grade(edge_distance_m: np.ndarray, cfg: SafetyConfig) -> np.ndarray:
+    """g(d) of a test point on the footstep's plane at edge distance d (1 when grading is off)."""
+    if cfg.grade_distance_m <= 0:
+        return np.ones_like(edge_distance_m, dtype=float)
+    r = 1.0 - np.minimum(np.asarray(edge_distance_m, float) / cfg.grade_distance_m, 1.0)
+    return 1.0 - r * r
+
+
 def safety_score(grid: SteppableMap, x, y, yaw, region, cfg: SafetyConfig | None = None) -> np.ndarray:
-    """Eq. 2 for single footsteps (N,): sum of RBF weights of test points on `region`, in [0, 1]."""
+    """Eq. 2 for single footsteps (N,): RBF-weighted (graded) count of test points on `region`, in [0, 1]."""
     cfg = cfg or SafetyConfig()
-    pts, w = test_point_layout(cfg)
-    rid, _, _ = grid.query(sole_points(x, y, yaw, pts))
+    pts, w = safety_point_layout(cfg)
+    rid, _, ed = grid.query(sole_points(x, y, yaw, pts))
     on = (rid == np.asarray(region)[..., None]) & (np.asarray(region)[..., None] >= 0)
-    return (on * w).sum(-1)
+    return (on * indicator_grade(ed, cfg) * w).sum(-1)
 
 
 def path_safety(scores) -> float:
@@ -132,7 +151,7 @@ def _padded(a: np.ndarray, pad: int, fill, dtype) -> np.ndarray:
 def evaluator_layout(cfg: SafetyConfig) -> tuple:
     """The evaluator's point layout (cover points then ring test points), computed once per config."""
     cover, radius = cover_layout(cfg)
-    tp, w = test_point_layout(cfg)
+    tp, w = safety_point_layout(cfg)
     local = np.concatenate([cover, tp[1:]])  # ring points only: the centre is inside the footprint
     return local[:, 0].copy(), local[:, 1].copy(), radius, len(cover), w[1:].astype(np.float64), float(w[0])
 
@@ -172,6 +191,7 @@ class FootprintEvaluator:
         self._deep = np.where(self._ed >= self.need_edge_m, self._reg, np.int16(-2)).astype(np.int16)
         self._centre_edge_m = -1.0
         self._centre_lab = self._reg
+        self._grade = indicator_grade(self._ed, cfg)
         # footprint points in padded cell units as one matrix product per axis:
         # (x, y, 1, cos, sin) @ _mu = u of every point, (x, y, 1, cos, sin) @ _mv = v
         a, b = self._a, self._b
@@ -238,5 +258,6 @@ class FootprintEvaluator:
         r0 = rid0[:, None]
         miss = (self._deep[k[:, :nc]] != r0) @ self._ones_cover  # cover points failing the test
         ok = (miss == 0) & (rid0 >= 0)
-        score = self._w_centre + (self._reg[k[:, nc:]] == r0) @ self._w_ring
+        kr = k[:, nc:]
+        score = self._w_centre + ((self._reg[kr] == r0) * self._grade[kr]) @ self._w_ring
         return ok, np.where(ok, score, 0.0)
