@@ -37,6 +37,7 @@ import heapq
 import json
 import os
 import random
+import re
 import select
 import shutil
 import signal
@@ -252,7 +253,9 @@ class NetnsPair:
                 _ip("-n", m, "link", "set", "dev", dev, "promisc", "on")
                 _ip("-n", m, "link", "set", "dev", dev, "up")
         else:
-            _ip("-n", a, "link", "add", "veth0", "type", "veth", "peer", "name", "veth0", "netns", b)
+            _ip(
+                "-n", a, "link", "add", "veth0", "type", "veth", "peer", "name", "veth0", "netns", b
+            )
         for side, addr in (("a", ADDR_A), ("b", ADDR_B)):
             ns = self.ns[side]
             _ip("-n", ns, "addr", "add", f"{addr}/{PREFIX_LEN}", "dev", "veth0")
@@ -260,7 +263,9 @@ class NetnsPair:
             _ip("-n", ns, "link", "set", "dev", "lo", "up")
         if self.method == "netem":
             for side in ("a", "b"):
-                self._tc(side, ["qdisc", "add", "dev", "veth0", "root", *self.impairment.netem_args()])
+                self._tc(
+                    side, ["qdisc", "add", "dev", "veth0", "root", *self.impairment.netem_args()]
+                )
         elif self.method == "userspace":
             self._start_shaper()
 
@@ -335,6 +340,53 @@ class NetnsPair:
         kw.setdefault("capture_output", True)
         kw.setdefault("text", True)
         return subprocess.run(self.command(side, argv), timeout=timeout_s, check=False, **kw)
+
+    def link_stats(self) -> dict[str, int]:
+        """Frames the impairment dropped and passed so far, both directions: {"dropped", "sent"}.
+
+        netem: from `tc -s qdisc` of both ends; userspace: from the emulator; no impairment: zeros.
+        """
+        if self.method == "netem":
+            dropped = sent = 0
+            for side in ("a", "b"):
+                r = subprocess.run(
+                    [
+                        "ip",
+                        "netns",
+                        "exec",
+                        self.ns[side],
+                        "tc",
+                        "-s",
+                        "qdisc",
+                        "show",
+                        "dev",
+                        "veth0",
+                    ],
+                    capture_output=True,
+                    text=True,
+                    timeout=IP_TIMEOUT_S,
+                    check=False,
+                )
+                m = re.search(r"Sent \d+ bytes (\d+) pkt \(dropped (\d+)", r.stdout)
+                if m:
+                    sent += int(m.group(1))
+                    dropped += int(m.group(2))
+            return {"dropped": dropped, "sent": sent}
+        if self.method == "userspace" and self._shaper is not None:
+            assert self._shaper.stdin is not None and self._shaper.stdout is not None
+            try:
+                self._shaper.stdin.write("stats\n")
+                self._shaper.stdin.flush()
+            except OSError as e:
+                raise NetnsError(f"link emulator gone: {e}") from None
+            ready, _, _ = select.select([self._shaper.stdout], [], [], IP_TIMEOUT_S)
+            line = self._shaper.stdout.readline() if ready else ""
+            try:
+                c = json.loads(line)
+            except ValueError:
+                raise NetnsError(f"link emulator answered {line!r}") from None
+            return {"dropped": int(c["dropped"]), "sent": int(c["forwarded"])}
+        return {"dropped": 0, "sent": 0}
 
     # -- teardown -----------------------------------------------------------------------------
 
@@ -443,11 +495,14 @@ def shape(
             continue
         for s in ready:
             if s is sys.stdin:
-                if not sys.stdin.readline():  # the parent went away
+                line = sys.stdin.readline()
+                if not line:  # the parent went away
                     stop[0] = True
                     if stdin_open:
                         watch.remove(sys.stdin)
                         stdin_open = False
+                elif line.strip() == "stats":
+                    print(json.dumps({**counts, "in_flight": len(heap)}), flush=True)
                 continue
             while True:
                 try:

@@ -206,8 +206,14 @@ def run_publish(
     count: int,
     wait_s: float,
     seed: int,
+    interval_s: float = 0.05,
 ) -> dict[str, Any]:
-    """Publish `count` test messages on `topic`, then a fence Status (same priority, same link)."""
+    """Publish `count` test messages on `topic` `interval_s` apart, then a fence Status (same
+    priority, same link).
+
+    The pause matters: the bus publishes with congestion control DROP, and Zenoh's queue for an
+    urgent priority holds one batch, so back-to-back express puts on a loaded CPU are dropped
+    silently at the sender (the real stack sends a footstep array every few hundred ms)."""
     linked = wait_for_peers(session, 1, wait_s)
     if topic == "footsteps":
         pub: Publisher[Any] = Publisher(session, keys.footsteps, TOPIC_MESSAGE["footsteps"])
@@ -226,8 +232,9 @@ def run_publish(
         else:
             ok = pub.put(_status(seq, process, "probe")) > 0
         sent += int(ok)
+        time.sleep(interval_s)
     fence.put(_status(first_seq + count, process, "fence"))
-    time.sleep(0.2)  # let the samples leave before the session closes
+    time.sleep(0.5)  # let the samples leave before the session closes
     pub.close()
     fence.close()
     return {"linked": linked, "matched": matched, "sent": sent, "topic": topic, "process": process}
@@ -267,9 +274,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--first-seq", type=int, default=1, help="publish: seq of the first message")
     p.add_argument("--count", type=int, default=5, help="publish: messages to send")
     p.add_argument("--wait", type=float, default=5.0, help="publish: wait for a link/match [s]")
+    p.add_argument("--interval", type=float, default=0.05, help="publish: between messages [s]")
     p.add_argument("--seed", type=int, default=0)
     add_bus_args(p)
     ns = p.parse_args(argv)
+    zenoh.init_log_from_env_or("error")  # RUST_LOG=info shows Zenoh's own view of the links
     keys = keys_from_args(ns)
     try:
         session = open_session(bus_config_from_args(ns))
@@ -293,7 +302,15 @@ def main(argv: list[str] | None = None) -> int:
         else:
             topic = (ns.topic or ["footsteps"])[0]
             out = run_publish(
-                session, keys, topic, ns.process, ns.first_seq, ns.count, ns.wait, ns.seed
+                session,
+                keys,
+                topic,
+                ns.process,
+                ns.first_seq,
+                ns.count,
+                ns.wait,
+                ns.seed,
+                ns.interval,
             )
         print(json.dumps(out), flush=True)
         return 0 if out["linked"] else 1

@@ -84,9 +84,7 @@ def set_fifo(priority: int) -> list[str]:
     if not lo <= priority <= hi:
         raise ValueError(f"SCHED_FIFO priority {priority}: must be in {lo}..{hi}")
     try:
-        os.sched_setscheduler(
-            0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority)
-        )
+        os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority))
     except OSError as e:
         return [
             f"SCHED_FIFO priority {priority} not permitted ({_why(e.errno or 0)}): run as root, "

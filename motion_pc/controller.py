@@ -47,8 +47,18 @@ from motion_pc.swing import SwingConfig, SwingTrajectory
 from motion_pc.zmp_reference import DOUBLE, SINGLE, STANDING, ZmpReference, ZmpReferenceConfig
 from sim import robot
 
-__all__ = ["Controller", "ControllerConfig", "NO_EVENT", "LIFTOFF", "TOUCHDOWN", "STOPPED",
-           "STANDING", "DOUBLE", "SINGLE", "FALLEN"]
+__all__ = [
+    "Controller",
+    "ControllerConfig",
+    "NO_EVENT",
+    "LIFTOFF",
+    "TOUCHDOWN",
+    "STOPPED",
+    "STANDING",
+    "DOUBLE",
+    "SINGLE",
+    "FALLEN",
+]
 
 
 @dataclass(frozen=True)
@@ -61,7 +71,11 @@ class ControllerConfig:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     stabilizer: StabilizerConfig = field(default_factory=StabilizerConfig)
     gait: GaitConfig = field(default_factory=GaitConfig)
-    swing: SwingConfig = field(default_factory=SwingConfig)
+    # horizontal travel until 5 mm above the higher block top and a 30 % descent: late retargets
+    # keep more time to travel (measured: better landings on every course than the 2 cm / 40 %)
+    swing: SwingConfig = field(
+        default_factory=lambda: SwingConfig(edge_margin_m=0.005, descend_fraction=0.3)
+    )
     # a landed foot settles (it may bounce and skid a little before it carries weight): it joins
     # the kinematic anchors, and its pose in the SDB is re-measured, once it has been down at least
     # landing_settle_s and carries loaded_force_ratio of the weight (at the latest at the next lift-off)
@@ -99,15 +113,26 @@ class Controller:
     """The walking controller. `tick(obs) -> joint set points (12,)`; after a tick `event` is one of
     NO_EVENT / LIFTOFF / TOUCHDOWN / STOPPED and `event_side` its foot (0 left, 1 right)."""
 
-    def __init__(self, cfg: ControllerConfig, left_pose: tuple[float, float, float, float],
-                 right_pose: tuple[float, float, float, float]):
+    def __init__(
+        self,
+        cfg: ControllerConfig,
+        left_pose: tuple[float, float, float, float],
+        right_pose: tuple[float, float, float, float],
+    ):
         self.cfg = cfg
         dt = cfg.dt_s
         zc = cfg.com_height_m
         pcfg = cfg.preview
         if pcfg.com_height_m != zc or pcfg.dt_s != dt:
-            pcfg = PreviewConfig(dt_s=dt, horizon_s=pcfg.horizon_s, com_height_m=zc, g=pcfg.g,
-                                 q_e=pcfg.q_e, q_x=pcfg.q_x, r=pcfg.r)
+            pcfg = PreviewConfig(
+                dt_s=dt,
+                horizon_s=pcfg.horizon_s,
+                com_height_m=zc,
+                g=pcfg.g,
+                q_e=pcfg.q_e,
+                q_x=pcfg.q_x,
+                r=pcfg.r,
+            )
         self.preview = PreviewController(pcfg)
         self.zref = ZmpReference(cfg.zmp, n=self.preview.n)
         self.sdb = StepDataBuffer(cfg.sdb, left_pose, right_pose)
@@ -179,7 +204,9 @@ class Controller:
             remaining = self.swing.remaining_s(self.gait.elapsed_s)
             k = self.gait.swing_side
             state = SwingState((float(self.feet_ref[k, 0]), float(self.feet_ref[k, 1])), remaining)
-        return self.sdb.write(steps, source=source, now_s=self.t_s, swing_state=state, from_index=from_index)
+        return self.sdb.write(
+            steps, source=source, now_s=self.t_s, swing_state=state, from_index=from_index
+        )
 
     # ------------------------------------------------------------------ the tick
     def tick(self, obs: Any) -> np.ndarray:
@@ -228,8 +255,12 @@ class Controller:
             if sdb.version != self._swing_version:
                 self._swing_version = sdb.version
                 tgt = sdb.buffer[0, F_X : F_YAW + 1]
-                if (abs(tgt[0] - self._swing_target[0]) > 1e-9 or abs(tgt[1] - self._swing_target[1]) > 1e-9
-                        or abs(tgt[2] - self._swing_target[2]) > 1e-9 or abs(tgt[3] - self._swing_target[3]) > 1e-9):
+                if (
+                    abs(tgt[0] - self._swing_target[0]) > 1e-9
+                    or abs(tgt[1] - self._swing_target[1]) > 1e-9
+                    or abs(tgt[2] - self._swing_target[2]) > 1e-9
+                    or abs(tgt[3] - self._swing_target[3]) > 1e-9
+                ):
                     self._swing_target[:] = tgt
                     self.swing.retarget(self._swing_target, gait.elapsed_s)
                     self.replanned_this_swing = True
@@ -240,12 +271,26 @@ class Controller:
         contact = gait.contact()
         est, pv = self.estimator, self.preview
         st = self.stabilizer
-        st.update(contact, self.feet_ref, est.com, est.comd, pv.com, pv.comd, pv.zmp, est.fz, est.cop_local)
+        st.update(
+            contact,
+            self.feet_ref,
+            est.com,
+            est.comd,
+            pv.com,
+            pv.comd,
+            pv.zmp,
+            est.fz,
+            est.cop_local,
+        )
         # offsets apply to both soles: they leak to zero in swing, so lift-off does not jump
         self.feet_ref[0, 2] += st.dz[0]
         self.feet_ref[1, 2] += st.dz[1]
         self._update_frame_weights(contact)
-        self._whole_body(pv.com[0] + st.dcom[0], pv.com[1] + st.dcom[1], self._support_height() + cfg.com_height_m)
+        self._whole_body(
+            pv.com[0] + st.dcom[0],
+            pv.com[1] + st.dcom[1],
+            self._support_height() + cfg.com_height_m,
+        )
         return self.q_cmd
 
     def _support_height(self) -> float:

@@ -94,7 +94,14 @@ class Estimator:
         self.comd[:] = 0.0
         self._w_filt[:] = 0.5 * robot.TOTAL_MASS_KG * robot.GRAVITY_MPS2
 
-    def update(self, q: np.ndarray, quat: np.ndarray, ft: np.ndarray, anchors: np.ndarray, anchor_weight: np.ndarray) -> None:
+    def update(
+        self,
+        q: np.ndarray,
+        quat: np.ndarray,
+        ft: np.ndarray,
+        anchors: np.ndarray,
+        anchor_weight: np.ndarray,
+    ) -> None:
         """One tick: joint angles `q` (12), IMU quaternion, F/T (2, 6), the supporting soles' world
         poses `anchors` (2, 4: x, y, z, yaw, flat on the ground) and their anchoring weights (2,)
         (0 for a swinging foot; see `anchor_weights`)."""

@@ -79,7 +79,9 @@ class Gait:
                 self.duration_s = self.zref.phase_duration(sdb, DOUBLE, from_standing=True)
             return NO_EVENT
         if self.phase == DOUBLE:
-            self.duration_s = self.zref.phase_duration(sdb, DOUBLE, from_standing=self.from_standing)
+            self.duration_s = self.zref.phase_duration(
+                sdb, DOUBLE, from_standing=self.from_standing
+            )
             if self.elapsed_s + 1e-9 < self.duration_s:
                 return NO_EVENT
             if sdb.n_steps == 0:
@@ -89,16 +91,26 @@ class Gait:
                 return STOPPED
             side = int(sdb.buffer[0, F_SIDE])
             sdb.begin_swing(side)
-            self.phase, self.elapsed_s, self.from_standing, self.swing_side = SINGLE, 0.0, False, side
+            self.phase, self.elapsed_s, self.from_standing, self.swing_side = (
+                SINGLE,
+                0.0,
+                False,
+                side,
+            )
             self.duration_s = self.zref.phase_duration(sdb, SINGLE)
             return LIFTOFF
         # SINGLE
         self.duration_s = self.zref.phase_duration(sdb, SINGLE)
         over = self.elapsed_s + 1e-9 >= self.duration_s
-        early = self.elapsed_s >= self.cfg.early_touchdown_ratio * self.duration_s and swing_fz > self.cfg.touchdown_force_n
+        early = (
+            self.elapsed_s >= self.cfg.early_touchdown_ratio * self.duration_s
+            and swing_fz > self.cfg.touchdown_force_n
+        )
         return TOUCHDOWN if (over or early) else NO_EVENT
 
-    def touchdown(self, sdb: StepDataBuffer, measured_pose: tuple[float, float, float, float]) -> None:
+    def touchdown(
+        self, sdb: StepDataBuffer, measured_pose: tuple[float, float, float, float]
+    ) -> None:
         """The swing foot landed at `measured_pose` (x, y, z, yaw): next double support."""
         sdb.touchdown(self.swing_side, measured_pose)
         self.swing_side = NO_SIDE

@@ -49,7 +49,9 @@ def yaw_of(R: np.ndarray) -> float:
     return math.atan2(R[1, 0], R[0, 0])
 
 
-def leg_ik(side: str, R_sole: np.ndarray, p_sole: np.ndarray, out: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+def leg_ik(
+    side: str, R_sole: np.ndarray, p_sole: np.ndarray, out: np.ndarray | None = None
+) -> tuple[np.ndarray, bool]:
     """Joint angles placing the `side` sole at pose (R_sole, p_sole) in the torso frame.
 
     Returns (q (6,), exact): `exact` is False when the ankle was out of reach (the knee is then
@@ -119,7 +121,9 @@ def leg_fk(side: str, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return R, p
 
 
-def _knee_ankle(side: str, q: np.ndarray) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+def _knee_ankle(
+    side: str, q: np.ndarray
+) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     hx, hy, hz = _HIP[side]
     cz, sz = math.cos(q[0]), math.sin(q[0])
     cx, sx = math.cos(q[1]), math.sin(q[1])
@@ -180,8 +184,9 @@ def com_in_torso(q12: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     return c
 
 
-def sole_in_torso(R_torso: np.ndarray, p_torso: np.ndarray, R_sole: np.ndarray, p_sole: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def sole_in_torso(
+    R_torso: np.ndarray, p_torso: np.ndarray, R_sole: np.ndarray, p_sole: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """A world-frame sole pose expressed in the torso frame."""
     Rt = R_torso.T
     return Rt @ R_sole, Rt @ (p_sole - p_torso)
-

@@ -59,7 +59,9 @@ class StepRecord:
     def to_json(self) -> dict:
         r = 4
         return {
-            "index": self.index, "foot": self.foot, "block": self.block,
+            "index": self.index,
+            "foot": self.foot,
+            "block": self.block,
             "target": [round(float(v), r) for v in self.target],
             "landed": [round(float(v), r) for v in self.landed],
             "edge_margin_m": None if self.edge_margin_m is None else round(self.edge_margin_m, r),
@@ -137,9 +139,18 @@ class Loop:
         if c.landed_side >= 0:  # the landed pose is final: measure it in the world
             side = robot.SIDES[c.landed_side]
             land = w.landing(side)
-            self.steps.append(StepRecord(
-                len(self.steps), side, land.block, tuple(float(v) for v in c.last_target), land.pose,
-                land.edge_margin_m, bool(c.last_replanned), self.last_touchdown_s or self.obs.t_s))
+            self.steps.append(
+                StepRecord(
+                    len(self.steps),
+                    side,
+                    land.block,
+                    tuple(float(v) for v in c.last_target),
+                    land.pose,
+                    land.edge_margin_m,
+                    bool(c.last_replanned),
+                    self.last_touchdown_s or self.obs.t_s,
+                )
+            )
         if ev and self.on_event is not None:
             self.on_event(self, ev, c.event_side)
         if c.gait.phase != STANDING and self.first_liftoff_s is not None and c.estimator.zmp_valid:

@@ -62,7 +62,13 @@ def bench_loop(n: int = 5000, seed: int = 0, warmup: int = 100) -> dict[str, obj
     world.close()
     c = summarize_ms(ctrl)
     return bench_entry(
-        compute, what="Loop.tick = controller.tick + world.step (2 x 1 ms mj_step), lockstep",
-        course="flat", stride_m=0.3, step_time_s=step_time, footsteps=len(rows), walking_fell=fell,
-        controller_only_p50_ms=c["p50"], controller_only_p99_ms=c["p99"],
+        compute,
+        what="Loop.tick = controller.tick + world.step (2 x 1 ms mj_step), lockstep",
+        course="flat",
+        stride_m=0.3,
+        step_time_s=step_time,
+        footsteps=len(rows),
+        walking_fell=fell,
+        controller_only_p50_ms=c["p50"],
+        controller_only_p99_ms=c["p99"],
     )

@@ -79,6 +79,8 @@ class MotionNodeConfig:
     lockstep_latency_s: float = 0.05  # [s] sim: request -> plan applied, in lockstep
     lockstep_reply_timeout_s: float = 20.0  # [s] wall: wait for the answer to a request, in lockstep
     double_support_ratio: float = 0.2  # double-support share of each step's duration
+    retarget_deadband_m: float = 0.03  # [m] mid-swing target moves smaller than this are ignored
+    retarget_deadband_rad: float = 0.08  # [rad] likewise for its yaw
     goal_lateral_m: float = 0.5  # [m] |midpoint y - goal.y| allowed at the goal (INTERFACES.md §2)
     time_limit_s: float = 90.0  # [s] sim-time limit when no --timeout is given
     status_period_s: float = 0.5  # [s] wall: heartbeat period
@@ -246,6 +248,9 @@ class MotionNode:
         if msg.status == "failed" or not msg.footsteps or req is None or self.goal_reached:
             if msg.status == "failed":
                 self.n_failed_plans += 1
+                if self.n_failed_plans <= 5 or self.n_failed_plans % 50 == 0:
+                    print(f"[motion] t={self.world.t_s:6.2f} s plan for request {msg.request_seq} failed: {msg.reason}",
+                          flush=True)
                 if lg:
                     lg.log_event("stop", f"planner found no path: {msg.reason}", level="warning")
             return
@@ -262,7 +267,14 @@ class MotionNode:
             f = steps[i]
             rows[i] = (SIDE_INDEX[f.side], f.x, f.y, f.z, f.yaw, self.t_single, self.t_double)
         if single_now and sdb.n_steps > 0:
-            rows[0, 5:7] = sdb.peek(0)[5:7]  # the swing under way keeps its timing
+            cur = sdb.peek(0)
+            rows[0, 5:7] = cur[5:7]  # the swing under way keeps its timing
+            # deadband: a landing target that moved less than this is map noise, not terrain change;
+            # every mid-swing retarget costs the balance some ZMP excursion, so keep the held target
+            if (math.hypot(rows[0, 1] - cur[1], rows[0, 2] - cur[2]) < self.cfg.retarget_deadband_m
+                    and abs(rows[0, 4] - cur[4]) < self.cfg.retarget_deadband_rad
+                    and abs(rows[0, 3] - cur[3]) < self.cfg.retarget_deadband_m):
+                rows[0, 1:5] = cur[1:5]
         prev0 = sdb.peek(0).copy() if sdb.n_steps > 0 else None
         res = c.write_footsteps(rows, source="planner", from_index=0)
         applied_ns = time.monotonic_ns()

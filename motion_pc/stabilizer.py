@@ -33,7 +33,7 @@ import scipy.sparse as sp
 from sim import robot
 
 LEFT, RIGHT = 0, 1
-_SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+_SOLVED = (osqp.SolverStatus.OSQP_SOLVED,)
 
 
 @dataclass(frozen=True)
@@ -68,8 +68,9 @@ class StabilizerConfig:
     qp_cop_weight: float = 1e-2  # weight of the CoPs' distance from the sole centres
 
 
-def damping_gains(kappa: float, beta: float, stiffness_ratio: float, damping_ratio: float,
-                  omega: float) -> tuple[float, float]:
+def damping_gains(
+    kappa: float, beta: float, stiffness_ratio: float, damping_ratio: float, omega: float
+) -> tuple[float, float]:
     """(k_pos, k_vel) of the state feedback u = c_ref - k_pos e - k_vel e' that gives the
     deflection mode of the compliant LIPM c'' = w^2 c - kappa (c - u) - beta c' the stiffness
     `stiffness_ratio` * kappa and the damping ratio `damping_ratio` (§VI-B1)."""
@@ -117,15 +118,36 @@ class ForceDistributionQP:
         self._G = np.zeros((2, 6))
         self._H = np.zeros((6, 6))
         self._q = np.zeros(6)
-        self._reg = np.array([cfg.qp_split_weight, cfg.qp_split_weight,
-                              cfg.qp_cop_weight, cfg.qp_cop_weight, cfg.qp_cop_weight, cfg.qp_cop_weight])
+        self._reg = np.array(
+            [
+                cfg.qp_split_weight,
+                cfg.qp_split_weight,
+                cfg.qp_cop_weight,
+                cfg.qp_cop_weight,
+                cfg.qp_cop_weight,
+                cfg.qp_cop_weight,
+            ]
+        )
         self.solver = osqp.OSQP()
-        self.solver.setup(self._P, self._q, sp.csc_matrix(A), self._l, self._u, verbose=False,
-                          warm_starting=True, polishing=False, eps_abs=1e-4, eps_rel=1e-4, max_iter=200)
+        self.solver.setup(
+            self._P,
+            self._q,
+            sp.csc_matrix(A),
+            self._l,
+            self._u,
+            verbose=False,
+            warm_starting=True,
+            polishing=False,
+            eps_abs=1e-4,
+            eps_rel=1e-4,
+            max_iter=200,
+        )
         self.x = np.zeros(6)
         self.ok = False
 
-    def solve(self, F: float, p_d: np.ndarray, p: np.ndarray, yaw: np.ndarray, f_pref_left: float) -> np.ndarray:
+    def solve(
+        self, F: float, p_d: np.ndarray, p: np.ndarray, yaw: np.ndarray, f_pref_left: float
+    ) -> np.ndarray:
         """x = (f_L, f_R, u_Lx, u_Ly, u_Rx, u_Ry) for total force F [N], cZMP p_d (2,), sole centres
         p (2, 2) and yaws (2,) in world; `f_pref_left` [N] the preferred left force."""
         cfg = self.cfg
@@ -161,13 +183,23 @@ class Stabilizer:
     `ankle_dq` (2, 2) ankle (pitch, roll) set-point offsets per foot [rad], `dz` (2,) sole height
     offsets [m], and for logging `czmp` (2,), `f_des` (2,), `cop_des` (2, 2)."""
 
-    def __init__(self, cfg: StabilizerConfig, dt_s: float, omega: float, mass_kg: float = robot.TOTAL_MASS_KG):
+    def __init__(
+        self, cfg: StabilizerConfig, dt_s: float, omega: float, mass_kg: float = robot.TOTAL_MASS_KG
+    ):
         self.cfg = cfg
         self.dt = dt_s
         self.omega = omega
         self.weight_n = mass_kg * robot.GRAVITY_MPS2
-        gains = [damping_gains(cfg.clipm_stiffness_per_s2[j], cfg.clipm_damping_per_s[j],
-                               cfg.damping_stiffness_ratio, cfg.damping_ratio, omega) for j in range(2)]
+        gains = [
+            damping_gains(
+                cfg.clipm_stiffness_per_s2[j],
+                cfg.clipm_damping_per_s[j],
+                cfg.damping_stiffness_ratio,
+                cfg.damping_ratio,
+                omega,
+            )
+            for j in range(2)
+        ]
         self.k_pos = (gains[0][0], gains[1][0])  # per axis x, y
         self.k_vel = (gains[0][1], gains[1][1])
         self.qp = ForceDistributionQP(cfg)
@@ -256,7 +288,9 @@ class Stabilizer:
         # foot force difference control (leg length)
         if cfg.force_enabled and n_contact == 2:
             err = (self.f_des[0] - self.f_des[1]) - (fz[0] - fz[1])
-            self._dz_diff += cfg.force_gain_m_per_ns * dt * err - dt / cfg.force_leak_s * self._dz_diff
+            self._dz_diff += (
+                cfg.force_gain_m_per_ns * dt * err - dt / cfg.force_leak_s * self._dz_diff
+            )
         else:
             self._dz_diff -= dt / cfg.force_leak_s * self._dz_diff
         self._dz_diff = min(cfg.force_max_m, max(-cfg.force_max_m, self._dz_diff))

@@ -46,7 +46,9 @@ class WalkConfig:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
 
 
-def start_poses(course: Course) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
+def start_poses(
+    course: Course,
+) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
     """Left and right sole poses (x, y, z, yaw) of the start stance."""
     x0, y0, yaw = course.start
     b = course.block_under(x0, y0)
@@ -57,7 +59,9 @@ def start_poses(course: Course) -> tuple[tuple[float, float, float, float], tupl
     return left, right
 
 
-def straight_footholds(course: Course, n: int, stride: float) -> list[tuple[str, float, float, float, float]]:
+def straight_footholds(
+    course: Course, n: int, stride: float
+) -> list[tuple[str, float, float, float, float]]:
     """N footsteps straight ahead along the start heading, left first, `stride` forward each; the
     last one (N >= 2) closes the feet next to the one before it."""
     x0, y0, yaw = course.start
@@ -93,18 +97,25 @@ class FootstepFeed:
         if self.exhausted or sdb.n_steps >= self.lookahead:
             return
         k = min(len(self.rows), self.next + self.lookahead - sdb.n_steps)
-        res = controller.write_footsteps(self.rows[self.next : k], source="walk", from_index=sdb.n_steps)
+        res = controller.write_footsteps(
+            self.rows[self.next : k], source="walk", from_index=sdb.n_steps
+        )
         if res.ok:
             self.next = k
         else:
-            self.refusal = f"footstep {self.next + max(res.index - sdb.n_steps, 0)} refused: {res.reason}"
+            self.refusal = (
+                f"footstep {self.next + max(res.index - sdb.n_steps, 0)} refused: {res.reason}"
+            )
 
 
 def footstep_rows(footholds: list[tuple], step_time_s: float, ds_ratio: float) -> np.ndarray:
     """SDB rows (side, x, y, z, yaw, t_single, t_double) for (side, x, y, z, yaw) footholds."""
     t_double = ds_ratio * step_time_s
     t_single = step_time_s - t_double
-    return np.array([[SIDE_INDEX[f[0]], f[1], f[2], f[3], f[4], t_single, t_double] for f in footholds], dtype=float)
+    return np.array(
+        [[SIDE_INDEX[f[0]], f[1], f[2], f[3], f[4], t_single, t_double] for f in footholds],
+        dtype=float,
+    )
 
 
 def _bad(msg: str) -> int:
@@ -143,7 +154,11 @@ def main(ns: argparse.Namespace) -> int:
     left, right = start_poses(course)
     world = World(course)
     controller = Controller(cfg.controller, left, right)
-    loop = Loop(controller, world, LoopConfig(mode=ns.mode, max_ticks=int(max_sim_s / controller.cfg.dt_s) + 10))
+    loop = Loop(
+        controller,
+        world,
+        LoopConfig(mode=ns.mode, max_ticks=int(max_sim_s / controller.cfg.dt_s) + 10),
+    )
     feed = FootstepFeed(rows, cfg.lookahead_steps)
     loop.reset()
     feed.top_up(controller)
@@ -156,8 +171,11 @@ def main(ns: argparse.Namespace) -> int:
             s = lp.steps[printed[0]]
             err = math.hypot(s.landed[0] - s.target[0], s.landed[1] - s.target[1])
             margin = "-" if s.edge_margin_m is None else f"{s.edge_margin_m:+.3f}"
-            print(f"  step {s.index:3d} {s.foot:5s} t={s.t_s:6.2f} s  landed ({s.landed[0]:+.3f}, {s.landed[1]:+.3f}) "
-                  f"err {1000 * err:5.1f} mm  on {s.block}  edge margin {margin} m", flush=True)
+            print(
+                f"  step {s.index:3d} {s.foot:5s} t={s.t_s:6.2f} s  landed ({s.landed[0]:+.3f}, {s.landed[1]:+.3f}) "
+                f"err {1000 * err:5.1f} mm  on {s.block}  edge margin {margin} m",
+                flush=True,
+            )
             printed[0] += 1
         if viewer is not None and lp.ticks % 8 == 0:
             viewer.sync()
@@ -168,8 +186,11 @@ def main(ns: argparse.Namespace) -> int:
     def done(lp: Loop) -> bool:
         return feed.exhausted and lp.stopped()
 
-    print(f"stepstone walk: {course.name} (seed {ns.seed}), {len(rows)} footsteps, step {step_time:.2f} s, "
-          f"mode {ns.mode}", flush=True)
+    print(
+        f"stepstone walk: {course.name} (seed {ns.seed}), {len(rows)} footsteps, step {step_time:.2f} s, "
+        f"mode {ns.mode}",
+        flush=True,
+    )
     result = loop.run(done, max_sim_s)
     post(loop)
     if viewer is not None:
@@ -179,39 +200,60 @@ def main(ns: argparse.Namespace) -> int:
     if result == "completed":
         if feed.refusal is not None or len(loop.steps) < len(rows):
             result = "stopped"
-        elif to_goal and not (mid1[0] > course.goal[0] and abs(mid1[1] - course.goal[1]) <= cfg.goal_lateral_m):
+        elif to_goal and not (
+            mid1[0] > course.goal[0] and abs(mid1[1] - course.goal[1]) <= cfg.goal_lateral_m
+        ):
             result = "stopped"
     st = loop.stats
     errs = [math.hypot(s.landed[0] - s.target[0], s.landed[1] - s.target[1]) for s in loop.steps]
     extra = {
         "walk": {
-            "footsteps_planned": len(rows), "step_time_s": step_time,
+            "footsteps_planned": len(rows),
+            "step_time_s": step_time,
             "max_landing_error_m": round(max(errs), 4) if errs else None,
             "zmp_rms_m": None if math.isnan(loop.zmp_rms_m) else round(loop.zmp_rms_m, 4),
-            "fall_reason": world.fall_reason, "refusal": feed.refusal,
+            "fall_reason": world.fall_reason,
+            "refusal": feed.refusal,
             "mid_swing_retargets": controller.n_retargets,
         }
     }
     summary = build_summary(
-        course=course.name, seed=ns.seed, mode=ns.mode, result=result, sim_time_s=world.t_s,
-        distance_m=distance, first_liftoff_s=loop.first_liftoff_s, last_touchdown_s=loop.last_touchdown_s,
+        course=course.name,
+        seed=ns.seed,
+        mode=ns.mode,
+        result=result,
+        sim_time_s=world.t_s,
+        distance_m=distance,
+        first_liftoff_s=loop.first_liftoff_s,
+        last_touchdown_s=loop.last_touchdown_s,
         steps=[s.to_json() for s in loop.steps],
         loop=loop_block(st.period_ms[: st.n], st.compute_ms[: st.n], st.overruns),
-        latency=latency_block(), log=None, extra=extra,
+        latency=latency_block(),
+        log=None,
+        extra=extra,
     )
     world.close()
     if ns.summary:
         write_summary(ns.summary, summary)
     lp = summary["loop"]
-    print(f"result: {result}" + (f" ({summary['walk']['fall_reason']})" if result == "fell" else "")
-          + (f" ({feed.refusal})" if feed.refusal else ""))
-    print(f"  {len(loop.steps)}/{len(rows)} footsteps landed, distance {distance:.2f} m, mean speed "
-          f"{summary['mean_speed_mps']:.3f} m/s, sim time {summary['sim_time_s']:.2f} s")
+    print(
+        f"result: {result}"
+        + (f" ({summary['walk']['fall_reason']})" if result == "fell" else "")
+        + (f" ({feed.refusal})" if feed.refusal else "")
+    )
+    print(
+        f"  {len(loop.steps)}/{len(rows)} footsteps landed, distance {distance:.2f} m, mean speed "
+        f"{summary['mean_speed_mps']:.3f} m/s, sim time {summary['sim_time_s']:.2f} s"
+    )
     if errs:
-        print(f"  landing error max {1000 * max(errs):.1f} mm, ZMP tracking RMS "
-              f"{1000 * loop.zmp_rms_m:.1f} mm (ankle F/T vs reference)")
-    print(f"  loop: {lp['ticks']} ticks, compute p50 {lp['compute_ms']['p50']:.3f} ms p99 "
-          f"{lp['compute_ms']['p99']:.3f} ms, overruns {lp['overruns']}")
+        print(
+            f"  landing error max {1000 * max(errs):.1f} mm, ZMP tracking RMS "
+            f"{1000 * loop.zmp_rms_m:.1f} mm (ankle F/T vs reference)"
+        )
+    print(
+        f"  loop: {lp['ticks']} ticks, compute p50 {lp['compute_ms']['p50']:.3f} ms p99 "
+        f"{lp['compute_ms']['p99']:.3f} ms, overruns {lp['overruns']}"
+    )
     if ns.summary:
         print(f"  summary: {ns.summary}")
     return EXIT_OK if result == "completed" else EXIT_FAILED

@@ -24,13 +24,17 @@ def latency_entry(samples_ms: Iterable[float]) -> dict[str, float | int]:
     return {"p50": s["p50"], "p99": s["p99"], "max": s["max"], "n": s["n"]}
 
 
-def latency_block(samples: dict[str, Iterable[float]] | None = None) -> dict[str, dict[str, float | int]]:
+def latency_block(
+    samples: dict[str, Iterable[float]] | None = None,
+) -> dict[str, dict[str, float | int]]:
     """The four `latency_ms` entries; missing figures are present with n = 0."""
     samples = samples or {}
     return {k: latency_entry(samples.get(k, ())) for k in LATENCY_KEYS}
 
 
-def loop_block(period_ms: Sequence[float], compute_ms: Sequence[float], overruns: int, rate_hz: float = 500.0) -> dict[str, Any]:
+def loop_block(
+    period_ms: Sequence[float], compute_ms: Sequence[float], overruns: int, rate_hz: float = 500.0
+) -> dict[str, Any]:
     """The `loop` entry: period and compute percentiles [ms], overruns and ticks."""
     p, c = summarize_ms(period_ms), summarize_ms(compute_ms)
     return {
@@ -42,7 +46,9 @@ def loop_block(period_ms: Sequence[float], compute_ms: Sequence[float], overruns
     }
 
 
-def forward_progress_m(start_mid: Sequence[float], end_mid: Sequence[float], heading_rad: float) -> float:
+def forward_progress_m(
+    start_mid: Sequence[float], end_mid: Sequence[float], heading_rad: float
+) -> float:
     """Progress of the feet's midpoint along the start heading [m]."""
     dx, dy = end_mid[0] - start_mid[0], end_mid[1] - start_mid[1]
     return dx * math.cos(heading_rad) + dy * math.sin(heading_rad)
@@ -68,7 +74,11 @@ def build_summary(
     first lift-off), 0 when no step was taken. `extra` keys are added at the top level."""
     if result not in RESULTS:
         raise ValueError(f"result must be one of {RESULTS}, got {result!r}")
-    walked = (last_touchdown_s - first_liftoff_s) if (first_liftoff_s is not None and last_touchdown_s is not None) else 0.0
+    walked = (
+        (last_touchdown_s - first_liftoff_s)
+        if (first_liftoff_s is not None and last_touchdown_s is not None)
+        else 0.0
+    )
     speed = distance_m / walked if walked > 0 else 0.0
     doc: dict[str, Any] = {
         "course": course,

@@ -323,6 +323,10 @@ class DepthCamera:
         that must not depend on what was rendered before them)."""
         self._rng = np.random.default_rng(seed)
 
+    def reseed_noise(self, seed: int | Sequence[int]) -> None:
+        """Restart the depth-noise generator (e.g. from (run seed, world seq) for lockstep runs)."""
+        self._rng = np.random.default_rng(seed)
+
     def movable_blocks(self) -> list[str]:
         return [b.id for b in self.course.blocks if b.movable]
 

@@ -53,8 +53,12 @@ class Observation:
     qd: np.ndarray = field(default_factory=lambda: np.zeros(robot.N_JOINTS))  # [rad/s]
     tau: np.ndarray = field(default_factory=lambda: np.zeros(robot.N_JOINTS))  # [N m] servo torques
     gyro: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [rad/s] torso IMU, IMU frame
-    acc: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [m/s^2] specific force, IMU frame
-    quat: np.ndarray = field(default_factory=lambda: np.array([1.0, 0, 0, 0]))  # IMU orientation wxyz
+    acc: np.ndarray = field(
+        default_factory=lambda: np.zeros(3)
+    )  # [m/s^2] specific force, IMU frame
+    quat: np.ndarray = field(
+        default_factory=lambda: np.array([1.0, 0, 0, 0])
+    )  # IMU orientation wxyz
     # ankle F/T [N, N m] in the sensor (foot) frame, rows LEFT/RIGHT, columns fx fy fz tx ty tz:
     # the wrench the leg applies to the foot, about the ankle (standing: fz = -weight above the foot);
     # the ground's push on the sole is its opposite plus the foot's own weight.
@@ -127,8 +131,14 @@ class World:
             a = m.sensor_adr[i]
             return slice(a, a + m.sensor_dim[i])
 
-        self._s_gyro, self._s_acc, self._s_quat = sens(robot.IMU_GYRO), sens(robot.IMU_ACC), sens(robot.IMU_QUAT)
-        self._s_ft = [(sens(robot.FT_FORCE_SENSOR[s]), sens(robot.FT_TORQUE_SENSOR[s])) for s in robot.SIDES]
+        self._s_gyro, self._s_acc, self._s_quat = (
+            sens(robot.IMU_GYRO),
+            sens(robot.IMU_ACC),
+            sens(robot.IMU_QUAT),
+        )
+        self._s_ft = [
+            (sens(robot.FT_FORCE_SENSOR[s]), sens(robot.FT_TORQUE_SENSOR[s])) for s in robot.SIDES
+        ]
         self._s_com = sens("truth_com")
         # geoms whose contact with anything is a fall: robot geoms but the soles, and the pit floor
         robot_bodies = {self._torso} | {b for b in range(m.nbody) if self._is_robot_body(b)}
@@ -201,7 +211,9 @@ class World:
         d.qpos[r + 2] += top + self.cfg.spawn_clearance_m - soles[:, 2].min()
         d.ctrl[self._act] = q_joints
         mujoco.mj_forward(m, d)
-        self.standing_height_m = float(d.xpos[self._torso, 2] - d.site_xpos[self._sole_site, 2].mean())
+        self.standing_height_m = float(
+            d.xpos[self._torso, 2] - d.site_xpos[self._sole_site, 2].mean()
+        )
         self._read()
         return self.obs
 
@@ -251,7 +263,9 @@ class World:
                 a, b = self._geom_name[g[k, 0]], self._geom_name[g[k, 1]]
                 self.fall_reason = f"contact {a} - {b} at t={d.time:.3f} s"
                 return
-        h = d.xpos[self._torso, 2] - 0.5 * (d.site_xpos[self._sole_site[0], 2] + d.site_xpos[self._sole_site[1], 2])
+        h = d.xpos[self._torso, 2] - 0.5 * (
+            d.site_xpos[self._sole_site[0], 2] + d.site_xpos[self._sole_site[1], 2]
+        )
         if h < self.cfg.fall_height_ratio * self.standing_height_m:
             self.fall_reason = f"torso {h:.3f} m above the soles (< {self.cfg.fall_height_ratio:.0%} of standing) at t={d.time:.3f} s"
 
@@ -279,7 +293,13 @@ class World:
         self._fired.add(ev_i)
         bi = self._block_index[ev.block]
         self._shifts.append(
-            _Shift(bi, t + ev.delay_s, ev.duration_s, np.array(self._blocks[bi].center), np.array(ev.delta))
+            _Shift(
+                bi,
+                t + ev.delay_s,
+                ev.duration_s,
+                np.array(self._blocks[bi].center),
+                np.array(ev.delta),
+            )
         )
 
     def _run_shifts(self, t: float) -> None:
@@ -290,7 +310,9 @@ class World:
             a = min(1.0, (t - s.t0) / s.duration)
             c = s.start + a * s.delta
             self.data.mocap_pos[self._mocap[s.block]] = c
-            self._blocks[s.block] = dataclasses.replace(self._blocks[s.block], center=tuple(float(v) for v in c))
+            self._blocks[s.block] = dataclasses.replace(
+                self._blocks[s.block], center=tuple(float(v) for v in c)
+            )
             if a >= 1.0:
                 done.append(s)
         for s in done:
@@ -360,9 +382,12 @@ class World:
             b = self._blocks[i]
             blocks[b.id] = (b.center[0], b.center[1], b.center[2], b.yaw)
         return WorldState(
-            t_s=float(d.time), qpos=d.qpos.copy(), torso_pos=d.qpos[r : r + 3].copy(),
+            t_s=float(d.time),
+            qpos=d.qpos.copy(),
+            torso_pos=d.qpos[r : r + 3].copy(),
             torso_quat=d.qpos[r + 3 : r + 7].copy(),
-            feet={s: self.sole_pose(s) for s in robot.SIDES}, blocks=blocks,
+            feet={s: self.sole_pose(s) for s in robot.SIDES},
+            blocks=blocks,
         )
 
     def close(self) -> None:

@@ -167,12 +167,14 @@ class PointCloud:
     """Points of the valid pixels of one depth image, in the map frame.
 
     `xyz` (N, 3) float32 map-frame points; `pixel` (N,) int64 flat pixel index (row * W + col);
-    `depth` (N,) float32 planar depth [m].
+    `depth` (N,) float32 planar depth [m]; `image_xyz` the map-frame x, y, z of every pixel
+    ((3, H*W) float32, meaningless where the depth is not valid).
     """
 
     xyz: np.ndarray
     pixel: np.ndarray
     depth: np.ndarray
+    image_xyz: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.pixel.size)
@@ -209,7 +211,7 @@ def depth_to_points(depth: np.ndarray, intrinsics: Intrinsics, T_map_cam: np.nda
     out = np.empty((pix.size, 3), np.float32)
     for i in range(3):
         np.take(xyz[i], pix, out=out[:, i])
-    return PointCloud(out, pix, d[pix])
+    return PointCloud(out, pix, d[pix], np.stack(xyz))
 
 
 @lru_cache(maxsize=8)

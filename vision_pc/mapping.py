@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
-from vision_pc.depth import Intrinsics, depth_to_points, map_from_world
+from vision_pc.depth import Intrinsics, PointCloud, depth_to_points, map_from_world
 from vision_pc.grid import SteppableMap
 from vision_pc.segmentation import Plane, SegmentationConfig, height_grid, segment_planes
 
@@ -56,8 +56,9 @@ class MappingConfig:
     inlier_sigmas: float = 2.5
     inlier_min_m: float = 0.003
     label_reach_m: float = 0.01  # cells this close to a component (its mixed edge cells) may take its plane
-    membership: float = 0.75  # bilinear share of pixels on a plane for a cell to take it
-    edge_margin_m: float = 0.002  # outlines are drawn this much inside the estimated edge
+    membership: float = 0.5  # bilinear share of pixels on a plane for a cell to take it
+    edge_margin_m: float = 0.001  # outlines are drawn this much inside the estimated edge
+    fold_edges: bool = True  # locate edges with a visible side face from that face's pixels
     fill_notch_passes: int = 2  # empty cells with >= 3 of 4 neighbours on one region join it (noise holes)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
 
@@ -71,8 +72,13 @@ class MappingConfig:
 
     @classmethod
     def for_exact_depth(cls, **kw: object) -> MappingConfig:
-        """Settings for noise-free depth (ground-truth renders): tight plane inlier threshold."""
-        return cls(sensor_sigma_m=0.0, sensor_sigma_per_m=0.0, **kw)  # type: ignore[arg-type]
+        """Settings for noise-free depth (ground-truth renders, or depth in whole mm as on the bus):
+        a tight plane inlier band (1.5 mm: side faces within it stretch an outline by 1.5 mm /
+        tan(elevation), <= 3 mm here) and a wider safety margin (precision 0.992 / recall 0.958 at
+        1.5 mm on the built-in courses, 0.989 / 0.966 at 1 mm)."""
+        kw = {"sensor_sigma_m": 0.0, "sensor_sigma_per_m": 0.0, "inlier_min_m": 0.0015, "edge_margin_m": 0.0015,
+              **kw}
+        return cls(**kw)  # type: ignore[arg-type]
 
     def grid_shape(self) -> tuple[int, int]:
         """(ny, nx) of the map."""
@@ -179,11 +185,13 @@ def build_map(depth: np.ndarray, intrinsics: Intrinsics, camera_pose_world: np.n
     on = (cand >= 0) & (np.abs(resid) <= tau)
     pixlab = np.full(intrinsics.width * intrinsics.height, -1, np.int16)
     pixlab[pc.pixel[on]] = cand[on]
+    if cfg.fill_notch_passes:
+        pixlab = _fill_label_notches(pixlab.reshape(intrinsics.height, intrinsics.width)).reshape(-1)
     t3 = time.perf_counter()
     timings["labels"] = (t3 - t2) * 1e3
 
     # ---- raster: back-project cell centres, bilinear membership ---------------------------------
-    region, height = _rasterise(planes, near, pixlab, intrinsics, np.linalg.inv(T_map_cam), gx0, gy0, res, cfg)
+    region, height = _rasterise(planes, near, pixlab, pc, d.reshape(-1), intrinsics, T_map_cam, gx0, gy0, res, cfg)
     if cfg.fill_notch_passes:
         region, height = _fill_notches(region, height, planes, gx0, gy0, res, cfg.fill_notch_passes)
     region = region[mc:mc + ny0, mc:mc + nx0]
@@ -221,17 +229,27 @@ def _timed(m: SteppableMap, timings: dict[str, float], t0: float) -> SteppableMa
     return m
 
 
-def _rasterise(planes: list[Plane], near: np.ndarray, pixlab: np.ndarray, k: Intrinsics, T_cam_map: np.ndarray,
-               gx0: float, gy0: float, res: float, cfg: MappingConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Cells take the plane whose pixels they project onto (bilinear share >= cfg.membership)."""
+def _rasterise(planes: list[Plane], near: np.ndarray, pixlab: np.ndarray, pc: PointCloud, depth: np.ndarray,
+               k: Intrinsics, T_map_cam: np.ndarray, gx0: float, gy0: float, res: float, cfg: MappingConfig
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Cells take the plane whose pixels they project onto (see the module docstring).
+
+    Each of the 4 pixels around a cell centre's projection scores +1 if it lies on the plane and -1
+    if not; the bilinear score must reach 2 * membership - 1 (a 50 % share puts the edge half-way
+    between pixels). `fold_edges`: see `_fold_scores`.
+    """
     ny, nx = near.shape
     region = np.full((ny, nx), -1, np.int16)
     height = np.full((ny, nx), np.nan, np.float32)
     W, H = k.width, k.height
     fmax = max(k.fx, k.fy)
-    lab2 = pixlab.reshape(H, W)
+    T_cam_map = np.linalg.inv(T_map_cam)
     R = T_cam_map[:3, :3]
     t = T_cam_map[:3, 3]
+    o = T_map_cam[:3, 3]
+    P = pc.image_xyz
+    del depth
+    thr = 2.0 * cfg.membership - 1.0
     boxes = ndimage.find_objects(near + 1)  # label l+1 -> plane l
     order = sorted(range(len(planes)), key=lambda i: planes[i].c)  # low to high: highest wins
     for pid in order:
@@ -251,28 +269,90 @@ def _rasterise(planes: list[Plane], near: np.ndarray, pixlab: np.ndarray, k: Int
         with np.errstate(divide="ignore", invalid="ignore"):
             u = k.fx * cx / cz + k.cx
             v = k.fy * cy / cz + k.cy
-        inside = (cz > 0) & (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)
+        inside = (cz > 0) & (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1) & (near[i0:i1, j0:j1] == pid)
         if not inside.any():
             continue
-        u = np.where(inside, u, 0.0)
-        v = np.where(inside, v, 0.0)
-        u0 = np.minimum(np.floor(u).astype(np.int64), W - 2)
-        v0 = np.minimum(np.floor(v).astype(np.int64), H - 2)
+        ii, jj = np.nonzero(inside)
+        u, v = u[ii, jj], v[ii, jj]
+        u0 = np.minimum(u.astype(np.int64), W - 2)  # u, v >= 0: truncation is floor
+        v0 = np.minimum(v.astype(np.int64), H - 2)
         fu, fv = u - u0, v - v0
-        m00, m01 = lab2[v0, u0] == pid, lab2[v0, u0 + 1] == pid
-        m10, m11 = lab2[v0 + 1, u0] == pid, lab2[v0 + 1, u0 + 1] == pid
-        share = m00 * ((1 - fu) * (1 - fv)) + m01 * (fu * (1 - fv)) + m10 * ((1 - fu) * fv) + m11 * (fu * fv)
-        # safety margin: the share must still reach the threshold edge_margin_m closer to the edge
-        # (first order: |grad share| [1/px] times the margin in pixels at this depth)
-        gu = (1 - fv) * (m01.astype(np.float32) - m00) + fv * (m11.astype(np.float32) - m10)
-        gv = (1 - fu) * (m10.astype(np.float32) - m00) + fu * (m11.astype(np.float32) - m01)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            margin_px = cfg.edge_margin_m * fmax / cz
-        take = (inside & (share - margin_px * np.sqrt(gu * gu + gv * gv) >= cfg.membership)
-                & (near[i0:i1, j0:j1] == pid))
-        region[i0:i1, j0:j1][take] = pid
-        height[i0:i1, j0:j1][take] = Z[take]
+        q = (v0 * W + u0, v0 * W + u0 + 1, (v0 + 1) * W + u0, (v0 + 1) * W + u0 + 1)
+        lab = [pixlab[qq] for qq in q]
+        sc = [np.where(lb == pid, 1.0, -1.0) for lb in lab]
+        mixed = np.flatnonzero(~((lab[0] == lab[1]) & (lab[1] == lab[2]) & (lab[2] == lab[3])))
+        if cfg.fold_edges and mixed.size:
+            _fold_scores(mixed, q, lab, sc, pid, pl, P, o)
+        w = ((1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv)
+        score = sc[0] * w[0] + sc[1] * w[1] + sc[2] * w[2] + sc[3] * w[3]
+        # safety margin: the score must still reach the threshold edge_margin_m closer to the edge
+        # (first order: |grad score| [1/px] times the margin in pixels at this depth)
+        gu = (1 - fv) * (sc[1] - sc[0]) + fv * (sc[3] - sc[2])
+        gv = (1 - fu) * (sc[2] - sc[0]) + fu * (sc[3] - sc[1])
+        margin_px = cfg.edge_margin_m * fmax / cz[ii, jj]
+        take = score - margin_px * np.sqrt(gu * gu + gv * gv) >= thr
+        ti, tj = ii[take] + i0, jj[take] + j0
+        region[ti, tj] = pid
+        height[ti, tj] = Z[ii[take], jj[take]]
     return region, height
+
+
+_PARTNERS = (2, 3, 0, 1)  # the vertical (image column) neighbour of each quad corner
+
+
+def _fold_scores(mixed: np.ndarray, q: tuple, lab: list, sc: list, pid: int, pl: Plane, P: np.ndarray,
+                 o: np.ndarray) -> None:
+    """Sub-pixel edges where the pixel off the plane sees a side face or a riser (fold edges).
+
+    For a corner pixel j off every plane below or above a corner pixel i on plane `pid` (its
+    neighbour in the image column, i.e. along the viewing direction): j's ray crosses the plane at
+    C_j = p_j - (e_j / D_j) m_j (e_j height of its point above the plane, m_j its ray per unit depth,
+    D_j = m_z - a m_x - b m_y). If p_j (on the face, which stands at the edge) projects onto the
+    segment p_i -> C_j at a fraction f in [0, 1], the edge is there, and j scores -(1 - f) / f so that
+    the bilinear score crosses zero at f. A ray that does not meet a face near the edge (the pit, a
+    lower stone beyond a gap: f > 1) keeps -1 (edge half-way). Only pairs along the image column:
+    there the face is seen roughly head-on; for a side face seen obliquely (pairs along a row) the
+    crossing moves along the face, not across it, and the estimate was worse than half-way
+    (lateral false positives 51 -> 88 on six stepping-stone frames). Modifies `sc` in place.
+    """
+    for c in range(4):
+        sel = mixed[lab[c][mixed] == -1]  # off every plane: a side face, a riser, the pit
+        if not sel.size:
+            continue
+        vp = _PARTNERS[c]
+        has = lab[vp][sel] == pid
+        sel = sel[has]
+        part = q[vp][sel]
+        if not sel.size:
+            continue
+        pj = q[c][sel]
+        jx, jy, jz = P[0, pj], P[1, pj], P[2, pj]
+        ix, iy = P[0, part], P[1, part]
+        mx, my, mz = jx - o[0], jy - o[1], jz - o[2]  # ray direction (any scale: e/D m is invariant)
+        e = jz - (pl.a * jx + pl.b * jy + pl.c)
+        D = mz - pl.a * mx - pl.b * my
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = e / D
+            sx, sy = jx - t * mx - ix, jy - t * my - iy  # segment p_i -> C_j
+            f = ((jx - ix) * sx + (jy - iy) * sy) / (sx * sx + sy * sy)
+            fold = (f >= 0.0) & (f <= 1.0)
+            sc[c][sel] = np.where(fold, np.maximum(-(1.0 - f) / np.maximum(f, 1e-9), -8.0), -1.0)
+
+
+def _fill_label_notches(lab: np.ndarray) -> np.ndarray:
+    """One pass of 3-of-4-neighbours hole filling on a label image (-1 = none).
+
+    A pixel without a plane (a dropout, a noise outlier beyond the inlier band) whose 4-neighbours
+    hold one plane at least 3 times takes it; a pixel outside a straight or convex edge has at most
+    2 such neighbours, so outlines do not grow. Without it a dropout at 2 m costs a 2 x 2 hole.
+    """
+    p = np.pad(lab, 1, constant_values=-1)
+    up, down, left, right = p[:-2, 1:-1], p[2:, 1:-1], p[1:-1, :-2], p[1:-1, 2:]
+    out = lab.copy()
+    for a, others in ((up, (down, left, right)), (down, (up, left, right))):
+        cnt = sum((b == a).astype(np.int8) for b in others)
+        np.copyto(out, a, where=(out < 0) & (a >= 0) & (cnt >= 2))
+    return out
 
 
 def _fill_notches(region: np.ndarray, height: np.ndarray, planes: list[Plane], gx0: float, gy0: float,

@@ -4,33 +4,46 @@ Algorithm 1, batched:
 
     T <- {q_init}                                    root = the stance foot (or the locked target)
     repeat until the sample budget (or time budget) is spent, `batch_size` samples per round:
-        q_sup  <- RandomSupportFootstep(T)           nodes drawn with weight depth_bias**depth
+        q_sup  <- RandomSupportFootstep(T)           weight depth_bias**depth * (0.1 + pref)**2
         q_rand <- RandomFootstep(q_sup)              inside the reachable region (reachability.py)
         if ValidityTest(q_rand, G): connect, insert  footprint on one plane (safety.py)
     P <- FootstepPathCandidates(T)                   root-to-node paths
     return BestFootstepPath(P, G)                    more footsteps first, then the objective
 
 The tree lives in preallocated numpy arrays; a round samples all its candidates at once and tests
-them with two table lookups (the sole centre, then the footprint and the Eq. 2 test points).
+them with two table lookups (the sole centre, then the footprint and the Eq. 2 test points). The
+default is 4 rounds of 192 samples (a path of 4 footsteps needs 4 rounds). What a map needs once
+(padded lookup grids, region boxes) is computed by `prepare_map` and cached on the map object.
 
 **Sampling (RandomFootstep).** A mixture, each component inside the reachable region:
 - the paper's *forward-driven bias*: a Gaussian around the nominal step (stride ahead, step width to
   the side), turned toward the goal when there is one (`goal` = x, y[, yaw]; without one, toward the
   stance foot's heading). Near the goal the nominal stride shrinks and the yaw turns to the goal's;
 - uniform over the whole reachable box (keeps the search complete);
-- beyond the paper: *region-guided* proposals. A random steppable region's oriented box is
-  estimated from its outline; the sole is aligned with the box (the edge direction closest to the
-  nominal yaw) and placed between the box centre and the nominal point (clamped to fit), plus a
-  little noise. Without these, tight stones (a 0.22 m sole on a 0.26 m stone) are hit by well under
-  1 % of uniform samples. `p_region = 0` gives the plain paper sampler.
+- beyond the paper: *region-guided* proposals. The region under a random point around the nominal
+  one is taken, with its oriented box (minimum-area rectangle of its outline); the sole is aligned
+  with the box edge closest to the nominal yaw and placed between the box centre and the nominal
+  point (clamped to fit), a quarter of them exactly at the centre, the rest with a little noise.
+  Without these, tight stones (a 0.22 m sole on a 0.27 m stone) are hit by well under 1 % of
+  samples. `p_region = 0` gives the plain paper sampler.
+
+Reachability is `reachability.reachable` inlined, except that the soles' separation is taken on
+the support sole's axes only (a lower bound of the separating-axis gap: slightly conservative).
 
 **Objective (BestFootstepPath).** Paths are ranked by number of footsteps first (up to
-`max_footsteps`), then by `sum(safety_m) + preference_weight * sum(pref_m)`: Eq. 2's safety score
-(each footstep's in [0, 1]) plus a preference `pref_m = exp(-d^2 / 2)` for steps close to the nominal
-one, `d` the distance in (dx, lateral, dyaw) scaled by the `sigma_*`. The preference is flat near
-the nominal step, so among the places on one stone the safety score decides (the footsteps land at
-stone centres, paper §VII-A), while between stepping forward and stepping back onto the big safe
-start platform the preference decides (progress).
+`max_footsteps`), then by the sum over their footsteps of
+
+    safety_m + progress_weight * progress_m + preference_weight * pref_m
+
+`safety_m` is Eq. 2's score (safety.py, in [0, 1]). `progress_m = min(1, advance / progress_step_m)`
+is the footstep's advance toward the goal (or along the stance heading) from its support footstep:
+it saturates at 0.18 m, so any real step forward earns all of it and it has no say about *where* on
+a stone the foot lands. `pref_m = exp(-d^2 / 2)`, `d` the (dx, dy, dyaw) distance from the nominal
+step scaled by `sigma_*`, is a weak tie-breaker (weight 0.3) for uniform terrain. Hence: stepping
+forward beats stepping about on the big start platform (progress), and among the places on the
+stones the safety score decides, so footsteps land near stone centres (paper §VII-A; a test checks
+medians under 1.5 cm / 2 cm). With `progress_weight = preference_weight = 0` this is Eq. 1 alone,
+which would rather stay on a large flat platform than step onto stones.
 
 **Mid-swing re-planning.** With a swing state, the first footstep is the swing's landing target: a new
 one must lie within `retarget_speed_max_mps * remaining_s` of the swing foot, and with less than
@@ -114,8 +127,9 @@ class PlannerConfig:
     goal_tolerance_m: float = 0.05  # closer than this to the goal, every footstep earns it
     preference_weight: float = 0.3  # per footstep, times the preference for the nominal step
     # mid-swing hysteresis
-    keep_bonus: float = 0.3  # added to the objective of paths that keep the current target
+    keep_bonus: float = 0.5  # added to the objective of paths that keep the current target
     keep_min_safety: float = 0.6  # ... if the current target's own safety score is at least this
+    keep_support_boost: float = 8.0  # its RandomSupportFootstep weight is this many times a sibling's
 
     def __post_init__(self) -> None:
         if not 1 <= self.min_footsteps <= self.max_footsteps <= 16:
@@ -296,9 +310,12 @@ def prepare_map(grid: SteppableMap, cfg: PlannerConfig | None = None) -> Prepare
         return cached[3]
     t0 = time.perf_counter()
     ev = FootprintEvaluator(grid, cfg.safety, _layout_for(cfg.safety))
+    sc = cfg.safety
+    ev.centre_region(np.zeros(1), np.zeros(1), sc.sole_width_m / 2 + sc.inflation_m - ev.res)  # its label grid
     rc = cfg.reach
     boxes = region_boxes(grid, rc.sole_length_m * rc.sole_width_m) if cfg.p_region > 0 else _NO_BOXES
-    box_row = np.full(int(boxes[:, 5].max()) + 2 if len(boxes) else 1, -1, np.intp)
+    max_id = max([r.id for r in grid.regions] + [int(grid.region.max()) if grid.region.size else -1])
+    box_row = np.full(max(max_id, 0) + 2, -1, np.intp)  # every region id of the map + 1 is an index
     if len(boxes):
         box_row[boxes[:, 5].astype(np.intp) + 1] = np.arange(len(boxes))
     l2, w2 = rc.sole_length_m / 2 + cfg.region_margin_m, rc.sole_width_m / 2 + cfg.region_margin_m
@@ -497,6 +514,7 @@ class FootstepPlanner:
                 a = np.array
                 n = self._insert(n, np.zeros(1, np.intp), T[:1], a([tx]), a([ty]), a([z]), a([tyaw]), a([dx]),
                                  a([dy]), a([dyaw]), a([score]), a([rid]))
+                T[keep, _WSUP] *= cfg.keep_support_boost  # grow its subtree first: it must reach full length
             if locked:
                 T[0, _WSUP] = 0.0  # the first footstep cannot change: the root has no other child
             swing_r2 = (rc.retarget_speed_max_mps * sw.remaining_s) ** 2

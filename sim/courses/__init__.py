@@ -78,7 +78,7 @@ def _stones(seed: int, name: str, n: int = 11, spacing: float = 0.30) -> tuple[l
     # two footsteps onto the end platform, then feet together
     nxt = "left" if n % 2 == 0 else "right"
     other = "right" if nxt == "left" else "left"
-    xf = x_end + 0.2
+    xf = x_end + SOLE_LENGTH_M / 2 + 0.03  # the sole 3 cm onto the end platform
     footholds.append((nxt, xf, 0.10 if nxt == "left" else -0.10, 0.0, 0.0))
     footholds.append((other, xf, 0.10 if other == "left" else -0.10, 0.0, 0.0))
     return blocks, footholds

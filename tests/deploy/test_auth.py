@@ -62,7 +62,9 @@ def _env() -> dict[str, str]:
 class Listener:
     """A `deploy.probe listen` process (the Motion PC's side); collects its JSON lines."""
 
-    def __init__(self, bus_args: list[str], robot: str, topics: tuple[str, ...] = ("footsteps", "status")):
+    def __init__(
+        self, bus_args: list[str], robot: str, topics: tuple[str, ...] = ("footsteps", "status")
+    ):
         cmd = _probe("listen", "--stdin-eof", "--max-seconds", "120", "--robot", robot, *bus_args)
         for t in topics:
             cmd += ["--topic", t]
@@ -95,7 +97,9 @@ class Listener:
                     self.lines.append(json.loads(line))
                     self._cond.notify_all()
 
-    def wait_for(self, pred: Callable[[list[dict[str, Any]]], bool], timeout_s: float = WAIT_S) -> bool:
+    def wait_for(
+        self, pred: Callable[[list[dict[str, Any]]], bool], timeout_s: float = WAIT_S
+    ) -> bool:
         deadline = time.monotonic() + timeout_s
         with self._cond:
             while not pred(self.lines):
@@ -215,7 +219,9 @@ def certs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     camera = (cfg / "tls-camera.json5").read_text()
     (cfg / "tls-intruder.json5").write_text(camera.replace(f"{tls}/camera", f"{tls}/intruder"))
     (cfg / "tls-rogue.json5").write_text(
-        camera.replace(f"{tls}/camera", f"{rogue}/vision").replace(f"{tls}/ca.pem", f"{rogue}/ca.pem")
+        camera.replace(f"{tls}/camera", f"{rogue}/vision").replace(
+            f"{tls}/ca.pem", f"{rogue}/ca.pem"
+        )
     )
     return {"tls": tls, "rogue": rogue, "cfg": cfg}
 
@@ -223,7 +229,9 @@ def certs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 def test_make_credentials_renders_every_file_with_its_users_password(creds) -> None:
     d, pw = creds["dir"], creds["passwords"]
     assert set(pw) == set(USERS)
-    assert len(set(pw.values())) == len(USERS) and all(re.fullmatch(r"[0-9a-f]{32}", p) for p in pw.values())
+    assert len(set(pw.values())) == len(USERS) and all(
+        re.fullmatch(r"[0-9a-f]{32}", p) for p in pw.values()
+    )
     assert (d / "users.txt").stat().st_mode & 0o077 == 0  # private
     templates = sorted(p.name for p in ZENOH_DIR.glob("auth-*.json5")) + sorted(
         p.name for p in ZENOH_DIR.glob("acl-*.json5")
@@ -242,7 +250,10 @@ def test_make_credentials_renders_every_file_with_its_users_password(creds) -> N
             assert Path(usrpwd["dictionary_file"]) == d / "users.txt"
     # a second run keeps the passwords
     r = subprocess.run(
-        ["bash", str(DEPLOY / "make_credentials.sh"), str(d)], capture_output=True, text=True, timeout=60
+        ["bash", str(DEPLOY / "make_credentials.sh"), str(d)],
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert r.returncode == 0
     again = dict(line.split(":", 1) for line in (d / "users.txt").read_text().splitlines())
@@ -269,7 +280,11 @@ def test_committed_files_load_hold_no_secrets_and_share_one_acl() -> None:
             (s["id"], tuple(s.get("usernames") or s.get("cert_common_names") or ()))
             for s in acl["subjects"]
         ]
-        return json.dumps(acl["rules"], sort_keys=True), subjects, json.dumps(acl["policies"], sort_keys=True)
+        return (
+            json.dumps(acl["rules"], sort_keys=True),
+            subjects,
+            json.dumps(acl["policies"], sort_keys=True),
+        )
 
     ref = normalised(acls["acl-motion-listen.json5"])
     for name, acl in acls.items():
@@ -282,7 +297,9 @@ def test_committed_files_load_hold_no_secrets_and_share_one_acl() -> None:
                 for k in r["key_exprs"])
     ]  # fmt: skip
     assert footstep_rules == ["vision-publishes"]
-    pols = [p for p in acls["acl-motion-listen.json5"]["policies"] if "vision-publishes" in p["rules"]]
+    pols = [
+        p for p in acls["acl-motion-listen.json5"]["policies"] if "vision-publishes" in p["rules"]
+    ]
     assert [p["subjects"] for p in pols] == [["vision"]]
 
 
@@ -291,7 +308,9 @@ def test_committed_files_load_hold_no_secrets_and_share_one_acl() -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-def test_without_valid_credentials_no_link_and_no_footstep_arrives(creds, listeners, tmp_path) -> None:
+def test_without_valid_credentials_no_link_and_no_footstep_arrives(
+    creds, listeners, tmp_path
+) -> None:
     d, robot, port = creds["dir"], _robot(), free_tcp_port()
     ep = f"tcp/127.0.0.1:{port}"
     lst = Listener(["--zenoh-config", str(d / "auth-motion-listen.json5"), "--listen", ep], robot)
@@ -376,9 +395,9 @@ def _acl_case(lst: Listener, specs: list[dict[str, Any]], robot: str) -> list[di
     for r in results:
         assert r["linked"] and r["matched"] and r["sent"] == 5, r  # authenticated, subscriber known
     want = {s["process"] for s in specs}
-    assert lst.wait_for(lambda ls: want <= fences(ls) and {1, 2, 3, 4, 5} <= footsteps_seqs(ls)), (
-        lst.snapshot()
-    )
+    ok = lst.wait_for(lambda ls: want <= fences(ls) and {1, 2, 3, 4, 5} <= footsteps_seqs(ls))
+    got = lst.snapshot()
+    assert ok, f"fences {fences(got)}, footsteps {footsteps_seqs(got)}, publishers {results}"
     time.sleep(GRACE_S)
     return lst.snapshot()
 
@@ -425,7 +444,11 @@ def test_acl_router_checks_every_client(creds, listeners) -> None:
         assert fences(lines) == {"vision", "camera"}
         assert footsteps_seqs(lines) == {1, 2, 3, 4, 5}, lines
         # a client without credentials is refused by the router: its session does not even open
-        r = finish(start_publishers([{"process": "nocreds", "first_seq": 300, "bus": client, "wait": 2.0}], robot))
+        r = finish(
+            start_publishers(
+                [{"process": "nocreds", "first_seq": 300, "bus": client, "wait": 2.0}], robot
+            )
+        )
         assert r[0]["linked"] is False and "error" in r[0]
         time.sleep(GRACE_S)
         assert footsteps_seqs(lst.snapshot()) == {1, 2, 3, 4, 5}
@@ -444,7 +467,9 @@ def test_acl_router_checks_every_client(creds, listeners) -> None:
 
 
 @pytest.mark.slow
-def test_mtls_only_the_ca_signed_vision_certificate_makes_footsteps_arrive(certs, listeners) -> None:
+def test_mtls_only_the_ca_signed_vision_certificate_makes_footsteps_arrive(
+    certs, listeners
+) -> None:
     cfg, robot, port = certs["cfg"], _robot(), free_tcp_port()
     ep = f"tls/127.0.0.1:{port}"
     lst = Listener(["--zenoh-config", str(cfg / "tls-motion-listen.json5"), "--listen", ep], robot)
@@ -452,7 +477,12 @@ def test_mtls_only_the_ca_signed_vision_certificate_makes_footsteps_arrive(certs
     own = ["--listen", "tls/127.0.0.1:0", "--connect", ep]
 
     def spec(process: str, seq: int, file: str, wait: float = 5.0) -> dict[str, Any]:
-        return {"process": process, "first_seq": seq, "bus": ["--zenoh-config", str(cfg / file), *own], "wait": wait}
+        return {
+            "process": process,
+            "first_seq": seq,
+            "bus": ["--zenoh-config", str(cfg / file), *own],
+            "wait": wait,
+        }
 
     procs = start_publishers(
         [
@@ -466,9 +496,13 @@ def test_mtls_only_the_ca_signed_vision_certificate_makes_footsteps_arrive(certs
     )  # fmt: skip
     vision, camera, intruder, rogue, nocert = finish(procs)
     assert vision["linked"] and vision["matched"] and camera["linked"] and camera["matched"]
-    assert intruder["linked"] and not intruder["matched"]  # TLS accepted it, the ACL hides everything
+    assert (
+        intruder["linked"] and not intruder["matched"]
+    )  # TLS accepted it, the ACL hides everything
     assert not rogue["linked"] and not nocert["linked"]  # refused at the TLS handshake
-    assert lst.wait_for(lambda ls: {"vision", "camera"} <= fences(ls) and {1, 2, 3, 4, 5} <= footsteps_seqs(ls))
+    assert lst.wait_for(
+        lambda ls: {"vision", "camera"} <= fences(ls) and {1, 2, 3, 4, 5} <= footsteps_seqs(ls)
+    )
     time.sleep(GRACE_S)
     lines = lst.snapshot()
     assert footsteps_seqs(lines) == {1, 2, 3, 4, 5}, lines
@@ -506,7 +540,10 @@ def test_make_certs_names_sans_and_never_overwrites(certs) -> None:
     assert (tls / "vision-key.pem").stat().st_mode & 0o077 == 0
     before = (tls / "vision.pem").read_bytes()
     r = subprocess.run(
-        ["bash", str(DEPLOY / "make_certs.sh"), str(tls), "vision"], capture_output=True, text=True, timeout=60
+        ["bash", str(DEPLOY / "make_certs.sh"), str(tls), "vision"],
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert r.returncode == 0 and "kept" in r.stdout
     assert (tls / "vision.pem").read_bytes() == before

@@ -69,7 +69,9 @@ def test_standing_estimate_matches_ground_truth():
             tot += f6[0]
     cop /= tot
     assert est.zmp_valid and est.zmp == pytest.approx(cop, abs=0.005)
-    assert est.fz.sum() == pytest.approx((robot.TOTAL_MASS_KG - 2 * robot.FOOT_MASS_KG) * 9.81, rel=0.01)
+    assert est.fz.sum() == pytest.approx(
+        (robot.TOTAL_MASS_KG - 2 * robot.FOOT_MASS_KG) * 9.81, rel=0.01
+    )
     assert est.cp == pytest.approx(est.com[:2] + est.comd[:2] / est.omega)
     assert est.omega == pytest.approx(math.sqrt(9.81 / 0.66))
 

@@ -10,9 +10,12 @@ from motion_pc.zmp_reference import DOUBLE, SINGLE, STANDING, ZmpReference, ZmpR
 DT = 0.002
 
 
-def setup(cfg=GaitConfig(), n=3):
+def setup(cfg: GaitConfig | None = None, n=3):
+    cfg = cfg or GaitConfig()
     sdb = StepDataBuffer(SdbConfig(), (0.0, 0.1, 0.0, 0.0), (0.0, -0.1, 0.0, 0.0))
-    steps = [(i % 2, 0.25 * (i + 1), 0.1 if i % 2 == 0 else -0.1, 0.0, 0.0, 0.4, 0.1) for i in range(n)]
+    steps = [
+        (i % 2, 0.25 * (i + 1), 0.1 if i % 2 == 0 else -0.1, 0.0, 0.0, 0.4, 0.1) for i in range(n)
+    ]
     zref = ZmpReference(ZmpReferenceConfig())
     return sdb, steps, Gait(cfg, zref)
 

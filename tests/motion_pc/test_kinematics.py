@@ -54,7 +54,9 @@ def test_fk_and_com_match_mujoco(mj):
             sid = m.site(robot.SOLE_SITE[s]).id
             assert p == pytest.approx(d.site_xpos[sid] - torso, abs=1e-12)
             assert R == pytest.approx(d.site_xmat[sid].reshape(3, 3), abs=1e-12)
-        assert kin.com_in_torso(q) == pytest.approx(d.subtree_com[m.body("torso").id] - torso, abs=1e-12)
+        assert kin.com_in_torso(q) == pytest.approx(
+            d.subtree_com[m.body("torso").id] - torso, abs=1e-12
+        )
 
 
 def test_ik_reaches_world_targets_in_mujoco(mj):
@@ -62,8 +64,10 @@ def test_ik_reaches_world_targets_in_mujoco(mj):
     m, d = mj
     R_t = kin.rpy(0.05, -0.03, 0.4)
     p_t = np.array([0.2, -0.1, 0.75])
-    targets = {"left": (kin.rpy(0.02, 0.1, 0.5), np.array([0.35, 0.12, 0.05])),
-               "right": (kin.rpy(-0.05, 0.0, 0.3), np.array([0.0, -0.25, 0.08]))}
+    targets = {
+        "left": (kin.rpy(0.02, 0.1, 0.5), np.array([0.35, 0.12, 0.05])),
+        "right": (kin.rpy(-0.05, 0.0, 0.3), np.array([0.0, -0.25, 0.08])),
+    }
     q = np.zeros(12)
     for k, s in enumerate(robot.SIDES):
         R_s, p_s = kin.sole_in_torso(R_t, p_t, *targets[s])

@@ -15,7 +15,10 @@ W = robot.TOTAL_MASS_KG * robot.GRAVITY_MPS2
 FEET = np.array([[0.0, 0.1, 0.0, 0.0], [0.3, -0.1, 0.0, 0.2]])  # left behind, right ahead, yawed
 
 
-@pytest.mark.parametrize(("kappa", "beta", "ratio", "zeta"), [(257.0, 1.43, 1.0, 0.5), (385.0, 2.61, 0.8, 0.7), (300.0, 0.5, 1.5, 0.3)])
+@pytest.mark.parametrize(
+    ("kappa", "beta", "ratio", "zeta"),
+    [(257.0, 1.43, 1.0, 0.5), (385.0, 2.61, 0.8, 0.7), (300.0, 0.5, 1.5, 0.3)],
+)
 def test_damping_gains_place_the_deflection_mode(kappa, beta, ratio, zeta):
     k_pos, k_vel = damping_gains(kappa, beta, ratio, zeta, OMEGA)
     # closed loop of the compliant LIPM: e'' = w^2 e - kappa (1 + k_pos) e - (beta + kappa k_vel) e'
@@ -69,11 +72,31 @@ def test_single_support_cop_target_is_the_czmp_clamped_to_the_sole():
     st = make()
     com = np.array([0.3, -0.1, 0.7])
     zero = np.zeros(2)
-    st.update((False, True), FEET, com, zero, com[:2], zero, np.array([0.32, -0.1]), np.array([0.0, W]), np.zeros((2, 2)))
+    st.update(
+        (False, True),
+        FEET,
+        com,
+        zero,
+        com[:2],
+        zero,
+        np.array([0.32, -0.1]),
+        np.array([0.0, W]),
+        np.zeros((2, 2)),
+    )
     c, s = math.cos(0.2), math.sin(0.2)
     assert st.cop_des[1] == pytest.approx([c * 0.02, -s * 0.02], abs=1e-9)
     assert tuple(st.f_des) == (0.0, W)
-    st.update((False, True), FEET, com, zero, com[:2], zero, np.array([0.6, -0.1]), np.array([0.0, W]), np.zeros((2, 2)))
+    st.update(
+        (False, True),
+        FEET,
+        com,
+        zero,
+        com[:2],
+        zero,
+        np.array([0.6, -0.1]),
+        np.array([0.0, W]),
+        np.zeros((2, 2)),
+    )
     assert st.cop_des[1, 0] == pytest.approx(robot.SOLE_SIZE_M[0] / 2 - st.cfg.sole_margin_m)
 
 
@@ -81,10 +104,30 @@ def test_capture_point_feedback_moves_the_czmp_with_the_error():
     st = make(cp_gain=2.0)
     zero = np.zeros(2)
     com = np.array([0.15, 0.0, 0.7])
-    st.update((True, True), FEET, com, np.array([0.1, 0.0]), com[:2], zero, np.array([0.15, 0.0]), np.full(2, W / 2), np.zeros((2, 2)))
+    st.update(
+        (True, True),
+        FEET,
+        com,
+        np.array([0.1, 0.0]),
+        com[:2],
+        zero,
+        np.array([0.15, 0.0]),
+        np.full(2, W / 2),
+        np.zeros((2, 2)),
+    )
     assert st.czmp[0] == pytest.approx(0.15 + 2.0 * 0.1 / OMEGA)
     off = make(cp_feedback_enabled=False)
-    off.update((True, True), FEET, com, np.array([0.1, 0.0]), com[:2], zero, np.array([0.15, 0.0]), np.full(2, W / 2), np.zeros((2, 2)))
+    off.update(
+        (True, True),
+        FEET,
+        com,
+        np.array([0.1, 0.0]),
+        com[:2],
+        zero,
+        np.array([0.15, 0.0]),
+        np.full(2, W / 2),
+        np.zeros((2, 2)),
+    )
     assert off.czmp[0] == pytest.approx(0.15)
 
 
@@ -95,19 +138,49 @@ def test_ankle_and_leg_length_feedback_signs():
     feet = np.array([[0.0, 0.1, 0.0, 0.0], [0.0, -0.1, 0.0, 0.0]])
     cop = np.array([[0.0, 0.0], [-0.03, 0.02]])  # right CoP behind and left of where it should be
     for _ in range(50):
-        st.update((False, True), feet, com, zero, com[:2], zero, np.array([0.0, -0.1]), np.array([0.0, W]), cop)
+        st.update(
+            (False, True),
+            feet,
+            com,
+            zero,
+            com[:2],
+            zero,
+            np.array([0.0, -0.1]),
+            np.array([0.0, W]),
+            cop,
+        )
     assert st.ankle_dq[1, 0] > 0.0  # press the toes: pitch the sole toes-down
     assert st.ankle_dq[1, 1] > 0.0  # move the CoP right (-y): roll the left edge up
     assert np.all(np.abs(st.ankle_dq) <= st.cfg.ankle_max_rad)
     # double support, left sole should carry more than it does: lengthen it (sole lower)
     st = make(damping_enabled=False, cp_feedback_enabled=False)
     for _ in range(50):
-        st.update((True, True), feet, com, zero, com[:2], zero, np.array([0.0, 0.05]), np.array([0.3 * W, 0.7 * W]), np.zeros((2, 2)))
+        st.update(
+            (True, True),
+            feet,
+            com,
+            zero,
+            com[:2],
+            zero,
+            np.array([0.0, 0.05]),
+            np.array([0.3 * W, 0.7 * W]),
+            np.zeros((2, 2)),
+        )
     assert st.f_des[0] > st.f_des[1]
     assert st.dz[0] < 0.0 < st.dz[1]
     off = make(force_enabled=False, ankle_enabled=False)
     for _ in range(50):
-        off.update((True, True), feet, com, zero, com[:2], zero, np.array([0.0, 0.05]), np.array([0.3 * W, 0.7 * W]), cop)
+        off.update(
+            (True, True),
+            feet,
+            com,
+            zero,
+            com[:2],
+            zero,
+            np.array([0.0, 0.05]),
+            np.array([0.3 * W, 0.7 * W]),
+            cop,
+        )
     assert np.all(off.dz == 0.0) and np.all(off.ankle_dq == 0.0)
 
 
@@ -116,8 +189,28 @@ def test_damping_opposes_the_velocity_error_and_switches_off():
     zero = np.zeros(2)
     com = np.array([0.0, 0.0, 0.7])
     for _ in range(100):
-        st.update((True, True), FEET, com, np.array([0.0, 0.2]), com[:2], zero, zero, np.full(2, W / 2), np.zeros((2, 2)))
+        st.update(
+            (True, True),
+            FEET,
+            com,
+            np.array([0.0, 0.2]),
+            com[:2],
+            zero,
+            zero,
+            np.full(2, W / 2),
+            np.zeros((2, 2)),
+        )
     assert st.dcom[1] == pytest.approx(-st.k_vel[1] * 0.2, rel=1e-3)
     off = make(damping_enabled=False)
-    off.update((True, True), FEET, com, np.array([0.0, 0.2]), com[:2], zero, zero, np.full(2, W / 2), np.zeros((2, 2)))
+    off.update(
+        (True, True),
+        FEET,
+        com,
+        np.array([0.0, 0.2]),
+        com[:2],
+        zero,
+        zero,
+        np.full(2, W / 2),
+        np.zeros((2, 2)),
+    )
     assert np.all(off.dcom == 0.0)

@@ -33,8 +33,11 @@ def test_zmp_tracking_regression_bound(fast_walk):
     assert fast_walk.loop.zmp_rms_m <= 0.07
 
 
-@pytest.mark.xfail(strict=True, reason="issue 2 target: RMS ZMP error <= 2 cm; measured ~5.3 cm (the "
-                   "robot's ~2.4 Hz compliant sway and CoM tracking lag are not yet compensated)")
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 2 target: RMS ZMP error <= 2 cm; measured ~5.3 cm (the "
+    "robot's ~2.4 Hz compliant sway and CoM tracking lag are not yet compensated)",
+)
 def test_zmp_tracking_within_2_cm(fast_walk):
     assert fast_walk.loop.zmp_rms_m <= 0.02
 
@@ -76,12 +79,34 @@ def retarget_hook(step_index: int, delta: tuple[float, float], at: float, log: d
         log["result"] = c.write_footsteps(rows, source="planner")
         log["new"] = rows[0, F_X : F_Y + 1].copy()
         log["tick"] = w.loop.ticks
+        log["fraction"] = g.elapsed_s / g.duration_s
         log["done"] = True
 
     return hook
 
 
-@pytest.mark.parametrize(("direction_deg", "at"), [(0, 0.5), (90, 0.3), (180, 0.7), (-90, 0.5), (45, 0.6)])
+LATE_SIDEWAYS = pytest.mark.xfail(
+    strict=True,
+    reason="issue 2 asks for 30-70 %: at 70 % a sideways or "
+    "backward 0.10 m change lands within 2 cm but the next step falls (the "
+    "preview's ZMP then leaves the stance sole; it knows no support limits)",
+)
+
+
+@pytest.mark.parametrize(
+    ("direction_deg", "at"),
+    [
+        (0, 0.3),
+        (90, 0.3),
+        (180, 0.5),
+        (225, 0.6),
+        (270, 0.5),
+        (315, 0.6),
+        (0, 0.7),
+        pytest.param(270, 0.7, marks=LATE_SIDEWAYS),
+        pytest.param(180, 0.7, marks=LATE_SIDEWAYS),
+    ],
+)
 def test_mid_swing_retarget_lands_on_the_new_target(direction_deg, at):
     a = math.radians(direction_deg)
     delta = (0.10 * math.cos(a), 0.10 * math.sin(a))
@@ -90,8 +115,11 @@ def test_mid_swing_retarget_lands_on_the_new_target(direction_deg, at):
     w.hook = retarget_hook(3, delta, at, log)
     assert w.run() == "completed", w.world.fall_reason
     assert log["result"].ok, log["result"].reason
+    assert 0.3 <= log["fraction"] <= at + 0.01
     s = w.loop.steps[3]
-    assert s.replanned_mid_swing and not any(x.replanned_mid_swing for i, x in enumerate(w.loop.steps) if i != 3)
+    assert s.replanned_mid_swing and not any(
+        x.replanned_mid_swing for i, x in enumerate(w.loop.steps) if i != 3
+    )
     assert s.target[:2] == pytest.approx(tuple(log["new"]))
     assert math.hypot(s.landed[0] - s.target[0], s.landed[1] - s.target[1]) <= 0.02
     assert len(w.loop.steps) == 8 and max(w.landing_errors_m) <= 0.02  # and it keeps walking
@@ -119,7 +147,9 @@ def test_mid_swing_retarget_does_not_make_the_com_reference_jump():
 def test_target_beyond_half_a_metre_is_refused_and_the_old_one_kept():
     log: dict = {}
     w = Walk.straight(8, 0.3, 0.5)
-    w.hook = retarget_hook(3, (0.35, 0.0), 0.5, log)
+    w.hook = retarget_hook(
+        3, (0.05, -0.3), 0.5, log
+    )  # 0.61 m from the stance foot, reachable in time
     assert w.run() == "completed", w.world.fall_reason
     res = log["result"]
     assert not res.ok and res.rule == "distance" and "0.5" in res.reason

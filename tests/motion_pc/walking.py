@@ -16,8 +16,15 @@ from sim.world import World
 class Walk:
     """World + controller + loop + footstep feed, as `stepstone walk` builds them."""
 
-    def __init__(self, course: Course, footholds: list[tuple], step_time_s: float,
-                 cfg: ControllerConfig | None = None, ds_ratio: float = 0.2, lookahead: int = 6):
+    def __init__(
+        self,
+        course: Course,
+        footholds: list[tuple],
+        step_time_s: float,
+        cfg: ControllerConfig | None = None,
+        ds_ratio: float = 0.2,
+        lookahead: int = 6,
+    ):
         self.course = course
         self.rows = footstep_rows(footholds, step_time_s, ds_ratio)
         self.step_time_s = step_time_s
@@ -43,6 +50,11 @@ class Walk:
         return cls(c, straight_footholds(c, n, stride), step_time_s, **kw)
 
     @classmethod
+    def standing(cls, **kw) -> Walk:
+        """The robot standing on the flat course with no footsteps."""
+        return cls(load_course("flat"), [], 0.5, **kw)
+
+    @classmethod
     def course_footholds(cls, name: str, seed: int = 0, **kw) -> Walk:
         c = load_course(name, seed)
         return cls(c, footholds_from_geometry(c), c.step_time_s, **kw)
@@ -57,7 +69,10 @@ class Walk:
 
     @property
     def landing_errors_m(self) -> list[float]:
-        return [math.hypot(s.landed[0] - s.target[0], s.landed[1] - s.target[1]) for s in self.loop.steps]
+        return [
+            math.hypot(s.landed[0] - s.target[0], s.landed[1] - s.target[1])
+            for s in self.loop.steps
+        ]
 
     def mean_speed_mps(self) -> float:
         """INTERFACES.md §3: forward progress of the feet's midpoint / (last touchdown - first lift-off)."""

@@ -19,8 +19,16 @@ DOC = {
         {"id": "s1", "center": [0.5, 0.1, -0.05], "size": [0.3, 0.3, 0.1], "movable": True},
         {"id": "end", "center": [1.3, 0.0, -0.05], "size": [0.8, 0.8, 0.1]},
     ],
-    "events": [{"type": "shift_block", "block": "s1", "trigger": {"swing_onto": "s1"},
-                "delay_s": 0.1, "delta": [0.0, 0.08, 0.0], "duration_s": 0.1}],
+    "events": [
+        {
+            "type": "shift_block",
+            "block": "s1",
+            "trigger": {"swing_onto": "s1"},
+            "delay_s": 0.1,
+            "delta": [0.0, 0.08, 0.0],
+            "duration_s": 0.1,
+        }
+    ],
     "hints": {"stride_m": 0.3},
 }
 
@@ -106,10 +114,13 @@ def test_file_courses_load_and_bad_files_are_named(tmp_path):
         assert e.value.field == "course" and name in str(e.value)
 
 
-@pytest.mark.parametrize(("path", "value", "field"), [
-    (("blocks", 1, "size"), [0.3, -0.3, 0.1], "blocks[1].size[1]"),
-    (("events", 0, "trigger"), {"swing_onto": "zz"}, "events[0].trigger.swing_onto"),
-])
+@pytest.mark.parametrize(
+    ("path", "value", "field"),
+    [
+        (("blocks", 1, "size"), [0.3, -0.3, 0.1], "blocks[1].size[1]"),
+        (("events", 0, "trigger"), {"swing_onto": "zz"}, "events[0].trigger.swing_onto"),
+    ],
+)
 def test_walk_exits_2_on_a_bad_course_file(tmp_path, capsys, path, value, field):
     p = tmp_path / "bad.json"
     p.write_text(json.dumps(mutate(path, value)))

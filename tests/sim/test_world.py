@@ -47,7 +47,9 @@ def test_robot_constants_match_the_mjcf(model):
         assert -m.body_pos[m.body(p + "shank").id][2] == pytest.approx(robot.THIGH_LENGTH_M)
         assert -m.body_pos[m.body(p + "ankle_link").id][2] == pytest.approx(robot.SHANK_LENGTH_M)
         g = m.geom(robot.SOLE_GEOM[s])
-        assert 2 * g.size[0] == pytest.approx(robot.SOLE_SIZE_M[0]) and 2 * g.size[1] == pytest.approx(robot.SOLE_SIZE_M[1])
+        assert 2 * g.size[0] == pytest.approx(robot.SOLE_SIZE_M[0]) and 2 * g.size[
+            1
+        ] == pytest.approx(robot.SOLE_SIZE_M[1])
         assert g.type == mujoco.mjtGeom.mjGEOM_BOX
         assert -m.site(robot.SOLE_SITE[s]).pos[2] == pytest.approx(robot.ANKLE_HEIGHT_M)
         for j, name in enumerate(robot.JOINTS_PER_LEG):
@@ -115,7 +117,10 @@ def test_unactuated_collapse_is_a_fall():
 
 
 def test_touching_the_pit_floor_is_a_fall():
-    blocks = (Block("start", (0.0, 0.0, -0.05), (0.8, 0.8, 0.1)), Block("far", (3.0, 0.0, -0.05), (0.5, 0.5, 0.1)))
+    blocks = (
+        Block("start", (0.0, 0.0, -0.05), (0.8, 0.8, 0.1)),
+        Block("far", (3.0, 0.0, -0.05), (0.5, 0.5, 0.1)),
+    )
     c = Course("pit", blocks, (0.0, 0.0, 0.0), (3.0, 0.0), floor_z=-0.6)
     w = World(c)
     q0 = stance()
@@ -136,7 +141,9 @@ def test_swing_onto_event_moves_the_block_after_the_delay():
     q0 = stance()
     w.reset(q0)
     b0 = c.block(ev.block)
-    w.notify_liftoff("left", (b0.center[0] + 0.03, b0.center[1]))  # a landing that lies on the block
+    w.notify_liftoff(
+        "left", (b0.center[0] + 0.03, b0.center[1])
+    )  # a landing that lies on the block
     t_fire = w.t_s
     moved_at = None
     while w.t_s < t_fire + ev.delay_s + ev.duration_s + 0.05:
@@ -156,8 +163,17 @@ def test_swing_onto_event_moves_the_block_after_the_delay():
 
 
 def test_time_triggered_event():
-    blocks = (Block("start", (0.0, 0.0, -0.05), (0.8, 0.8, 0.1)), Block("m", (1.0, 0.0, -0.05), (0.3, 0.3, 0.1), movable=True))
-    c = Course("t", blocks, (0.0, 0.0, 0.0), (1.0, 0.0), events=(Event("shift_block", "m", (0.1, 0.0, 0.0), 0.0, 0.1, None, 0.2),))
+    blocks = (
+        Block("start", (0.0, 0.0, -0.05), (0.8, 0.8, 0.1)),
+        Block("m", (1.0, 0.0, -0.05), (0.3, 0.3, 0.1), movable=True),
+    )
+    c = Course(
+        "t",
+        blocks,
+        (0.0, 0.0, 0.0),
+        (1.0, 0.0),
+        events=(Event("shift_block", "m", (0.1, 0.0, 0.0), 0.0, 0.1, None, 0.2),),
+    )
     w = World(c)
     q0 = stance()
     w.reset(q0)
