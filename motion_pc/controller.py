@@ -44,6 +44,7 @@ from motion_pc.sdb import (
 )
 from motion_pc.stabilizer import Stabilizer, StabilizerConfig
 from motion_pc.swing import SwingConfig, SwingTrajectory
+from motion_pc.swing_zmp import SwingZmp, SwingZmpConfig
 from motion_pc.zmp_reference import DOUBLE, SINGLE, STANDING, ZmpReference, ZmpReferenceConfig
 from sim import robot
 
@@ -71,6 +72,7 @@ class ControllerConfig:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     stabilizer: StabilizerConfig = field(default_factory=StabilizerConfig)
     gait: GaitConfig = field(default_factory=GaitConfig)
+    swing_zmp: SwingZmpConfig = field(default_factory=SwingZmpConfig)
     # horizontal travel until 5 mm above the higher block top and a 30 % descent: late retargets
     # keep more time to travel (measured: better landings on every course than the 2 cm / 40 %)
     swing: SwingConfig = field(
@@ -141,6 +143,9 @@ class Controller:
         self.stabilizer = Stabilizer(cfg.stabilizer, dt, self.omega)
         self.gait = Gait(cfg.gait, self.zref)
         self.swing = SwingTrajectory(cfg.swing)
+        self.swing_zmp = SwingZmp(cfg.swing_zmp, self.preview.n, dt, zc)
+        self._zmp_plan = np.zeros((self.preview.n, 2))  # the preview's input: zref - swing shift
+        self.zmp_cmd = np.zeros(2)  # the pattern's multi-body ZMP (stabiliser's reference)
         # preallocated per-tick state
         self.q_cmd = np.zeros(robot.N_JOINTS)  # [rad] joint set points (the output)
         self.feet_ref = np.zeros((2, 4))  # reference sole poses x, y, z, yaw (world)
@@ -247,7 +252,16 @@ class Controller:
             self.event, self.event_side = STOPPED, NO_SIDE
         # reference: rebuilt from the SDB every tick (short cycle)
         self.zref.fill(sdb, gait.phase, gait.elapsed_s, from_standing=gait.from_standing)
-        self.preview.step(self.zref.zmp)
+        pv = self.preview
+        if cfg.swing_zmp.enabled:  # dynamics filter: the LIPM plans around the swing legs' shift
+            dp = self.swing_zmp.fill(self.zref, sdb, gait.phase, gait.elapsed_s, self.swing)
+            np.subtract(self.zref.zmp, dp, out=self._zmp_plan)
+            pv.step(self._zmp_plan)
+            self.zmp_cmd[0] = pv.zmp[0] + dp[1, 0]
+            self.zmp_cmd[1] = pv.zmp[1] + dp[1, 1]
+        else:
+            pv.step(self.zref.zmp)
+            self.zmp_cmd[:] = pv.zmp
         # swing foot
         self._set_feet_from_sdb()
         if gait.phase == SINGLE:
@@ -269,7 +283,7 @@ class Controller:
             self.feet_ref[k, :] = pos
         # stabiliser
         contact = gait.contact()
-        est, pv = self.estimator, self.preview
+        est = self.estimator
         st = self.stabilizer
         st.update(
             contact,
@@ -278,7 +292,7 @@ class Controller:
             est.comd,
             pv.com,
             pv.comd,
-            pv.zmp,
+            self.zmp_cmd,
             est.fz,
             est.cop_local,
         )

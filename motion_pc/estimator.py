@@ -78,6 +78,7 @@ class Estimator:
         self.zmp_valid = False
         self.fz = np.zeros(2)  # [N] ground force on each sole (LEFT, RIGHT)
         self.cop_local = np.zeros((2, 2))  # [m] CoP of each sole in its sole frame (clamped to it)
+        self.fxy = np.zeros((2, 2))  # [N] ground's horizontal force on each sole, sole frame
         self.R_sole = np.zeros((2, 3, 3))  # measured sole orientations, world
         self.p_sole = np.zeros((2, 3))  # [m] measured sole positions, world
         self.R_sole_t = np.zeros((2, 3, 3))  # sole orientation in the torso frame (FK)
@@ -115,6 +116,8 @@ class Estimator:
         for k in range(2):
             fz, cx, cy = sole_cop(ft[k])
             self.fz[k] = fz
+            self.fxy[k, 0] = -ft[k, 0]
+            self.fxy[k, 1] = -ft[k, 1]
             if fz > self.cfg.contact_force_n:
                 cx, cy = min(hx, max(-hx, cx)), min(hy, max(-hy, cy))
             else:

@@ -73,11 +73,12 @@ SIDE_INDEX = {"left": 0, "right": 1}
 class MotionNodeConfig:
     world_state_every_ticks: int = 8  # realtime world-state rate = 500 / 8 = 62.5 Hz
     refresh_period_s: float = 1.0 / 30.0  # [s] plan refresh during single support (camera rate)
-    plan_timeout_s: float = 0.6  # [s] sim: a step starts only with a plan accepted this recently
+    plan_timeout_s: float = 1.0  # [s] sim: a step starts only with a plan accepted this recently
     stop_timeout_s: float = 3.0  # [s] sim: standing this long without an accepted plan -> "stopped"
     standing_request_period_s: float = 0.25  # [s] sim: requests while standing without footsteps
     lockstep_latency_s: float = 0.05  # [s] sim: request -> plan applied, in lockstep
     lockstep_reply_timeout_s: float = 20.0  # [s] wall: wait for the answer to a request, in lockstep
+    lockstep_lost_timeout_s: float = 1.0  # [s] wall: the same wait while the last one went unanswered
     double_support_ratio: float = 0.2  # double-support share of each step's duration
     retarget_deadband_m: float = 0.03  # [m] mid-swing target moves smaller than this are ignored
     retarget_deadband_rad: float = 0.08  # [rad] likewise for its yaw
@@ -136,6 +137,7 @@ class MotionNode:
         self.latency: dict[str, list[float]] = {"mapping": [], "planning": [], "link": [], "replan": []}
         self.n_plans = self.n_refused = self.n_failed_plans = self.n_no_answer = 0
         self.midswing_replans = 0
+        self._unanswered = False
         self._logged_steps = 0
         self._t_status = 0.0
         self._t_progress = time.monotonic()
@@ -219,13 +221,21 @@ class MotionNode:
             self.pub_request.put(self.request_msg(reason, None))
 
     def _await_reply(self, seq: int) -> tuple[FootstepArray | None, int]:
-        deadline = time.monotonic() + self.cfg.lockstep_reply_timeout_s
+        """Lockstep: block (bounded) until the answer to request `seq`. After one request went
+        unanswered the wait is short, so a dead vision process costs seconds, not minutes."""
+        wait = self.cfg.lockstep_lost_timeout_s if self._unanswered else self.cfg.lockstep_reply_timeout_s
+        deadline = time.monotonic() + wait
         while not self.stop_requested:
             msg, rx = self.steps_in.take()
             if msg is not None and msg.request_seq == seq:
+                self._unanswered = False
                 return msg, rx
             left = deadline - time.monotonic()
             if left <= 0:
+                if not self._unanswered:
+                    print(f"[motion] t={self.world.t_s:6.2f} s no answer to plan request {seq} within {wait:.1f} s",
+                          flush=True)
+                self._unanswered = True
                 return None, 0
             self.steps_in.wait(min(left, 0.5))
         return None, 0

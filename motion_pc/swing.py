@@ -169,6 +169,49 @@ class SwingTrajectory:
         """Highest planned sole height [m]."""
         return max(max(c[0] for c in self._v_c), float(self.target[2]))
 
+    def travel_window_for(self, duration_s: float, z0: float, z1: float) -> tuple[float, float]:
+        """(start, end) of the horizontal travel [s from lift-off] that `start` plans for a swing of
+        `duration_s` from height z0 to z1 (for footsteps not yet swinging)."""
+        cfg = self.cfg
+        T = float(duration_s)
+        hi = max(z0, z1)
+        z_top = hi + cfg.clearance_m
+        t_r = cfg.rise_fraction * T
+        t_d = T - cfg.descend_fraction * T
+        f_a = (cfg.edge_margin_m + hi - z0) / (z_top - z0)
+        f_b = (cfg.clearance_m - cfg.edge_margin_m) / (z_top - z1)
+        t_a = _min_jerk_inverse(f_a) * t_r if f_a < 1.0 else 0.0
+        t_b = t_d + _min_jerk_inverse(f_b) * (T - t_d) if f_b < 1.0 else T
+        return t_a, max(t_b, t_a + cfg.min_segment_s)
+
+    def horizontal_acc(self, t0: float, dt: float, out: np.ndarray) -> np.ndarray:
+        """Planned horizontal acceleration (x, y) [m/s^2] at t0 + j dt [s from lift-off] into
+        `out` (m, 2) (zero outside the travel and after touchdown); returns `out`."""
+        m = out.shape[0]
+        out[:] = 0.0
+        if not self.active or m == 0:
+            return out
+        h_t0, h_d = self._h_t0, self._h_d
+        t_stop = min(h_t0 + h_d, self._t_end)
+        j0 = max(0, math.ceil((h_t0 - t0) / dt - 1e-9))
+        j1 = min(m, math.floor((t_stop - t0) / dt + 1e-9) + 1)
+        if j1 <= j0:
+            return out
+        tau = np.arange(j0, j1, dtype=float)
+        tau *= dt
+        tau += t0 - h_t0
+        for i in range(2):
+            _, _, c2, c3, c4, c5 = self._h_c[i]
+            col = out[j0:j1, i]
+            col[:] = 20.0 * c5
+            col *= tau
+            col += 12.0 * c4
+            col *= tau
+            col += 6.0 * c3
+            col *= tau
+            col += 2.0 * c2
+        return out
+
     def remaining_s(self, t: float) -> float:
         """Swing time left at t [s] (for the SDB's retarget check)."""
         return max(self._t_end - t, 0.0)

@@ -167,6 +167,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen GL for the depth camera (no display here)
     parser = build_parser()
     ns = parser.parse_args(argv)
     from sim.course import CourseError

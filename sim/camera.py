@@ -92,9 +92,11 @@ class CameraConfig:
     rate_hz: float = 30.0
     min_range_m: float = 0.25  # nearer returns are dropped
     max_range_m: float = 5.0  # farther returns are dropped (NFOV binned: 5.46 m)
-    # mount: optical centre in the torso frame [m] and pitch below the torso's horizontal [deg]
-    mount_offset_m: tuple[float, float, float] = (0.15, 0.0, 0.20)
-    mount_pitch_deg: float = 60.0
+    # mount: optical centre in the torso frame [m] and pitch below the torso's horizontal [deg].
+    # With the torso 0.75-0.85 m above the ground, the ground 0.1-2.0 m ahead of the base and
+    # +-0.5 m across is in view (it spans 64.5 of the 65 deg vertical FOV at 0.75 m).
+    mount_offset_m: tuple[float, float, float] = (0.12, 0.0, 0.20)
+    mount_pitch_deg: float = 59.0
     backend: str = "auto"  # "auto" | "egl" | "raycast"
     seed: int = 0  # noise generator seed
     noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
@@ -108,8 +110,8 @@ class CameraConfig:
 
     @classmethod
     def ideal(cls, **kw: object) -> CameraConfig:
-        """No depth noise and exact VIO: for ground-truth tests."""
-        return cls(noise=DepthNoiseConfig.off(), vio=VioConfig.off(), **kw)  # type: ignore[arg-type]
+        """No depth noise and exact VIO (unless given): for ground-truth tests."""
+        return cls(**{"noise": DepthNoiseConfig.off(), "vio": VioConfig.off(), **kw})  # type: ignore[arg-type]
 
     @property
     def intrinsics(self) -> Intrinsics:
@@ -285,7 +287,10 @@ class DepthCamera:
         return i
 
     def _choose_backend(self, want: str) -> str:
-        if want in ("auto", "egl"):
+        # MuJoCo's default GL backend (GLFW) aborts the whole process without a display, which no
+        # try/except can catch: "auto" renders with GL only where an offscreen backend is selected.
+        gl_ok = os.environ.get("MUJOCO_GL", "").lower() in ("egl", "osmesa")
+        if want == "egl" or (want == "auto" and gl_ok):
             try:
                 r = mujoco.Renderer(self.model, self.intrinsics.height, self.intrinsics.width)
                 r.enable_depth_rendering()
@@ -321,10 +326,6 @@ class DepthCamera:
     def reseed_noise(self, seed: int | Sequence[int]) -> None:
         """Restart the depth-noise generator from `seed` (e.g. (run seed, frame number) for frames
         that must not depend on what was rendered before them)."""
-        self._rng = np.random.default_rng(seed)
-
-    def reseed_noise(self, seed: int | Sequence[int]) -> None:
-        """Restart the depth-noise generator (e.g. from (run seed, world seq) for lockstep runs)."""
         self._rng = np.random.default_rng(seed)
 
     def movable_blocks(self) -> list[str]:

@@ -7,8 +7,18 @@ import math
 from sim.course import Course
 
 
-def _quat_z(yaw: float) -> str:
-    return f"{math.cos(yaw / 2):.9g} 0 0 {math.sin(yaw / 2):.9g}"
+def block_quat(yaw: float, tilt: tuple[float, float] = (0.0, 0.0)) -> tuple[float, float, float, float]:
+    """(w, x, y, z) of a block's orientation: R = Rz(yaw) Ry(pitch) Rx(roll), tilt = (roll, pitch)."""
+    roll, pitch = tilt
+    cz, sz = math.cos(yaw / 2), math.sin(yaw / 2)
+    cy, sy = math.cos(pitch / 2), math.sin(pitch / 2)
+    cx, sx = math.cos(roll / 2), math.sin(roll / 2)
+    return (cz * cy * cx + sz * sy * sx, cz * cy * sx - sz * sy * cx,
+            cz * sy * cx + sz * cy * sx, sz * cy * cx - cz * sy * sx)
+
+
+def _quat(yaw: float, tilt: tuple[float, float] = (0.0, 0.0)) -> str:
+    return " ".join(f"{v:.9g}" for v in block_quat(yaw, tilt))
 
 
 def block_body_name(block_id: str) -> str:
@@ -33,11 +43,11 @@ def blocks_mjcf(course: Course, *, rgba_static: str = "0.55 0.55 0.6 1", rgba_mo
         c = " ".join(f"{v:.9g}" for v in b.center)
         if b.movable:
             parts.append(
-                f'<body name="{name}" mocap="true" pos="{c}" quat="{_quat_z(b.yaw)}">'
+                f'<body name="{name}" mocap="true" pos="{c}" quat="{_quat(b.yaw, b.tilt)}">'
                 f'<geom name="{name}" type="box" size="{hs}" rgba="{rgba_movable}"/></body>'
             )
         else:
             parts.append(
-                f'<geom name="{name}" type="box" size="{hs}" pos="{c}" quat="{_quat_z(b.yaw)}" rgba="{rgba_static}"/>'
+                f'<geom name="{name}" type="box" size="{hs}" pos="{c}" quat="{_quat(b.yaw, b.tilt)}" rgba="{rgba_static}"/>'
             )
     return "\n".join(parts)

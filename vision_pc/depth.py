@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -166,18 +166,33 @@ def map_from_world(base_pose_world: Sequence[float]) -> np.ndarray:
 class PointCloud:
     """Points of the valid pixels of one depth image, in the map frame.
 
-    `xyz` (N, 3) float32 map-frame points; `pixel` (N,) int64 flat pixel index (row * W + col);
-    `depth` (N,) float32 planar depth [m]; `image_xyz` the map-frame x, y, z of every pixel
-    ((3, H*W) float32, meaningless where the depth is not valid).
+    `pts` (3, N) float32 map-frame x, y, z rows; `pixel` (N,) int64 flat pixel index
+    (row * W + col); `depth` (N,) float32 planar depth [m]. `points_of(pixels)` gives the map-frame
+    point of any pixel of the image (in the cloud or not).
     """
 
-    xyz: np.ndarray
+    pts: np.ndarray
     pixel: np.ndarray
     depth: np.ndarray
-    image_xyz: np.ndarray | None = None
+    image_depth: np.ndarray = field(repr=False)  # (H*W,) float32
+    intrinsics: Intrinsics | None = None
+    T_map_cam: np.ndarray | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
         return int(self.pixel.size)
+
+    @property
+    def xyz(self) -> np.ndarray:
+        """(N, 3) view of the points."""
+        return self.pts.T
+
+    def points_of(self, pix: np.ndarray) -> np.ndarray:
+        """(3, k) map-frame points of flat pixel indices (garbage where the depth is not valid)."""
+        rx, ry = _ray_xy(self.intrinsics)
+        R, t = self.T_map_cam[:3, :3], self.T_map_cam[:3, 3]
+        d = self.image_depth[pix]
+        ux, uy = rx[pix], ry[pix]
+        return np.stack([(R[i, 0] * ux + R[i, 1] * uy + R[i, 2]) * d + t[i] for i in range(3)])
 
 
 def depth_to_points(depth: np.ndarray, intrinsics: Intrinsics, T_map_cam: np.ndarray,
@@ -186,32 +201,39 @@ def depth_to_points(depth: np.ndarray, intrinsics: Intrinsics, T_map_cam: np.nda
     """Back-project the valid pixels (min_depth_m < depth < max_depth_m, finite) into the map frame,
     keeping those inside `box` = (x0, x1, y0, y1, z0, z1) [m, map frame] if given (the ROI crop).
 
-    All pixels are transformed as three flat float32 arrays and gathered once at the end: gathering
-    (N, 3) rows first costs 3.3 ms per 320 x 288 frame here, this whole function ~1 ms.
+    Flat float32 arrays throughout: z of every pixel first (the height window drops the pit and
+    more), then x and y of the survivors only. Gathering (N, 3) rows instead cost 3.3 ms per
+    320 x 288 frame here; this is ~1 ms.
     """
     d = depth.reshape(-1).astype(np.float32, copy=False)
     rx, ry = _ray_xy(intrinsics)
     R = np.asarray(T_map_cam[:3, :3], np.float64)
     t = np.asarray(T_map_cam[:3, 3], np.float64)
+
+    def coord(i: int, ux: np.ndarray, uy: np.ndarray, dd: np.ndarray) -> np.ndarray:
+        c = ux * np.float32(R[i, 0])  # map coordinate i = (R[i] . ray) * depth + t[i]
+        c += uy * np.float32(R[i, 1])
+        c += np.float32(R[i, 2])
+        c *= dd
+        c += np.float32(t[i])
+        return c
+
     with np.errstate(invalid="ignore"):
         ok = (d > min_depth_m) & (d < max_depth_m) if math.isfinite(max_depth_m) else d > min_depth_m
-        xyz = []
-        for i in range(3):  # map coordinate i = (R[i] . ray) * depth + t[i]
-            c = rx * np.float32(R[i, 0])
-            c += ry * np.float32(R[i, 1])
-            c += np.float32(R[i, 2])
-            c *= d
-            c += np.float32(t[i])
-            xyz.append(c)
         if box is not None:
-            x0, x1, y0, y1, z0, z1 = box
-            ok &= (xyz[0] >= x0) & (xyz[0] < x1) & (xyz[1] >= y0) & (xyz[1] < y1)
-            ok &= (xyz[2] >= z0) & (xyz[2] <= z1)
-    pix = np.flatnonzero(ok)
-    out = np.empty((pix.size, 3), np.float32)
-    for i in range(3):
-        np.take(xyz[i], pix, out=out[:, i])
-    return PointCloud(out, pix, d[pix], np.stack(xyz))
+            z = coord(2, rx, ry, d)
+            ok &= (z >= box[4]) & (z <= box[5])
+            pix = np.flatnonzero(ok)
+            dd, ux, uy = d[pix], rx[pix], ry[pix]
+            x, y = coord(0, ux, uy, dd), coord(1, ux, uy, dd)
+            keep = np.flatnonzero((x >= box[0]) & (x < box[1]) & (y >= box[2]) & (y < box[3]))
+            pix = pix[keep]
+            pts = np.stack([x[keep], y[keep], z[pix]])
+        else:
+            pix = np.flatnonzero(ok)
+            dd, ux, uy = d[pix], rx[pix], ry[pix]
+            pts = np.stack([coord(i, ux, uy, dd) for i in range(3)])
+    return PointCloud(pts, pix, d[pix], d, intrinsics, np.asarray(T_map_cam, float))
 
 
 @lru_cache(maxsize=8)

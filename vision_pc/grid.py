@@ -70,39 +70,48 @@ class SteppableMap:
     def _describe_regions(self, normals: dict[int, tuple[float, float, float]]) -> tuple[Region, ...]:
         from scipy.spatial import ConvexHull, QhullError
 
-        out = []
         reg = self.region
-        if reg.size == 0:
+        if reg.size == 0 or not (reg >= 0).any():
             return ()
-        # the hull of a region's cell squares is the hull of its boundary cells' squares: only those
-        # go to qhull (a 2 m x 1 m slab: 0.6 ms instead of 75 ms)
+        # per-region sums in one pass each; the hull of a region's cell squares is the hull of its
+        # boundary cells' squares, so only those go to qhull (a 2 m x 1 m slab: 0.6 ms, not 75 ms)
+        ii, jj = np.nonzero(reg >= 0)
+        r = reg[ii, jj].astype(np.int64)
+        nreg = int(r.max()) + 1
+        cnt = np.bincount(r, minlength=nreg)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            hs = np.bincount(r, weights=np.nan_to_num(self.height[ii, jj]), minlength=nreg)
+            hn = np.bincount(r, weights=np.isfinite(self.height[ii, jj]), minlength=nreg)
+            mi = np.bincount(r, weights=ii, minlength=nreg) / cnt
+            mj = np.bincount(r, weights=jj, minlength=nreg) / cnt
+            hmean = hs / hn
+        centre = self.cells_to_world(mi, mj)
         p = np.pad(reg, 1, constant_values=-1)
         c = p[1:-1, 1:-1]
         boundary = (c >= 0) & ((p[:-2, 1:-1] != c) | (p[2:, 1:-1] != c) | (p[1:-1, :-2] != c) | (p[1:-1, 2:] != c))
-        r = self.resolution_m / 2
-        for k, sl in enumerate(ndimage.find_objects(np.maximum(reg.astype(np.int32) + 1, 0))):
-            if sl is None:
-                continue
-            rid = k
-            mask = reg[sl] == rid
-            ii, jj = np.nonzero(mask)
-            ii, jj = ii + sl[0].start, jj + sl[1].start
-            h = float(np.nanmean(self.height[ii, jj]))
-            centre = self.cells_to_world(np.array(ii.mean()), np.array(jj.mean()))
-            bi, bj = np.nonzero(mask & boundary[sl])
-            xy = self.cells_to_world(bi + sl[0].start, bj + sl[1].start)
+        bi, bj = np.nonzero(boundary)
+        br = reg[bi, bj]
+        order = np.argsort(br, kind="stable")
+        bi, bj, br = bi[order], bj[order], br[order]
+        starts = np.searchsorted(br, np.arange(nreg + 1))
+        bxy = self.cells_to_world(bi, bj)
+        h = self.resolution_m / 2
+        out = []
+        for rid in np.flatnonzero(cnt):
+            xy = bxy[starts[rid]:starts[rid + 1]]
             outline = xy
             if len(xy) >= 3:
                 # outline of the cell squares, not of the centres
-                pts = np.concatenate([xy + [dx, dy] for dx in (-r, r) for dy in (-r, r)])
+                pts = np.concatenate([xy + [dx, dy] for dx in (-h, h) for dy in (-h, h)])
                 try:
                     outline = pts[ConvexHull(pts).vertices]
                 except QhullError:
                     outline = pts
             n = normals.get(int(rid), (0.0, 0.0, 1.0))
+            hm = float(hmean[rid])
             # the plane through the region's centroid (n may be tilted)
-            offset = float(np.dot(n, [float(centre[0]), float(centre[1]), h]))
-            out.append(Region(int(rid), n, offset, h, int(len(ii)), outline))
+            offset = float(np.dot(n, [float(centre[rid, 0]), float(centre[rid, 1]), hm]))
+            out.append(Region(int(rid), n, offset, hm, int(cnt[rid]), outline))
         return tuple(out)
 
     # ---- geometry -----------------------------------------------------------------------------

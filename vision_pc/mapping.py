@@ -53,11 +53,11 @@ class MappingConfig:
     # 0 for exact depth. A pixel is on a plane within inlier_min_m + inlier_sigmas * sigma.
     sensor_sigma_m: float = 0.001
     sensor_sigma_per_m: float = 0.0015
-    inlier_sigmas: float = 2.5
-    inlier_min_m: float = 0.003
+    inlier_sigmas: float = 2.0
+    inlier_min_m: float = 0.0015
     label_reach_m: float = 0.01  # cells this close to a component (its mixed edge cells) may take its plane
     membership: float = 0.5  # bilinear share of pixels on a plane for a cell to take it
-    edge_margin_m: float = 0.001  # outlines are drawn this much inside the estimated edge
+    edge_margin_m: float = 0.002  # outlines are drawn this much inside the estimated edge
     fold_edges: bool = True  # locate edges with a visible side face from that face's pixels
     fill_notch_passes: int = 2  # empty cells with >= 3 of 4 neighbours on one region join it (noise holes)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
@@ -157,10 +157,10 @@ def build_map(depth: np.ndarray, intrinsics: Intrinsics, camera_pose_world: np.n
     timings["points"] = (t1 - t0) * 1e3
     if len(pc) < 3:
         return empty("no points in the region of interest")
-    xyz = pc.xyz
+    px, py, pz = pc.pts
 
     # ---- segment: height grid, components, planes -------------------------------------------------
-    grid = height_grid(xyz, gx0, gy0, nx, ny, res)
+    grid = height_grid(px, py, pz, gx0, gy0, nx, ny, res, cfg.segmentation.top_band_m)
     planes, plane_lab = segment_planes(grid, cfg.segmentation, (z_lo, z_hi))
     t2 = time.perf_counter()
     timings["segment"] = (t2 - t1) * 1e3
@@ -168,30 +168,47 @@ def build_map(depth: np.ndarray, intrinsics: Intrinsics, camera_pose_world: np.n
         return _timed(empty("no traversable plane in the region of interest"), timings, t0)
 
     # ---- labels: pixels on the plane of the component under them -------------------------------
+    # a pixel may take the plane of a component within label_reach_m of its cell (its mixed edge
+    # cells), one cell further where the rays are sparser than the cells (far ahead): there the
+    # first pixel on a top can lie beyond an empty cell
     reach = max(int(round(cfg.label_reach_m / res)), 1)
     near = ndimage.grey_dilation(plane_lab, size=(2 * reach + 1, 2 * reach + 1))
     near = np.where(plane_lab >= 0, plane_lab, near)
-    cell = grid.cell_of_point
-    cand = np.where(cell >= 0, near.ravel()[np.maximum(cell, 0)], -1)
+    far = ndimage.grey_dilation(plane_lab, size=(2 * reach + 3, 2 * reach + 3))
+    far = np.where(near >= 0, near, far)
+    cell = np.maximum(grid.cell_of_point, 0)
+    cam = T_map_cam[:3, 3].astype(np.float32)
+    dz = cam[2] - pz
+    fmean = math.sqrt(intrinsics.fx * intrinsics.fy)
+    sparse = pc.depth * pc.depth > res * fmean * np.abs(dz)  # ray spacing on the ground > a cell
+    cand = np.where(sparse, far.ravel()[cell], near.ravel()[cell])
     A = np.array([pl.a for pl in planes] + [0.0], np.float32)
     B = np.array([pl.b for pl in planes] + [0.0], np.float32)
     C = np.array([pl.c for pl in planes] + [0.0], np.float32)
-    resid = xyz[:, 2] - (A[cand] * xyz[:, 0] + B[cand] * xyz[:, 1] + C[cand])
-    # range noise seen vertically: sigma(range) * |sin(elevation of the ray)|
-    cam = T_map_cam[:3, 3].astype(np.float32)
-    dz = cam[2] - xyz[:, 2]
-    rng_m = np.sqrt((xyz[:, 0] - cam[0]) ** 2 + (xyz[:, 1] - cam[1]) ** 2 + dz * dz)
-    tau = cfg.inlier_min_m + cfg.inlier_sigmas * (cfg.sensor_sigma_m + cfg.sensor_sigma_per_m * rng_m) * (np.abs(dz) / rng_m)
+    resid = pz - (A[cand] * px + B[cand] * py + C[cand])
+    if cfg.sensor_sigma_m or cfg.sensor_sigma_per_m:
+        # range noise seen vertically: sigma(range) * |sin(elevation of the ray)|
+        rng_m = np.sqrt((px - cam[0]) ** 2 + (py - cam[1]) ** 2 + dz * dz)
+        tau = cfg.inlier_min_m + cfg.inlier_sigmas * (cfg.sensor_sigma_m + cfg.sensor_sigma_per_m * rng_m) * (np.abs(dz) / rng_m)
+    else:
+        tau = np.float32(cfg.inlier_min_m)
     on = (cand >= 0) & (np.abs(resid) <= tau)
-    pixlab = np.full(intrinsics.width * intrinsics.height, -1, np.int16)
+    W = intrinsics.width
+    pixlab = np.full(W * intrinsics.height, -1, np.int16)
     pixlab[pc.pixel[on]] = cand[on]
     if cfg.fill_notch_passes:
-        pixlab = _fill_label_notches(pixlab.reshape(intrinsics.height, intrinsics.width)).reshape(-1)
+        # within the rows and columns that hold points of the region of interest
+        lab2 = pixlab.reshape(intrinsics.height, W)
+        r0, r1 = int(pc.pixel[0]) // W, int(pc.pixel[-1]) // W + 1
+        cols = pc.pixel % W
+        c0, c1 = int(cols.min()), int(cols.max()) + 1
+        lab2[r0:r1, c0:c1] = _fill_label_notches(lab2[r0:r1, c0:c1])
     t3 = time.perf_counter()
     timings["labels"] = (t3 - t2) * 1e3
 
     # ---- raster: back-project cell centres, bilinear membership ---------------------------------
-    region, height = _rasterise(planes, near, pixlab, pc, d.reshape(-1), intrinsics, T_map_cam, gx0, gy0, res, cfg)
+    region, height = _rasterise(planes, plane_lab, near, far, pixlab, pc, intrinsics, T_map_cam, gx0, gy0, res, cfg)
+    region, height = _despeckle(region, height)
     if cfg.fill_notch_passes:
         region, height = _fill_notches(region, height, planes, gx0, gy0, res, cfg.fill_notch_passes)
     region = region[mc:mc + ny0, mc:mc + nx0]
@@ -229,82 +246,86 @@ def _timed(m: SteppableMap, timings: dict[str, float], t0: float) -> SteppableMa
     return m
 
 
-def _rasterise(planes: list[Plane], near: np.ndarray, pixlab: np.ndarray, pc: PointCloud, depth: np.ndarray,
-               k: Intrinsics, T_map_cam: np.ndarray, gx0: float, gy0: float, res: float, cfg: MappingConfig
+def _rasterise(planes: list[Plane], comp: np.ndarray, near: np.ndarray, far: np.ndarray, pixlab: np.ndarray,
+               pc: PointCloud, k: Intrinsics, T_map_cam: np.ndarray, gx0: float, gy0: float, res: float, cfg: MappingConfig
                ) -> tuple[np.ndarray, np.ndarray]:
     """Cells take the plane whose pixels they project onto (see the module docstring).
 
     Each of the 4 pixels around a cell centre's projection scores +1 if it lies on the plane and -1
     if not; the bilinear score must reach 2 * membership - 1 (a 50 % share puts the edge half-way
-    between pixels). `fold_edges`: see `_fold_scores`.
+    between pixels). `fold_edges`: see `_fold_scores`. A cell is tried for one plane only: that of
+    its component, else of the component next to it (`near`, `far`), so all planes go in one batch.
     """
     ny, nx = near.shape
     region = np.full((ny, nx), -1, np.int16)
     height = np.full((ny, nx), np.nan, np.float32)
+    A = np.array([p.a for p in planes])
+    B = np.array([p.b for p in planes])
+    C = np.array([p.c for p in planes])
+    # cells 2 cells deep inside a component are surrounded by points of its plane: theirs without
+    # projecting (the pixel footprint is < 2 cells everywhere in the ROI); ~80 % of a large slab
+    core = (ndimage.grey_erosion(comp, size=(5, 5)) == comp) & (ndimage.grey_dilation(comp, size=(5, 5)) == comp) \
+        & (comp >= 0)
+    ci, cj = np.nonzero(core)
+    kc = comp[ci, cj]
+    region[ci, cj] = kc
+    height[ci, cj] = A[kc] * (gx0 + (cj + 0.5) * res) + B[kc] * (gy0 + (ci + 0.5) * res) + C[kc]
+    ii, jj = np.nonzero((far >= 0) & ~core)
+    if not ii.size:
+        return region, height
+    pid = far[ii, jj]
+    nb = near[ii, jj] >= 0
     W, H = k.width, k.height
-    fmax = max(k.fx, k.fy)
     T_cam_map = np.linalg.inv(T_map_cam)
-    R = T_cam_map[:3, :3]
-    t = T_cam_map[:3, 3]
-    o = T_map_cam[:3, 3]
-    P = pc.image_xyz
-    del depth
-    thr = 2.0 * cfg.membership - 1.0
-    boxes = ndimage.find_objects(near + 1)  # label l+1 -> plane l
-    order = sorted(range(len(planes)), key=lambda i: planes[i].c)  # low to high: highest wins
-    for pid in order:
-        sl = boxes[pid] if pid < len(boxes) else None
-        if sl is None:
-            continue
-        i0, i1 = max(sl[0].start - 1, 0), min(sl[0].stop + 1, ny)
-        j0, j1 = max(sl[1].start - 1, 0), min(sl[1].stop + 1, nx)
-        pl = planes[pid]
-        xs = gx0 + (np.arange(j0, j1) + 0.5) * res
-        ys = gy0 + (np.arange(i0, i1) + 0.5) * res
-        X, Y = np.meshgrid(xs, ys)
-        Z = pl.a * X + pl.b * Y + pl.c
-        cx = R[0, 0] * X + R[0, 1] * Y + R[0, 2] * Z + t[0]
-        cy = R[1, 0] * X + R[1, 1] * Y + R[1, 2] * Z + t[1]
-        cz = R[2, 0] * X + R[2, 1] * Y + R[2, 2] * Z + t[2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = k.fx * cx / cz + k.cx
-            v = k.fy * cy / cz + k.cy
-        inside = (cz > 0) & (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1) & (near[i0:i1, j0:j1] == pid)
-        if not inside.any():
-            continue
-        ii, jj = np.nonzero(inside)
-        u, v = u[ii, jj], v[ii, jj]
-        u0 = np.minimum(u.astype(np.int64), W - 2)  # u, v >= 0: truncation is floor
-        v0 = np.minimum(v.astype(np.int64), H - 2)
-        fu, fv = u - u0, v - v0
-        q = (v0 * W + u0, v0 * W + u0 + 1, (v0 + 1) * W + u0, (v0 + 1) * W + u0 + 1)
-        lab = [pixlab[qq] for qq in q]
-        sc = [np.where(lb == pid, 1.0, -1.0) for lb in lab]
+    R, t, o = T_cam_map[:3, :3], T_cam_map[:3, 3], T_map_cam[:3, 3]
+    pa, pb, pcc = A[pid], B[pid], C[pid]
+    X = gx0 + (jj + 0.5) * res
+    Y = gy0 + (ii + 0.5) * res
+    Z = pa * X + pb * Y + pcc
+    cx = R[0, 0] * X + R[0, 1] * Y + R[0, 2] * Z + t[0]
+    cy = R[1, 0] * X + R[1, 1] * Y + R[1, 2] * Z + t[1]
+    cz = R[2, 0] * X + R[2, 1] * Y + R[2, 2] * Z + t[2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = k.fx * cx / cz + k.cx
+        v = k.fy * cy / cz + k.cy
+        # cells next to the component, one cell further where rays are sparser than cells
+        sparse = cz * cz > res * math.sqrt(k.fx * k.fy) * np.abs(o[2] - Z)
+    sel = np.flatnonzero((cz > 0) & (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1) & (nb | sparse))
+    if not sel.size:
+        return region, height
+    ii, jj, u, v, cz, Z, pid = ii[sel], jj[sel], u[sel], v[sel], cz[sel], Z[sel], pid[sel]
+    u0 = np.minimum(u.astype(np.int64), W - 2)  # u, v >= 0: truncation is floor
+    v0 = np.minimum(v.astype(np.int64), H - 2)
+    fu, fv = u - u0, v - v0
+    q0 = v0 * W + u0
+    q = (q0, q0 + 1, q0 + W, q0 + W + 1)
+    lab = [pixlab[qq] for qq in q]
+    sc = [np.where(lb == pid, 1.0, -1.0) for lb in lab]
+    if cfg.fold_edges:
         mixed = np.flatnonzero(~((lab[0] == lab[1]) & (lab[1] == lab[2]) & (lab[2] == lab[3])))
-        if cfg.fold_edges and mixed.size:
-            _fold_scores(mixed, q, lab, sc, pid, pl, P, o)
-        w = ((1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv)
-        score = sc[0] * w[0] + sc[1] * w[1] + sc[2] * w[2] + sc[3] * w[3]
-        # safety margin: the score must still reach the threshold edge_margin_m closer to the edge
-        # (first order: |grad score| [1/px] times the margin in pixels at this depth)
-        gu = (1 - fv) * (sc[1] - sc[0]) + fv * (sc[3] - sc[2])
-        gv = (1 - fu) * (sc[2] - sc[0]) + fu * (sc[3] - sc[1])
-        margin_px = cfg.edge_margin_m * fmax / cz[ii, jj]
-        take = score - margin_px * np.sqrt(gu * gu + gv * gv) >= thr
-        ti, tj = ii[take] + i0, jj[take] + j0
-        region[ti, tj] = pid
-        height[ti, tj] = Z[ii[take], jj[take]]
+        if mixed.size:
+            _fold_scores(mixed, q, lab, sc, pid, A, B, C, pc, o)
+    w = ((1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv)
+    score = sc[0] * w[0] + sc[1] * w[1] + sc[2] * w[2] + sc[3] * w[3]
+    # safety margin: the score must still reach the threshold edge_margin_m closer to the edge
+    # (first order: |grad score| [1/px] times the margin in pixels at this depth)
+    gu = (1 - fv) * (sc[1] - sc[0]) + fv * (sc[3] - sc[2])
+    gv = (1 - fu) * (sc[2] - sc[0]) + fu * (sc[3] - sc[1])
+    margin_px = cfg.edge_margin_m * max(k.fx, k.fy) / cz
+    take = score - margin_px * np.sqrt(gu * gu + gv * gv) >= 2.0 * cfg.membership - 1.0
+    region[ii[take], jj[take]] = pid[take]
+    height[ii[take], jj[take]] = Z[take]
     return region, height
 
 
 _PARTNERS = (2, 3, 0, 1)  # the vertical (image column) neighbour of each quad corner
 
 
-def _fold_scores(mixed: np.ndarray, q: tuple, lab: list, sc: list, pid: int, pl: Plane, P: np.ndarray,
-                 o: np.ndarray) -> None:
+def _fold_scores(mixed: np.ndarray, q: tuple, lab: list, sc: list, pid: np.ndarray, A: np.ndarray,
+                 B: np.ndarray, C: np.ndarray, pc: PointCloud, o: np.ndarray) -> None:
     """Sub-pixel edges where the pixel off the plane sees a side face or a riser (fold edges).
 
-    For a corner pixel j off every plane below or above a corner pixel i on plane `pid` (its
+    For a corner pixel j off every plane below or above a corner pixel i on the cell's plane (its
     neighbour in the image column, i.e. along the viewing direction): j's ray crosses the plane at
     C_j = p_j - (e_j / D_j) m_j (e_j height of its point above the plane, m_j its ray per unit depth,
     D_j = m_z - a m_x - b m_y). If p_j (on the face, which stands at the edge) projects onto the
@@ -320,23 +341,34 @@ def _fold_scores(mixed: np.ndarray, q: tuple, lab: list, sc: list, pid: int, pl:
         if not sel.size:
             continue
         vp = _PARTNERS[c]
-        has = lab[vp][sel] == pid
-        sel = sel[has]
-        part = q[vp][sel]
+        sel = sel[lab[vp][sel] == pid[sel]]
         if not sel.size:
             continue
-        pj = q[c][sel]
-        jx, jy, jz = P[0, pj], P[1, pj], P[2, pj]
-        ix, iy = P[0, part], P[1, part]
+        part = q[vp][sel]
+        k = pid[sel]
+        a, b, cc = A[k], B[k], C[k]
+        jx, jy, jz = pc.points_of(q[c][sel])
+        ix, iy, _ = pc.points_of(part)
         mx, my, mz = jx - o[0], jy - o[1], jz - o[2]  # ray direction (any scale: e/D m is invariant)
-        e = jz - (pl.a * jx + pl.b * jy + pl.c)
-        D = mz - pl.a * mx - pl.b * my
+        e = jz - (a * jx + b * jy + cc)
+        D = mz - a * mx - b * my
         with np.errstate(divide="ignore", invalid="ignore"):
             t = e / D
             sx, sy = jx - t * mx - ix, jy - t * my - iy  # segment p_i -> C_j
             f = ((jx - ix) * sx + (jy - iy) * sy) / (sx * sx + sy * sy)
             fold = (f >= 0.0) & (f <= 1.0)
             sc[c][sel] = np.where(fold, np.maximum(-(1.0 - f) / np.maximum(f, 1e-9), -8.0), -1.0)
+
+
+def _despeckle(region: np.ndarray, height: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Drop cells none of whose 4 neighbours is of their region (lone cells a few flying or noisy
+    pixels on a plane's height leave in a gap, seen up to 4 cm from their stone)."""
+    p = np.pad(region, 1, constant_values=-1)
+    alone = (region >= 0) & (p[:-2, 1:-1] != region) & (p[2:, 1:-1] != region) & (p[1:-1, :-2] != region) \
+        & (p[1:-1, 2:] != region)
+    region[alone] = -1
+    height[alone] = np.nan
+    return region, height
 
 
 def _fill_label_notches(lab: np.ndarray) -> np.ndarray:

@@ -22,6 +22,7 @@ import argparse
 import collections
 import dataclasses
 import math
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -125,6 +126,8 @@ class MapEntry:
     mapping_ns: int  # compute of the map
     ready_ns: int  # when the map was done
     valid_pixels: int
+    T_world_cam: np.ndarray | None = None  # optical frame in world at capture (VIO)
+    intrinsics: Intrinsics | None = None
 
 
 @dataclass(frozen=True)
@@ -288,7 +291,32 @@ def map_frame(frame: msgs.DepthFrame, cfg: MappingConfig, clock: Callable[[], in
         mapping_ns,
         ready,
         int(np.count_nonzero(frame.depth)),
+        T_world_cam,
+        k,
     )
+
+
+def footprint_in_view(entry: MapEntry, x: float, y: float, z: float, yaw: float, margin_px: float = 2.0,
+                      sole: tuple[float, float] = (0.22, 0.13)) -> bool:
+    """Whether the sole at (x, y, z, yaw) lies wholly inside the image the map was built from.
+
+    A per-frame local map (paper §IV) knows nothing of ground outside the camera's view: a landing
+    target that has slipped out of view (below/behind the camera late in a swing) is *unobserved*,
+    not unsafe, and the planner is told to trust it rather than abandon it.
+    """
+    if entry.T_world_cam is None or entry.intrinsics is None:
+        return True
+    hx, hy = sole[0] / 2, sole[1] / 2
+    c, s_ = math.cos(yaw), math.sin(yaw)
+    pts = np.array([[x + c * dx - s_ * dy, y + s_ * dx + c * dy, z] for dx in (-hx, hx) for dy in (-hy, hy)])
+    R, t = entry.T_world_cam[:3, :3], entry.T_world_cam[:3, 3]
+    pc = (pts - t) @ R  # world -> optical frame (x right, y down, z forward)
+    if (pc[:, 2] <= 0.05).any():
+        return False
+    k = entry.intrinsics
+    u = k.fx * pc[:, 0] / pc[:, 2] + k.cx
+    v = k.fy * pc[:, 1] / pc[:, 2] + k.cy
+    return bool(((u >= margin_px) & (u <= k.width - 1 - margin_px) & (v >= margin_px) & (v <= k.height - 1 - margin_px)).all())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -443,7 +471,14 @@ class VisionCore:
                 preq = plan_request_from_msg(
                     req, seed=planner_seed(self.seed, req.seq), default_goal=self.goal
                 )
+                t = req.target
+                if preq.swing is not None and t is not None and not footprint_in_view(entry, t.x, t.y, t.z, t.yaw):
+                    preq = dataclasses.replace(preq, swing=dataclasses.replace(preq.swing, trusted=True))
                 plan = self.planner.plan(entry.grid, preq)
+                if plan.reason and os.environ.get("STEPSTONE_DUMP_FAILED"):
+                    import pickle
+                    with open(f"{os.environ['STEPSTONE_DUMP_FAILED']}/fail-{req.seq}.pkl", "wb") as fh:
+                        pickle.dump((req, preq, entry), fh)
             except Exception as e:  # noqa: BLE001 - never let one request kill the process
                 self.last_error = f"request {req.seq}: {type(e).__name__}: {e}"
                 self._log(f"planning failed on request {req.seq}: {type(e).__name__}: {e}")

@@ -152,6 +152,8 @@ class SwingState:
     xy: tuple[float, float]  # its current horizontal position [m]
     target: tuple[float, float, float, float]  # its current landing target x, y, z, yaw
     remaining_s: float  # swing time left [s]
+    # the target's ground is outside the view of this map (unobserved, not unsafe): keep it valid
+    trusted: bool = False
 
 
 @dataclass(frozen=True)
@@ -505,6 +507,8 @@ class FootstepPlanner:
             drawn += 1
             tx, ty, _, tyaw = (float(v) for v in sw.target)
             ok, z, score, rid, (dx, dy, dyaw), tyaw = self._test_root_child(ev, tx, ty, tyaw)
+            if not ok and sw.trusted:  # unobserved, planned on an earlier map: keep it as it is
+                ok, z, score, rid = True, float(sw.target[2]), cfg.keep_min_safety, -1
             locked = sw.remaining_s < rc.retarget_lock_s
             if locked and not ok:
                 return self._fail(f"{FAIL_LOCKED_TARGET}: the landing target ({tx:.3f}, {ty:.3f}) is not valid "

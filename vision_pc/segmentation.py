@@ -5,15 +5,19 @@ merges stones a few cm apart in height into one tilted plane and costs ~46 ms pe
 (NOTES.md), so this stage segments on a height grid first and fits planes per piece:
 
 1. `height_grid`: bin the points into map cells at the map resolution (this is the voxel
-   downsample): per cell count, mean x/y/z, z range. A cell whose z range exceeds `max_cell_range_m`
-   holds two surfaces (a stone's top and its side face, a riser) and is not used for growing.
+   downsample): per cell count and mean x/y/z of its top cluster (the points within `top_band_m`
+   of its highest one) and the z range of all its points. A cell whose range exceeds
+   `max_cell_range_m` holds two surfaces (a top and its side face, a riser) and is left out of
+   growing and fitting; after the fit, planes grow over such cells whose top cluster lies on them
+   (under a tilted stone's undercut face, which spans 4 cm in plan view at 14 deg, dropping them
+   lost those 4 cm of the top).
 2. `fill_gaps`: far from the camera the pixel footprint along the ground exceeds a cell (1.7 cm at
    2 m ahead), leaving empty cells inside a surface; runs of at most `fill_gap_m` of empty cells
    between two cells of consistent height are bridged. A real gap between stones leaves a longer run
    (or side-face points of the next stone), so it is not bridged.
 3. `label_components`: connected components over 4-neighbours whose heights differ by at most
-   `max_step_m`. This separates non-touching stones (empty or mixed cells between them) and steps of
-   a few cm (the height jump). Implemented as one `ndimage.label` on a lattice of twice the
+   `max_step_m`. This separates non-touching stones (empty cells between them) and steps of a few
+   cm (the height jump). Implemented as one `ndimage.label` on a lattice of twice the
    resolution whose odd sites are the edges that pass (0.2 ms for 100 x 200 cells).
 4. `fit_plane`: per component a RANSAC plane on the cell means, refined by least squares on its
    inliers. Vectorised numpy RANSAC (all hypotheses scored in one matrix product) takes ~0.1 ms per
@@ -36,7 +40,11 @@ from scipy import ndimage
 
 @dataclass(frozen=True)
 class SegmentationConfig:
-    max_cell_range_m: float = 0.012  # z range in one cell above which the cell holds two surfaces [m]
+    max_cell_range_m: float = 0.012  # z range in one cell above which it holds two surfaces [m]
+    top_band_m: float = 0.012  # the surface of such a cell: its points within this of the highest [m]
+    grow_mixed_m: float = 0.05  # planes grow this far over such cells whose top fits them [m]
+    fit_max_range_m: float = 0.008  # cells with a wider z range do not enter the plane fit [m]
+    fit_max_cells: int = 3000  # about this many cells (evenly thinned) enter the plane fits
     max_step_m: float = 0.012  # height difference between neighbour cells of one surface [m]
     fill_gap_m: float = 0.015  # longest run of empty cells bridged inside a surface [m]
     max_tilt_deg: float = 20.0  # planes steeper than this from horizontal are not terrain [deg]
@@ -92,27 +100,45 @@ class Plane:
         return self.a * x + self.b * y + self.c
 
 
-def height_grid(xyz: np.ndarray, x_min_m: float, y_min_m: float, nx: int, ny: int,
-                resolution_m: float) -> HeightGrid:
-    """Bin map-frame points into an (ny, nx) grid; points outside get cell -1."""
-    ix = np.floor((xyz[:, 0] - x_min_m) * (1.0 / resolution_m)).astype(np.int64)
-    iy = np.floor((xyz[:, 1] - y_min_m) * (1.0 / resolution_m)).astype(np.int64)
+def height_grid(x: np.ndarray, y: np.ndarray, z: np.ndarray, x_min_m: float, y_min_m: float, nx: int, ny: int,
+                resolution_m: float, top_band_m: float = np.inf) -> HeightGrid:
+    """Bin map-frame points (x, y, z arrays) into an (ny, nx) grid; points outside get cell -1.
+
+    Per cell the statistics are those of its top cluster: the points within `top_band_m` of the
+    cell's highest point (all points with the default). A cell at a stone's edge also holds points
+    of its side face (or, under a tilted stone, of an undercut face); the top cluster is the
+    surface one can stand on. `z_range` is the range of all the cell's points.
+    """
+    # floor by truncation after shifting by a whole number of cells (points far outside: cell -1)
+    ix = ((x - x_min_m) * (1.0 / resolution_m) + 1.0).astype(np.int64) - 1
+    iy = ((y - y_min_m) * (1.0 / resolution_m) + 1.0).astype(np.int64) - 1
     inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
     cell = np.where(inside, iy * nx + ix, -1)
-    c = cell[inside]
-    p = xyz[inside]
+    if inside.all():
+        c, px, py, pz = cell, x, y, z
+    else:
+        c, px, py, pz = cell[inside], x[inside], y[inside], z[inside]
     ncell = nx * ny
-    cnt = np.bincount(c, minlength=ncell)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        inv = 1.0 / cnt
-        zm = np.bincount(c, weights=p[:, 2], minlength=ncell) * inv
-        xm = np.bincount(c, weights=p[:, 0], minlength=ncell) * inv
-        ym = np.bincount(c, weights=p[:, 1], minlength=ncell) * inv
     zmax = np.full(ncell, -np.inf, np.float32)
     zmin = np.full(ncell, np.inf, np.float32)
-    np.maximum.at(zmax, c, p[:, 2])
-    np.minimum.at(zmin, c, p[:, 2])
-    rng = np.where(cnt > 0, zmax - zmin, 0.0).astype(np.float32)
+    np.maximum.at(zmax, c, pz)
+    np.minimum.at(zmin, c, pz)
+    rng = np.where(zmax >= zmin, zmax - zmin, 0.0).astype(np.float32)
+    cnt = np.bincount(c, minlength=ncell)
+    sz = np.bincount(c, weights=pz, minlength=ncell)
+    sx = np.bincount(c, weights=px, minlength=ncell)
+    sy = np.bincount(c, weights=py, minlength=ncell)
+    if np.isfinite(top_band_m) and (rng > top_band_m).any():
+        # remove the points below the top cluster of the few cells that have any
+        low = np.flatnonzero(pz < zmax[c] - np.float32(top_band_m))
+        cl = c[low]
+        cnt -= np.bincount(cl, minlength=ncell)
+        sz -= np.bincount(cl, weights=pz[low], minlength=ncell)
+        sx -= np.bincount(cl, weights=px[low], minlength=ncell)
+        sy -= np.bincount(cl, weights=py[low], minlength=ncell)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inv = 1.0 / cnt
+        zm, xm, ym = sz * inv, sx * inv, sy * inv
     shp = (ny, nx)
     return HeightGrid(x_min_m, y_min_m, resolution_m, cnt.reshape(shp), zm.reshape(shp),
                       xm.reshape(shp), ym.reshape(shp), rng.reshape(shp), cell)
@@ -220,17 +246,18 @@ def _batched_lsq(lab: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray, w
 
     Returns a, b, c (n + 1,) (NaN for degenerate labels) and the weight sum per label.
     """
-    def s(v: np.ndarray | None) -> np.ndarray:
-        return np.bincount(lab, weights=w if v is None else w * v, minlength=n + 1)
+    def s(v: np.ndarray) -> np.ndarray:
+        return np.bincount(lab, weights=v, minlength=n + 1)
 
-    sw = s(None)
+    wx, wy = w * x, w * y
+    sw = s(w)
     with np.errstate(invalid="ignore", divide="ignore"):
-        mx, my, mz = s(x) / sw, s(y) / sw, s(z) / sw
-        cxx = s(x * x) / sw - mx * mx
-        cxy = s(x * y) / sw - mx * my
-        cyy = s(y * y) / sw - my * my
-        cxz = s(x * z) / sw - mx * mz
-        cyz = s(y * z) / sw - my * mz
+        mx, my, mz = s(wx) / sw, s(wy) / sw, s(w * z) / sw
+        cxx = s(wx * x) / sw - mx * mx
+        cxy = s(wx * y) / sw - mx * my
+        cyy = s(wy * y) / sw - my * my
+        cxz = s(wx * z) / sw - mx * mz
+        cyz = s(wy * z) / sw - my * mz
         det = cxx * cyy - cxy * cxy
         bad = ~(det > 1e-12 * np.maximum(cxx * cyy, 1e-30))
         a = (cxz * cyy - cyz * cxy) / det
@@ -269,50 +296,111 @@ def segment_planes(grid: HeightGrid, cfg: SegmentationConfig, z_window: tuple[fl
     sizes = np.bincount(lab.ravel(), minlength=n + 1)
     big = sizes >= min_cells
     big[0] = False
-    fit = has & big[lab]  # fit on cells with points (filled cells carry interpolated heights)
-    L = lab[fit]
-    x, y, zz = xs[fit], ys[fit], grid.z[fit]
-    w = np.sqrt(grid.count[fit].astype(float))  # diminishing weight of dense cells
+    # renumber the components worth fitting 1..n (the rest 0): noise leaves hundreds of tiny ones
+    keep = np.zeros(n + 1, np.int32)
+    keep[big] = np.arange(1, int(big.sum()) + 1, dtype=np.int32)
+    n = int(big.sum())
+    if n == 0:
+        return planes, out
+    lab = keep[lab]
+    # fit on cells with points (filled cells carry interpolated heights) whose points agree (an edge
+    # cell whose side face reaches into its top cluster biases the plane by mm)
+    fit = has & (lab > 0) & (grid.z_range <= cfg.fit_max_range_m)
+    fi = np.flatnonzero(fit)
+    # a plane needs no 20 000 cells: fit on every k-th cell when there are many (a slab), which
+    # leaves a 20-cell stone >= 6 of its cells
+    stride = max(1, fi.size // cfg.fit_max_cells)
+    fs = fi[::stride]
+    L = lab.ravel()[fs]
+    x, y, zz = xs.ravel()[fs], ys.ravel()[fs], grid.z.ravel()[fs]
+    w = np.sqrt(grid.count.ravel()[fs].astype(float))  # diminishing weight of dense cells
     a, b, c, _ = _batched_lsq(L, x, y, zz, w, n)
-    inl = np.zeros(L.size, bool)
     for _ in range(2):  # trim to the cells near the plane, refit
         with np.errstate(invalid="ignore"):
             inl = np.abs(zz - (a[L] * x + b[L] * y + c[L])) <= cfg.plane_tol_m
         a, b, c, _ = _batched_lsq(L[inl], x[inl], y[inl], zz[inl], w[inl], n)
-    with np.errstate(invalid="ignore"):
-        inl = np.abs(zz - (a[L] * x + b[L] * y + c[L])) <= cfg.plane_tol_m
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = zz - (a[L] * x + b[L] * y + c[L])
+        inl = np.abs(r) <= cfg.plane_tol_m
         frac = np.bincount(L, weights=w * inl, minlength=n + 1) / np.bincount(L, weights=w, minlength=n + 1)
-    rms = np.sqrt(np.bincount(L[inl], weights=(zz - (a[L] * x + b[L] * y + c[L]))[inl] ** 2, minlength=n + 1)
-                  / np.maximum(np.bincount(L[inl], minlength=n + 1), 1))
-    pieces: list[tuple[tuple[slice, slice], np.ndarray, float, float, float, float]] = []
-    rng = np.random.default_rng(cfg.seed)
-    boxes = ndimage.find_objects(lab)
-    for k in np.flatnonzero(big):
-        if not np.isfinite(a[k]):
-            continue
-        sl = boxes[k - 1]
-        if frac[k] >= cfg.min_inlier_fraction:
-            pieces.append((sl, lab[sl] == k, float(a[k]), float(b[k]), float(c[k]), float(rms[k])))
-        else:
-            pieces.extend(_split(lab[sl] == k, sl, has, xs, ys, grid, cfg, rng, min_cells))
+        rms = np.sqrt(np.bincount(L[inl], weights=r[inl] ** 2, minlength=n + 1)
+                      / np.maximum(np.bincount(L[inl], minlength=n + 1), 1))
     tan_max = math.tan(math.radians(cfg.max_tilt_deg))
-    for sl, m, pa, pb, pc, prms in pieces:
-        if math.hypot(pa, pb) > tan_max:
+    with np.errstate(invalid="ignore"):
+        fitted = np.isfinite(a)
+        single = fitted & (frac >= cfg.min_inlier_fraction)
+        flat_enough = np.hypot(a, b) <= tan_max
+    single[0] = False
+    # components with one plane, all at once: the plane's cells are those of the component within
+    # plane_tol of it (drops mixed cells and flying pixels that joined through small steps)
+    ka = np.where(single & flat_enough, np.arange(n + 1), 0)[lab]
+    with np.errstate(invalid="ignore"):
+        m = (ka > 0) & (np.abs(z - (a[ka] * xs + b[ka] * ys + c[ka])) <= cfg.plane_tol_m)
+    km = ka[m]
+    cells = np.bincount(km, minlength=n + 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        zc = a * (np.bincount(km, weights=xs[m], minlength=n + 1) / cells) \
+            + b * (np.bincount(km, weights=ys[m], minlength=n + 1) / cells) + c
+    keep_k = (cells >= min_cells) & (zc >= z_window[0]) & (zc <= z_window[1])
+    keep_k[0] = False
+    pid_of = np.full(n + 1, -1, np.int32)
+    for k in np.flatnonzero(keep_k):
+        pid_of[k] = len(planes)
+        planes.append(Plane(len(planes), float(a[k]), float(b[k]), float(c[k]), int(cells[k]), float(rms[k])))
+    np.copyto(out, pid_of[ka], where=m)
+    # components holding more than one plane: RANSAC, one at a time (rare)
+    rng = np.random.default_rng(cfg.seed)
+    for k in np.flatnonzero(fitted & ~single):
+        if k == 0:
             continue
-        # the plane's cells: those of the piece within plane_tol of it (drops mixed cells and
-        # flying pixels that joined the piece through small steps)
-        with np.errstate(invalid="ignore"):
-            m = m & (np.abs(z[sl] - (pa * xs[sl] + pb * ys[sl] + pc)) <= cfg.plane_tol_m)
-        cells = int(m.sum())
-        if cells < min_cells:
-            continue
-        zc = pa * float(xs[sl][m].mean()) + pb * float(ys[sl][m].mean()) + pc
-        if not (z_window[0] <= zc <= z_window[1]):
-            continue
-        pid = len(planes)
-        planes.append(Plane(pid, pa, pb, pc, cells, prms))
-        out[sl][m & (out[sl] < 0)] = pid
+        sl = ndimage.find_objects((lab == k).astype(np.int8))[0]
+        for psl, pm, pa, pb, pc, prms in _split(lab[sl] == k, sl, has, xs, ys, grid, cfg, rng, min_cells):
+            if math.hypot(pa, pb) > tan_max:
+                continue
+            with np.errstate(invalid="ignore"):
+                pm = pm & (np.abs(z[psl] - (pa * xs[psl] + pb * ys[psl] + pc)) <= cfg.plane_tol_m)
+            ncell = int(pm.sum())
+            if ncell < min_cells:
+                continue
+            zm = pa * float(xs[psl][pm].mean()) + pb * float(ys[psl][pm].mean()) + pc
+            if not (z_window[0] <= zm <= z_window[1]):
+                continue
+            planes.append(Plane(len(planes), pa, pb, pc, ncell, prms))
+            out[psl][pm & (out[psl] < 0)] = len(planes) - 1
+    if planes and cfg.grow_mixed_m > 0:
+        _grow_over_mixed(out, planes, has & ~ok, grid.z, xs, ys, cfg.plane_tol_m,
+                         int(round(cfg.grow_mixed_m / res)))
     return planes, out
+
+
+def _grow_over_mixed(out: np.ndarray, planes: list[Plane], mixed: np.ndarray, ztop: np.ndarray, xs: np.ndarray,
+                     ys: np.ndarray, tol_m: float, passes: int) -> None:
+    """Let planes take the neighbouring cells that hold two surfaces if their top cluster lies on the
+    plane, one ring per pass (in place). Such cells are left out of growing and fitting (their mean
+    mixes a top and its side face), but under an undercut face, where a tilted stone's side leans
+    under its own top, they are the top's edge for several cm."""
+    a = np.array([p.a for p in planes])
+    b = np.array([p.b for p in planes])
+    c = np.array([p.c for p in planes])
+    ny, nx = out.shape
+    fi, fj = np.nonzero(mixed & (out < 0))
+    if not fi.size:
+        return
+    nbrs = [(np.maximum(fi - 1, 0), fj), (np.minimum(fi + 1, ny - 1), fj), (fi, np.maximum(fj - 1, 0)),
+            (fi, np.minimum(fj + 1, nx - 1))]
+    zt, xf, yf = ztop[fi, fj], xs[fi, fj], ys[fi, fj]
+    free = np.ones(fi.size, bool)
+    for _ in range(passes):
+        k = np.maximum.reduce([out[ni, nj] for ni, nj in nbrs])  # a labelled 4-neighbour
+        take = free & (k >= 0)
+        if not take.any():
+            break
+        kk = np.where(take, k, 0)
+        take &= np.abs(zt - (a[kk] * xf + b[kk] * yf + c[kk])) <= tol_m
+        if not take.any():
+            break
+        out[fi[take], fj[take]] = k[take]
+        free &= ~take
 
 
 def _split(m0: np.ndarray, sl: tuple[slice, slice], has: np.ndarray, xs: np.ndarray, ys: np.ndarray,

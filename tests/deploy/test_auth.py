@@ -271,7 +271,7 @@ def test_committed_files_load_hold_no_secrets_and_share_one_acl() -> None:
         acl = json.loads(cfg.get_json("access_control"))
         if acl["enabled"]:
             acls[f.name] = acl
-    assert {"acl-motion-listen.json5", "acl-vision-connect.json5", "acl-router.json5",
+    assert {"acl-motion-listen.json5", "acl-router.json5",
             "tls-motion-listen.json5", "tls-vision-connect.json5"} <= set(acls)  # fmt: skip
     assert not list(ZENOH_DIR.glob("*.pem")) and not list(ZENOH_DIR.glob("users*"))
 
@@ -418,6 +418,48 @@ def test_acl_only_the_vision_identity_makes_footsteps_arrive(creds, listeners) -
     assert fences(lines) == {"vision", "camera", "observer"}
     assert footsteps_seqs(lines) == {1, 2, 3, 4, 5}, lines
     assert all(ln["ok"] for ln in lines)
+
+
+@pytest.mark.slow
+def test_acl_holds_when_the_motion_side_starts_last(creds, listeners) -> None:
+    """The order of a real start-up: vision (listening for the camera) and camera come up first
+    and retry their connects; when motion appears, the camera's gossip tells it where vision
+    listens. If motion dialled vision itself, motion would be the opener of that link, would never
+    learn vision's user name, and its ACL would deny vision everything. The Motion PC file
+    therefore never dials out (gossip autoconnect off); vision's footsteps must arrive."""
+    d, robot = creds["dir"], _robot()
+    pm, pv = free_tcp_port(), free_tcp_port()
+    motion_ep, vision_ep = f"tcp/127.0.0.1:{pm}", f"tcp/127.0.0.1:{pv}"
+    procs = start_publishers(
+        [
+            {"process": "vision", "first_seq": 1, "wait": 20.0,
+             "bus": ["--zenoh-config", str(d / "auth-vision-connect.json5"),
+                     "--connect", motion_ep, "--listen", vision_ep]},
+            {"process": "camera", "first_seq": 100, "wait": 20.0,
+             "bus": ["--zenoh-config", str(d / "auth-camera.json5"), "--connect", motion_ep,
+                     "--connect", vision_ep, "--listen", "tcp/127.0.0.1:0"]},
+        ],
+        robot,
+    )  # fmt: skip
+    time.sleep(2.0)  # both are up and linked to each other before motion exists
+    lst = Listener(
+        ["--zenoh-config", str(d / "acl-motion-listen.json5"), "--listen", motion_ep], robot
+    )
+    listeners.append(lst)
+    results = finish(procs)
+    assert all(r["linked"] and r["matched"] for r in results), results
+    ok = lst.wait_for(lambda ls: {1, 2, 3, 4, 5} <= footsteps_seqs(ls) and "vision" in fences(ls))
+    got = lst.snapshot()
+    assert ok, f"fences {fences(got)}, footsteps {footsteps_seqs(got)}"
+    time.sleep(GRACE_S)
+    assert footsteps_seqs(lst.snapshot()) == {1, 2, 3, 4, 5}
+
+
+def test_the_motion_side_files_never_dial_out() -> None:
+    for name in ("acl-motion-listen.json5", "auth-motion-listen.json5", "acl-router.json5"):
+        cfg = zenoh.Config.from_file(str(ZENOH_DIR / name))
+        assert json.loads(cfg.get_json("scouting/gossip/autoconnect")) == [], name
+        assert json.loads(cfg.get_json("connect/endpoints")) in ([], None), name
 
 
 @pytest.mark.slow

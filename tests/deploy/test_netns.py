@@ -40,6 +40,7 @@ def _namespaces_possible() -> None:
     ok, why = available()
     if not ok:
         pytest.skip(f"network namespaces unavailable here: {why}")
+    cleanup_stale()  # namespaces a killed earlier run could not delete
 
 
 def _netns_list() -> set[str]:

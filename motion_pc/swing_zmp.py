@@ -1,0 +1,184 @@
+"""Swing-leg ZMP compensation: a simplified dynamics filter for the LIPM preview (paper §VI-A).
+
+The preview controller plans the whole-body CoM as a linear inverted pendulum: its ZMP is
+p = c - (z_c / g) c''. A multi-body robot's ZMP differs by the moments of the bodies that do not
+move with the CoM (Kajita et al. 2003, the second-stage "dynamics filter"). Here by far the largest
+such term is the swing leg: its links sit well below the CoM and accelerate with the swing foot
+(tens of m/s^2), so with the whole-body CoM on the LIPM plan the real ZMP is shifted by
+
+    dp = sum_i m_i (z_c - z_i) x_i'' / (M g)  ~=  k_s * a_foot,
+
+a_foot being the swing foot's horizontal acceleration and k_s [s^2] the leg's "lever" (each link's
+acceleration taken as the foot's scaled by its height fraction between hip and sole;
+`swing_leg_gain_s2`). Feeding the preview the reference p_ref - dp over its whole horizon makes the
+pattern's CoM lean against the coming leg swings, so that the robot's multi-body ZMP tracks p_ref.
+
+`fill` writes dp for the N rows of the horizon: the current swing from its own (possibly
+re-targeted) trajectory, the future ones as the rest-to-rest quintics `SwingTrajectory.start` will
+plan from the Step Data Buffer's footsteps and timing. The future swings' travel windows are cached
+per SDB version and phase (the bisection behind them is not per-tick work).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from motion_pc.sdb import F_SIDE, F_T_DOUBLE, F_T_SINGLE, F_X, F_Y, F_Z, StepDataBuffer
+from motion_pc.swing import SwingTrajectory
+from motion_pc.zmp_reference import SINGLE, STANDING, ZmpReference
+from sim import robot
+
+
+def swing_leg_gain_s2(com_height_m: float, hip_height_m: float) -> float:
+    """k_s = sum_i m_i (z_c - z_i) f_i / (M g) [s^2] of one leg of `sim.robot` hanging straight
+    below a hip at `hip_height_m` above the sole, link i at height z_i moving with the fraction
+    f_i = (z_hip - z_i) / z_hip of the foot's horizontal acceleration; plus the links' own
+    rotational inertia about the hip pitch axis (I_i theta'', theta'' = a_foot / z_hip)."""
+    zc, zh = com_height_m, hip_height_m
+    ankle_z = robot.ANKLE_HEIGHT_M
+    knee_z = ankle_z + robot.SHANK_LENGTH_M
+    links = (
+        (robot.FOOT_MASS_KG, ankle_z + robot.FOOT_COM_M[2]),
+        (robot.ANKLE_LINK_MASS_KG, ankle_z),
+        (robot.SHANK_MASS_KG, knee_z + robot.SHANK_COM_M[2]),
+        (robot.THIGH_MASS_KG, zh + robot.THIGH_COM_M[2]),
+    )
+    s = 0.0
+    for m, z in links:
+        s += m * (zc - z) * (zh - z) / zh
+    # link inertias about their own pitch axes (sim/models/biped.xml: thigh 0.010, shank 0.0055)
+    s += (0.010 + 0.0055) / zh
+    return s / (robot.TOTAL_MASS_KG * robot.GRAVITY_MPS2)
+
+
+@dataclass(frozen=True)
+class SwingZmpConfig:
+    enabled: bool = True
+    # [s^2] ZMP shift per m/s^2 of swing-foot acceleration; None: `swing_leg_gain_s2` of the
+    # model at the controller's CoM height and the walking hip height
+    gain_s2: float | None = None
+    hip_height_m: float = 0.61  # [m] hip above the stance sole while walking (mass-model lever)
+    max_future_steps: int = 8  # future swings evaluated inside the horizon
+
+
+class SwingZmp:
+    """dp (N, 2) [m]: the swing legs' ZMP shift over the preview horizon (see module doc)."""
+
+    def __init__(self, cfg: SwingZmpConfig, n: int, dt_s: float, com_height_m: float):
+        self.cfg = cfg
+        self.n = n
+        self.dt = dt_s
+        self.gain = (
+            cfg.gain_s2
+            if cfg.gain_s2 is not None
+            else swing_leg_gain_s2(com_height_m, cfg.hip_height_m)
+        )
+        self.dp = np.zeros((n, 2))
+        self._acc = np.zeros((n, 2))
+        self._s = np.zeros(n)
+        self._w = np.zeros(n)
+        self._idx_f = np.arange(n, dtype=float)
+        k = cfg.max_future_steps
+        # cached future swings: start offset from the step's single-support start, travel length,
+        # from-xy and to-xy
+        self._win = np.zeros((k, 2))
+        self._from = np.zeros((k, 2))
+        self._to = np.zeros((k, 2))
+        self._n_cached = 0
+        self._key = (-1, -1, -1)
+
+    def _cache(self, sdb: StepDataBuffer, phase: int, swing: SwingTrajectory) -> None:
+        """Travel windows and end points of the future swings (recomputed on SDB or phase change)."""
+        key = (sdb.version, phase, sdb.n_steps)
+        if key == self._key:
+            return
+        self._key = key
+        steps, poses = sdb.buffer, sdb.poses
+        first = 1 if phase == SINGLE else 0
+        n = min(sdb.n_steps, first + self.cfg.max_future_steps)
+        c = 0
+        for i in range(first, n):
+            r = steps[i]
+            side = int(r[F_SIDE])
+            # the foot swinging onto footstep i starts from its previous footstep (i - 2) or its
+            # current pose
+            if i >= 2:
+                p0x, p0y, p0z = steps[i - 2, F_X], steps[i - 2, F_Y], steps[i - 2, F_Z]
+            else:
+                p0x, p0y, p0z = poses[side, 0], poses[side, 1], poses[side, 2]
+            t_a, t_b = swing.travel_window_for(float(r[F_T_SINGLE]), float(p0z), float(r[F_Z]))
+            self._win[c, 0], self._win[c, 1] = t_a, t_b - t_a
+            self._from[c, 0], self._from[c, 1] = p0x, p0y
+            self._to[c, 0], self._to[c, 1] = r[F_X], r[F_Y]
+            c += 1
+        self._n_cached = c
+
+    def _add_min_jerk(self, t0: float, d: float, dx: float, dy: float) -> None:
+        """Add the acceleration of a rest-to-rest quintic of (dx, dy) over [t0, t0 + d] (from now)."""
+        dt, n = self.dt, self.n
+        j0 = max(0, math.ceil(t0 / dt - 1e-9))
+        j1 = min(n, math.floor((t0 + d) / dt + 1e-9) + 1)
+        if j1 <= j0 or d <= 0.0:
+            return
+        s = self._s[: j1 - j0]
+        w = self._w[: j1 - j0]
+        s[:] = self._idx_f[j0:j1]
+        s *= dt / d
+        s -= t0 / d
+        # a(s) = D / d^2 (60 s - 180 s^2 + 120 s^3)
+        np.multiply(s, 120.0, out=w)
+        w -= 180.0
+        w *= s
+        w += 60.0
+        w *= s
+        inv = 1.0 / (d * d)
+        acc = self.dp[j0:j1]
+        acc[:, 0] += (dx * inv) * w
+        acc[:, 1] += (dy * inv) * w
+
+    def fill(
+        self,
+        zref: ZmpReference,
+        sdb: StepDataBuffer,
+        phase: int,
+        elapsed_s: float,
+        swing: SwingTrajectory,
+    ) -> np.ndarray:
+        """dp (N, 2) for the rows now, now + dt, ... after `zref.fill` of this tick; returns it."""
+        dp = self.dp
+        dp[:] = 0.0
+        if not self.cfg.enabled or (phase == STANDING and sdb.n_steps == 0):
+            return dp
+        self._cache(sdb, phase, swing)
+        t_td = zref.touchdown_in_s  # the next planned touchdown from now
+        if not math.isfinite(t_td):
+            return dp
+        steps = sdb.buffer
+        if phase == SINGLE:
+            swing.horizontal_acc(elapsed_s, self.dt, self._acc)
+            dp += self._acc
+            first = 1
+        else:
+            first = 0
+        # future swings: footstep i's single support ends at its touchdown
+        t_end = t_td
+        t_h = self.n * self.dt
+        for c in range(self._n_cached):
+            i = first + c
+            r = steps[i]
+            if i > first or phase == SINGLE:
+                t_end += float(r[F_T_DOUBLE]) + float(r[F_T_SINGLE])
+            t_start = t_end - float(r[F_T_SINGLE])
+            if t_start > t_h:
+                break
+            self._add_min_jerk(
+                t_start + self._win[c, 0],
+                self._win[c, 1],
+                self._to[c, 0] - self._from[c, 0],
+                self._to[c, 1] - self._from[c, 1],
+            )
+        dp *= self.gain
+        return dp

@@ -1,0 +1,78 @@
+"""`stepstone bench mapping`: depth frame -> steppable map latency (INTERFACES.md §4, paper §VII: 67 ms).
+
+Frames are rendered first (their synthesis time is reported too: the simulated camera must keep up
+with 30 Hz), then mapped one after another; both are timed by the wall clock per frame. Inputs come
+from a seed: the camera (noise and VIO on) walks the stepping-stones course of that seed along its
+footholds, with the torso's height, yaw, roll and pitch jittered as a walking robot's are.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import time
+
+import numpy as np
+
+from shared.stats import bench_entry, summarize_ms
+from sim.camera import CameraConfig, DepthCamera
+from sim.courses import BUILTIN
+from vision_pc.depth import pose_matrix, rot_x, rot_y, rot_z
+from vision_pc.mapping import MappingConfig, map_from_frame
+
+COURSE = "stepping-stones"
+
+
+def walking_torso_poses(course_name: str, n: int, seed: int) -> list[np.ndarray]:
+    """`n` torso poses along a course's footholds (x between the first and the last), jittered."""
+    course = BUILTIN[course_name](seed)
+    rng = np.random.default_rng(seed + 1)
+    fh = course.footholds
+    xs = np.array([f[1] for f in fh])
+    ys = np.array([f[2] for f in fh])
+    zs = np.array([f[3] for f in fh])
+    out = []
+    for x in np.linspace(course.start[0], xs[-3], n):
+        y = float(np.interp(x, xs, ys)) * 0.5  # the torso sways less than the feet
+        gz = float(np.interp(x, xs, zs))
+        R = rot_z(rng.uniform(-0.05, 0.05)) @ rot_y(math.radians(rng.uniform(-2, 2))) @ rot_x(
+            math.radians(rng.uniform(-2, 2)))
+        out.append(pose_matrix((float(x), y, gz + rng.uniform(0.76, 0.84)), R))
+    return out
+
+
+def bench_mapping(n: int = 200, seed: int = 0, course: str = COURSE, resolution_m: float = 0.01) -> dict:
+    """p50/p99 of `build_map` on `n` rendered 320 x 288 frames at `resolution_m`, plus camera synthesis."""
+    c = BUILTIN[course](seed)
+    cam_cfg = CameraConfig(seed=seed)
+    cfg = MappingConfig(resolution_m=resolution_m)
+    frames, cam_ms = [], []
+    with DepthCamera(c, cam_cfg) as cam:
+        poses = walking_torso_poses(course, n, seed)
+        cam.render(poses[0])  # first render builds the GL context
+        for T in poses:
+            t0 = time.perf_counter()
+            frames.append(cam.render(T))
+            cam_ms.append((time.perf_counter() - t0) * 1e3)
+        backend = cam.backend
+    map_from_frame(frames[0], cfg)  # warm caches (ray tables, imports)
+    gc.collect()
+    ms, stages, regions, empty = [], {}, [], 0
+    for f in frames:
+        t0 = time.perf_counter()
+        m = map_from_frame(f, cfg)
+        ms.append((time.perf_counter() - t0) * 1e3)
+        for k, v in m.timings_ms.items():
+            stages.setdefault(k, []).append(v)
+        regions.append(len(m.regions))
+        empty += m.is_empty
+    cs = summarize_ms(cam_ms)
+    k = frames[0].intrinsics
+    return bench_entry(
+        ms, resolution_m=resolution_m, frame=[k.height, k.width], course=course, seed=seed,
+        roi_m=[list(cfg.roi_x_m), list(cfg.roi_y_m)],
+        stage_p50_ms={s: round(float(np.median(v)), 3) for s, v in stages.items() if s != "total"},
+        regions_mean=round(float(np.mean(regions)), 2), empty_maps=int(empty),
+        camera_p50_ms=cs["p50"], camera_p99_ms=cs["p99"], camera_backend=backend,
+        camera_noise=cam_cfg.noise.enabled,
+    )
