@@ -92,6 +92,10 @@ class ControllerConfig:
     loaded_force_ratio: float = 0.25  # a foot carrying this fraction of the weight is loaded
 
 
+_SERVO_KP = robot.SERVO_KP * 2  # per joint of the controller's order (left leg, right leg)
+_SERVO_KV = tuple(kv + robot.JOINT_DAMPING for kv in robot.SERVO_KV * 2)  # servo + joint damping
+
+
 def _pose_matrix(yaw: float, out: np.ndarray) -> np.ndarray:
     c, s = math.cos(yaw), math.sin(yaw)
     out[0, 0], out[0, 1], out[0, 2] = c, -s, 0.0
@@ -165,6 +169,7 @@ class Controller:
         self._swing_target = np.zeros(4)  # x, y, z, yaw the swing is heading to
         self._swing_p0 = np.zeros(4)
         self._swing_version = -1
+        self._support_rate = 0.0
         self.event = NO_EVENT
         self.event_side = NO_SIDE
         self.landed_side = NO_SIDE  # set on the tick a landed pose is final (settled), else NO_SIDE
@@ -285,6 +290,8 @@ class Controller:
         contact = gait.contact()
         est = self.estimator
         st = self.stabilizer
+        z_sup = self._support_height()
+        zd_ref = self._support_rate
         st.update(
             contact,
             self.feet_ref,
@@ -295,29 +302,52 @@ class Controller:
             self.zmp_cmd,
             est.fz,
             est.cop_local,
+            est.fxy,
+            zd_ref,
         )
         # offsets apply to both soles: they leak to zero in swing, so lift-off does not jump
-        self.feet_ref[0, 2] += st.dz[0]
-        self.feet_ref[1, 2] += st.dz[1]
+        self.feet_ref[0, 2] += st.dz[0] + st.dz_common
+        self.feet_ref[1, 2] += st.dz[1] + st.dz_common
         self._update_frame_weights(contact)
         self._whole_body(
             pv.com[0] + st.dcom[0],
             pv.com[1] + st.dcom[1],
-            self._support_height() + cfg.com_height_m,
+            z_sup + cfg.com_height_m + st.dcom_z,
         )
+        self._ankle_torque_set_points(obs)
         return self.q_cmd
+
+    def _ankle_torque_set_points(self, obs: Any) -> None:
+        """Torque mode of the stabiliser: each loaded sole's ankle pitch/roll set point becomes
+        q* = q + (tau + (k_v + d) q') / k_p (the position servo of `sim.robot` then applies tau),
+        blended with the IK set point by `ankle_tau_weight`."""
+        st = self.stabilizer
+        for k in range(2):
+            w = st.ankle_tau_weight[k]
+            if w <= 0.0:
+                continue
+            for j in range(2):
+                i = 6 * k + 4 + j
+                kp, kv = _SERVO_KP[i], _SERVO_KV[i]
+                q_t = obs.q[i] + (st.ankle_tau[k, j] + kv * obs.qd[i]) / kp
+                self.q_cmd[i] += w * (q_t - self.q_cmd[i])
 
     def _support_height(self) -> float:
         """Mean height of the two feet's supports [m]: in single support the swing foot counts with
         a height moving smoothly from its lift-off height to its target's, so the CoM steps up or
         down with the feet (stairs, uneven stones) and is continuous at lift-off and touchdown."""
         g, poses = self.gait, self.sdb.poses
+        self._support_rate = 0.0  # [m/s] its rate of change (the vertical damping's reference)
         if g.phase != SINGLE:
             return 0.5 * (poses[0, 2] + poses[1, 2])
         k = g.swing_side
-        s = min(1.0, max(0.0, g.elapsed_s / g.duration_s))
+        u = g.elapsed_s / g.duration_s
+        s = min(1.0, max(0.0, u))
+        dz = self._swing_target[2] - self._swing_p0[2]
+        if 0.0 < u < 1.0:
+            self._support_rate = 0.5 * dz * 30.0 * s * s * (1.0 - s) * (1.0 - s) / g.duration_s
         s = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
-        z_swing = self._swing_p0[2] + s * (self._swing_target[2] - self._swing_p0[2])
+        z_swing = self._swing_p0[2] + s * dz
         return 0.5 * (poses[1 - k, 2] + z_swing)
 
     def _update_frame_weights(self, contact: tuple[bool, bool]) -> None:

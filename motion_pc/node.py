@@ -138,6 +138,7 @@ class MotionNode:
         self.n_plans = self.n_refused = self.n_failed_plans = self.n_no_answer = 0
         self.midswing_replans = 0
         self._unanswered = False
+        self.halted = False  # a safety stop is in progress: plans wait until the robot stands
         self._logged_steps = 0
         self._t_status = 0.0
         self._t_progress = time.monotonic()
@@ -255,6 +256,9 @@ class MotionNode:
             lg.log_latency("mapping", msg.mapping_ns / 1e6) if msg.mapping_ns is not None else None
             lg.log_latency("planning", msg.planning_ns / 1e6)
             lg.log_latency("link", link_ms)
+        if self.halted and c.gait.phase != STANDING:
+            return  # after a safety stop, walking restarts from a full stand, never mid-transfer
+        self.halted = False
         if msg.status == "failed" or not msg.footsteps or req is None or self.goal_reached:
             if msg.status == "failed":
                 self.n_failed_plans += 1
@@ -368,6 +372,7 @@ class MotionNode:
                     if self.logger:
                         self.logger.log_event("vision_lost", "no fresh plan: stopping in double support", level="warning")
                 self.vision_lost = True
+                self.halted = True
                 self._truncate("no fresh plan")
 
     def post_tick(self, lp: Loop) -> None:

@@ -14,9 +14,17 @@
     clamped to the support. In single support the stance sole's CoP target is the cZMP; in double
     support a small QP (osqp, set up once, warm-started) splits the vertical force and the CoP of the
     two soles so that their resultant is at the cZMP, preferring the split given by where the cZMP
-    lies between the feet. Each sole's CoP is then tracked by ankle damping (admittance) control of
-    the ankle pitch/roll set points, and the vertical force split by leg-length (foot force
-    difference) control.
+    lies between the feet. Each sole's CoP is then produced by the ankle: either by ankle damping
+    (admittance) control of the ankle pitch/roll set points, or, in `ankle_mode = "torque"`, as
+    the ankle torque tau_pitch = f_z cop_x + h f_x, tau_roll = -(f_z cop_y + h f_y) (the measured
+    vertical and horizontal sole forces, h the ankle height), which the controller turns into a
+    set point of the position servo from the encoder: q* = q + (tau + k_v q') / k_p. The vertical
+    force split follows by leg-length control: a feed-forward of the legs' vertical compliance
+    (each sole lowered by f_des / k_leg, the part common to both as a raised CoM) plus the foot
+    force difference feedback ([8]: d(dz)/dt from the force-difference error, leaking to zero).
+(c) Vertical damping: the commanded CoM height gets -k_z (z_c' - z_c'_ref), which damps the bounce
+    of the body on its stiff, lightly damped legs after a touchdown (the force oscillation it
+    causes moves every sole's CoP).
 
 Each part switches off in `StabilizerConfig` so its effect can be shown.
 """
@@ -33,6 +41,7 @@ import scipy.sparse as sp
 from sim import robot
 
 LEFT, RIGHT = 0, 1
+ANKLE_MODES = ("admittance", "torque")
 _SOLVED = (osqp.SolverStatus.OSQP_SOLVED,)
 
 
@@ -52,20 +61,37 @@ class StabilizerConfig:
     cp_feedback_enabled: bool = True
     cp_gain: float = 1.5  # k_cp (> 1: the capture-point error converges at w (k_cp - 1))
     sole_margin_m: float = 0.015  # [m] CoP targets stay this far inside the sole
-    # (b) ankle damping control (CoP tracking)
+    # (b) ankle control (CoP tracking)
     ankle_enabled: bool = True
+    # "torque": ankle torque from the CoP target through the servo model (loaded soles), with the
+    # admittance below for the rest of the load range; "admittance": the admittance alone
+    ankle_mode: str = "torque"
+    ankle_torque_load_ratio: float = 0.3  # torque mode: full weight from f_z >= this * weight
     ankle_gain_rad_per_nms: float = 0.05  # [rad / (N m s)] d(theta)/dt per N m of torque error
     ankle_leak_s: float = 0.5  # [s] time constant pulling the correction back to zero
     ankle_max_rad: float = 0.15  # [rad]
-    # (b) foot force difference control (leg length) in double support
+    # (b) leg-length force control: compliance feed-forward and foot force difference feedback
     force_enabled: bool = True
-    force_gain_m_per_ns: float = 2e-4  # [m / (N s)] d(dz)/dt per N of force-difference error
+    # [N/m] vertical stiffness of a stance leg (servos + contact); 0: no feed-forward. 70 kN/m: the
+    # CoM sags ~4 mm under the full weight on one leg
+    leg_stiffness_n_per_m: float = 70000.0
+    force_gain_m_per_ns: float = 8e-4  # [m / (N s)] d(dz)/dt per N of force-difference error
     force_leak_s: float = 0.3  # [s]
     force_max_m: float = 0.03  # [m]
+    # (c) vertical damping of the commanded CoM height
+    vertical_damping_enabled: bool = True
+    vertical_damping_s: float = 0.02  # [s] k_z: CoM height correction per m/s of vertical velocity
+    vertical_max_m: float = 0.01  # [m] bound of that correction
     qp_enabled: bool = True  # False: split by the cZMP's position between the feet only
     qp_zmp_weight: float = 100.0  # weight of the resultant-at-cZMP residual (forces scaled by 1/F)
     qp_split_weight: float = 1e-3  # weight of the preferred force split
     qp_cop_weight: float = 1e-2  # weight of the CoPs' distance from the sole centres
+
+    def __post_init__(self) -> None:
+        if self.ankle_mode not in ANKLE_MODES:
+            raise ValueError(f"ankle_mode must be one of {ANKLE_MODES}, got {self.ankle_mode!r}")
+        if self.leg_stiffness_n_per_m < 0 or self.ankle_torque_load_ratio <= 0:
+            raise ValueError("need leg_stiffness_n_per_m >= 0 and ankle_torque_load_ratio > 0")
 
 
 def damping_gains(
@@ -180,8 +206,10 @@ class ForceDistributionQP:
 
 class Stabilizer:
     """Per-tick stabiliser. Outputs (preallocated): `dcom` (2,) commanded-CoM correction [m],
-    `ankle_dq` (2, 2) ankle (pitch, roll) set-point offsets per foot [rad], `dz` (2,) sole height
-    offsets [m], and for logging `czmp` (2,), `f_des` (2,), `cop_des` (2, 2)."""
+    `dcom_z` commanded-CoM height correction [m], `ankle_dq` (2, 2) ankle (pitch, roll) set-point
+    offsets per foot [rad], `ankle_tau` (2, 2) ankle (pitch, roll) torques [N m] with their weight
+    `ankle_tau_weight` (2,) (0: position control with `ankle_dq`, 1: torque), `dz` (2,) sole
+    height offsets [m] (their difference part) and `dz_common` [m] (added to both), and for logging `czmp` (2,), `f_des` (2,), `cop_des` (2, 2)."""
 
     def __init__(
         self, cfg: StabilizerConfig, dt_s: float, omega: float, mass_kg: float = robot.TOTAL_MASS_KG
@@ -207,7 +235,11 @@ class Stabilizer:
         self._hx = robot.SOLE_SIZE_M[0] / 2 - cfg.sole_margin_m
         self._hy = robot.SOLE_SIZE_M[1] / 2 - cfg.sole_margin_m
         self.dcom = np.zeros(2)
+        self.dcom_z = 0.0
+        self.dz_common = 0.0
         self.ankle_dq = np.zeros((2, 2))
+        self.ankle_tau = np.zeros((2, 2))
+        self.ankle_tau_weight = np.zeros(2)
         self.dz = np.zeros(2)
         self._dz_diff = 0.0
         self.czmp = np.zeros(2)
@@ -218,7 +250,11 @@ class Stabilizer:
 
     def reset(self) -> None:
         self.dcom[:] = 0.0
+        self.dcom_z = 0.0
+        self.dz_common = 0.0
         self.ankle_dq[:] = 0.0
+        self.ankle_tau[:] = 0.0
+        self.ankle_tau_weight[:] = 0.0
         self.dz[:] = 0.0
         self._dz_diff = 0.0
 
@@ -233,10 +269,13 @@ class Stabilizer:
         zmp_ref: np.ndarray,
         fz: np.ndarray,
         cop_local: np.ndarray,
+        fxy: np.ndarray | None = None,
+        comd_z_ref: float = 0.0,
     ) -> None:
         """One tick. `contact`: which soles support; `feet` (2, 4) their reference poses (x, y, z, yaw);
-        `com`, `comd` estimated, `com_ref`, `comd_ref`, `zmp_ref` the pattern's (xy); `fz` (2,),
-        `cop_local` (2, 2) measured per sole."""
+        `com`, `comd` estimated (xy, or xyz for the vertical damping), `com_ref`, `comd_ref`,
+        `zmp_ref` the pattern's (xy); `fz` (2,), `cop_local` (2, 2) and `fxy` (2, 2, sole frame;
+        None = 0) measured per sole; `comd_z_ref` the commanded CoM height's rate [m/s]."""
         cfg, om, dt = self.cfg, self.omega, self.dt
         # (a) vibration damping: state feedback onto the commanded CoM
         if cfg.damping_enabled:
@@ -285,6 +324,20 @@ class Stabilizer:
                 dq[1] -= leak * dq[1]
             dq[0] = min(lim, max(-lim, dq[0]))
             dq[1] = min(lim, max(-lim, dq[1]))
+        # ankle torques (torque mode): the CoP target at the measured load
+        h = robot.ANKLE_HEIGHT_M
+        torque_mode = cfg.ankle_enabled and cfg.ankle_mode == "torque"
+        full = cfg.ankle_torque_load_ratio * self.weight_n
+        for k in range(2):
+            if torque_mode and contact[k] and fz[k] > 0.0:
+                fx = fxy[k, 0] if fxy is not None else 0.0
+                fy = fxy[k, 1] if fxy is not None else 0.0
+                self.ankle_tau[k, 0] = fz[k] * self.cop_des[k, 0] + h * fx
+                self.ankle_tau[k, 1] = -(fz[k] * self.cop_des[k, 1] + h * fy)
+                self.ankle_tau_weight[k] = min(1.0, fz[k] / full)
+            else:
+                self.ankle_tau[k] = 0.0
+                self.ankle_tau_weight[k] = 0.0
         # foot force difference control (leg length)
         if cfg.force_enabled and n_contact == 2:
             err = (self.f_des[0] - self.f_des[1]) - (fz[0] - fz[1])
@@ -297,6 +350,20 @@ class Stabilizer:
         # more force wanted on the left: lengthen the left leg (sole lower), shorten the right
         self.dz[0] = -0.5 * self._dz_diff
         self.dz[1] = 0.5 * self._dz_diff
+        # compliance feed-forward: each sole lowered by f_des / k_leg, split into the difference
+        # part (in `dz`) and the part common to both soles (`dz_common`, half the weight's sag)
+        self.dz_common = 0.0
+        if cfg.force_enabled and cfg.leg_stiffness_n_per_m > 0.0 and n_contact > 0:
+            c = 1.0 / cfg.leg_stiffness_n_per_m
+            half = 0.5 * self.weight_n
+            self.dz[0] -= c * (self.f_des[0] - half)
+            self.dz[1] -= c * (self.f_des[1] - half)
+            self.dz_common = -c * half
+        # (c) vertical damping
+        self.dcom_z = 0.0
+        if cfg.vertical_damping_enabled and com.shape[0] > 2:
+            v = -cfg.vertical_damping_s * (comd[2] - comd_z_ref)
+            self.dcom_z = min(cfg.vertical_max_m, max(-cfg.vertical_max_m, v))
 
     def _cop_of(self, k: int, foot: np.ndarray, zx: float, zy: float) -> None:
         """CoP target of sole k: the point (zx, zy) in the sole frame, clamped inside the sole."""

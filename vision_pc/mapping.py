@@ -290,10 +290,12 @@ def _rasterise(planes: list[Plane], comp: np.ndarray, near: np.ndarray, far: np.
         v = k.fy * cy / cz + k.cy
         # cells next to the component, one cell further where rays are sparser than cells
         sparse = cz * cz > res * math.sqrt(k.fx * k.fy) * np.abs(o[2] - Z)
-    sel = np.flatnonzero((cz > 0) & (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1) & (nb | sparse))
+    # cells seen by a pixel: within half a pixel of the image's outer pixel centres (clamped there)
+    sel = np.flatnonzero((cz > 0) & (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5) & (nb | sparse))
     if not sel.size:
         return region, height
-    ii, jj, u, v, cz, Z, pid = ii[sel], jj[sel], u[sel], v[sel], cz[sel], Z[sel], pid[sel]
+    ii, jj, cz, Z, pid = ii[sel], jj[sel], cz[sel], Z[sel], pid[sel]
+    u, v = np.clip(u[sel], 0.0, W - 1.0), np.clip(v[sel], 0.0, H - 1.0)
     u0 = np.minimum(u.astype(np.int64), W - 2)  # u, v >= 0: truncation is floor
     v0 = np.minimum(v.astype(np.int64), H - 2)
     fu, fv = u - u0, v - v0

@@ -203,11 +203,13 @@ def score(m: SteppableMap, blocks: list[Block], frame, exact_depth: np.ndarray, 
         sel = rid_of == rid
         out_err = max(out_err, 1.0 if k < 0 else float(-group_edge_distance(tops[k], xy[sel]).min()))
     # inward: visible cells at least tol inside their top and inside the visible area must be on
-    # their top's region
+    # their top's region (tops with at least min_top_cells in view: not a sliver at the ROI's edge)
     r = max(int(math.ceil(tol_m / cfg.resolution_m - 1e-9)), 1)
     inner_vis = ndimage.binary_erosion(vis, iterations=r, border_value=1)
     missed = 0
     for g in range(len(tops)):
+        if int((vis & (region == g)).sum()) < min_top_cells:
+            continue
         gi, gj = np.nonzero(inner_vis & (region == g))
         if gi.size:
             need = group_edge_distance(tops[g], ref.cells_to_world(gi, gj)) >= tol_m

@@ -1,0 +1,118 @@
+"""The whole system: motion, vision and camera as real OS processes over real Zenoh on loopback.
+
+No mocks: every test starts `stepstone ...` subprocesses with free ports and no multicast scouting, and
+reads what they write (summary JSON, MCAP log, exit codes). Lockstep mode keeps them deterministic.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from shared.bus import free_tcp_port
+from shared.recorder import read_log
+
+pytestmark = pytest.mark.slow
+ENV = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), PYTHONUNBUFFERED="1")
+CLI = [sys.executable, "-m", "shared.cli"]
+
+
+def run_cli(args: list[str], timeout: float = 240) -> subprocess.CompletedProcess:
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout, env=ENV)
+
+
+def test_bad_course_is_refused_before_any_process_starts(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"name": "x", "start": {"x": 0, "y": 0}, "goal": {"x": 1},
+                               "blocks": [{"id": "a", "center": [0, 0, 0], "size": [1, 1, -1]}]}))
+    p = run_cli(["run", "--course", str(bad), "--mode", "lockstep", "--summary", str(tmp_path / "s.json")], 60)
+    assert p.returncode == 2
+    assert "blocks[0].size[2]" in p.stderr
+    assert not (tmp_path / "s.json").exists()
+
+
+def test_lockstep_runs_are_deterministic(tmp_path):
+    """Same course and seed twice in lockstep => identical footstep sequences (issue 5)."""
+    steps = []
+    for k in range(2):
+        s = tmp_path / f"s{k}.json"
+        p = run_cli(["run", "--course", "stepping-stones", "--seed", "1", "--mode", "lockstep", "--timeout", "3.5",
+                     "--summary", str(s), "--quiet"])
+        assert p.returncode in (0, 1), p.stdout + p.stderr
+        doc = json.loads(s.read_text())
+        assert doc["mode"] == "lockstep" and doc["latency_ms"]["planning"]["n"] > 0
+        steps.append([(st["foot"], st["block"], st["target"], st["landed"]) for st in doc["steps"]])
+    assert len(steps[0]) >= 2, "the robot should have taken steps on planned footholds"
+    assert steps[0] == steps[1]
+
+
+def _start(name: str, args: list[str], log: Path) -> subprocess.Popen:
+    return subprocess.Popen([*CLI, name, *args], stdout=log.open("w"), stderr=subprocess.STDOUT, env=ENV,
+                            start_new_session=True)
+
+
+def test_vision_killed_mid_course_motion_stops_safely(tmp_path):
+    """SIGKILL the vision process while walking: motion finishes its step, stops in double support
+    (no fall), ends `stopped`, and still writes its summary and a readable MCAP log (issue 5)."""
+    ports = {n: free_tcp_port() for n in ("motion", "vision", "camera")}
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[motion]\nlockstep_lost_timeout_s = 0.5\nlockstep_reply_timeout_s = 3.0\nstop_timeout_s = 1.5\n")
+
+    def bus(me: str) -> list[str]:
+        out = ["--listen", f"tcp/127.0.0.1:{ports[me]}"]
+        for other, p in ports.items():
+            if other != me:
+                out += ["--connect", f"tcp/127.0.0.1:{p}"]
+        return out
+
+    common = ["--course", "stepping-stones", "--seed", "2", "--mode", "lockstep", "--config", str(cfg)]
+    summary, mcap = tmp_path / "summary.json", tmp_path / "run.mcap"
+    logs = {n: tmp_path / f"{n}.out" for n in ports}
+    procs = {}
+    try:
+        procs["camera"] = _start("camera", [*common, *bus("camera")], logs["camera"])
+        procs["vision"] = _start("vision", [*common, *bus("vision")], logs["vision"])
+        procs["motion"] = _start("motion", [*common, *bus("motion"), "--summary", str(summary), "--log", str(mcap),
+                                            "--timeout", "40"], logs["motion"])
+        deadline = time.monotonic() + 150
+        killed_at_steps = None
+        while time.monotonic() < deadline and procs["motion"].poll() is None:
+            text = logs["motion"].read_text()
+            m = re.findall(r"steps\s+(\d+)", text)
+            if m and int(m[-1]) >= 2 and killed_at_steps is None:
+                procs["vision"].send_signal(signal.SIGKILL)
+                killed_at_steps = int(m[-1])
+            time.sleep(0.2)
+        assert killed_at_steps is not None, logs["motion"].read_text()[-2000:]
+        assert procs["motion"].wait(120) == 1
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait(10)
+    doc = json.loads(summary.read_text())
+    assert doc["result"] == "stopped", doc.get("motion")
+    assert doc["motion"]["fall_reason"] is None
+    assert len(doc["steps"]) <= killed_at_steps + 2 + 1  # the step under way, at most one more
+    topics = {m.topic for m in read_log(mcap)}
+    assert {"/summary", "/steps/landed", "/loop"} <= topics
+
+
+@pytest.mark.xfail(strict=True, reason="issue 5 acceptance not yet met: the closed loop falls after a few "
+                   "stones (map notches at stone edges make plans fail; stop/resume is not yet stable)")
+def test_stepping_stones_completes_with_every_sole_on_a_stone(tmp_path):
+    s = tmp_path / "s.json"
+    p = run_cli(["run", "--course", "stepping-stones", "--seed", "0", "--mode", "lockstep", "--summary", str(s),
+                 "--quiet"], 400)
+    doc = json.loads(s.read_text())
+    assert p.returncode == 0 and doc["result"] == "completed", p.stdout[-2000:]
+    assert all(st["block"] is not None and st["edge_margin_m"] > 0 for st in doc["steps"])
+    assert doc["mean_speed_mps"] >= 0.3
