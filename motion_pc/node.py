@@ -281,14 +281,24 @@ class MotionNode:
             f = steps[i]
             rows[i] = (SIDE_INDEX[f.side], f.x, f.y, f.z, f.yaw, self.t_single, self.t_double)
         if single_now and sdb.n_steps > 0:
-            cur = sdb.peek(0)
-            rows[0, 5:7] = cur[5:7]  # the swing under way keeps its timing
-            # deadband: a landing target that moved less than this is map noise, not terrain change;
-            # every mid-swing retarget costs the balance some ZMP excursion, so keep the held target
-            if (math.hypot(rows[0, 1] - cur[1], rows[0, 2] - cur[2]) < self.cfg.retarget_deadband_m
-                    and abs(rows[0, 4] - cur[4]) < self.cfg.retarget_deadband_rad
-                    and abs(rows[0, 3] - cur[3]) < self.cfg.retarget_deadband_m):
-                rows[0, 1:5] = cur[1:5]
+            rows[0, 5:7] = sdb.peek(0)[5:7]  # the swing under way keeps its timing
+        # deadband: a footstep that moved less than this is map noise, not a terrain change; every
+        # change of the queue moves the preview's ZMP reference (and mid-swing, the swing), so the
+        # held footsteps are kept unless the plan really differs
+        same = 0
+        for i in range(min(n, sdb.n_steps)):
+            cur = sdb.peek(i)
+            if (int(cur[0]) == int(rows[i, 0])
+                    and math.hypot(rows[i, 1] - cur[1], rows[i, 2] - cur[2]) < self.cfg.retarget_deadband_m
+                    and abs(rows[i, 3] - cur[3]) < self.cfg.retarget_deadband_m
+                    and abs(rows[i, 4] - cur[4]) < self.cfg.retarget_deadband_rad):
+                rows[i, 1:5] = cur[1:5]
+                same += 1 if same == i else 0
+            else:
+                break  # later footsteps were planned from this one: take them as they are
+        if same == n and n <= sdb.n_steps:
+            self.last_plan_ok_s = self.world.t_s  # the plan confirms what the robot holds
+            return
         prev0 = sdb.peek(0).copy() if sdb.n_steps > 0 else None
         res = c.write_footsteps(rows, source="planner", from_index=0)
         applied_ns = time.monotonic_ns()

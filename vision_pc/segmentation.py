@@ -144,34 +144,42 @@ def height_grid(x: np.ndarray, y: np.ndarray, z: np.ndarray, x_min_m: float, y_m
                       xm.reshape(shp), ym.reshape(shp), rng.reshape(shp), cell)
 
 
-def _fill_runs(z: np.ndarray, ok: np.ndarray, max_run: int, max_step_m: float) -> np.ndarray:
-    """Heights for empty cells between two `ok` cells of one row at most `max_run` apart (NaN else)."""
+def _fill_runs(z: np.ndarray, ok: np.ndarray, has: np.ndarray, max_run: int, max_step_m: float) -> np.ndarray:
+    """Heights for runs of at most `max_run` empty cells of a row between two `ok` cells (NaN
+    elsewhere). A cell with points that is not ok (two surfaces: the side faces in a gap) blocks."""
     ny, nx = z.shape
     idx = np.broadcast_to(np.arange(nx), (ny, nx))
-    prev = np.maximum.accumulate(np.where(ok, idx, -1), axis=1)
-    nxt = np.minimum.accumulate(np.where(ok, idx, nx)[:, ::-1], axis=1)[:, ::-1]
-    run = nxt - prev - 1  # empty cells between the two ok cells
-    cand = ~ok & (prev >= 0) & (nxt < nx) & (run <= max_run)
+    prev = np.maximum.accumulate(np.where(has, idx, -1), axis=1)  # nearest cell with points
+    nxt = np.minimum.accumulate(np.where(has, idx, nx)[:, ::-1], axis=1)[:, ::-1]
+    run = nxt - prev - 1  # empty cells between them
+    cand = ~has & (prev >= 0) & (nxt < nx) & (run <= max_run)
     out = np.full(z.shape, np.nan)
     if not cand.any():
         return out
     r, col = np.nonzero(cand)
-    zp, zn = z[r, prev[r, col]], z[r, nxt[r, col]]
-    span = (nxt[r, col] - prev[r, col]).astype(float)
-    good = np.abs(zn - zp) <= max_step_m  # the two ends must be neighbours of one surface already
-    w = (col - prev[r, col]) / span
+    p_, n_ = prev[r, col], nxt[r, col]
+    zp, zn = z[r, p_], z[r, n_]
+    span = (n_ - p_).astype(float)
+    # both ends ok and neighbours of one surface already
+    with np.errstate(invalid="ignore"):
+        good = ok[r, p_] & ok[r, n_] & (np.abs(zn - zp) <= max_step_m)
+    w = (col - p_) / span
     out[r[good], col[good]] = (zp + w * (zn - zp))[good]
     return out
 
 
-def fill_gaps(z: np.ndarray, ok: np.ndarray, max_run: int, max_step_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Bridge short runs of empty cells along x and y; returns (z, ok) with the filled cells added."""
+def fill_gaps(z: np.ndarray, ok: np.ndarray, max_run: int, max_step_m: float,
+              has: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Bridge short runs of empty cells along x and y; returns (z, ok) with the filled cells added.
+
+    `has`: cells with points (default: `ok`); those that are not ok block a run."""
     if max_run <= 0:
         return z, ok
-    fx = _fill_runs(z, ok, max_run, max_step_m)
-    fy = _fill_runs(z.T, ok.T, max_run, max_step_m).T
+    has = ok if has is None else has
+    fx = _fill_runs(z, ok, has, max_run, max_step_m)
+    fy = _fill_runs(z.T, ok.T, has.T, max_run, max_step_m).T
     fill = np.where(np.isnan(fx), fy, fx)
-    new = ~ok & ~np.isnan(fill)
+    new = ~has & ~np.isnan(fill)
     return np.where(new, fill, z), ok | new
 
 
@@ -282,7 +290,7 @@ def segment_planes(grid: HeightGrid, cfg: SegmentationConfig, z_window: tuple[fl
     has = grid.count > 0
     ok = has & (grid.z_range <= cfg.max_cell_range_m)
     z = np.where(ok, grid.z, np.nan)
-    z, ok = fill_gaps(z, ok, int(math.floor(cfg.fill_gap_m / res + 1e-9)), cfg.max_step_m)
+    z, ok = fill_gaps(z, ok, int(math.floor(cfg.fill_gap_m / res + 1e-9)), cfg.max_step_m, has)
     lab, n = label_components(z, ok, cfg.max_step_m)
     min_cells = max(int(math.ceil(cfg.min_area_m2 / res**2)), 3)
     out = np.full(grid.shape, -1, np.int32)

@@ -309,7 +309,8 @@ def _obb_gap(a: Block, b: Block) -> float:
 
 def random_stones(seed: int, n: int = 12, min_gap_m: float = 0.03, tilt_deg: float = 0.0) -> Course:
     """A start slab and `n` random stones 2 m ahead: sizes 0.15-0.35 m, yaw +-0.5 rad, tops
-    +-0.10 m, optionally tilted up to `tilt_deg`, at least `min_gap_m` apart in plan view, over a pit."""
+    +-0.10 m, optionally tilted (normal up to `tilt_deg` from vertical), at least `min_gap_m` apart in
+    plan view, over a pit."""
     rng = np.random.default_rng(seed)
     blocks = [{"id": "start", "center": [-0.235, 0.0, -0.05], "size": [0.73, 0.8, 0.1]}]
     placed = [Block("start", (-0.235, 0.0, -0.05), (0.73, 0.8, 0.1))]
@@ -318,6 +319,8 @@ def random_stones(seed: int, n: int = 12, min_gap_m: float = 0.03, tilt_deg: flo
         sx, sy = rng.uniform(0.15, 0.35), rng.uniform(0.15, 0.35)
         yaw, top = rng.uniform(-0.5, 0.5), rng.uniform(-0.10, 0.10)
         tilt = tuple(math.radians(v) for v in rng.uniform(-tilt_deg, tilt_deg, 2)) if tilt_deg else (0.0, 0.0)
+        if math.degrees(math.acos(math.cos(tilt[0]) * math.cos(tilt[1]))) > tilt_deg:
+            continue  # the top's normal is at most tilt_deg from vertical
         b = Block(f"r{len(placed)}", (cx, cy, top - 0.1), (sx, sy, 0.2), yaw, tilt=tilt)
         # tilted tops rise up to half a diagonal * tan(tilt) above the centre: keep the gap in 3D
         if all(_obb_gap(b, o) >= min_gap_m + (0.04 if tilt_deg else 0.0) for o in placed):
