@@ -21,7 +21,7 @@ def run_seed(course: str, seed: int, workdir: Path, timeout_s: float | None) -> 
     """One lockstep run as its own process tree; returns its summary (or a failure record)."""
     summary = workdir / f"summary-{seed}.json"
     cmd = [sys.executable, "-m", "shared.cli", "run", "--course", course, "--seed", str(seed), "--mode", "lockstep",
-           "--summary", str(summary), "--quiet"]
+           "--summary", str(summary), "--log", str(workdir / f"run-{seed}.mcap"), "--quiet"]
     if timeout_s is not None:
         cmd += ["--timeout", str(timeout_s)]
     t0 = time.monotonic()

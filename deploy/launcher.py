@@ -101,15 +101,22 @@ def print_summary(s: dict) -> None:
         print(f"  log: {s['log']}")
 
 
+def default_log_path(course: str, seed: int) -> str:
+    """runs/<course>-seed<N>-<UTC time>.mcap: every run leaves its log unless --no-log."""
+    name = Path(course).stem if course.endswith(".json") else course
+    return str(Path("runs") / f"{name}-seed{seed}-{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}.mcap")
+
+
 def run_main(ns: argparse.Namespace) -> int:
     load_course(ns.course, ns.seed)  # refuse a bad course before any process starts (CourseError -> 2)
     tmpdir = tempfile.mkdtemp(prefix="stepstone-run-")
     summary = ns.summary or os.path.join(tmpdir, "summary.json")
     if ns.summary:
         Path(ns.summary).parent.mkdir(parents=True, exist_ok=True)
-    if ns.log:
-        Path(ns.log).parent.mkdir(parents=True, exist_ok=True)
-    cmds = process_commands(ns, summary, ns.log)
+    log = None if ns.no_log else (ns.log or default_log_path(ns.course, ns.seed))
+    if log:
+        Path(log).parent.mkdir(parents=True, exist_ok=True)
+    cmds = process_commands(ns, summary, log)
     env = dict(os.environ)
     env.setdefault("MUJOCO_GL", "egl")
     env["PYTHONUNBUFFERED"] = "1"

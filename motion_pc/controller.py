@@ -170,6 +170,7 @@ class Controller:
         self._swing_p0 = np.zeros(4)
         self._swing_version = -1
         self._support_rate = 0.0
+        self._q_ik_prev = np.zeros(robot.N_JOINTS)
         self.event = NO_EVENT
         self.event_side = NO_SIDE
         self.landed_side = NO_SIDE  # set on the tick a landed pose is final (settled), else NO_SIDE
@@ -322,15 +323,20 @@ class Controller:
         q* = q + (tau + (k_v + d) q') / k_p (the position servo of `sim.robot` then applies tau),
         blended with the IK set point by `ankle_tau_weight`."""
         st = self.stabilizer
+        d = st.cfg.ankle_torque_damping_nms
         for k in range(2):
             w = st.ankle_tau_weight[k]
-            if w <= 0.0:
-                continue
             for j in range(2):
                 i = 6 * k + 4 + j
+                q_ik = self.q_cmd[i]
+                qd_ik = (q_ik - self._q_ik_prev[i]) / self.cfg.dt_s
+                self._q_ik_prev[i] = q_ik
+                if w <= 0.0:
+                    continue
                 kp, kv = _SERVO_KP[i], _SERVO_KV[i]
-                q_t = obs.q[i] + (st.ankle_tau[k, j] + kv * obs.qd[i]) / kp
-                self.q_cmd[i] += w * (q_t - self.q_cmd[i])
+                tau = st.ankle_tau[k, j] - d * (obs.qd[i] - qd_ik)
+                q_t = obs.q[i] + (tau + kv * obs.qd[i]) / kp
+                self.q_cmd[i] += w * (q_t - q_ik)
 
     def _support_height(self) -> float:
         """Mean height of the two feet's supports [m]: in single support the swing foot counts with

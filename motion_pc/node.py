@@ -140,6 +140,7 @@ class MotionNode:
         self._unanswered = False
         self.halted = False  # a safety stop is in progress: plans wait until the robot stands
         self._logged_steps = 0
+        self._block_seen: dict[str, tuple] = {}
         self._t_status = 0.0
         self._t_progress = time.monotonic()
         self._rows = np.zeros((16, 7))
@@ -265,8 +266,6 @@ class MotionNode:
                 if self.n_failed_plans <= 5 or self.n_failed_plans % 50 == 0:
                     print(f"[motion] t={self.world.t_s:6.2f} s plan for request {msg.request_seq} failed: {msg.reason}",
                           flush=True)
-                if lg:
-                    lg.log_event("stop", f"planner found no path: {msg.reason}", level="warning")
             return
         single_now = c.gait.phase == SINGLE
         first_plan = req.liftoffs if req.phase_single else req.liftoffs + 1  # lift-off number of footsteps[0]
@@ -405,12 +404,7 @@ class MotionNode:
                              swing_ref=c.feet_ref[c.gait.swing_side, :3].tolist() if c.gait.phase == SINGLE else [0.0, 0.0, 0.0],
                              phase=int(c.gait.phase), q=self.loop.obs.q.tolist() if hasattr(self.loop.obs, "q") else [],
                              q_ref=c.q_cmd.tolist())
-            while self._logged_steps < len(lp.steps):
-                s = lp.steps[self._logged_steps]
-                rec = s.to_json()
-                rec["landing_error_m"] = round(math.hypot(s.landed[0] - s.target[0], s.landed[1] - s.target[1]), 4)
-                lg.log_step_landed(rec, s.t_s)
-                self._logged_steps += 1
+            self.post_tick_steps()
         now = time.monotonic()
         if now - self._t_status >= self.cfg.status_period_s:
             self._t_status = now
@@ -421,6 +415,22 @@ class MotionNode:
             print(f"[motion] t={t:6.2f} s  steps {len(lp.steps):3d}  x={mid[0]:5.2f} m  plans {self.n_plans} "
                   f"(refused {self.n_refused}, failed {self.n_failed_plans})  mid-swing replans {self.midswing_replans}",
                   flush=True)
+
+    def post_tick_steps(self) -> None:
+        """Log every newly landed step, and blocks that moved since the last look."""
+        lg, steps = self.logger, self.loop.steps
+        if lg is None or self._logged_steps >= len(steps):
+            return
+        while self._logged_steps < len(steps):
+            s = steps[self._logged_steps]
+            rec = s.to_json()
+            rec["landing_error_m"] = round(math.hypot(s.landed[0] - s.target[0], s.landed[1] - s.target[1]), 4)
+            lg.log_step_landed(rec, s.t_s)
+            self._logged_steps += 1
+        for b in self.world.blocks_now():
+            if b.movable and self._block_seen.get(b.id, b.center) != b.center:
+                lg.log_block_moved(b.id, list(b.center), b.yaw)
+            self._block_seen[b.id] = b.center
 
     def done(self, lp: Loop) -> bool:
         if self.stop_requested:
@@ -450,11 +460,23 @@ class MotionNode:
         self._status("ready")
         print(f"[motion] {self.course.name} (seed {self.ns.seed}), mode {self.ns.mode}, goal x={self.course.goal[0]:.2f} m",
               flush=True)
+        if self.logger:
+            self.logger.log_event("start", f"{self.course.name} seed {self.ns.seed} {self.ns.mode}")
         result = lp.run(self.done, self.max_sim_s)
         if result == "completed":
             result = "completed" if self.goal_reached else "stopped"
-        mid1 = self._feet_mid()
         st = lp.stats
+        if self.logger:
+            if st.n:  # post_tick logs the tick before it; the last one is logged here
+                i = st.n - 1
+                self.logger.log_tick(self.world.t_s, float(st.period_ms[i]), float(st.compute_ms[i]),
+                                     float(st.slack_ms[i]), bool(st.compute_ms[i] > 2.0), lp.ticks)
+            self.post_tick_steps()
+            if result == "fell":
+                self.logger.log_event("fall", self.world.fall_reason or "", level="error")
+            else:
+                self.logger.log_event("stop", f"{result}: {self.stop_reason or ''}")
+        mid1 = self._feet_mid()
         distance = forward_progress_m(mid0, mid1, self.course.start[2])
         return build_summary(
             course=self.course.name, seed=self.ns.seed, mode=self.ns.mode, result=result, sim_time_s=self.world.t_s,

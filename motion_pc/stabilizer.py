@@ -22,9 +22,9 @@
     force split follows by leg-length control: a feed-forward of the legs' vertical compliance
     (each sole lowered by f_des / k_leg, the part common to both as a raised CoM) plus the foot
     force difference feedback ([8]: d(dz)/dt from the force-difference error, leaking to zero).
-(c) Vertical damping: the commanded CoM height gets -k_z (z_c' - z_c'_ref), which damps the bounce
-    of the body on its stiff, lightly damped legs after a touchdown (the force oscillation it
-    causes moves every sole's CoP).
+(c) Vertical damping: the commanded CoM height gets -k_z z_c' (measured through the soles' total
+    vertical force, see `update`), which damps the bounce of the body on its stiff, lightly damped
+    legs after a touchdown (the force oscillation it causes moves every sole's CoP).
 
 Each part switches off in `StabilizerConfig` so its effect can be shown.
 """
@@ -67,6 +67,9 @@ class StabilizerConfig:
     # admittance below for the rest of the load range; "admittance": the admittance alone
     ankle_mode: str = "torque"
     ankle_torque_load_ratio: float = 0.3  # torque mode: full weight from f_z >= this * weight
+    # [N m s / rad] torque mode: damping of the ankle's rate relative to its IK set point's rate
+    # (a sole rocking on its edges), the servo's own damping being compensated
+    ankle_torque_damping_nms: float = 0.0
     ankle_gain_rad_per_nms: float = 0.05  # [rad / (N m s)] d(theta)/dt per N m of torque error
     ankle_leak_s: float = 0.5  # [s] time constant pulling the correction back to zero
     ankle_max_rad: float = 0.15  # [rad]
@@ -81,6 +84,7 @@ class StabilizerConfig:
     # (c) vertical damping of the commanded CoM height
     vertical_damping_enabled: bool = True
     vertical_damping_s: float = 0.02  # [s] k_z: CoM height correction per m/s of vertical velocity
+    vertical_leak_s: float = 0.2  # [s] time constant pulling the correction back to zero
     vertical_max_m: float = 0.01  # [m] bound of that correction
     qp_enabled: bool = True  # False: split by the cZMP's position between the feet only
     qp_zmp_weight: float = 100.0  # weight of the resultant-at-cZMP residual (forces scaled by 1/F)
@@ -217,6 +221,7 @@ class Stabilizer:
         self.cfg = cfg
         self.dt = dt_s
         self.omega = omega
+        self.mass = mass_kg
         self.weight_n = mass_kg * robot.GRAVITY_MPS2
         gains = [
             damping_gains(
@@ -236,6 +241,7 @@ class Stabilizer:
         self._hy = robot.SOLE_SIZE_M[1] / 2 - cfg.sole_margin_m
         self.dcom = np.zeros(2)
         self.dcom_z = 0.0
+        self._dcz = 0.0
         self.dz_common = 0.0
         self.ankle_dq = np.zeros((2, 2))
         self.ankle_tau = np.zeros((2, 2))
@@ -251,6 +257,7 @@ class Stabilizer:
     def reset(self) -> None:
         self.dcom[:] = 0.0
         self.dcom_z = 0.0
+        self._dcz = 0.0
         self.dz_common = 0.0
         self.ankle_dq[:] = 0.0
         self.ankle_tau[:] = 0.0
@@ -359,11 +366,17 @@ class Stabilizer:
             self.dz[0] -= c * (self.f_des[0] - half)
             self.dz[1] -= c * (self.f_des[1] - half)
             self.dz_common = -c * half
-        # (c) vertical damping
-        self.dcom_z = 0.0
-        if cfg.vertical_damping_enabled and com.shape[0] > 2:
-            v = -cfg.vertical_damping_s * (comd[2] - comd_z_ref)
-            self.dcom_z = min(cfg.vertical_max_m, max(-cfg.vertical_max_m, v))
+        # (c) vertical damping, from the soles' forces: M z'' = sum f_z - W, so the admittance
+        # d(dcom_z)/dt = -k_z (sum f_z - W) / M (leaking to zero) is -k_z z' at the bounce's
+        # frequencies, without differentiating the kinematic height (which jumps with a rocking sole)
+        if cfg.vertical_damping_enabled and n_contact > 0:
+            f = (fz[0] if contact[0] else 0.0) + (fz[1] if contact[1] else 0.0)
+            self._dcz += -cfg.vertical_damping_s * (f - self.weight_n) / self.mass * dt
+            self._dcz -= dt / cfg.vertical_leak_s * self._dcz
+            self._dcz = min(cfg.vertical_max_m, max(-cfg.vertical_max_m, self._dcz))
+        else:
+            self._dcz -= dt / cfg.vertical_leak_s * self._dcz
+        self.dcom_z = self._dcz
 
     def _cop_of(self, k: int, foot: np.ndarray, zx: float, zy: float) -> None:
         """CoP target of sole k: the point (zx, zy) in the sole frame, clamped inside the sole."""

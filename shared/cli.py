@@ -107,7 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
         "run", help="motion, vision and camera processes on this host, walking a course"
     )
     run_args(s, "realtime")
-    s.add_argument("--log", default=None, help="MCAP log path")
+    s.add_argument("--log", default=None, help="MCAP log path (default runs/<course>-seed<N>-<time>.mcap)")
+    s.add_argument("--no-log", action="store_true", help="write no MCAP log")
     s.add_argument("--summary", default=None, help="summary JSON path")
     s.add_argument("--timeout", type=float, default=None, help="sim-time limit [s]")
     s.add_argument("--viewer", action="store_true")

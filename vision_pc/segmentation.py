@@ -248,11 +248,12 @@ def fit_plane(x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray, cfg: S
     return coef, inl
 
 
-def _batched_lsq(lab: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray, n: int
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _batched_lsq(lab: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray, n: int,
+                 min_var: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Weighted least-squares planes z = a x + b y + c of all labels 1..n at once (bincounts).
 
-    Returns a, b, c (n + 1,) (NaN for degenerate labels) and the weight sum per label.
+    Returns a, b, c (n + 1,) (NaN for degenerate labels: det ~ 0 or the smaller principal
+    variance of the positions below `min_var`) and the weight sum per label.
     """
     def s(v: np.ndarray) -> np.ndarray:
         return np.bincount(lab, weights=v, minlength=n + 1)
@@ -267,7 +268,11 @@ def _batched_lsq(lab: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray, w
         cxz = s(wx * z) / sw - mx * mz
         cyz = s(wy * z) / sw - my * mz
         det = cxx * cyy - cxy * cxy
-        bad = ~(det > 1e-12 * np.maximum(cxx * cyy, 1e-30))
+        # a plane needs width in every direction: the smaller principal variance of the cells'
+        # positions must exceed that of a 2-cell-wide strip (a riser seen as one column of cells
+        # once fitted a 'plane' half-way up the riser)
+        lam_min = 0.5 * (cxx + cyy) - np.sqrt(np.maximum(0.25 * (cxx - cyy) ** 2 + cxy * cxy, 0.0))
+        bad = ~(det > 1e-12 * np.maximum(cxx * cyy, 1e-30)) | ~(lam_min >= min_var)
         a = (cxz * cyy - cyz * cxy) / det
         b = (cyz * cxx - cxz * cxy) / det
         c = mz - a * mx - b * my
@@ -322,11 +327,12 @@ def segment_planes(grid: HeightGrid, cfg: SegmentationConfig, z_window: tuple[fl
     L = lab.ravel()[fs]
     x, y, zz = xs.ravel()[fs], ys.ravel()[fs], grid.z.ravel()[fs]
     w = np.sqrt(grid.count.ravel()[fs].astype(float))  # diminishing weight of dense cells
-    a, b, c, _ = _batched_lsq(L, x, y, zz, w, n)
+    min_var = 0.25 * res * res  # a strip 2 cells wide
+    a, b, c, _ = _batched_lsq(L, x, y, zz, w, n, min_var)
     for _ in range(2):  # trim to the cells near the plane, refit
         with np.errstate(invalid="ignore"):
             inl = np.abs(zz - (a[L] * x + b[L] * y + c[L])) <= cfg.plane_tol_m
-        a, b, c, _ = _batched_lsq(L[inl], x[inl], y[inl], zz[inl], w[inl], n)
+        a, b, c, _ = _batched_lsq(L[inl], x[inl], y[inl], zz[inl], w[inl], n, min_var)
     with np.errstate(invalid="ignore", divide="ignore"):
         r = zz - (a[L] * x + b[L] * y + c[L])
         inl = np.abs(r) <= cfg.plane_tol_m
