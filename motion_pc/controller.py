@@ -90,6 +90,8 @@ class ControllerConfig:
     unloaded_in_measured_frame: bool = True
     frame_blend_s: float = 0.06  # [s] ramps between the two frames (after lift-off, once loaded)
     loaded_force_ratio: float = 0.25  # a foot carrying this fraction of the weight is loaded
+    # velocity feed-forward of the servo set points: "off", "swing" (legs not in contact) or "all"
+    servo_velocity_ff: str = "off"
 
 
 _SERVO_KP = robot.SERVO_KP * 2  # per joint of the controller's order (left leg, right leg)
@@ -171,6 +173,8 @@ class Controller:
         self._swing_version = -1
         self._support_rate = 0.0
         self._q_ik_prev = np.zeros(robot.N_JOINTS)
+        self._q_vff_prev = np.zeros(robot.N_JOINTS)
+        self._vff_ready = False
         self.event = NO_EVENT
         self.event_side = NO_SIDE
         self.landed_side = NO_SIDE  # set on the tick a landed pose is final (settled), else NO_SIDE
@@ -200,6 +204,7 @@ class Controller:
         self._settling = NO_SIDE
         self.frame_weight[:] = 0.0
         self.stabilizer.reset()
+        self._vff_ready = False
         self.estimator.reset()
         self._update_estimate(obs)
         mid = 0.5 * (self.feet_ref[0, :2] + self.feet_ref[1, :2])
@@ -315,8 +320,26 @@ class Controller:
             pv.com[1] + st.dcom[1],
             z_sup + cfg.com_height_m + st.dcom_z,
         )
+        self._servo_feed_forward()
         self._ankle_torque_set_points(obs)
         return self.q_cmd
+
+    def _servo_feed_forward(self) -> None:
+        """Velocity feed-forward through the position servos: q* = q_ik + (k_v / k_p) q_ik' (the
+        servo's damping then acts on the tracking error, not on the motion: no lag of k_v/k_p q')."""
+        mode = self.cfg.servo_velocity_ff
+        if mode == "off":
+            return
+        qp, q, dt = self._q_vff_prev, self.q_cmd, self.cfg.dt_s
+        contact = self.gait.contact()
+        for k in range(2):
+            on = mode == "all" or not contact[k]
+            for i in range(6 * k, 6 * k + 6):
+                rate = (q[i] - qp[i]) / dt
+                qp[i] = q[i]
+                if on and self._vff_ready:
+                    q[i] += _SERVO_KV[i] / _SERVO_KP[i] * rate
+        self._vff_ready = True
 
     def _ankle_torque_set_points(self, obs: Any) -> None:
         """Torque mode of the stabiliser: each loaded sole's ankle pitch/roll set point becomes

@@ -176,26 +176,33 @@ def build_map(depth: np.ndarray, intrinsics: Intrinsics, camera_pose_world: np.n
     near = np.where(plane_lab >= 0, plane_lab, near)
     far = ndimage.grey_dilation(plane_lab, size=(2 * reach + 3, 2 * reach + 3))
     far = np.where(near >= 0, near, far)
+    # pixels in cells 3 cells deep inside a component are never looked at (its cells 2 deep are
+    # taken without projecting, the pixel footprint is < 2 cells): not labelled (flat: -70 % work)
+    deep = (ndimage.grey_erosion(plane_lab, size=(7, 7)) == plane_lab) \
+        & (ndimage.grey_dilation(plane_lab, size=(7, 7)) == plane_lab)
     cell = np.maximum(grid.cell_of_point, 0)
+    todo = np.flatnonzero(~deep.ravel()[cell])
+    cell = cell[todo]
+    qx, qy, qz, qd = px[todo], py[todo], pz[todo], pc.depth[todo]
     cam = T_map_cam[:3, 3].astype(np.float32)
-    dz = cam[2] - pz
+    dz = cam[2] - qz
     fmean = math.sqrt(intrinsics.fx * intrinsics.fy)
-    sparse = pc.depth * pc.depth > res * fmean * np.abs(dz)  # ray spacing on the ground > a cell
+    sparse = qd * qd > res * fmean * np.abs(dz)  # ray spacing on the ground > a cell
     cand = np.where(sparse, far.ravel()[cell], near.ravel()[cell])
     A = np.array([pl.a for pl in planes] + [0.0], np.float32)
     B = np.array([pl.b for pl in planes] + [0.0], np.float32)
     C = np.array([pl.c for pl in planes] + [0.0], np.float32)
-    resid = pz - (A[cand] * px + B[cand] * py + C[cand])
+    resid = qz - (A[cand] * qx + B[cand] * qy + C[cand])
     if cfg.sensor_sigma_m or cfg.sensor_sigma_per_m:
         # range noise seen vertically: sigma(range) * |sin(elevation of the ray)|
-        rng_m = np.sqrt((px - cam[0]) ** 2 + (py - cam[1]) ** 2 + dz * dz)
+        rng_m = np.sqrt((qx - cam[0]) ** 2 + (qy - cam[1]) ** 2 + dz * dz)
         tau = cfg.inlier_min_m + cfg.inlier_sigmas * (cfg.sensor_sigma_m + cfg.sensor_sigma_per_m * rng_m) * (np.abs(dz) / rng_m)
     else:
         tau = np.float32(cfg.inlier_min_m)
     on = (cand >= 0) & (np.abs(resid) <= tau)
     W = intrinsics.width
     pixlab = np.full(W * intrinsics.height, -1, np.int16)
-    pixlab[pc.pixel[on]] = cand[on]
+    pixlab[pc.pixel[todo[on]]] = cand[on]
     if cfg.fill_notch_passes:
         # within the rows and columns that hold points of the region of interest
         lab2 = pixlab.reshape(intrinsics.height, W)
