@@ -76,7 +76,9 @@ class ControllerConfig:
     # horizontal travel until 5 mm above the higher block top and a 30 % descent: late retargets
     # keep more time to travel (measured: better landings on every course than the 2 cm / 40 %)
     swing: SwingConfig = field(
-        default_factory=lambda: SwingConfig(edge_margin_m=0.005, descend_fraction=0.3)
+        default_factory=lambda: SwingConfig(
+            edge_margin_m=0.005, descend_fraction=0.3, touchdown_speed_mps=0.15
+        )
     )
     # a landed foot settles (it may bounce and skid a little before it carries weight): it joins
     # the kinematic anchors, and its pose in the SDB is re-measured, once it has been down at least
@@ -91,7 +93,7 @@ class ControllerConfig:
     frame_blend_s: float = 0.06  # [s] ramps between the two frames (after lift-off, once loaded)
     loaded_force_ratio: float = 0.25  # a foot carrying this fraction of the weight is loaded
     # velocity feed-forward of the servo set points: "off", "swing" (legs not in contact) or "all"
-    servo_velocity_ff: str = "off"
+    servo_velocity_ff: str = "swing"
 
 
 _SERVO_KP = robot.SERVO_KP * 2  # per joint of the controller's order (left leg, right leg)
@@ -172,7 +174,6 @@ class Controller:
         self._swing_p0 = np.zeros(4)
         self._swing_version = -1
         self._support_rate = 0.0
-        self._q_ik_prev = np.zeros(robot.N_JOINTS)
         self._q_vff_prev = np.zeros(robot.N_JOINTS)
         self._vff_ready = False
         self.event = NO_EVENT
@@ -346,20 +347,14 @@ class Controller:
         q* = q + (tau + (k_v + d) q') / k_p (the position servo of `sim.robot` then applies tau),
         blended with the IK set point by `ankle_tau_weight`."""
         st = self.stabilizer
-        d = st.cfg.ankle_torque_damping_nms
         for k in range(2):
             w = st.ankle_tau_weight[k]
+            if w <= 0.0:
+                continue
             for j in range(2):
                 i = 6 * k + 4 + j
-                q_ik = self.q_cmd[i]
-                qd_ik = (q_ik - self._q_ik_prev[i]) / self.cfg.dt_s
-                self._q_ik_prev[i] = q_ik
-                if w <= 0.0:
-                    continue
-                kp, kv = _SERVO_KP[i], _SERVO_KV[i]
-                tau = st.ankle_tau[k, j] - d * (obs.qd[i] - qd_ik)
-                q_t = obs.q[i] + (tau + kv * obs.qd[i]) / kp
-                self.q_cmd[i] += w * (q_t - q_ik)
+                q_t = obs.q[i] + (st.ankle_tau[k, j] + _SERVO_KV[i] * obs.qd[i]) / _SERVO_KP[i]
+                self.q_cmd[i] += w * (q_t - self.q_cmd[i])
 
     def _support_height(self) -> float:
         """Mean height of the two feet's supports [m]: in single support the swing foot counts with

@@ -67,9 +67,6 @@ class StabilizerConfig:
     # admittance below for the rest of the load range; "admittance": the admittance alone
     ankle_mode: str = "torque"
     ankle_torque_load_ratio: float = 0.3  # torque mode: full weight from f_z >= this * weight
-    # [N m s / rad] torque mode: damping of the ankle's rate relative to its IK set point's rate
-    # (a sole rocking on its edges), the servo's own damping being compensated
-    ankle_torque_damping_nms: float = 0.0
     ankle_gain_rad_per_nms: float = 0.05  # [rad / (N m s)] d(theta)/dt per N m of torque error
     ankle_leak_s: float = 0.5  # [s] time constant pulling the correction back to zero
     ankle_max_rad: float = 0.15  # [rad]
@@ -81,6 +78,10 @@ class StabilizerConfig:
     force_gain_m_per_ns: float = 8e-4  # [m / (N s)] d(dz)/dt per N of force-difference error
     force_leak_s: float = 0.3  # [s]
     force_max_m: float = 0.03  # [m]
+    # [N/m] touchdown compliance of a swing sole touching early (0: off), its filter and leak
+    touchdown_stiffness_n_per_m: float = 35000.0
+    touchdown_filter_s: float = 0.005  # [s]
+    touchdown_leak_s: float = 0.04  # [s]
     # (c) vertical damping of the commanded CoM height
     vertical_damping_enabled: bool = True
     vertical_damping_s: float = 0.02  # [s] k_z: CoM height correction per m/s of vertical velocity
@@ -243,6 +244,8 @@ class Stabilizer:
         self.dcom_z = 0.0
         self._dcz = 0.0
         self.dz_common = 0.0
+        self._td = np.zeros(2)
+        self._td_alpha = 1.0 - math.exp(-dt_s / cfg.touchdown_filter_s)
         self.ankle_dq = np.zeros((2, 2))
         self.ankle_tau = np.zeros((2, 2))
         self.ankle_tau_weight = np.zeros(2)
@@ -259,6 +262,7 @@ class Stabilizer:
         self.dcom_z = 0.0
         self._dcz = 0.0
         self.dz_common = 0.0
+        self._td[:] = 0.0
         self.ankle_dq[:] = 0.0
         self.ankle_tau[:] = 0.0
         self.ankle_tau_weight[:] = 0.0
@@ -366,6 +370,16 @@ class Stabilizer:
             self.dz[0] -= c * (self.f_des[0] - half)
             self.dz[1] -= c * (self.f_des[1] - half)
             self.dz_common = -c * half
+        # touchdown compliance: a swing sole that meets the ground before its single support ends
+        # is lifted by f_z / k_td (filtered), so it does not take weight before the double support
+        # asks for it; the lift leaks out once the foot is in contact
+        for k in range(2):
+            if cfg.force_enabled and cfg.touchdown_stiffness_n_per_m > 0.0 and not contact[k]:
+                target = max(fz[k], 0.0) / cfg.touchdown_stiffness_n_per_m
+                self._td[k] += self._td_alpha * (target - self._td[k])
+            else:
+                self._td[k] -= dt / cfg.touchdown_leak_s * self._td[k]
+            self.dz[k] += self._td[k]
         # (c) vertical damping, from the soles' forces: M z'' = sum f_z - W, so the admittance
         # d(dcom_z)/dt = -k_z (sum f_z - W) / M (leaking to zero) is -k_z z' at the bounce's
         # frequencies, without differentiating the kinematic height (which jumps with a rocking sole)

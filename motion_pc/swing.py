@@ -36,6 +36,7 @@ class SwingConfig:
     rise_fraction: float = 0.4  # of the swing, lift-off to apex
     descend_fraction: float = 0.4  # of the swing, apex to touchdown
     min_segment_s: float = 0.02  # [s] shortest replanned segment
+    touchdown_speed_mps: float = 0.0  # [m/s] downward sole speed at the planned touchdown
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.edge_margin_m < self.clearance_m:
@@ -237,7 +238,8 @@ class SwingTrajectory:
         self._t_d = t_d = T - cfg.descend_fraction * T
         rise = quintic(z0, 0.0, 0.0, z_top, 0.0, 0.0, t_r)
         hold = (z_top, 0.0, 0.0, 0.0, 0.0, 0.0)
-        fall = quintic(z_top, 0.0, 0.0, z1, 0.0, 0.0, T - t_d)
+        vt = -cfg.touchdown_speed_mps
+        fall = quintic(z_top, 0.0, 0.0, z1, vt, 0.0, T - t_d)
         self._v_t0 = [0.0, t_r, t_d]
         self._v_d = [t_r, max(t_d - t_r, 0.0), T - t_d]
         self._v_c = [rise, hold, fall]
@@ -279,10 +281,11 @@ class SwingTrajectory:
         z_top = hi + cfg.clearance_m
         level = hi + cfg.edge_margin_m
         t_end = T
+        vt = -cfg.touchdown_speed_mps
         if R < 2.0 * ms:  # too late for a proper descent: one segment, possibly past T
             d = max(R, ms)
             t_end = t_s + d
-            v_t0, v_d, v_c = [t_s], [d], [quintic(z, vz, az, z1, 0.0, 0.0, d)]
+            v_t0, v_d, v_c = [t_s], [d], [quintic(z, vz, az, z1, vt, 0.0, d)]
         elif t_s < self._t_d:  # before the descent: (rise to) apex, hold, descend
             z_apex = max(z_top, z)
             t_D = min(max(self._t_d, t_s + ms), T - ms)
@@ -293,17 +296,17 @@ class SwingTrajectory:
             v_c = [
                 quintic(z, vz, az, z_apex, 0.0, 0.0, t_A - t_s),
                 (z_apex, 0.0, 0.0, 0.0, 0.0, 0.0),
-                quintic(z_apex, 0.0, 0.0, z1, 0.0, 0.0, T - t_D),
+                quintic(z_apex, 0.0, 0.0, z1, vt, 0.0, T - t_D),
             ]
         elif z >= level:  # descending, still above the new edge level
-            v_t0, v_d, v_c = [t_s], [R], [quintic(z, vz, az, z1, 0.0, 0.0, R)]
+            v_t0, v_d, v_c = [t_s], [R], [quintic(z, vz, az, z1, vt, 0.0, R)]
         else:  # descending below the new edge level (target moved up late): rise again, then land
             h = 0.5 * R
             v_t0 = [t_s, t_s + h]
             v_d = [h, R - h]
             v_c = [
                 quintic(z, vz, az, z_top, 0.0, 0.0, h),
-                quintic(z_top, 0.0, 0.0, z1, 0.0, 0.0, R - h),
+                quintic(z_top, 0.0, 0.0, z1, vt, 0.0, R - h),
             ]
         # horizontal: starts now if already travelling, else when the new rise passes the edge level
         if t_s > self._h_t0 or vx != 0.0 or vy != 0.0 or vyaw != 0.0:

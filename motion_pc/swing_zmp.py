@@ -58,8 +58,9 @@ def swing_leg_gain_s2(com_height_m: float, hip_height_m: float) -> float:
 class SwingZmpConfig:
     enabled: bool = True
     # [s^2] ZMP shift per m/s^2 of swing-foot acceleration; None: `swing_leg_gain_s2` of the
-    # model at the controller's CoM height and the walking hip height
-    gain_s2: float | None = None
+    # model at the controller's CoM height and the walking hip height (1.5e-3). The default is the
+    # value measured best on the 0.6 m/s walk (the rigid-lever mass model underestimates it)
+    gain_s2: float | None = 0.0024
     hip_height_m: float = 0.61  # [m] hip above the stance sole while walking (mass-model lever)
     max_future_steps: int = 8  # future swings evaluated inside the horizon
 

@@ -77,8 +77,12 @@ class VioConfig:
 
     @classmethod
     def off(cls) -> VioConfig:
-        return cls(pos_noise_m=0.0, rot_noise_rad=0.0, pos_drift_m_per_sqrt_s=0.0,
-                   yaw_drift_rad_per_sqrt_s=0.0)
+        return cls(
+            pos_noise_m=0.0,
+            rot_noise_rad=0.0,
+            pos_drift_m_per_sqrt_s=0.0,
+            yaw_drift_rad_per_sqrt_s=0.0,
+        )
 
 
 @dataclass(frozen=True)
@@ -119,7 +123,9 @@ class CameraConfig:
 
     def T_torso_cam(self) -> np.ndarray:
         """The optical frame in the torso frame (pitched down by `mount_pitch_deg`)."""
-        return pose_matrix(self.mount_offset_m, rot_y(math.radians(self.mount_pitch_deg)) @ _R_TORSO_OPTICAL)
+        return pose_matrix(
+            self.mount_offset_m, rot_y(math.radians(self.mount_pitch_deg)) @ _R_TORSO_OPTICAL
+        )
 
 
 @dataclass
@@ -170,14 +176,20 @@ class SimulatedVio:
         self._tick = max(tick, self._tick)
         if k and (c.pos_drift_m_per_sqrt_s or c.yaw_drift_rad_per_sqrt_s):
             dt = k / c.rate_hz  # k ticks of a random walk = one Gaussian step of variance k*dt
-            sd = np.array([c.pos_drift_m_per_sqrt_s] * 3 + [c.yaw_drift_rad_per_sqrt_s]) * math.sqrt(dt)
+            sd = np.array(
+                [c.pos_drift_m_per_sqrt_s] * 3 + [c.yaw_drift_rad_per_sqrt_s]
+            ) * math.sqrt(dt)
             self._drift += self._rng.standard_normal(4) * sd
         E = pose_matrix(self._drift[:3], rot_z(self._drift[3]))
         T = E @ T_world_torso
         if c.pos_noise_m or c.rot_noise_rad:
             n = self._rng.standard_normal(6)
-            N = pose_matrix(n[:3] * c.pos_noise_m,
-                            rot_z(n[5] * c.rot_noise_rad) @ rot_y(n[4] * c.rot_noise_rad) @ rot_x(n[3] * c.rot_noise_rad))
+            N = pose_matrix(
+                n[:3] * c.pos_noise_m,
+                rot_z(n[5] * c.rot_noise_rad)
+                @ rot_y(n[4] * c.rot_noise_rad)
+                @ rot_x(n[3] * c.rot_noise_rad),
+            )
             T = T @ N
         return T
 
@@ -186,8 +198,12 @@ class SimulatedVio:
 # Noise
 
 
-def apply_depth_noise(depth: np.ndarray, cfg: DepthNoiseConfig, rng: np.random.Generator,
-                      ray_norm: np.ndarray | None = None) -> np.ndarray:
+def apply_depth_noise(
+    depth: np.ndarray,
+    cfg: DepthNoiseConfig,
+    rng: np.random.Generator,
+    ray_norm: np.ndarray | None = None,
+) -> np.ndarray:
     """The ToF error model on an exact planar depth image (0 = no return); returns a new image.
 
     `ray_norm` (H*W,): |(x/z, y/z, 1)| per pixel, to turn planar depth into range (1 if None).
@@ -219,16 +235,23 @@ def apply_depth_noise(depth: np.ndarray, cfg: DepthNoiseConfig, rng: np.random.G
         mix = rng.random(ne).astype(np.float32)
         target = zf[ii] + jf[ii]
         fly &= target > 0
-        zf[ii[fly]] += (mix[fly] * jf[ii[fly]])
+        zf[ii[fly]] += mix[fly] * jf[ii[fly]]
         drop = (r >= cfg.flying_pixel_prob) & (r < cfg.flying_pixel_prob + cfg.edge_dropout_prob)
         zf[ii[drop]] = 0.0
     # range-dependent Gaussian along the ray: range r = Z * |ray|, sigma(r) = sigma_m + sigma_per_m * r,
     # which moves the planar depth by N(0, sigma(r)) / |ray|
-    ray_len = ray_norm.reshape(H, W) if ray_norm is not None else np.float32(1.0)
-    sig = (cfg.sigma_m + cfg.sigma_per_m * z * ray_len) / ray_len
-    z += np.where(valid, rng.standard_normal(z.shape, dtype=np.float32) * sig, 0.0).astype(np.float32)
-    if cfg.dropout_prob > 0:
-        z[rng.random(z.shape, dtype=np.float32) < cfg.dropout_prob] = 0.0
+    zf = z.reshape(-1)
+    vi = np.flatnonzero(valid)
+    zv = zf[vi]
+    if ray_norm is not None:
+        ln = ray_norm[vi]
+        sig = (np.float32(cfg.sigma_m) + np.float32(cfg.sigma_per_m) * zv * ln) / ln
+    else:
+        sig = np.float32(cfg.sigma_m) + np.float32(cfg.sigma_per_m) * zv
+    zf[vi] = zv + rng.standard_normal(vi.size, dtype=np.float32) * sig
+    if cfg.dropout_prob > 0:  # as many dropouts as Bernoulli draws per pixel would give
+        k = rng.binomial(zf.size, cfg.dropout_prob)
+        zf[rng.integers(0, zf.size, k)] = 0.0
     z[~valid] = 0.0
     return z
 
@@ -241,8 +264,10 @@ def camera_mjcf(course: Course, cfg: CameraConfig) -> str:
     """MJCF of the course (blocks, pit floor) and a mocap rig carrying the depth camera."""
     k = cfg.intrinsics
     # MuJoCo's intrinsic camera model: sensor in pixels of unit size, principal point at the centre.
-    cam = (f'<camera name="depth" resolution="{k.width} {k.height}" sensorsize="{k.width} {k.height}" '
-           f'focalpixel="{k.fx:.9g} {k.fy:.9g}" principalpixel="0 0"/>')
+    cam = (
+        f'<camera name="depth" resolution="{k.width} {k.height}" sensorsize="{k.width} {k.height}" '
+        f'focalpixel="{k.fx:.9g} {k.fy:.9g}" principalpixel="0 0"/>'
+    )
     return f"""<mujoco model="depth_camera_{course.name}">
   <statistic extent="1" center="0 0 0"/>
   <visual>
@@ -313,7 +338,9 @@ class DepthCamera:
         self.close()
 
     # ---- world state ----------------------------------------------------------------------------
-    def set_block_pose(self, block_id: str, pos: Sequence[float], quat_wxyz: Sequence[float] | None = None) -> None:
+    def set_block_pose(
+        self, block_id: str, pos: Sequence[float], quat_wxyz: Sequence[float] | None = None
+    ) -> None:
         """Move a movable block (a mocap body) to a world pose (its centre; quaternion w, x, y, z)."""
         bid = self._body_id(block_body_name(block_id))
         mid = int(self.model.body_mocapid[bid])
@@ -351,13 +378,33 @@ class DepthCamera:
             z[z >= 0.999 * m.vis.map.zfar * m.stat.extent] = 0.0
         else:
             # rays (x/z, y/z, 1) in world: mj_ray's distance is in units of |vec|, i.e. planar depth
-            vec = np.ascontiguousarray((k.rays() @ T_world_cam[:3, :3].T).astype(np.float64).reshape(-1))
-            mujoco.mj_multiRay(m, d, np.ascontiguousarray(T_world_cam[:3, 3]), vec, None, True, -1,
-                               self._geomid, self._dist, None, k.width * k.height, 1e3)
-            z = np.where(self._dist > 0, self._dist, 0.0).astype(np.float32).reshape(k.height, k.width)
+            vec = np.ascontiguousarray(
+                (k.rays() @ T_world_cam[:3, :3].T).astype(np.float64).reshape(-1)
+            )
+            mujoco.mj_multiRay(
+                m,
+                d,
+                np.ascontiguousarray(T_world_cam[:3, 3]),
+                vec,
+                None,
+                True,
+                -1,
+                self._geomid,
+                self._dist,
+                None,
+                k.width * k.height,
+                1e3,
+            )
+            z = (
+                np.where(self._dist > 0, self._dist, 0.0)
+                .astype(np.float32)
+                .reshape(k.height, k.width)
+            )
         return z
 
-    def render(self, torso_pose_world: np.ndarray | Sequence[float], stamp_ns: int | None = None) -> DepthImage:
+    def render(
+        self, torso_pose_world: np.ndarray | Sequence[float], stamp_ns: int | None = None
+    ) -> DepthImage:
         """One frame seen from a true torso pose; the pose it reports comes from the simulated VIO."""
         cfg = self.cfg
         if stamp_ns is None:
@@ -369,22 +416,35 @@ class DepthCamera:
         z[(z < cfg.min_range_m) | (z > cfg.max_range_m)] = 0.0
         T_torso_est = self.vio.estimate(T_torso, stamp_ns * 1e-9)
         img = DepthImage(
-            depth=z, intrinsics=self.intrinsics,
-            camera_pose_world=T_torso_est @ cfg.T_torso_cam(), camera_pose_world_true=T_cam,
-            base_pose_world=base_pose_of(T_torso_est), base_pose_world_true=base_pose_of(T_torso),
-            seq=self._seq, stamp_ns=int(stamp_ns), backend=self.backend,
+            depth=z,
+            intrinsics=self.intrinsics,
+            camera_pose_world=T_torso_est @ cfg.T_torso_cam(),
+            camera_pose_world_true=T_cam,
+            base_pose_world=base_pose_of(T_torso_est),
+            base_pose_world_true=base_pose_of(T_torso),
+            seq=self._seq,
+            stamp_ns=int(stamp_ns),
+            backend=self.backend,
         )
         self._seq += 1
         return img
 
 
-def standing_torso_pose(x: float, y: float, yaw: float, ground_z: float = 0.0,
-                        height_m: float = 0.80) -> np.ndarray:
+def standing_torso_pose(
+    x: float, y: float, yaw: float, ground_z: float = 0.0, height_m: float = 0.80
+) -> np.ndarray:
     """4x4 torso pose of a robot standing upright at (x, y, yaw) on ground at `ground_z`."""
     return pose_matrix((x, y, ground_z + height_m), rot_z(yaw))
 
 
 __all__ = [
-    "CameraConfig", "DepthCamera", "DepthImage", "DepthNoiseConfig", "SimulatedVio", "VioConfig",
-    "apply_depth_noise", "camera_mjcf", "standing_torso_pose",
+    "CameraConfig",
+    "DepthCamera",
+    "DepthImage",
+    "DepthNoiseConfig",
+    "SimulatedVio",
+    "VioConfig",
+    "apply_depth_noise",
+    "camera_mjcf",
+    "standing_torso_pose",
 ]

@@ -46,8 +46,13 @@ class Intrinsics:
 
     def is_sane(self) -> bool:
         v = (self.fx, self.fy, self.cx, self.cy)
-        return (self.width > 0 and self.height > 0 and all(math.isfinite(x) for x in v)
-                and self.fx > 0 and self.fy > 0)
+        return (
+            self.width > 0
+            and self.height > 0
+            and all(math.isfinite(x) for x in v)
+            and self.fx > 0
+            and self.fy > 0
+        )
 
     def rays(self) -> np.ndarray:
         """(H*W, 3) float32 rays (x/z, y/z, 1) of the pixels in row-major order (cached, read-only)."""
@@ -75,11 +80,13 @@ def quat_to_matrix(q_wxyz: Sequence[float]) -> np.ndarray:
     w, x, y, z = (float(v) for v in q_wxyz)
     n = math.sqrt(w * w + x * x + y * y + z * z)
     w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:
@@ -195,9 +202,14 @@ class PointCloud:
         return np.stack([(R[i, 0] * ux + R[i, 1] * uy + R[i, 2]) * d + t[i] for i in range(3)])
 
 
-def depth_to_points(depth: np.ndarray, intrinsics: Intrinsics, T_map_cam: np.ndarray,
-                    min_depth_m: float = 0.0, max_depth_m: float = np.inf,
-                    box: Sequence[float] | None = None) -> PointCloud:
+def depth_to_points(
+    depth: np.ndarray,
+    intrinsics: Intrinsics,
+    T_map_cam: np.ndarray,
+    min_depth_m: float = 0.0,
+    max_depth_m: float = np.inf,
+    box: Sequence[float] | None = None,
+) -> PointCloud:
     """Back-project the valid pixels (min_depth_m < depth < max_depth_m, finite) into the map frame,
     keeping those inside `box` = (x0, x1, y0, y1, z0, z1) [m, map frame] if given (the ROI crop).
 
@@ -219,7 +231,9 @@ def depth_to_points(depth: np.ndarray, intrinsics: Intrinsics, T_map_cam: np.nda
         return c
 
     with np.errstate(invalid="ignore"):
-        ok = (d > min_depth_m) & (d < max_depth_m) if math.isfinite(max_depth_m) else d > min_depth_m
+        ok = (
+            (d > min_depth_m) & (d < max_depth_m) if math.isfinite(max_depth_m) else d > min_depth_m
+        )
         if box is not None:
             z = coord(2, rx, ry, d)
             ok &= (z >= box[4]) & (z <= box[5])
@@ -245,8 +259,9 @@ def _ray_xy(k: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
     return rx, ry
 
 
-def project(points_map: np.ndarray, intrinsics: Intrinsics, T_map_cam: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def project(
+    points_map: np.ndarray, intrinsics: Intrinsics, T_map_cam: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Map-frame points (..., 3) -> continuous pixel coordinates u (column), v (row) and depth Z."""
     T_cam_map = np.linalg.inv(T_map_cam)
     p = points_map @ T_cam_map[:3, :3].T + T_cam_map[:3, 3]

@@ -7,20 +7,28 @@ and a moved stone shows in the next frame). Stages, each timed in `SteppableMap.
            (1 m wide x 2 m ahead by default) plus a margin, and to a height window around the robot
            (drops the pit floor) [vision_pc.depth]
 - segment: height grid at the map resolution (the voxel downsample), connected components with a
-           height-continuity threshold, RANSAC plane per component, rejection of steep / small /
-           out-of-window planes [vision_pc.segmentation]
-- labels:  every pixel whose point lies within a few noise sigmas of the plane of the component
-           under (or next to) it is labelled with that plane
-- raster:  the steppable grid. Each cell centre, lifted onto a plane, is projected back into the image
-           and takes that plane if the bilinear share of the 4 surrounding pixels labelled with it is
-           at least `membership`. This places an edge half-way between the last pixel on the top and
-           the first pixel off it, whether the next pixel sees the side face (near edges) or passes
-           over the edge (far edges); labelling every cell that holds a top point instead puts ~25 %
-           of the edge cells outside the top (precision 0.95 measured), dropping mixed cells loses a
-           row of cells per edge. Occluded or unseen cells stay unlabelled. Highest plane wins.
+           height-continuity threshold, a plane per component (batched least squares, RANSAC for
+           the pieces that hold two), rejection of steep / small / out-of-window planes
+           [vision_pc.segmentation]
+- labels:  every pixel whose point lies within the inlier band (a few noise sigmas) of the plane of
+           the component under or next to it takes that plane
+- raster:  the steppable grid. Each cell centre, lifted onto its candidate plane, is projected back
+           into the image; the 4 pixels around it vote (bilinear), which places an edge half-way
+           between the last pixel on the top and the first one off it, or - where that pixel sees
+           the block's side face - where the face is (`_fold_scores`), less a safety margin. Why not
+           simpler: labelling every cell that holds a top point put ~25 % of the edge cells outside
+           the top (precision 0.95), dropping cells that hold two surfaces lost a row of cells per
+           edge (recall < 0.9). Occluded or unseen cells stay unlabelled; cells 2 cells deep in a
+           component are taken without projecting.
 - map:     `SteppableMap.from_labels` (edge distance, region outlines).
 
 Heights are the plane at the cell centre (world z); region normals are in the world frame.
+Accuracy (tests/vision_pc/test_mapping.py, against `ground_truth_map` where the camera sees): noise-free
+precision >= 0.99, recall >= 0.95, outlines within 1 cm, heights within 0.1 mm (1.5 mm on tops
+tilted up to 15 deg); with the default noise model precision >= 0.985, recall >= 0.93, outlines
+within 1.4 cm. Time: ~8.5 ms p50 per
+320 x 288 frame of stepping stones on this 2-core machine (`stepstone bench mapping`), ~11 ms for
+the full-width slabs of `flat` and `stairs` (more points and cells).
 """
 
 from __future__ import annotations
@@ -45,21 +53,30 @@ class MappingConfig:
     roi_x_m: tuple[float, float] = (0.0, 2.0)  # map-frame x range (ahead of the base) [m]
     roi_y_m: tuple[float, float] = (-0.5, 0.5)  # map-frame y range (left of the base) [m]
     resolution_m: float = 0.01  # 0.005 for the narrow path
-    roi_margin_m: float = 0.03  # points this far outside the ROI still shape the planes at its border
+    roi_margin_m: float = (
+        0.03  # points this far outside the ROI still shape the planes at its border
+    )
     min_depth_m: float = 0.25  # returns nearer / farther are ignored [m]
     max_depth_m: float = 5.0
-    height_window_m: tuple[float, float] = (-1.35, -0.20)  # plane heights kept, relative to the camera
-    # expected depth noise of the sensor (1 sigma along the ray: sigma_m + sigma_per_m * depth);
+    height_window_m: tuple[float, float] = (
+        -1.35,
+        -0.20,
+    )  # plane heights kept, relative to the camera
+    # expected depth noise of the sensor (1 sigma along the ray: sigma_m + sigma_per_m * range);
     # 0 for exact depth. A pixel is on a plane within inlier_min_m + inlier_sigmas * sigma.
     sensor_sigma_m: float = 0.001
     sensor_sigma_per_m: float = 0.0015
     inlier_sigmas: float = 2.0
     inlier_min_m: float = 0.0015
-    label_reach_m: float = 0.01  # cells this close to a component (its mixed edge cells) may take its plane
+    label_reach_m: float = (
+        0.01  # cells this close to a component (its mixed edge cells) may take its plane
+    )
     membership: float = 0.5  # bilinear share of pixels on a plane for a cell to take it
     edge_margin_m: float = 0.002  # outlines are drawn this much inside the estimated edge
     fold_edges: bool = True  # locate edges with a visible side face from that face's pixels
-    fill_notch_passes: int = 2  # empty cells with >= 3 of 4 neighbours on one region join it (noise holes)
+    fill_notch_passes: int = (
+        2  # empty cells with >= 3 of 4 neighbours on one region join it (noise holes)
+    )
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
 
     def __post_init__(self) -> None:
@@ -74,19 +91,30 @@ class MappingConfig:
     def for_exact_depth(cls, **kw: object) -> MappingConfig:
         """Settings for noise-free depth (ground-truth renders, or depth in whole mm as on the bus):
         a tight plane inlier band (1.5 mm: side faces within it stretch an outline by 1.5 mm /
-        tan(elevation), <= 3 mm here) and a wider safety margin (precision 0.992 / recall 0.958 at
-        1.5 mm on the built-in courses, 0.989 / 0.966 at 1 mm)."""
-        kw = {"sensor_sigma_m": 0.0, "sensor_sigma_per_m": 0.0, "inlier_min_m": 0.0015, "edge_margin_m": 0.0015,
-              **kw}
+        tan(elevation), <= 3 mm here) and a 1.5 mm safety margin. Over 160 frames of the built-in
+        courses (seeds 0-7) the worst precision / recall were 0.9895 / 0.964 (2 mm margin: recall
+        0.953; 1 mm: precision 0.989)."""
+        kw = {
+            "sensor_sigma_m": 0.0,
+            "sensor_sigma_per_m": 0.0,
+            "inlier_min_m": 0.0015,
+            "edge_margin_m": 0.0015,
+            **kw,
+        }
         return cls(**kw)  # type: ignore[arg-type]
 
     def grid_shape(self) -> tuple[int, int]:
         """(ny, nx) of the map."""
         r = self.resolution_m
-        return (round((self.roi_y_m[1] - self.roi_y_m[0]) / r), round((self.roi_x_m[1] - self.roi_x_m[0]) / r))
+        return (
+            round((self.roi_y_m[1] - self.roi_y_m[0]) / r),
+            round((self.roi_x_m[1] - self.roi_x_m[0]) / r),
+        )
 
 
-def _validate(depth: object, intrinsics: object, T_world_cam: object, base_pose: object) -> tuple[str | None, tuple]:
+def _validate(
+    depth: object, intrinsics: object, T_world_cam: object, base_pose: object
+) -> tuple[str | None, tuple]:
     try:
         d = np.asarray(depth)
         if d.dtype.kind not in "fiu":
@@ -94,7 +122,19 @@ def _validate(depth: object, intrinsics: object, T_world_cam: object, base_pose:
         d = d.astype(np.float32, copy=False)
     except (TypeError, ValueError):
         return "depth is not a numeric array", ()
-    if not isinstance(intrinsics, Intrinsics) or not intrinsics.is_sane():
+    if not isinstance(intrinsics, Intrinsics):  # e.g. the bus record: same fields
+        try:
+            intrinsics = Intrinsics(
+                int(intrinsics.width),
+                int(intrinsics.height),
+                float(intrinsics.fx),  # type: ignore[attr-defined]
+                float(intrinsics.fy),
+                float(intrinsics.cx),
+                float(intrinsics.cy),
+            )  # type: ignore[attr-defined]
+        except (AttributeError, TypeError, ValueError):
+            return "bad intrinsics", ()
+    if not intrinsics.is_sane():
         return "bad intrinsics", ()
     if d.ndim != 2 or d.shape != intrinsics.shape:
         return f"depth shape {d.shape} does not match the intrinsics {intrinsics.shape}", ()
@@ -112,12 +152,18 @@ def _validate(depth: object, intrinsics: object, T_world_cam: object, base_pose:
         return "base pose is not a finite (x, y, yaw)", ()
     if not (np.isfinite(d) & (d > 0)).any():
         return "depth frame has no valid pixel", ()
-    return None, (d, T, b)
+    return None, (d, intrinsics, T, b)
 
 
-def build_map(depth: np.ndarray, intrinsics: Intrinsics, camera_pose_world: np.ndarray,
-              base_pose_world: Sequence[float], cfg: MappingConfig | None = None, frame_seq: int = -1,
-              stamp_ns: int = 0) -> SteppableMap:
+def build_map(
+    depth: np.ndarray,
+    intrinsics: Intrinsics,
+    camera_pose_world: np.ndarray,
+    base_pose_world: Sequence[float],
+    cfg: MappingConfig | None = None,
+    frame_seq: int = -1,
+    stamp_ns: int = 0,
+) -> SteppableMap:
     """Depth frame -> steppable map in the base frame at capture (paper §IV).
 
     depth: (H, W) planar depth [m], 0 / NaN = no return. camera_pose_world: 4x4 optical frame
@@ -129,7 +175,11 @@ def build_map(depth: np.ndarray, intrinsics: Intrinsics, camera_pose_world: np.n
     res = cfg.resolution_m
 
     def empty(reason: str) -> SteppableMap:
-        pose = tuple(float(v) for v in np.ravel(base_pose_world)[:3]) if np.size(base_pose_world) == 3 else (0.0, 0.0, 0.0)
+        pose = (
+            tuple(float(v) for v in np.ravel(base_pose_world)[:3])
+            if np.size(base_pose_world) == 3
+            else (0.0, 0.0, 0.0)
+        )
         if not all(math.isfinite(v) for v in pose):
             pose = (0.0, 0.0, 0.0)
         m = SteppableMap.empty(reason, res, pose, frame_seq, stamp_ns)
@@ -139,7 +189,7 @@ def build_map(depth: np.ndarray, intrinsics: Intrinsics, camera_pose_world: np.n
     reason, parsed = _validate(depth, intrinsics, camera_pose_world, base_pose_world)
     if reason:
         return empty(reason)
-    d, T_world_cam, base = parsed
+    d, intrinsics, T_world_cam, base = parsed
     timings: dict[str, float] = {}
 
     # ---- points: depth -> map frame, crop --------------------------------------------------------
@@ -178,8 +228,9 @@ def build_map(depth: np.ndarray, intrinsics: Intrinsics, camera_pose_world: np.n
     far = np.where(near >= 0, near, far)
     # pixels in cells 3 cells deep inside a component are never looked at (its cells 2 deep are
     # taken without projecting, the pixel footprint is < 2 cells): not labelled (flat: -70 % work)
-    deep = (ndimage.grey_erosion(plane_lab, size=(7, 7)) == plane_lab) \
-        & (ndimage.grey_dilation(plane_lab, size=(7, 7)) == plane_lab)
+    deep = (ndimage.grey_erosion(plane_lab, size=(7, 7)) == plane_lab) & (
+        ndimage.grey_dilation(plane_lab, size=(7, 7)) == plane_lab
+    )
     cell = np.maximum(grid.cell_of_point, 0)
     todo = np.flatnonzero(~deep.ravel()[cell])
     cell = cell[todo]
@@ -196,7 +247,9 @@ def build_map(depth: np.ndarray, intrinsics: Intrinsics, camera_pose_world: np.n
     if cfg.sensor_sigma_m or cfg.sensor_sigma_per_m:
         # range noise seen vertically: sigma(range) * |sin(elevation of the ray)|
         rng_m = np.sqrt((qx - cam[0]) ** 2 + (qy - cam[1]) ** 2 + dz * dz)
-        tau = cfg.inlier_min_m + cfg.inlier_sigmas * (cfg.sensor_sigma_m + cfg.sensor_sigma_per_m * rng_m) * (np.abs(dz) / rng_m)
+        tau = cfg.inlier_min_m + cfg.inlier_sigmas * (
+            cfg.sensor_sigma_m + cfg.sensor_sigma_per_m * rng_m
+        ) * (np.abs(dz) / rng_m)
     else:
         tau = np.float32(cfg.inlier_min_m)
     on = (cand >= 0) & (np.abs(resid) <= tau)
@@ -214,12 +267,14 @@ def build_map(depth: np.ndarray, intrinsics: Intrinsics, camera_pose_world: np.n
     timings["labels"] = (t3 - t2) * 1e3
 
     # ---- raster: back-project cell centres, bilinear membership ---------------------------------
-    region, height = _rasterise(planes, plane_lab, near, far, pixlab, pc, intrinsics, T_map_cam, gx0, gy0, res, cfg)
+    region, height = _rasterise(
+        planes, plane_lab, near, far, pixlab, pc, intrinsics, T_map_cam, gx0, gy0, res, cfg
+    )
     region, height = _despeckle(region, height)
     if cfg.fill_notch_passes:
         region, height = _fill_notches(region, height, planes, gx0, gy0, res, cfg.fill_notch_passes)
-    region = region[mc:mc + ny0, mc:mc + nx0]
-    height = height[mc:mc + ny0, mc:mc + nx0]
+    region = region[mc : mc + ny0, mc : mc + nx0]
+    height = height[mc : mc + ny0, mc : mc + nx0]
     # keep regions large enough to stand on a part of, renumbered 0..n-1
     min_cells = max(int(math.ceil(cfg.segmentation.min_area_m2 / res**2)), 1)
     counts = np.bincount(region[region >= 0].ravel(), minlength=len(planes))
@@ -238,8 +293,17 @@ def build_map(depth: np.ndarray, intrinsics: Intrinsics, camera_pose_world: np.n
     for new, old in enumerate(keep_ids):
         nx_, ny_, nz_ = planes[old].normal
         normals[new] = (c * nx_ - s * ny_, s * nx_ + c * ny_, nz_)
-    m = SteppableMap.from_labels(region, height, res, tuple(float(v) for v in base), cfg.roi_x_m[0], cfg.roi_y_m[0],
-                                 normals=normals, frame_seq=frame_seq, stamp_ns=stamp_ns)
+    m = SteppableMap.from_labels(
+        region,
+        height,
+        res,
+        tuple(float(v) for v in base),
+        cfg.roi_x_m[0],
+        cfg.roi_y_m[0],
+        normals=normals,
+        frame_seq=frame_seq,
+        stamp_ns=stamp_ns,
+    )
     t5 = time.perf_counter()
     timings["map"] = (t5 - t4) * 1e3
     timings["total"] = (t5 - t0) * 1e3
@@ -253,9 +317,20 @@ def _timed(m: SteppableMap, timings: dict[str, float], t0: float) -> SteppableMa
     return m
 
 
-def _rasterise(planes: list[Plane], comp: np.ndarray, near: np.ndarray, far: np.ndarray, pixlab: np.ndarray,
-               pc: PointCloud, k: Intrinsics, T_map_cam: np.ndarray, gx0: float, gy0: float, res: float, cfg: MappingConfig
-               ) -> tuple[np.ndarray, np.ndarray]:
+def _rasterise(
+    planes: list[Plane],
+    comp: np.ndarray,
+    near: np.ndarray,
+    far: np.ndarray,
+    pixlab: np.ndarray,
+    pc: PointCloud,
+    k: Intrinsics,
+    T_map_cam: np.ndarray,
+    gx0: float,
+    gy0: float,
+    res: float,
+    cfg: MappingConfig,
+) -> tuple[np.ndarray, np.ndarray]:
     """Cells take the plane whose pixels they project onto (see the module docstring).
 
     Each of the 4 pixels around a cell centre's projection scores +1 if it lies on the plane and -1
@@ -271,8 +346,11 @@ def _rasterise(planes: list[Plane], comp: np.ndarray, near: np.ndarray, far: np.
     C = np.array([p.c for p in planes])
     # cells 2 cells deep inside a component are surrounded by points of its plane: theirs without
     # projecting (the pixel footprint is < 2 cells everywhere in the ROI); ~80 % of a large slab
-    core = (ndimage.grey_erosion(comp, size=(5, 5)) == comp) & (ndimage.grey_dilation(comp, size=(5, 5)) == comp) \
+    core = (
+        (ndimage.grey_erosion(comp, size=(5, 5)) == comp)
+        & (ndimage.grey_dilation(comp, size=(5, 5)) == comp)
         & (comp >= 0)
+    )
     ci, cj = np.nonzero(core)
     kc = comp[ci, cj]
     region[ci, cj] = kc
@@ -298,7 +376,9 @@ def _rasterise(planes: list[Plane], comp: np.ndarray, near: np.ndarray, far: np.
         # cells next to the component, one cell further where rays are sparser than cells
         sparse = cz * cz > res * math.sqrt(k.fx * k.fy) * np.abs(o[2] - Z)
     # cells seen by a pixel: within half a pixel of the image's outer pixel centres (clamped there)
-    sel = np.flatnonzero((cz > 0) & (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5) & (nb | sparse))
+    sel = np.flatnonzero(
+        (cz > 0) & (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5) & (nb | sparse)
+    )
     if not sel.size:
         return region, height
     ii, jj, cz, Z, pid = ii[sel], jj[sel], cz[sel], Z[sel], pid[sel]
@@ -330,8 +410,18 @@ def _rasterise(planes: list[Plane], comp: np.ndarray, near: np.ndarray, far: np.
 _PARTNERS = (2, 3, 0, 1)  # the vertical (image column) neighbour of each quad corner
 
 
-def _fold_scores(mixed: np.ndarray, q: tuple, lab: list, sc: list, pid: np.ndarray, A: np.ndarray,
-                 B: np.ndarray, C: np.ndarray, pc: PointCloud, o: np.ndarray) -> None:
+def _fold_scores(
+    mixed: np.ndarray,
+    q: tuple,
+    lab: list,
+    sc: list,
+    pid: np.ndarray,
+    A: np.ndarray,
+    B: np.ndarray,
+    C: np.ndarray,
+    pc: PointCloud,
+    o: np.ndarray,
+) -> None:
     """Sub-pixel edges where the pixel off the plane sees a side face or a riser (fold edges).
 
     For a corner pixel j off every plane below or above a corner pixel i on the cell's plane (its
@@ -358,7 +448,11 @@ def _fold_scores(mixed: np.ndarray, q: tuple, lab: list, sc: list, pid: np.ndarr
         a, b, cc = A[k], B[k], C[k]
         jx, jy, jz = pc.points_of(q[c][sel])
         ix, iy, _ = pc.points_of(part)
-        mx, my, mz = jx - o[0], jy - o[1], jz - o[2]  # ray direction (any scale: e/D m is invariant)
+        mx, my, mz = (
+            jx - o[0],
+            jy - o[1],
+            jz - o[2],
+        )  # ray direction (any scale: e/D m is invariant)
         e = jz - (a * jx + b * jy + cc)
         D = mz - a * mx - b * my
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -373,8 +467,13 @@ def _despeckle(region: np.ndarray, height: np.ndarray) -> tuple[np.ndarray, np.n
     """Drop cells none of whose 4 neighbours is of their region (lone cells a few flying or noisy
     pixels on a plane's height leave in a gap, seen up to 4 cm from their stone)."""
     p = np.pad(region, 1, constant_values=-1)
-    alone = (region >= 0) & (p[:-2, 1:-1] != region) & (p[2:, 1:-1] != region) & (p[1:-1, :-2] != region) \
+    alone = (
+        (region >= 0)
+        & (p[:-2, 1:-1] != region)
+        & (p[2:, 1:-1] != region)
+        & (p[1:-1, :-2] != region)
         & (p[1:-1, 2:] != region)
+    )
     region[alone] = -1
     height[alone] = np.nan
     return region, height
@@ -396,14 +495,25 @@ def _fill_label_notches(lab: np.ndarray) -> np.ndarray:
     return out
 
 
-def _fill_notches(region: np.ndarray, height: np.ndarray, planes: list[Plane], gx0: float, gy0: float,
-                  res: float, passes: int) -> tuple[np.ndarray, np.ndarray]:
+def _fill_notches(
+    region: np.ndarray,
+    height: np.ndarray,
+    planes: list[Plane],
+    gx0: float,
+    gy0: float,
+    res: float,
+    passes: int,
+) -> tuple[np.ndarray, np.ndarray]:
     """Give an empty cell to the region that holds at least 3 of its 4 neighbours, `passes` times.
 
     Fills the holes and notches that noisy or dropped pixels leave; never grows a straight or
     convex outline (a cell outside such an edge has at most 2 neighbours inside).
     """
-    A = np.array([p.a for p in planes]), np.array([p.b for p in planes]), np.array([p.c for p in planes])
+    A = (
+        np.array([p.a for p in planes]),
+        np.array([p.b for p in planes]),
+        np.array([p.c for p in planes]),
+    )
     for _ in range(passes):
         p = np.pad(region, 1, constant_values=-1)
         nb = (p[:-2, 1:-1], p[2:, 1:-1], p[1:-1, :-2], p[1:-1, 2:])
@@ -417,12 +527,21 @@ def _fill_notches(region: np.ndarray, height: np.ndarray, planes: list[Plane], g
         ii, jj = np.nonzero(new)
         r = fill[ii, jj]
         region[ii, jj] = r
-        height[ii, jj] = A[0][r] * (gx0 + (jj + 0.5) * res) + A[1][r] * (gy0 + (ii + 0.5) * res) + A[2][r]
+        height[ii, jj] = (
+            A[0][r] * (gx0 + (jj + 0.5) * res) + A[1][r] * (gy0 + (ii + 0.5) * res) + A[2][r]
+        )
     return region, height
 
 
 def map_from_frame(frame: object, cfg: MappingConfig | None = None) -> SteppableMap:
     """`build_map` for a `sim.camera.DepthImage`-like frame (depth, intrinsics, camera_pose_world,
     base_pose_world, seq, stamp_ns), using the VIO poses it carries."""
-    return build_map(frame.depth, frame.intrinsics, frame.camera_pose_world, frame.base_pose_world,  # type: ignore[attr-defined]
-                     cfg, frame_seq=getattr(frame, "seq", -1), stamp_ns=getattr(frame, "stamp_ns", 0))
+    return build_map(
+        frame.depth,
+        frame.intrinsics,
+        frame.camera_pose_world,
+        frame.base_pose_world,  # type: ignore[attr-defined]
+        cfg,
+        frame_seq=getattr(frame, "seq", -1),
+        stamp_ns=getattr(frame, "stamp_ns", 0),
+    )

@@ -11,6 +11,7 @@ from __future__ import annotations
 import gc
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -35,13 +36,18 @@ def walking_torso_poses(course_name: str, n: int, seed: int) -> list[np.ndarray]
     for x in np.linspace(course.start[0], xs[-3], n):
         y = float(np.interp(x, xs, ys)) * 0.5  # the torso sways less than the feet
         gz = float(np.interp(x, xs, zs))
-        R = rot_z(rng.uniform(-0.05, 0.05)) @ rot_y(math.radians(rng.uniform(-2, 2))) @ rot_x(
-            math.radians(rng.uniform(-2, 2)))
+        R = (
+            rot_z(rng.uniform(-0.05, 0.05))
+            @ rot_y(math.radians(rng.uniform(-2, 2)))
+            @ rot_x(math.radians(rng.uniform(-2, 2)))
+        )
         out.append(pose_matrix((float(x), y, gz + rng.uniform(0.76, 0.84)), R))
     return out
 
 
-def bench_mapping(n: int = 200, seed: int = 0, course: str = COURSE, resolution_m: float = 0.01) -> dict:
+def bench_mapping(
+    n: int = 200, seed: int = 0, course: str = COURSE, resolution_m: float = 0.01
+) -> dict:
     """p50/p99 of `build_map` on `n` rendered 320 x 288 frames at `resolution_m`, plus camera synthesis."""
     c = BUILTIN[course](seed)
     cam_cfg = CameraConfig(seed=seed)
@@ -55,6 +61,13 @@ def bench_mapping(n: int = 200, seed: int = 0, course: str = COURSE, resolution_
             frames.append(cam.render(T))
             cam_ms.append((time.perf_counter() - t0) * 1e3)
         backend = cam.backend
+    ray_ms: list[float] = []
+    if backend != "raycast":  # the GL-free fallback, on a tenth of the frames
+        with DepthCamera(c, replace(cam_cfg, backend="raycast")) as ray_cam:
+            for T in poses[:: max(1, n // 20)]:
+                t0 = time.perf_counter()
+                ray_cam.render(T)
+                ray_ms.append((time.perf_counter() - t0) * 1e3)
     map_from_frame(frames[0], cfg)  # warm caches (ray tables, imports)
     gc.collect()
     ms, stages, regions, empty = [], {}, [], 0
@@ -69,10 +82,22 @@ def bench_mapping(n: int = 200, seed: int = 0, course: str = COURSE, resolution_
     cs = summarize_ms(cam_ms)
     k = frames[0].intrinsics
     return bench_entry(
-        ms, resolution_m=resolution_m, frame=[k.height, k.width], course=course, seed=seed,
+        ms,
+        resolution_m=resolution_m,
+        frame=[k.height, k.width],
+        course=course,
+        seed=seed,
         roi_m=[list(cfg.roi_x_m), list(cfg.roi_y_m)],
         stage_p50_ms={s: round(float(np.median(v)), 3) for s, v in stages.items() if s != "total"},
-        regions_mean=round(float(np.mean(regions)), 2), empty_maps=int(empty),
-        camera_p50_ms=cs["p50"], camera_p99_ms=cs["p99"], camera_backend=backend,
+        regions_mean=round(float(np.mean(regions)), 2),
+        empty_maps=int(empty),
+        camera_p50_ms=cs["p50"],
+        camera_p99_ms=cs["p99"],
+        camera_backend=backend,
         camera_noise=cam_cfg.noise.enabled,
+        **(
+            {"camera_raycast_p50_ms": summarize_ms(ray_ms)["p50"], "camera_raycast_n": len(ray_ms)}
+            if ray_ms
+            else {}
+        ),
     )

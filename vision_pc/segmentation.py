@@ -13,18 +13,21 @@ merges stones a few cm apart in height into one tilted plane and costs ~46 ms pe
    lost those 4 cm of the top).
 2. `fill_gaps`: far from the camera the pixel footprint along the ground exceeds a cell (1.7 cm at
    2 m ahead), leaving empty cells inside a surface; runs of at most `fill_gap_m` of empty cells
-   between two cells of consistent height are bridged. A real gap between stones leaves a longer run
-   (or side-face points of the next stone), so it is not bridged.
+   between two cells of consistent height are bridged. A real gap between stones leaves a longer run,
+   or cells holding side-face points, which block a run (bridging across them merged stones 1.5 cm
+   apart), so it is not bridged.
 3. `label_components`: connected components over 4-neighbours whose heights differ by at most
    `max_step_m`. This separates non-touching stones (empty cells between them) and steps of a few
    cm (the height jump). Implemented as one `ndimage.label` on a lattice of twice the
    resolution whose odd sites are the edges that pass (0.2 ms for 100 x 200 cells).
-4. `fit_plane`: per component a RANSAC plane on the cell means, refined by least squares on its
-   inliers. Vectorised numpy RANSAC (all hypotheses scored in one matrix product) takes ~0.1 ms per
-   component; open3d `segment_plane` on the same small sets took ~0.4 ms each, mostly converting
-   arrays, so open3d is not used. A component whose best plane explains less than
-   `min_inlier_fraction` of it is split: the outliers are segmented again (two planes that touch
-   with no height jump, e.g. a tilted stone against a flat one).
+4. Planes: all components at once by weighted least squares on their cell means (bincounts, 0.04 ms
+   for 10 components of 50 cells), trimmed to the cells within `plane_tol_m` and refitted twice.
+   Each component's plane keeps the component's cells within `plane_tol_m` of it (flying pixels
+   that joined through small steps drop out). A component whose trimmed fit still leaves more than
+   1 - `min_inlier_fraction` of it out holds two planes (a tilted stone against a flat one, no
+   height jump between): only those go to RANSAC (`fit_plane`, vectorised numpy: 0.2 ms per
+   500-cell piece; open3d `segment_plane` takes 0.06 ms there but draws from open3d's global
+   random state, and lockstep runs must repeat exactly) and are split.
 5. Planes tilted more than `max_tilt_deg` from the floor's normal (walls, block sides, steep ramps),
    smaller than `min_area_m2`, or outside the height window are rejected.
 """
@@ -41,7 +44,9 @@ from scipy import ndimage
 @dataclass(frozen=True)
 class SegmentationConfig:
     max_cell_range_m: float = 0.012  # z range in one cell above which it holds two surfaces [m]
-    top_band_m: float = 0.012  # the surface of such a cell: its points within this of the highest [m]
+    top_band_m: float = (
+        0.012  # the surface of such a cell: its points within this of the highest [m]
+    )
     grow_mixed_m: float = 0.05  # planes grow this far over such cells whose top fits them [m]
     fit_max_range_m: float = 0.008  # cells with a wider z range do not enter the plane fit [m]
     fit_max_cells: int = 3000  # about this many cells (evenly thinned) enter the plane fits
@@ -100,8 +105,17 @@ class Plane:
         return self.a * x + self.b * y + self.c
 
 
-def height_grid(x: np.ndarray, y: np.ndarray, z: np.ndarray, x_min_m: float, y_min_m: float, nx: int, ny: int,
-                resolution_m: float, top_band_m: float = np.inf) -> HeightGrid:
+def height_grid(
+    x: np.ndarray,
+    y: np.ndarray,
+    z: np.ndarray,
+    x_min_m: float,
+    y_min_m: float,
+    nx: int,
+    ny: int,
+    resolution_m: float,
+    top_band_m: float = np.inf,
+) -> HeightGrid:
     """Bin map-frame points (x, y, z arrays) into an (ny, nx) grid; points outside get cell -1.
 
     Per cell the statistics are those of its top cluster: the points within `top_band_m` of the
@@ -140,11 +154,22 @@ def height_grid(x: np.ndarray, y: np.ndarray, z: np.ndarray, x_min_m: float, y_m
         inv = 1.0 / cnt
         zm, xm, ym = sz * inv, sx * inv, sy * inv
     shp = (ny, nx)
-    return HeightGrid(x_min_m, y_min_m, resolution_m, cnt.reshape(shp), zm.reshape(shp),
-                      xm.reshape(shp), ym.reshape(shp), rng.reshape(shp), cell)
+    return HeightGrid(
+        x_min_m,
+        y_min_m,
+        resolution_m,
+        cnt.reshape(shp),
+        zm.reshape(shp),
+        xm.reshape(shp),
+        ym.reshape(shp),
+        rng.reshape(shp),
+        cell,
+    )
 
 
-def _fill_runs(z: np.ndarray, ok: np.ndarray, has: np.ndarray, max_run: int, max_step_m: float) -> np.ndarray:
+def _fill_runs(
+    z: np.ndarray, ok: np.ndarray, has: np.ndarray, max_run: int, max_step_m: float
+) -> np.ndarray:
     """Heights for runs of at most `max_run` empty cells of a row between two `ok` cells (NaN
     elsewhere). A cell with points that is not ok (two surfaces: the side faces in a gap) blocks."""
     ny, nx = z.shape
@@ -168,8 +193,9 @@ def _fill_runs(z: np.ndarray, ok: np.ndarray, has: np.ndarray, max_run: int, max
     return out
 
 
-def fill_gaps(z: np.ndarray, ok: np.ndarray, max_run: int, max_step_m: float,
-              has: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def fill_gaps(
+    z: np.ndarray, ok: np.ndarray, max_run: int, max_step_m: float, has: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Bridge short runs of empty cells along x and y; returns (z, ok) with the filled cells added.
 
     `has`: cells with points (default: `ok`); those that are not ok block a run."""
@@ -213,14 +239,24 @@ def _lsq_plane(x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray) -> np
     return np.array([a, b, mz - a * mx - b * my])
 
 
-def fit_plane(x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray, cfg: SegmentationConfig,
-              rng: np.random.Generator) -> tuple[np.ndarray | None, np.ndarray]:
+def fit_plane(
+    x: np.ndarray,
+    y: np.ndarray,
+    z: np.ndarray,
+    w: np.ndarray,
+    cfg: SegmentationConfig,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray | None, np.ndarray]:
     """RANSAC plane (vectorised) + least-squares refinement. Returns ((a, b, c) or None, inlier mask)."""
     n = x.size
     none = np.zeros(n, bool)
     if n < 3:
         return None, none
-    sub = np.arange(n) if n <= cfg.ransac_max_cells else rng.choice(n, cfg.ransac_max_cells, replace=False)
+    sub = (
+        np.arange(n)
+        if n <= cfg.ransac_max_cells
+        else rng.choice(n, cfg.ransac_max_cells, replace=False)
+    )
     P = np.stack([x[sub], y[sub], z[sub]], axis=1)
     K = cfg.ransac_hypotheses
     tri = rng.integers(0, sub.size, (K, 3))
@@ -248,13 +284,21 @@ def fit_plane(x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray, cfg: S
     return coef, inl
 
 
-def _batched_lsq(lab: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray, n: int,
-                 min_var: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _batched_lsq(
+    lab: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    z: np.ndarray,
+    w: np.ndarray,
+    n: int,
+    min_var: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Weighted least-squares planes z = a x + b y + c of all labels 1..n at once (bincounts).
 
     Returns a, b, c (n + 1,) (NaN for degenerate labels: det ~ 0 or the smaller principal
     variance of the positions below `min_var`) and the weight sum per label.
     """
+
     def s(v: np.ndarray) -> np.ndarray:
         return np.bincount(lab, weights=v, minlength=n + 1)
 
@@ -280,16 +324,14 @@ def _batched_lsq(lab: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray, w
     return a, b, c, sw
 
 
-def segment_planes(grid: HeightGrid, cfg: SegmentationConfig, z_window: tuple[float, float]
-                   ) -> tuple[list[Plane], np.ndarray]:
+def segment_planes(
+    grid: HeightGrid, cfg: SegmentationConfig, z_window: tuple[float, float]
+) -> tuple[list[Plane], np.ndarray]:
     """Traversable planes of a height grid and the label grid of their cells (-1 = none).
 
     `z_window` (low, high) [m, map/world z]: planes whose mean height lies outside are rejected.
-    All components are fitted at once by weighted least squares, trimmed to the cells within
-    `plane_tol_m` and refitted (3 bincount passes, ~0.3 ms for a frame of stepping stones; the
-    per-component RANSAC loop took 2.5 ms there). A component whose trimmed fit still leaves more
-    than 1 - `min_inlier_fraction` of it out holds more than one plane: it goes to RANSAC
-    (`fit_plane`) and is split.
+    See the module docstring, steps 2-5; the per-component loop this replaces took 2.5 ms on a
+    frame of stepping stones, this ~1 ms.
     """
     res = grid.resolution_m
     has = grid.count > 0
@@ -336,9 +378,13 @@ def segment_planes(grid: HeightGrid, cfg: SegmentationConfig, z_window: tuple[fl
     with np.errstate(invalid="ignore", divide="ignore"):
         r = zz - (a[L] * x + b[L] * y + c[L])
         inl = np.abs(r) <= cfg.plane_tol_m
-        frac = np.bincount(L, weights=w * inl, minlength=n + 1) / np.bincount(L, weights=w, minlength=n + 1)
-        rms = np.sqrt(np.bincount(L[inl], weights=r[inl] ** 2, minlength=n + 1)
-                      / np.maximum(np.bincount(L[inl], minlength=n + 1), 1))
+        frac = np.bincount(L, weights=w * inl, minlength=n + 1) / np.bincount(
+            L, weights=w, minlength=n + 1
+        )
+        rms = np.sqrt(
+            np.bincount(L[inl], weights=r[inl] ** 2, minlength=n + 1)
+            / np.maximum(np.bincount(L[inl], minlength=n + 1), 1)
+        )
     tan_max = math.tan(math.radians(cfg.max_tilt_deg))
     with np.errstate(invalid="ignore"):
         fitted = np.isfinite(a)
@@ -353,14 +399,19 @@ def segment_planes(grid: HeightGrid, cfg: SegmentationConfig, z_window: tuple[fl
     km = ka[m]
     cells = np.bincount(km, minlength=n + 1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        zc = a * (np.bincount(km, weights=xs[m], minlength=n + 1) / cells) \
-            + b * (np.bincount(km, weights=ys[m], minlength=n + 1) / cells) + c
+        zc = (
+            a * (np.bincount(km, weights=xs[m], minlength=n + 1) / cells)
+            + b * (np.bincount(km, weights=ys[m], minlength=n + 1) / cells)
+            + c
+        )
     keep_k = (cells >= min_cells) & (zc >= z_window[0]) & (zc <= z_window[1])
     keep_k[0] = False
     pid_of = np.full(n + 1, -1, np.int32)
     for k in np.flatnonzero(keep_k):
         pid_of[k] = len(planes)
-        planes.append(Plane(len(planes), float(a[k]), float(b[k]), float(c[k]), int(cells[k]), float(rms[k])))
+        planes.append(
+            Plane(len(planes), float(a[k]), float(b[k]), float(c[k]), int(cells[k]), float(rms[k]))
+        )
     np.copyto(out, pid_of[ka], where=m)
     # components holding more than one plane: RANSAC, one at a time (rare)
     rng = np.random.default_rng(cfg.seed)
@@ -368,7 +419,9 @@ def segment_planes(grid: HeightGrid, cfg: SegmentationConfig, z_window: tuple[fl
         if k == 0:
             continue
         sl = ndimage.find_objects((lab == k).astype(np.int8))[0]
-        for psl, pm, pa, pb, pc, prms in _split(lab[sl] == k, sl, has, xs, ys, grid, cfg, rng, min_cells):
+        for psl, pm, pa, pb, pc, prms in _split(
+            lab[sl] == k, sl, has, xs, ys, grid, cfg, rng, min_cells
+        ):
             if math.hypot(pa, pb) > tan_max:
                 continue
             with np.errstate(invalid="ignore"):
@@ -382,13 +435,29 @@ def segment_planes(grid: HeightGrid, cfg: SegmentationConfig, z_window: tuple[fl
             planes.append(Plane(len(planes), pa, pb, pc, ncell, prms))
             out[psl][pm & (out[psl] < 0)] = len(planes) - 1
     if planes and cfg.grow_mixed_m > 0:
-        _grow_over_mixed(out, planes, has & ~ok, grid.z, xs, ys, cfg.plane_tol_m,
-                         int(round(cfg.grow_mixed_m / res)))
+        _grow_over_mixed(
+            out,
+            planes,
+            has & ~ok,
+            grid.z,
+            xs,
+            ys,
+            cfg.plane_tol_m,
+            int(round(cfg.grow_mixed_m / res)),
+        )
     return planes, out
 
 
-def _grow_over_mixed(out: np.ndarray, planes: list[Plane], mixed: np.ndarray, ztop: np.ndarray, xs: np.ndarray,
-                     ys: np.ndarray, tol_m: float, passes: int) -> None:
+def _grow_over_mixed(
+    out: np.ndarray,
+    planes: list[Plane],
+    mixed: np.ndarray,
+    ztop: np.ndarray,
+    xs: np.ndarray,
+    ys: np.ndarray,
+    tol_m: float,
+    passes: int,
+) -> None:
     """Let planes take the neighbouring cells that hold two surfaces if their top cluster lies on the
     plane, one ring per pass (in place). Such cells are left out of growing and fitting (their mean
     mixes a top and its side face), but under an undercut face, where a tilted stone's side leans
@@ -400,8 +469,12 @@ def _grow_over_mixed(out: np.ndarray, planes: list[Plane], mixed: np.ndarray, zt
     fi, fj = np.nonzero(mixed & (out < 0))
     if not fi.size:
         return
-    nbrs = [(np.maximum(fi - 1, 0), fj), (np.minimum(fi + 1, ny - 1), fj), (fi, np.maximum(fj - 1, 0)),
-            (fi, np.minimum(fj + 1, nx - 1))]
+    nbrs = [
+        (np.maximum(fi - 1, 0), fj),
+        (np.minimum(fi + 1, ny - 1), fj),
+        (fi, np.maximum(fj - 1, 0)),
+        (fi, np.minimum(fj + 1, nx - 1)),
+    ]
     zt, xf, yf = ztop[fi, fj], xs[fi, fj], ys[fi, fj]
     free = np.ones(fi.size, bool)
     for _ in range(passes):
@@ -417,8 +490,17 @@ def _grow_over_mixed(out: np.ndarray, planes: list[Plane], mixed: np.ndarray, zt
         free &= ~take
 
 
-def _split(m0: np.ndarray, sl: tuple[slice, slice], has: np.ndarray, xs: np.ndarray, ys: np.ndarray,
-           grid: HeightGrid, cfg: SegmentationConfig, rng: np.random.Generator, min_cells: int) -> list:
+def _split(
+    m0: np.ndarray,
+    sl: tuple[slice, slice],
+    has: np.ndarray,
+    xs: np.ndarray,
+    ys: np.ndarray,
+    grid: HeightGrid,
+    cfg: SegmentationConfig,
+    rng: np.random.Generator,
+    min_cells: int,
+) -> list:
     """RANSAC planes of a component that holds more than one: the best plane keeps its inliers, the
     outliers' connected pieces are fitted again (at most `max_planes_per_component` planes)."""
     out = []
@@ -441,6 +523,8 @@ def _split(m0: np.ndarray, sl: tuple[slice, slice], has: np.ndarray, xs: np.ndar
                 piece = rl == r
                 if piece.sum() >= min_cells:
                     pending.append(piece)
-        rms = float(np.sqrt(np.mean((zz[inl] - (coef[0] * x[inl] + coef[1] * y[inl] + coef[2])) ** 2)))
+        rms = float(
+            np.sqrt(np.mean((zz[inl] - (coef[0] * x[inl] + coef[1] * y[inl] + coef[2])) ** 2))
+        )
         out.append((sl, m, float(coef[0]), float(coef[1]), float(coef[2]), rms))
     return out

@@ -28,17 +28,8 @@ def test_20_steps_at_0_6_mps_land_on_target(fast_walk):
     assert [s.foot for s in w.loop.steps] == ["left", "right"] * 10
 
 
-def test_zmp_tracking_regression_bound(fast_walk):
-    # measured ZMP (ankle F/T) vs the ZMP reference; 53 mm RMS when written (see the xfail below)
-    assert fast_walk.loop.zmp_rms_m <= 0.07
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 2 target: RMS ZMP error <= 2 cm; measured ~5.3 cm (the "
-    "robot's ~2.4 Hz compliant sway and CoM tracking lag are not yet compensated)",
-)
 def test_zmp_tracking_within_2_cm(fast_walk):
+    # measured ZMP (ankle F/T, force-weighted CoPs) vs the ZMP reference row of the same tick
     assert fast_walk.loop.zmp_rms_m <= 0.02
 
 
@@ -47,6 +38,7 @@ def test_20_steps_at_0_3_mps():
     assert w.run() == "completed", w.world.fall_reason
     assert 0.3 <= w.mean_speed_mps() < 0.35
     assert max(w.landing_errors_m) <= 0.02
+    assert w.loop.zmp_rms_m <= 0.02
 
 
 @pytest.mark.parametrize("seed", [0, 3])

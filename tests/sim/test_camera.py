@@ -23,8 +23,14 @@ from vision_pc.depth import Intrinsics, base_pose_of, pose_matrix, project, rot_
 
 FLAT = BUILTIN["flat"](0)
 # a floor wider than the view: every pixel has a return
-FLOOR = parse_course({"name": "floor", "start": {"x": 0.0, "y": 0.0}, "goal": {"x": 1.0},
-                      "blocks": [{"id": "floor", "center": [0.0, 0.0, -0.05], "size": [20.0, 20.0, 0.1]}]})
+FLOOR = parse_course(
+    {
+        "name": "floor",
+        "start": {"x": 0.0, "y": 0.0},
+        "goal": {"x": 1.0},
+        "blocks": [{"id": "floor", "center": [0.0, 0.0, -0.05], "size": [20.0, 20.0, 0.1]}],
+    }
+)
 
 
 def back_project(depth: np.ndarray, k: Intrinsics, T_world_cam: np.ndarray) -> np.ndarray:
@@ -135,9 +141,15 @@ def test_moving_a_block_changes_the_image():
 def test_tilted_block_renders_tilted():
     """scene.py rotates blocks by their tilt: the top's points fit a plane of that tilt."""
     roll, pitch = math.radians(10.0), math.radians(-6.0)
-    doc = {"name": "tilt", "start": {"x": 0.0, "y": 0.0}, "goal": {"x": 1.0}, "blocks": [
-        {"id": "start", "center": [-0.235, 0.0, -0.05], "size": [0.73, 0.8, 0.1]},
-        {"id": "t", "center": [0.9, 0.0, -0.1], "size": [0.5, 0.5, 0.2], "tilt": [roll, pitch]}]}
+    doc = {
+        "name": "tilt",
+        "start": {"x": 0.0, "y": 0.0},
+        "goal": {"x": 1.0},
+        "blocks": [
+            {"id": "start", "center": [-0.235, 0.0, -0.05], "size": [0.73, 0.8, 0.1]},
+            {"id": "t", "center": [0.9, 0.0, -0.1], "size": [0.5, 0.5, 0.2], "tilt": [roll, pitch]},
+        ],
+    }
     course = parse_course(doc, allow_tilt=True)
     with DepthCamera(course, CameraConfig.ideal()) as cam:
         img = cam.render(standing_torso_pose(0.0, 0.0, 0.0))
@@ -146,8 +158,19 @@ def test_tilted_block_renders_tilted():
     A = np.column_stack([p[sel, 0], p[sel, 1], np.ones(sel.sum())])
     a, b, _ = np.linalg.lstsq(A, p[sel, 2], rcond=None)[0]
     n = np.array([-a, -b, 1.0]) / math.sqrt(a * a + b * b + 1)
-    R = rot_z(0.0) @ np.array([[math.cos(pitch), 0, math.sin(pitch)], [0, 1, 0], [-math.sin(pitch), 0, math.cos(pitch)]]) \
-        @ np.array([[1, 0, 0], [0, math.cos(roll), -math.sin(roll)], [0, math.sin(roll), math.cos(roll)]])
+    R = (
+        rot_z(0.0)
+        @ np.array(
+            [
+                [math.cos(pitch), 0, math.sin(pitch)],
+                [0, 1, 0],
+                [-math.sin(pitch), 0, math.cos(pitch)],
+            ]
+        )
+        @ np.array(
+            [[1, 0, 0], [0, math.cos(roll), -math.sin(roll)], [0, math.sin(roll), math.cos(roll)]]
+        )
+    )
     assert n == pytest.approx(R[:, 2], abs=1e-3)
 
 
@@ -164,8 +187,13 @@ def test_noise_off_is_exact(ideal_cam):
 def test_gaussian_noise_follows_the_range_model(ideal_cam):
     T = standing_torso_pose(0.0, 0.0, 0.0)
     z = ideal_cam.render_exact(ideal_cam.camera_pose(T))
-    cfg = DepthNoiseConfig(sigma_m=0.002, sigma_per_m=0.003, flying_pixel_prob=0.0, edge_dropout_prob=0.0,
-                           dropout_prob=0.0)
+    cfg = DepthNoiseConfig(
+        sigma_m=0.002,
+        sigma_per_m=0.003,
+        flying_pixel_prob=0.0,
+        edge_dropout_prob=0.0,
+        dropout_prob=0.0,
+    )
     ray_norm = np.linalg.norm(ideal_cam.intrinsics.rays(), axis=1).astype(np.float32)
     out = apply_depth_noise(z, cfg, np.random.default_rng(1), ray_norm)
     rng_m = z.reshape(-1) * ray_norm
@@ -181,21 +209,31 @@ def test_dropouts_and_flying_pixels():
     """A step in depth: flying pixels only at the step, between its two sides; dropouts at rate."""
     z = np.full((100, 100), 1.0, np.float32)
     z[:, 50:] = 2.0
-    cfg = DepthNoiseConfig(sigma_m=0.0, sigma_per_m=0.0, flying_pixel_prob=1.0, edge_dropout_prob=0.0,
-                           dropout_prob=0.0)
+    cfg = DepthNoiseConfig(
+        sigma_m=0.0, sigma_per_m=0.0, flying_pixel_prob=1.0, edge_dropout_prob=0.0, dropout_prob=0.0
+    )
     out = apply_depth_noise(z, cfg, np.random.default_rng(2))
     changed = out != z
-    assert changed[:, 49:51].mean() > 0.95 and not changed[:, :49].any() and not changed[:, 51:].any()
+    assert (
+        changed[:, 49:51].mean() > 0.95 and not changed[:, :49].any() and not changed[:, 51:].any()
+    )
     assert ((out[:, 49:51] > 1.0) & (out[:, 49:51] < 2.0)).mean() > 0.95
-    cfg = DepthNoiseConfig(sigma_m=0.0, sigma_per_m=0.0, flying_pixel_prob=0.0, edge_dropout_prob=0.0,
-                           dropout_prob=0.05)
+    cfg = DepthNoiseConfig(
+        sigma_m=0.0,
+        sigma_per_m=0.0,
+        flying_pixel_prob=0.0,
+        edge_dropout_prob=0.0,
+        dropout_prob=0.05,
+    )
     out = apply_depth_noise(np.full((200, 200), 1.0, np.float32), cfg, np.random.default_rng(3))
     assert (out == 0).mean() == pytest.approx(0.05, abs=0.01)
 
 
 def test_default_noise_is_a_few_mm_and_reseedable():
-    with DepthCamera(FLOOR, CameraConfig(vio=VioConfig.off())) as cam, \
-            DepthCamera(FLOOR, CameraConfig.ideal()) as exact:
+    with (
+        DepthCamera(FLOOR, CameraConfig(vio=VioConfig.off())) as cam,
+        DepthCamera(FLOOR, CameraConfig.ideal()) as exact,
+    ):
         T = standing_torso_pose(0.0, 0.0, 0.0)
         cam.reseed_noise((7, 1))
         a = cam.render(T).depth
@@ -233,8 +271,12 @@ def test_vio_off_is_exact():
 
 def test_vio_drift_grows_as_a_random_walk():
     """x/y/z/yaw drift std after t seconds ~ rate * sqrt(t); roll/pitch do not drift."""
-    cfg = VioConfig(pos_noise_m=0.0, rot_noise_rad=0.0, pos_drift_m_per_sqrt_s=0.01,
-                    yaw_drift_rad_per_sqrt_s=0.002)
+    cfg = VioConfig(
+        pos_noise_m=0.0,
+        rot_noise_rad=0.0,
+        pos_drift_m_per_sqrt_s=0.01,
+        yaw_drift_rad_per_sqrt_s=0.002,
+    )
     T = pose_matrix((0.0, 0.0, 0.8), np.eye(3))
     ends = []
     for seed in range(300):
@@ -242,7 +284,9 @@ def test_vio_drift_grows_as_a_random_walk():
         vio.estimate(T, 0.0)
         for t in np.arange(0.005, 4.0 + 1e-9, 0.033):  # camera frames at ~30 Hz
             est = vio.estimate(T, float(t))
-        ends.append((*est[:3, 3] - T[:3, 3], math.atan2(est[1, 0], est[0, 0]), est[2, 0], est[2, 1]))
+        ends.append(
+            (*est[:3, 3] - T[:3, 3], math.atan2(est[1, 0], est[0, 0]), est[2, 0], est[2, 1])
+        )
     e = np.array(ends)
     t_end = 3.993  # the last whole 200 Hz tick
     assert np.std(e[:, :3], axis=0) == pytest.approx([0.01 * math.sqrt(t_end)] * 3, rel=0.15)

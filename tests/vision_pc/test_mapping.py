@@ -93,14 +93,18 @@ def top_groups(blocks: list[Block], touch_m: float = 0.002, dz_m: float = 0.002)
             if a.tilt != (0.0, 0.0) or b.tilt != (0.0, 0.0) or abs(a.top_z - b.top_z) > dz_m:
                 continue
             # touching: a corner of one within touch_m of the other's outline
-            if (tops[i].edge_distance(tops[j].corners_xy).max() > -touch_m
-                    or tops[j].edge_distance(tops[i].corners_xy).max() > -touch_m):
+            if (
+                tops[i].edge_distance(tops[j].corners_xy).max() > -touch_m
+                or tops[j].edge_distance(tops[i].corners_xy).max() > -touch_m
+            ):
                 parent[find(j)] = find(i)
     roots = sorted({find(i) for i in range(len(blocks))})
     return [roots.index(find(i)) for i in range(len(blocks))]
 
 
-def truth_map(blocks: list[Block], base_pose, cfg: MappingConfig) -> tuple[np.ndarray, np.ndarray, list]:
+def truth_map(
+    blocks: list[Block], base_pose, cfg: MappingConfig
+) -> tuple[np.ndarray, np.ndarray, list]:
     """(group, height) grids of the true tops in the map frame at `base_pose` (highest wins), and
     per group the list of its tops."""
     gt = ground_truth_map(blocks, base_pose, cfg.roi_x_m, cfg.roi_y_m, cfg.resolution_m)
@@ -127,8 +131,14 @@ def group_edge_distance(tops: list, xy: np.ndarray) -> np.ndarray:
     return np.max([t.edge_distance(xy) for t in tops], axis=0)
 
 
-def visible_cells(region: np.ndarray, height: np.ndarray, gt_like: SteppableMap, frame, exact_depth: np.ndarray,
-                  tol_m: float = 0.01) -> np.ndarray:
+def visible_cells(
+    region: np.ndarray,
+    height: np.ndarray,
+    gt_like: SteppableMap,
+    frame,
+    exact_depth: np.ndarray,
+    tol_m: float = 0.01,
+) -> np.ndarray:
     """True-top cells whose centre the camera sees: in the image, in range, not occluded."""
     ii, jj = np.nonzero(region >= 0)
     xy = gt_like.cells_to_world(ii, jj)
@@ -159,12 +169,26 @@ class Score:
     n_truth: int
 
 
-def score(m: SteppableMap, blocks: list[Block], frame, exact_depth: np.ndarray, cfg: MappingConfig,
-          tol_m: float, min_top_cells: int = 150) -> Score:
+def score(
+    m: SteppableMap,
+    blocks: list[Block],
+    frame,
+    exact_depth: np.ndarray,
+    cfg: MappingConfig,
+    tol_m: float,
+    min_top_cells: int = 150,
+) -> Score:
     """Compare a map with the truth of `blocks` at the frame's true base pose (see module doc)."""
     region, height, tops = truth_map(blocks, frame.base_pose_world_true, cfg)
-    ref = SteppableMap(cfg.resolution_m, frame.base_pose_world_true, cfg.roi_x_m[0], cfg.roi_y_m[0], region,
-                       height.astype(np.float32), np.zeros(region.shape, np.float32))
+    ref = SteppableMap(
+        cfg.resolution_m,
+        frame.base_pose_world_true,
+        cfg.roi_x_m[0],
+        cfg.roi_y_m[0],
+        region,
+        height.astype(np.float32),
+        np.zeros(region.shape, np.float32),
+    )
     vis = visible_cells(region, height, ref, frame, exact_depth)
     assert m.shape == region.shape
     mr = m.region
@@ -186,8 +210,11 @@ def score(m: SteppableMap, blocks: list[Block], frame, exact_depth: np.ndarray, 
         cnt = np.bincount(under)
         k = int(np.argmax(cnt))
         match[int(rid)] = k
-        others = [g for g in np.flatnonzero(cnt) if g != k
-                  and (group_edge_distance(tops[g], xy[sel]) > tol_m).sum() > 5]
+        others = [
+            g
+            for g in np.flatnonzero(cnt)
+            if g != k and (group_edge_distance(tops[g], xy[sel]) > tol_m).sum() > 5
+        ]
         if others:
             merged.append((int(rid), [k, *map(int, others)]))
     mapped_top = np.full(mr.shape, -1)
@@ -201,7 +228,9 @@ def score(m: SteppableMap, blocks: list[Block], frame, exact_depth: np.ndarray, 
     out_err = 0.0
     for rid, k in match.items():
         sel = rid_of == rid
-        out_err = max(out_err, 1.0 if k < 0 else float(-group_edge_distance(tops[k], xy[sel]).min()))
+        out_err = max(
+            out_err, 1.0 if k < 0 else float(-group_edge_distance(tops[k], xy[sel]).min())
+        )
     # inward: visible cells at least tol inside their top and inside the visible area must be on
     # their top's region (tops with at least min_top_cells in view: not a sliver at the ROI's edge)
     r = max(int(math.ceil(tol_m / cfg.resolution_m - 1e-9)), 1)
@@ -224,11 +253,23 @@ def score(m: SteppableMap, blocks: list[Block], frame, exact_depth: np.ndarray, 
             unmatched.append(k)
         elif len(rids) > 1:
             split.append((k, rids))
-    return Score(float(precision), float(recall), float(herr.max()) if herr.size else 0.0, out_err, missed,
-                 merged, split, unmatched, int(steppable.sum()), int(vis.sum()))
+    return Score(
+        float(precision),
+        float(recall),
+        float(herr.max()) if herr.size else 0.0,
+        out_err,
+        missed,
+        merged,
+        split,
+        unmatched,
+        int(steppable.sum()),
+        int(vis.sum()),
+    )
 
 
-def check(s: Score, *, precision: float, recall: float, tol_m: float, height_m: float | None, what: str) -> None:
+def check(
+    s: Score, *, precision: float, recall: float, tol_m: float, height_m: float | None, what: str
+) -> None:
     msg = f"{what}: {s}"
     assert not s.merged and not s.split and not s.unmatched, msg
     assert s.precision >= precision and s.recall >= recall, msg
@@ -244,6 +285,8 @@ def course_poses(course: Course, n: int = 3) -> list[tuple[float, float, float, 
     """The start stance and `n` stances along the course: (x, y, yaw, ground z) of the torso."""
     out = [(*course.start, 0.0)]
     fh = course.footholds
+    if n <= 0:
+        return out
     step = max(1, (len(fh) - 2) // n)
     for k in range(1, len(fh) - 1, step)[:n]:
         a, b = fh[k - 1], fh[k]
@@ -281,7 +324,14 @@ def test_builtin_courses_exact_depth(name):
     for f, ed in frames(course, course_poses(course), noisy=False):
         m = map_from_frame(f, EXACT)
         s = score(m, list(course.blocks), f, ed, EXACT, 0.01)
-        check(s, precision=0.99, recall=0.95, tol_m=0.01, height_m=0.005, what=f"{name} at {f.base_pose_world_true}")
+        check(
+            s,
+            precision=0.99,
+            recall=0.95,
+            tol_m=0.01,
+            height_m=0.005,
+            what=f"{name} at {f.base_pose_world_true}",
+        )
 
 
 @pytest.mark.parametrize("name", BUILTIN_TESTED)
@@ -292,7 +342,14 @@ def test_builtin_courses_with_noise(name):
     for f, ed in frames(course, course_poses(course), noisy=True):
         m = map_from_frame(f, NOISY)
         s = score(m, list(course.blocks), f, ed, NOISY, 0.02)
-        check(s, precision=0.98, recall=0.9, tol_m=0.02, height_m=None, what=f"{name} at {f.base_pose_world_true}")
+        check(
+            s,
+            precision=0.98,
+            recall=0.9,
+            tol_m=0.02,
+            height_m=None,
+            what=f"{name} at {f.base_pose_world_true}",
+        )
 
 
 def _obb_gap(a: Block, b: Block) -> float:
@@ -318,7 +375,11 @@ def random_stones(seed: int, n: int = 12, min_gap_m: float = 0.03, tilt_deg: flo
         cx, cy = rng.uniform(0.25, 2.1), rng.uniform(-0.55, 0.55)
         sx, sy = rng.uniform(0.15, 0.35), rng.uniform(0.15, 0.35)
         yaw, top = rng.uniform(-0.5, 0.5), rng.uniform(-0.10, 0.10)
-        tilt = tuple(math.radians(v) for v in rng.uniform(-tilt_deg, tilt_deg, 2)) if tilt_deg else (0.0, 0.0)
+        tilt = (
+            tuple(math.radians(v) for v in rng.uniform(-tilt_deg, tilt_deg, 2))
+            if tilt_deg
+            else (0.0, 0.0)
+        )
         if math.degrees(math.acos(math.cos(tilt[0]) * math.cos(tilt[1]))) > tilt_deg:
             continue  # the top's normal is at most tilt_deg from vertical
         b = Block(f"r{len(placed)}", (cx, cy, top - 0.1), (sx, sy, 0.2), yaw, tilt=tilt)
@@ -329,8 +390,13 @@ def random_stones(seed: int, n: int = 12, min_gap_m: float = 0.03, tilt_deg: flo
             if tilt_deg:
                 d["tilt"] = list(tilt)
             blocks.append(d)
-    doc = {"name": f"random-{seed}", "floor_z": -0.6, "start": {"x": 0.0, "y": 0.0}, "goal": {"x": 2.0},
-           "blocks": blocks}
+    doc = {
+        "name": f"random-{seed}",
+        "floor_z": -0.6,
+        "start": {"x": 0.0, "y": 0.0},
+        "goal": {"x": 2.0},
+        "blocks": blocks,
+    }
     return parse_course(doc, allow_tilt=bool(tilt_deg))
 
 
@@ -343,7 +409,14 @@ def test_random_stone_layouts_exact_depth(seed):
     for f, ed in frames(course, poses, noisy=False):
         m = map_from_frame(f, EXACT)
         s = score(m, list(course.blocks), f, ed, EXACT, 0.01)
-        check(s, precision=0.99, recall=0.95, tol_m=0.01, height_m=0.005, what=f"seed {seed} at {f.base_pose_world_true}")
+        check(
+            s,
+            precision=0.99,
+            recall=0.95,
+            tol_m=0.01,
+            height_m=0.005,
+            what=f"seed {seed} at {f.base_pose_world_true}",
+        )
 
 
 @pytest.mark.parametrize("seed", range(2))
@@ -363,7 +436,14 @@ def test_tilted_tops_up_to_15_deg(seed):
     for f, ed in frames(course, [(0.0, 0.0, 0.0, 0.0)], noisy=False):
         m = map_from_frame(f, EXACT)
         s = score(m, list(course.blocks), f, ed, EXACT, 0.01)
-        check(s, precision=0.99, recall=0.95, tol_m=0.01, height_m=0.005, what=f"tilted seed {200 + seed}")
+        check(
+            s,
+            precision=0.99,
+            recall=0.95,
+            tol_m=0.01,
+            height_m=0.005,
+            what=f"tilted seed {200 + seed}",
+        )
         tilts = [math.degrees(math.acos(min(r.normal[2], 1.0))) for r in m.regions]
         assert max(tilts) > 8.0, tilts
 
@@ -376,7 +456,14 @@ def test_narrow_path_at_half_centimetre():
         m = map_from_frame(f, cfg)
         assert m.shape == (200, 400) and m.resolution_m == 0.005
         s = score(m, list(course.blocks), f, ed, cfg, 0.01, min_top_cells=600)
-        check(s, precision=0.99, recall=0.95, tol_m=0.01, height_m=0.005, what=f"0.5 cm at {f.base_pose_world_true}")
+        check(
+            s,
+            precision=0.99,
+            recall=0.95,
+            tol_m=0.01,
+            height_m=0.005,
+            what=f"0.5 cm at {f.base_pose_world_true}",
+        )
 
 
 def _moving_course_clear_of_neighbours() -> tuple[Course, Block, Block]:
@@ -385,7 +472,9 @@ def _moving_course_clear_of_neighbours() -> tuple[Course, Block, Block]:
         course = BUILTIN["moving-stone"](seed)
         ev = course.events[0]
         b = course.block(ev.block)
-        moved = Block(b.id, tuple(c + d for c, d in zip(b.center, ev.delta, strict=True)), b.size, b.yaw)
+        moved = Block(
+            b.id, tuple(c + d for c, d in zip(b.center, ev.delta, strict=True)), b.size, b.yaw
+        )
         if all(_obb_gap(moved, o) >= 0.015 for o in course.blocks if o.id != b.id):
             return course, b, moved
     raise AssertionError("no moving-stone seed with a clear shift")
@@ -426,28 +515,31 @@ def test_moved_stone_appears_moved_in_next_frame():
 # ---- bad frames ---------------------------------------------------------------------------------
 
 
-def _good_frame():
-    course = BUILTIN["stepping-stones"](0)
-    cam = DepthCamera(course, CameraConfig.ideal())
-    f = cam.render(standing_torso_pose(0.0, 0.0, 0.0))
-    cam.close()
-    return f
-
-
-GOOD = None
-
-
+@pytest.fixture(scope="module")
 def good():
-    global GOOD
-    if GOOD is None:
-        GOOD = _good_frame()
-    return GOOD
+    """A noise-free frame of the stepping stones from the start."""
+    with DepthCamera(BUILTIN["stepping-stones"](0), CameraConfig.ideal()) as cam:
+        return cam.render(standing_torso_pose(0.0, 0.0, 0.0))
 
 
-@pytest.mark.parametrize("case", ["nan", "zero", "inf", "empty_roi", "shape", "pose_nan", "pose_bad_rot", "base_nan",
-                                  "not_array", "bad_intrinsics", "pit_only"])
-def test_bad_frames_give_an_empty_map_with_a_reason(case):
-    f = good()
+@pytest.mark.parametrize(
+    "case",
+    [
+        "nan",
+        "zero",
+        "inf",
+        "empty_roi",
+        "shape",
+        "pose_nan",
+        "pose_bad_rot",
+        "base_nan",
+        "not_array",
+        "bad_intrinsics",
+        "pit_only",
+    ],
+)
+def test_bad_frames_give_an_empty_map_with_a_reason(case, good):
+    f = good
     depth, K, T, base = f.depth.copy(), f.intrinsics, f.camera_pose_world.copy(), f.base_pose_world
     if case == "nan":
         depth[:] = np.nan
@@ -480,8 +572,8 @@ def test_bad_frames_give_an_empty_map_with_a_reason(case):
     assert rid[0] == -1 and np.isnan(h[0])
 
 
-def test_good_frame_is_not_empty_and_has_stage_timings():
-    f = good()
+def test_good_frame_is_not_empty_and_has_stage_timings(good):
+    f = good
     m = map_from_frame(f, EXACT)
     assert not m.is_empty and m.reason is None and m.frame_seq == f.seq
     assert {"points", "segment", "labels", "raster", "map", "total"} <= set(m.timings_ms)
@@ -502,6 +594,13 @@ def test_depth_in_whole_millimetres_as_on_the_bus():
 def test_config_loads_from_toml():
     from shared.config import load
 
-    cfg = load(MappingConfig, "resolution_m = 0.005\nroi_x_m = [0.0, 1.5]\n[segmentation]\nmax_tilt_deg = 15.0\n")
-    assert cfg.resolution_m == 0.005 and cfg.roi_x_m == (0.0, 1.5) and cfg.segmentation.max_tilt_deg == 15.0
+    cfg = load(
+        MappingConfig,
+        "resolution_m = 0.005\nroi_x_m = [0.0, 1.5]\n[segmentation]\nmax_tilt_deg = 15.0\n",
+    )
+    assert (
+        cfg.resolution_m == 0.005
+        and cfg.roi_x_m == (0.0, 1.5)
+        and cfg.segmentation.max_tilt_deg == 15.0
+    )
     assert cfg.grid_shape() == (200, 300)
