@@ -92,6 +92,11 @@ class ControllerConfig:
     unloaded_in_measured_frame: bool = True
     frame_blend_s: float = 0.06  # [s] ramps between the two frames (after lift-off, once loaded)
     loaded_force_ratio: float = 0.25  # a foot carrying this fraction of the weight is loaded
+    # a late landing change whose planned foot acceleration exceeds these (along, across the stance
+    # foot) lengthens the swing (balance control's SDB write), by steps up to the maximum
+    retarget_acc_max_mps2: tuple[float, float] = (40.0, 25.0)  # [m/s^2]
+    retarget_max_extension_s: float = 0.2  # [s]
+    retarget_extension_step_s: float = 0.01  # [s]
     # velocity feed-forward of the servo set points: "off", "swing" (legs not in contact) or "all"
     servo_velocity_ff: str = "swing"
 
@@ -151,6 +156,7 @@ class Controller:
         self.stabilizer = Stabilizer(cfg.stabilizer, dt, self.omega)
         self.gait = Gait(cfg.gait, self.zref)
         self.swing = SwingTrajectory(cfg.swing)
+        self._swing_trial = SwingTrajectory(cfg.swing)  # scratch plan for the retarget timing
         self.swing_zmp = SwingZmp(cfg.swing_zmp, self.preview.n, dt, zc)
         self._zmp_plan = np.zeros((self.preview.n, 2))  # the preview's input: zref - swing shift
         self.zmp_cmd = np.zeros(2)  # the pattern's multi-body ZMP (stabiliser's reference)
@@ -288,7 +294,7 @@ class Controller:
                     or abs(tgt[3] - self._swing_target[3]) > 1e-9
                 ):
                     self._swing_target[:] = tgt
-                    self.swing.retarget(self._swing_target, gait.elapsed_s)
+                    self._retarget_swing(k)
                     self.replanned_this_swing = True
                     self.n_retargets += 1
             pos, _ = self.swing.sample(gait.elapsed_s)
@@ -355,6 +361,40 @@ class Controller:
                 i = 6 * k + 4 + j
                 q_t = obs.q[i] + (st.ankle_tau[k, j] + _SERVO_KV[i] * obs.qd[i]) / _SERVO_KP[i]
                 self.q_cmd[i] += w * (q_t - self.q_cmd[i])
+
+    def _retarget_swing(self, k: int) -> None:
+        """Replan the swing of foot k onto `_swing_target`. A late change may need a foot
+        acceleration the robot cannot carry (the swing leg's reaction is a ZMP shift of
+        `swing_zmp.gain` per m/s^2, and the stance sole is only 13 cm wide): then the swing is
+        lengthened, in `retarget_extension_step_s` steps up to `retarget_max_extension_s`, until the
+        planned acceleration along / across the stance foot stays within `retarget_acc_max_mps2`,
+        and the new timing is written into the SDB (balance control's write, source
+        "stabilizer")."""
+        cfg, g, sw = self.cfg, self.gait, self.swing
+        t0 = g.duration_s
+        yaw = float(self.sdb.poses[1 - k, 3])
+        lim_a, lim_c = cfg.retarget_acc_max_mps2
+        best = t0
+        trial = self._swing_trial
+        n_try = int(round(cfg.retarget_max_extension_s / cfg.retarget_extension_step_s))
+        for i in range(n_try + 1):
+            d = t0 + i * cfg.retarget_extension_step_s
+            if d > self.sdb.cfg.t_single_max_s:
+                break
+            trial.copy_from(sw)
+            trial.retarget(self._swing_target, g.elapsed_s, d)
+            a_along, a_across = trial.peak_horizontal_acc(g.elapsed_s, yaw)
+            best = d
+            if a_along <= lim_a and a_across <= lim_c:
+                break
+        if best > t0 + 1e-9:
+            res = self.sdb.extend_swing(best, source="stabilizer", now_s=self.t_s)
+            if res.ok:
+                self._swing_version = self.sdb.version
+                g.duration_s = best
+            else:
+                best = t0
+        sw.retarget(self._swing_target, g.elapsed_s, best)
 
     def _support_height(self) -> float:
         """Mean height of the two feet's supports [m]: in single support the swing foot counts with

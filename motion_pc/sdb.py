@@ -246,6 +246,7 @@ class StepDataBuffer:
             self._poses[side] = p
         self._n = 0
         self._swing_side = NO_SIDE
+        self._t_single_planned = math.nan
         self._last_landed = NO_SIDE
         self._required_first = NO_SIDE
         self._version = 0
@@ -344,6 +345,35 @@ class StepDataBuffer:
                 f"begin_swing({side_name(side)}): footstep 0 is for the {side_name(int(self._steps[0, F_SIDE]))} foot"
             )
         self._swing_side = side
+        self._t_single_planned = float(self._steps[0, F_T_SINGLE])
+
+    def extend_swing(self, t_single_s: float, *, source: str, now_s: float) -> WriteResult:
+        """Balance control lengthens the swing in progress (paper §VI-A: the SDB may be changed by
+        the planner or the balancing controller): footstep 0's single support becomes
+        `t_single_s` (>= its current value, <= `t_single_max_s`). Logged like a write; a refused
+        change leaves the buffer untouched. Later writes of footstep 0 with the swing's original
+        timing keep the extension."""
+        t = float(t_single_s)
+        reason = ""
+        if self._swing_side == NO_SIDE or self._n == 0:
+            reason = "no swing in progress"
+        elif not math.isfinite(t):
+            reason = f"t_single_s is not finite ({t})"
+        elif t < self._steps[0, F_T_SINGLE] - 1e-9:
+            reason = f"t_single_s={t:.3f} shorter than the swing's {self._steps[0, F_T_SINGLE]:.3f} s"
+        elif t > self.cfg.t_single_max_s + 1e-12:
+            reason = f"t_single_s={t:.3f} above t_single_max_s={self.cfg.t_single_max_s} s"
+        ok = not reason
+        if ok:
+            self._steps[0, F_T_SINGLE] = t
+            self._version += 1
+            self.n_writes_ok += 1
+        else:
+            self.n_writes_refused += 1
+        self.history.append(
+            WriteRecord(float(now_s), source, ok, reason, self._n, False, True, self._version)
+        )
+        return WriteResult(ok, reason, -1 if ok else 0, "" if ok else "timing", False, self._version)
 
     def touchdown(self, side: int, measured_pose: Sequence[float] | None = None) -> None:
         """Touchdown of the swinging foot: pops footstep 0, the foot's pose becomes `measured_pose`.
@@ -488,7 +518,9 @@ class StepDataBuffer:
                         f"footstep 0 must be {side_name(self._swing_side)} (got {side_name(int(r0[F_SIDE]))})",
                     )
                 cur = self._steps[0]
-                if abs(r0[F_T_SINGLE] - cur[F_T_SINGLE]) > 1e-6:
+                if abs(r0[F_T_SINGLE] - self._t_single_planned) <= 1e-6:
+                    rows[0, F_T_SINGLE] = cur[F_T_SINGLE]  # the original timing: keep an extension
+                if abs(rows[0, F_T_SINGLE] - cur[F_T_SINGLE]) > 1e-6:
                     raise _Refusal(
                         0,
                         "timing",

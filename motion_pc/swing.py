@@ -213,6 +213,34 @@ class SwingTrajectory:
             col += 2.0 * c2
         return out
 
+    def peak_horizontal_acc(self, t_from: float, yaw: float, samples: int = 16) -> tuple[float, float]:
+        """Largest |acceleration| [m/s^2] of the planned horizontal travel from `t_from` on, along
+        and across the heading `yaw` (sampled; for the retarget's timing check, not per tick)."""
+        t0 = max(t_from, self._h_t0) - self._h_t0
+        t1 = self._h_d
+        if t1 <= t0:
+            return 0.0, 0.0
+        c, s = math.cos(yaw), math.sin(yaw)
+        best_a = best_c = 0.0
+        for i in range(samples + 1):
+            tau = t0 + (t1 - t0) * i / samples
+            ax = _eval(self._h_c[0], tau)[2]
+            ay = _eval(self._h_c[1], tau)[2]
+            best_a = max(best_a, abs(c * ax + s * ay))
+            best_c = max(best_c, abs(-s * ax + c * ay))
+        return best_a, best_c
+
+    def copy_from(self, other: SwingTrajectory) -> None:
+        """Become a copy of `other` (to try a replan without touching the live trajectory)."""
+        self.cfg = other.cfg
+        self.pos[:], self.vel[:], self.acc[:] = other.pos, other.vel, other.acc
+        self.target[:] = other.target
+        self.active, self.n_retargets = other.active, other.n_retargets
+        self._T, self._t_end, self._z0 = other._T, other._t_end, other._z0
+        self._t_r, self._t_d = other._t_r, other._t_d
+        self._h_t0, self._h_d, self._h_c = other._h_t0, other._h_d, list(other._h_c)
+        self._v_t0, self._v_d, self._v_c = list(other._v_t0), list(other._v_d), list(other._v_c)
+
     def remaining_s(self, t: float) -> float:
         """Swing time left at t [s] (for the SDB's retarget check)."""
         return max(self._t_end - t, 0.0)
@@ -258,8 +286,11 @@ class SwingTrajectory:
         self.active = True
         self.n_retargets = 0
 
-    def retarget(self, new_p1: Sequence[float], t_now: float) -> None:
-        """Replan from the state at `t_now` [s from lift-off] to land on `new_p1` at touchdown."""
+    def retarget(
+        self, new_p1: Sequence[float], t_now: float, duration_s: float | None = None
+    ) -> None:
+        """Replan from the state at `t_now` [s from lift-off] to land on `new_p1` at touchdown;
+        `duration_s` (>= the planned one) moves the touchdown later (the descent moves with it)."""
         if not self.active:
             raise ValueError("retarget before start")
         cfg = self.cfg
@@ -270,6 +301,14 @@ class SwingTrajectory:
         t_s = max(t_now, self._v_t0[0])
         # state now
         self._state(t_s)
+        if duration_s is not None:
+            ext = float(duration_s) - self._T
+            if not (math.isfinite(ext) and ext >= 0.0):
+                raise ValueError(f"duration_s must be >= the planned {self._T} s, got {duration_s!r}")
+            if ext > 0.0:
+                self._T += ext
+                if t_s < self._t_d:
+                    self._t_d += ext
         px, py, z, yaw = self.pos
         vx, vy, vz, vyaw = self.vel
         ax, ay, az, ayaw = self.acc

@@ -13,10 +13,9 @@ acceleration taken as the foot's scaled by its height fraction between hip and s
 `swing_leg_gain_s2`). Feeding the preview the reference p_ref - dp over its whole horizon makes the
 pattern's CoM lean against the coming leg swings, so that the robot's multi-body ZMP tracks p_ref.
 
-`fill` writes dp for the N rows of the horizon: the current swing from its own (possibly
+`fill` gives dp for the N rows of the horizon: the current swing from its own (possibly
 re-targeted) trajectory, the future ones as the rest-to-rest quintics `SwingTrajectory.start` will
-plan from the Step Data Buffer's footsteps and timing. The future swings' travel windows are cached
-per SDB version and phase (the bisection behind them is not per-tick work).
+plan from the Step Data Buffer's footsteps and timing.
 """
 
 from __future__ import annotations
@@ -66,7 +65,12 @@ class SwingZmpConfig:
 
 
 class SwingZmp:
-    """dp (N, 2) [m]: the swing legs' ZMP shift over the preview horizon (see module doc)."""
+    """dp (N, 2) [m]: the swing legs' ZMP shift over the preview horizon (see module doc).
+
+    While nothing changes (same SDB version, phase and swing plan) the timeline only slides by one
+    row per tick, so `fill` plans 2N rows at a change and then returns a sliding (N, 2) view of them:
+    the per-tick cost is a slice, the planning cost is paid at lift-off, touchdown and SDB writes.
+    """
 
     def __init__(self, cfg: SwingZmpConfig, n: int, dt_s: float, com_height_m: float):
         self.cfg = cfg
@@ -77,51 +81,23 @@ class SwingZmp:
             if cfg.gain_s2 is not None
             else swing_leg_gain_s2(com_height_m, cfg.hip_height_m)
         )
-        self.dp = np.zeros((n, 2))
-        self._acc = np.zeros((n, 2))
-        self._s = np.zeros(n)
-        self._w = np.zeros(n)
-        self._idx_f = np.arange(n, dtype=float)
-        k = cfg.max_future_steps
-        # cached future swings: start offset from the step's single-support start, travel length,
-        # from-xy and to-xy
-        self._win = np.zeros((k, 2))
-        self._from = np.zeros((k, 2))
-        self._to = np.zeros((k, 2))
-        self._n_cached = 0
-        self._key = (-1, -1, -1)
-
-    def _cache(self, sdb: StepDataBuffer, phase: int, swing: SwingTrajectory) -> None:
-        """Travel windows and end points of the future swings (recomputed on SDB or phase change)."""
-        key = (sdb.version, phase, sdb.n_steps)
-        if key == self._key:
-            return
-        self._key = key
-        steps, poses = sdb.buffer, sdb.poses
-        first = 1 if phase == SINGLE else 0
-        n = min(sdb.n_steps, first + self.cfg.max_future_steps)
-        c = 0
-        for i in range(first, n):
-            r = steps[i]
-            side = int(r[F_SIDE])
-            # the foot swinging onto footstep i starts from its previous footstep (i - 2) or its
-            # current pose
-            if i >= 2:
-                p0x, p0y, p0z = steps[i - 2, F_X], steps[i - 2, F_Y], steps[i - 2, F_Z]
-            else:
-                p0x, p0y, p0z = poses[side, 0], poses[side, 1], poses[side, 2]
-            t_a, t_b = swing.travel_window_for(float(r[F_T_SINGLE]), float(p0z), float(r[F_Z]))
-            self._win[c, 0], self._win[c, 1] = t_a, t_b - t_a
-            self._from[c, 0], self._from[c, 1] = p0x, p0y
-            self._to[c, 0], self._to[c, 1] = r[F_X], r[F_Y]
-            c += 1
-        self._n_cached = c
+        m = 2 * n
+        self._m = m
+        self._buf = np.zeros((m, 2))
+        self._acc = np.zeros((m, 2))
+        self._s = np.zeros(m)
+        self._w = np.zeros(m)
+        self._idx_f = np.arange(m, dtype=float)
+        self._zero = np.zeros((n, 2))
+        self.dp = self._zero
+        self._offset = 0
+        self._key: tuple[int, int, int, int] = (-1, -1, -1, -1)
 
     def _add_min_jerk(self, t0: float, d: float, dx: float, dy: float) -> None:
         """Add the acceleration of a rest-to-rest quintic of (dx, dy) over [t0, t0 + d] (from now)."""
-        dt, n = self.dt, self.n
+        dt, m = self.dt, self._m
         j0 = max(0, math.ceil(t0 / dt - 1e-9))
-        j1 = min(n, math.floor((t0 + d) / dt + 1e-9) + 1)
+        j1 = min(m, math.floor((t0 + d) / dt + 1e-9) + 1)
         if j1 <= j0 or d <= 0.0:
             return
         s = self._s[: j1 - j0]
@@ -135,10 +111,51 @@ class SwingZmp:
         w *= s
         w += 60.0
         w *= s
-        inv = 1.0 / (d * d)
-        acc = self.dp[j0:j1]
+        inv = self.gain / (d * d)
+        acc = self._buf[j0:j1]
         acc[:, 0] += (dx * inv) * w
         acc[:, 1] += (dy * inv) * w
+
+    def _plan(
+        self,
+        zref: ZmpReference,
+        sdb: StepDataBuffer,
+        phase: int,
+        elapsed_s: float,
+        swing: SwingTrajectory,
+    ) -> None:
+        """dp over 2N rows from now: the current swing's own plan and the future footsteps'."""
+        buf = self._buf
+        buf[:] = 0.0
+        t_td = zref.touchdown_in_s  # the next planned touchdown from now
+        if not math.isfinite(t_td):
+            return
+        steps, poses = sdb.buffer, sdb.poses
+        if phase == SINGLE:
+            swing.horizontal_acc(elapsed_s, self.dt, self._acc)
+            self._acc *= self.gain
+            buf += self._acc
+            first = 1
+        else:
+            first = 0
+        n = min(sdb.n_steps, first + self.cfg.max_future_steps)
+        t_end = t_td  # footstep i's single support ends at its touchdown
+        t_h = self._m * self.dt
+        for i in range(first, n):
+            r = steps[i]
+            if i > first or phase == SINGLE:
+                t_end += float(r[F_T_DOUBLE]) + float(r[F_T_SINGLE])
+            t_start = t_end - float(r[F_T_SINGLE])
+            if t_start > t_h:
+                break
+            # the foot swinging onto footstep i starts from its previous footstep (i - 2) or its
+            # current pose
+            if i >= 2:
+                p0 = steps[i - 2, F_X : F_Z + 1]
+            else:
+                p0 = poses[int(r[F_SIDE]), 0:3]
+            t_a, t_b = swing.travel_window_for(float(r[F_T_SINGLE]), float(p0[2]), float(r[F_Z]))
+            self._add_min_jerk(t_start + t_a, t_b - t_a, r[F_X] - p0[0], r[F_Y] - p0[1])
 
     def fill(
         self,
@@ -148,38 +165,17 @@ class SwingZmp:
         elapsed_s: float,
         swing: SwingTrajectory,
     ) -> np.ndarray:
-        """dp (N, 2) for the rows now, now + dt, ... after `zref.fill` of this tick; returns it."""
-        dp = self.dp
-        dp[:] = 0.0
+        """dp (N, 2) for the rows now, now + dt, ... after `zref.fill` of this tick; returns it
+        (a view, valid until the next call)."""
         if not self.cfg.enabled or (phase == STANDING and sdb.n_steps == 0):
-            return dp
-        self._cache(sdb, phase, swing)
-        t_td = zref.touchdown_in_s  # the next planned touchdown from now
-        if not math.isfinite(t_td):
-            return dp
-        steps = sdb.buffer
-        if phase == SINGLE:
-            swing.horizontal_acc(elapsed_s, self.dt, self._acc)
-            dp += self._acc
-            first = 1
-        else:
-            first = 0
-        # future swings: footstep i's single support ends at its touchdown
-        t_end = t_td
-        t_h = self.n * self.dt
-        for c in range(self._n_cached):
-            i = first + c
-            r = steps[i]
-            if i > first or phase == SINGLE:
-                t_end += float(r[F_T_DOUBLE]) + float(r[F_T_SINGLE])
-            t_start = t_end - float(r[F_T_SINGLE])
-            if t_start > t_h:
-                break
-            self._add_min_jerk(
-                t_start + self._win[c, 0],
-                self._win[c, 1],
-                self._to[c, 0] - self._from[c, 0],
-                self._to[c, 1] - self._from[c, 1],
-            )
-        dp *= self.gain
-        return dp
+            self._key = (-1, -1, -1, -1)
+            self.dp = self._zero
+            return self.dp
+        key = (sdb.version, phase, sdb.n_steps, swing.n_retargets)
+        self._offset += 1
+        if key != self._key or phase == STANDING or self._offset + self.n > self._m:
+            self._plan(zref, sdb, phase, elapsed_s, swing)
+            self._key = key
+            self._offset = 0
+        self.dp = self._buf[self._offset : self._offset + self.n]
+        return self.dp

@@ -278,6 +278,11 @@ def map_frame(frame: msgs.DepthFrame, cfg: MappingConfig, clock: Callable[[], in
     depth, k, T_world_cam, base = mapping_inputs_from_frame(frame)
     grid = build_map(depth, k, T_world_cam, base, cfg, frame_seq=frame.seq, stamp_ns=frame.stamp_ns)
     ready = clock()
+    if os.environ.get("STEPSTONE_DUMP_FAILED"):
+        import pickle
+
+        with open(f"{os.environ['STEPSTONE_DUMP_FAILED']}/frame-{frame.seq}.pkl", "wb") as fh:
+            pickle.dump((depth, k, T_world_cam, base), fh)
     total = grid.timings_ms.get("total")
     mapping_ns = (
         int(round(total * 1e6)) if total is not None and math.isfinite(total) else ready - t0

@@ -34,6 +34,7 @@ merges stones a few cm apart in height into one tilted plane and costs ~46 ms pe
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -415,10 +416,12 @@ def segment_planes(
     np.copyto(out, pid_of[ka], where=m)
     # components holding more than one plane: RANSAC, one at a time (rare)
     rng = np.random.default_rng(cfg.seed)
+    tan_same = math.tan(math.radians(3.0))
     for k in np.flatnonzero(fitted & ~single):
         if k == 0:
             continue
         sl = ndimage.find_objects((lab == k).astype(np.int8))[0]
+        mine: list[int] = []  # planes made from this component
         for psl, pm, pa, pb, pc, prms in _split(
             lab[sl] == k, sl, has, xs, ys, grid, cfg, rng, min_cells
         ):
@@ -429,10 +432,19 @@ def segment_planes(
             ncell = int(pm.sum())
             if ncell < min_cells:
                 continue
-            zm = pa * float(xs[psl][pm].mean()) + pb * float(ys[psl][pm].mean()) + pc
+            xm, ym = float(xs[psl][pm].mean()), float(ys[psl][pm].mean())
+            zm = pa * xm + pb * ym + pc
             if not (z_window[0] <= zm <= z_window[1]):
                 continue
+            # a piece split off by noise that lies on a plane this component already gave is that
+            # plane (measured: noisy 30 cm stones came out as two interleaved coplanar regions)
+            same = next((q for q in mine if math.hypot(pa - planes[q].a, pb - planes[q].b) <= tan_same
+                         and abs(planes[q].a * xm + planes[q].b * ym + planes[q].c - zm) <= cfg.plane_tol_m), None)
+            if same is not None:
+                out[psl][pm & (out[psl] < 0)] = same
+                continue
             planes.append(Plane(len(planes), pa, pb, pc, ncell, prms))
+            mine.append(len(planes) - 1)
             out[psl][pm & (out[psl] < 0)] = len(planes) - 1
     if planes and cfg.grow_mixed_m > 0:
         _grow_over_mixed(
@@ -445,7 +457,55 @@ def segment_planes(
             cfg.plane_tol_m,
             int(round(cfg.grow_mixed_m / res)),
         )
+    if len(planes) > 1:
+        planes, out = _merge_coplanar_neighbours(planes, out, xs, ys, cfg.plane_tol_m)
     return planes, out
+
+
+def _merge_coplanar_neighbours(
+    planes: list[Plane], out: np.ndarray, xs: np.ndarray, ys: np.ndarray, tol_m: float
+) -> tuple[list[Plane], np.ndarray]:
+    """Join touching regions that lie on one plane (tilt within 3 deg, heights within `tol_m` where
+    they meet). Depth noise can cut one stone top into interleaved components at the height-step
+    test; measured on noisy frames of 30 cm stones, which then failed every footstep on them."""
+    pairs = set()
+    for a, b in ((out[:, :-1], out[:, 1:]), (out[:-1, :], out[1:, :])):
+        m = (a >= 0) & (b >= 0) & (a != b)
+        if m.any():
+            st = np.unique(np.sort(np.stack([a[m], b[m]], 1), axis=1), axis=0)
+            pairs.update((int(i), int(j)) for i, j in st)
+    if not pairs:
+        return planes, out
+    parent = list(range(len(planes)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    tan_same = math.tan(math.radians(3.0))
+    for i, j in sorted(pairs):
+        p, q = planes[i], planes[j]
+        if math.hypot(p.a - q.a, p.b - q.b) > tan_same:
+            continue
+        m = out == j
+        xm, ym = float(xs[m].mean()), float(ys[m].mean())
+        if abs((p.a - q.a) * xm + (p.b - q.b) * ym + (p.c - q.c)) > tol_m:
+            continue
+        ri, rj = root(i), root(j)
+        if ri != rj:
+            big, small = (ri, rj) if planes[ri].n_cells >= planes[rj].n_cells else (rj, ri)
+            parent[small] = big
+    roots = sorted({root(i) for i in range(len(planes))})
+    if len(roots) == len(planes):
+        return planes, out
+    new_id = {r: k for k, r in enumerate(roots)}
+    lut = np.array([new_id[root(i)] for i in range(len(planes))], np.int32)
+    out = np.where(out >= 0, lut[np.maximum(out, 0)], -1).astype(out.dtype)
+    cells = np.bincount(out[out >= 0].ravel(), minlength=len(roots))
+    merged = [dataclasses.replace(planes[r], id=new_id[r], n_cells=int(cells[new_id[r]])) for r in roots]
+    return merged, out
 
 
 def _grow_over_mixed(

@@ -3,9 +3,9 @@
 | name              | what                                                                                 |
 |-------------------|--------------------------------------------------------------------------------------|
 | flat              | one 11 m × 2 m slab                                                                  |
-| stepping-stones   | VII-A: 11 stones over 3 m, 0.30 m apart per footstep, at y = ±0.12 m; per seed:      |
-|                   | centre ±1.5 cm (x) ±1 cm (y), size 0.28–0.34 × 0.20–0.22 m, yaw ±0.10 rad, top      |
-|                   | height ±3 cm; pit floor 0.6 m below                                                  |
+| stepping-stones   | VII-A: 11 stones over 3 m, 0.30 m apart per footstep, at y = ±0.125 m, >= 3 cm      |
+|                   | apart; per seed: centre ±1.5 cm (x) ±1 cm (y), size 0.28–0.34 × 0.19–0.21 m, yaw    |
+|                   | ±0.10 rad, top height ±3 cm; pit floor 0.6 m below                                  |
 | moving-stone      | VII-B: stepping stones where stone s5 shifts 8 cm sideways (sign by seed) 0.1 s after |
 |                   | the swing onto it lifts off, over 0.1 s                                              |
 | moving-stone-12   | as moving-stone with a 12 cm shift                                                   |
@@ -27,7 +27,8 @@ import numpy as np
 from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M, Block, Course, Event
 
 PIT_FLOOR_Z = -0.6
-STONE_Y_M = 0.12  # [m] lateral offset of the stepping stones' centres
+STONE_Y_M = 0.125  # [m] lateral offset of the stepping stones' centres
+MIN_GAP_M = 0.03  # [m] plan-view gap between stones (the map separates >= 2-3 cm)
 
 
 def _slab(bid: str, x0: float, x1: float, y: float, width: float, top: float = 0.0, depth: float = 0.1) -> Block:
@@ -49,9 +50,9 @@ def _obb_gap(a: Block, b: Block) -> float:
 def _stones(seed: int, name: str, n: int = 11, spacing: float = 0.30) -> tuple[list[Block], list[tuple]]:
     """Stones alternating left/right, one per footstep, `spacing` forward per footstep.
 
-    Each stone is longer than the sole (0.28–0.34 m vs 0.22 m) and wider (0.20–0.22 m vs 0.13 m):
-    the sole covers ~62 % of its width (paper VII-A: 50 % on theirs). Left and right stones are at
-    y = ±0.12 (a 0.24 m step width) and stay >= 1.5 cm apart in plan view.
+    Each stone is longer than the sole (0.28–0.34 m vs 0.22 m) and wider (0.19–0.21 m vs 0.13 m):
+    the sole covers ~65 % of its width (paper VII-A: 50 % on theirs). Left and right stones are at
+    y = ±0.125 (a 0.25 m step width) and stay >= 3 cm apart in plan view.
     """
     rng = np.random.default_rng(seed)
     blocks = [_slab("start", -0.6, 0.13, 0.0, 0.8)]
@@ -63,11 +64,11 @@ def _stones(seed: int, name: str, n: int = 11, spacing: float = 0.30) -> tuple[l
         for _attempt in range(500):
             cx = x_first + spacing * i + rng.uniform(-0.015, 0.015)
             cy = y_nom + rng.uniform(-0.01, 0.01)
-            sx, sy = rng.uniform(0.28, 0.34), rng.uniform(0.20, 0.22)
+            sx, sy = rng.uniform(0.28, 0.34), rng.uniform(0.19, 0.21)
             yaw = rng.uniform(-0.10, 0.10)
             top = rng.uniform(-0.03, 0.03)
             b = Block(f"s{i + 1}", (cx, cy, top - 0.05), (sx, sy, 0.1), yaw)
-            if all(_obb_gap(b, o) >= 0.015 for o in blocks):
+            if all(_obb_gap(b, o) >= MIN_GAP_M for o in blocks):
                 break
         else:  # pragma: no cover - the ranges above always leave room
             raise RuntimeError("could not place stones")

@@ -77,14 +77,6 @@ def retarget_hook(step_index: int, delta: tuple[float, float], at: float, log: d
     return hook
 
 
-LATE_SIDEWAYS = pytest.mark.xfail(
-    strict=True,
-    reason="issue 2 asks for 30-70 %: at 70 % a sideways or "
-    "backward 0.10 m change lands within 2 cm but the next step falls (the "
-    "preview's ZMP then leaves the stance sole; it knows no support limits)",
-)
-
-
 @pytest.mark.parametrize(
     ("direction_deg", "at"),
     [
@@ -95,8 +87,10 @@ LATE_SIDEWAYS = pytest.mark.xfail(
         (270, 0.5),
         (315, 0.6),
         (0, 0.7),
-        pytest.param(270, 0.7, marks=LATE_SIDEWAYS),
-        pytest.param(180, 0.7, marks=LATE_SIDEWAYS),
+        (90, 0.7),
+        (180, 0.7),
+        (225, 0.7),
+        (270, 0.7),
     ],
 )
 def test_mid_swing_retarget_lands_on_the_new_target(direction_deg, at):

@@ -106,10 +106,10 @@ def test_stepping_stones_ranges(seed):
     stones = [b for b in c.blocks if b.id[0] == "s" and b.id[1:].isdigit()]
     assert len(stones) == 11
     for s in stones:
-        assert 0.28 <= s.size[0] <= 0.34 and 0.20 <= s.size[1] <= 0.22 and abs(s.yaw) <= 0.10 and abs(s.top_z) <= 0.03
+        assert 0.28 <= s.size[0] <= 0.34 and 0.19 <= s.size[1] <= 0.21 and abs(s.yaw) <= 0.10 and abs(s.top_z) <= 0.03
     for i, s in enumerate(c.blocks):
         for o in c.blocks[i + 1 :]:
-            assert _obb_gap(s, o) >= 0.015 - 1e-9
+            assert _obb_gap(s, o) >= 0.03 - 1e-9
     xs = [s.center[0] for s in stones]
     assert np.all(np.diff(xs) <= 0.3 + 0.03)
 
