@@ -157,9 +157,9 @@ def narrow_path(seed: int = 0) -> Course:
 
 def stairs(seed: int = 0) -> Course:
     rng = np.random.default_rng(seed)
-    blocks = [_slab("start", -0.6, 0.3, 0.0, 1.0, top=0.0, depth=0.4)]
+    blocks = [_slab("start", -0.6, 0.2, 0.0, 1.0, top=0.0, depth=0.4)]
     footholds = []
-    top, x0, tread = 0.0, 0.3, 0.30
+    top, x0, tread = 0.0, 0.2, 0.30
     for i in range(5):
         top += rng.uniform(0.05, 0.10)
         blocks.append(_slab(f"stair{i + 1}", x0, x0 + tread, 0.0, 1.0, top=top, depth=0.4 + top))
