@@ -70,6 +70,8 @@ def process_commands(ns: argparse.Namespace, summary: str, log: str | None) -> d
     cmds["motion"] += ["--summary", summary]
     if log:
         cmds["motion"] += ["--log", log]
+        if getattr(ns, "log_depth", 0):
+            cmds["motion"] += ["--log-depth", str(ns.log_depth)]
     if ns.timeout is not None:
         cmds["motion"] += ["--timeout", str(ns.timeout)]
     if ns.viewer:

@@ -110,6 +110,10 @@ class MotionNode:
         self.pub_status = topic_publisher(session, keys, "status", process="motion")
         self.steps_in = topic_mailbox(session, keys, "footsteps")
         self.board = StatusBoard(session, keys)
+        # the flight recorder also keeps what the vision side produced (map summaries, depth frames)
+        self.maps_in = topic_mailbox(session, keys, "map_summary") if logger else None
+        self.depth_in = topic_mailbox(session, keys, "depth_frame") if logger and ns.log_depth else None
+        self._n_depth = 0
         left, right = start_poses(course)
         self.world = World(course)
         self.controller = Controller(cfg.controller, left, right)
@@ -405,6 +409,8 @@ class MotionNode:
                              phase=int(c.gait.phase), q=self.loop.obs.q.tolist() if hasattr(self.loop.obs, "q") else [],
                              q_ref=c.q_cmd.tolist())
             self.post_tick_steps()
+        if lg and lp.ticks % 25 == 0:
+            self._record_vision_side(lg)
         now = time.monotonic()
         if now - self._t_status >= self.cfg.status_period_s:
             self._t_status = now
@@ -415,6 +421,25 @@ class MotionNode:
             print(f"[motion] t={t:6.2f} s  steps {len(lp.steps):3d}  x={mid[0]:5.2f} m  plans {self.n_plans} "
                   f"(refused {self.n_refused}, failed {self.n_failed_plans})  mid-swing replans {self.midswing_replans}",
                   flush=True)
+
+    def _record_vision_side(self, lg) -> None:
+        """Newest map summary (and every `--log-depth`-th depth frame) into the log; 20 Hz at most."""
+        if self.maps_in is not None:
+            ms, _ = self.maps_in.take()
+            if ms is not None:
+                lg.log_map_summary(ms.frame_seq, {k: v / 1e6 for k, v in ms.stage_ns.items()}, ms.regions,
+                                   ms.sim_time_s)
+                if ms.grid_z is not None:
+                    lg.log_grid(ms.grid_z, ms.grid_origin_xy, ms.grid_resolution_m, ms.sim_time_s)
+        if self.depth_in is not None:
+            fr, _ = self.depth_in.take()
+            if fr is not None:
+                self._n_depth += 1
+                if self._n_depth % max(1, self.ns.log_depth) == 0:
+                    k = fr.intrinsics
+                    lg.log_depth(np.asarray(fr.depth, np.float32) * 1e-3, frame_seq=fr.seq,
+                                 intrinsics=(k.fx, k.fy, k.cx, k.cy), camera_pos=fr.camera.pos,
+                                 camera_quat_wxyz=fr.camera.quat, sim_time_s=fr.sim_time_s)
 
     def post_tick_steps(self) -> None:
         """Log every newly landed step, and blocks that moved since the last look."""
@@ -516,7 +541,7 @@ def main(ns: argparse.Namespace) -> int:
     if ns.log:
         from shared.recorder import open_run_log
 
-        logger = open_run_log(ns.log, state_rate_hz=cfg.log_state_hz)
+        logger = open_run_log(ns.log, state_rate_hz=cfg.log_state_hz, depth_every=1 if ns.log_depth else 0)
         logger.log_config({"motion": dataclasses.asdict(cfg),
                            "course": course.to_json(), "seed": ns.seed, "mode": ns.mode})
     node = MotionNode(ns, cfg, course, session, keys, logger)

@@ -109,6 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     run_args(s, "realtime")
     s.add_argument("--log", default=None, help="MCAP log path (default runs/<course>-seed<N>-<time>.mcap)")
     s.add_argument("--no-log", action="store_true", help="write no MCAP log")
+    s.add_argument("--log-depth", type=int, default=0, metavar="N", help="log every N-th depth frame (replay)")
     s.add_argument("--summary", default=None, help="summary JSON path")
     s.add_argument("--timeout", type=float, default=None, help="sim-time limit [s]")
     s.add_argument("--viewer", action="store_true")
@@ -125,6 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--wait-peers", type=float, default=30.0, help="wait this long for vision and camera [s]"
     )
+    s.add_argument("--log-depth", type=int, default=0, metavar="N",
+                   help="also log every N-th depth frame (for `stepstone replay`); 0 = none")
     bus_args(s)
     s.set_defaults(func=_lazy("motion_pc.node"))
 
