@@ -75,7 +75,11 @@ def main(ns: argparse.Namespace) -> int:
     if ns.json:
         print(json.dumps({"course": ns.course, "table": t, "runs": [
             {k: r.get(k) for k in ("seed", "result", "mean_speed_mps", "distance_m", "sim_time_s", "wall_time_s")}
-            | {"mid_swing_replans": sum(1 for st in r.get("steps", []) if st.get("replanned_mid_swing"))}
+            | {"mid_swing_replans": sum(1 for st in r.get("steps", []) if st.get("replanned_mid_swing")),
+               "worst_edge_margin_m": min((st["edge_margin_m"] for st in r.get("steps", [])
+                                           if st.get("edge_margin_m") is not None), default=None),
+               "worst_step": min(r.get("steps", []) or [{}], key=lambda st: st.get("edge_margin_m") or 9.0),
+               "motion": r.get("motion")}
             for r in rows]}, indent=1))
     else:
         print(f"{ns.course}: {t['completed']}/{t['runs']} completed, {t['fell']} fell, {t['stopped']} stopped, "

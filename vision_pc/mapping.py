@@ -58,10 +58,10 @@ class MappingConfig:
     )
     min_depth_m: float = 0.25  # returns nearer / farther are ignored [m]
     max_depth_m: float = 5.0
-    height_window_m: tuple[float, float] = (
-        -1.35,
-        -0.20,
-    )  # plane heights kept, relative to the camera
+    # plane heights kept, relative to the camera. The low end drops the pit floor (0.6 m below the
+    # stones) down to a camera height of 0.60 m: walking, the camera is at 0.77-0.82 m, and at
+    # -1.35 m the floor became a 0.5 m^2 "steppable" region once the camera dipped to 0.745 m
+    height_window_m: tuple[float, float] = (-1.20, -0.20)
     # expected depth noise of the sensor (1 sigma along the ray: sigma_m + sigma_per_m * range);
     # 0 for exact depth. A pixel is on a plane within inlier_min_m + inlier_sigmas * sigma.
     sensor_sigma_m: float = 0.001
@@ -74,7 +74,6 @@ class MappingConfig:
     membership: float = 0.5  # bilinear share of pixels on a plane for a cell to take it
     edge_margin_m: float = 0.002  # outlines are drawn this much inside the estimated edge
     fold_edges: bool = True  # locate edges with a visible side face from that face's pixels
-    close_notches_m: float = 0.02  # morphological closing radius per region [m] (0: off)
     fill_notch_passes: int = (
         2  # empty cells with >= 3 of 4 neighbours on one region join it (noise holes)
     )
@@ -202,7 +201,9 @@ def build_map(
     nx, ny = nx0 + 2 * mc, ny0 + 2 * mc
     gx0 = cfg.roi_x_m[0] - mc * res
     gy0 = cfg.roi_y_m[0] - mc * res
-    box = (gx0, gx0 + nx * res, gy0, gy0 + ny * res, z_lo - 0.05, z_hi + 0.05)
+    # no margin below the window: the window is what drops the pit floor (a 5 cm margin kept the
+    # floor 0.6 m down whenever the camera was below 0.80 m, as it is when walking)
+    box = (gx0, gx0 + nx * res, gy0, gy0 + ny * res, z_lo, z_hi + 0.05)
     pc = depth_to_points(d, intrinsics, T_map_cam, cfg.min_depth_m, cfg.max_depth_m, box)
     t1 = time.perf_counter()
     timings["points"] = (t1 - t0) * 1e3
@@ -211,7 +212,8 @@ def build_map(
     px, py, pz = pc.pts
 
     # ---- segment: height grid, components, planes -------------------------------------------------
-    grid = height_grid(px, py, pz, gx0, gy0, nx, ny, res, cfg.segmentation.top_band_m)
+    sg = cfg.segmentation
+    grid = height_grid(px, py, pz, gx0, gy0, nx, ny, res, sg.top_band_m, sg.overhang_gap_m)
     planes, plane_lab = segment_planes(grid, cfg.segmentation, (z_lo, z_hi))
     t2 = time.perf_counter()
     timings["segment"] = (t2 - t1) * 1e3
@@ -274,9 +276,6 @@ def build_map(
     region, height = _despeckle(region, height)
     if cfg.fill_notch_passes:
         region, height = _fill_notches(region, height, planes, gx0, gy0, res, cfg.fill_notch_passes)
-    if cfg.close_notches_m > 0 and planes:
-        region, height = _close_regions(region, height, planes, gx0, gy0, res,
-                                        int(round(cfg.close_notches_m / res)))
     region = region[mc : mc + ny0, mc : mc + nx0]
     height = height[mc : mc + ny0, mc : mc + nx0]
     # keep regions large enough to stand on a part of, renumbered 0..n-1
@@ -497,45 +496,6 @@ def _fill_label_notches(lab: np.ndarray) -> np.ndarray:
         cnt = sum((b == a).astype(np.int8) for b in others)
         np.copyto(out, a, where=(out < 0) & (a >= 0) & (cnt >= 2))
     return out
-
-
-def _close_regions(
-    region: np.ndarray,
-    height: np.ndarray,
-    planes: list[Plane],
-    gx0: float,
-    gy0: float,
-    res: float,
-    radius: int,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Morphological closing of every region's mask (a (2r+1)^2 square), taking empty cells only.
-
-    Closes the notches a few cells wide that dropped and flying pixels cut into a top (measured: 2-cell
-    notches 3-4 cm deep at stone edges, which the 3-of-4 filler cannot reach and which made every
-    footstep on those stones fail the validity test). Closing leaves a convex outline unchanged, so
-    a rectangular top never grows past its edge."""
-    if radius <= 0:
-        return region, height
-    st = np.ones((2 * radius + 1, 2 * radius + 1), bool)
-    ny, nx = region.shape
-    objs = ndimage.find_objects(region.astype(np.int32) + 1)
-    for lab1, sl in enumerate(objs):
-        rid = lab1 - 1
-        if sl is None or rid < 0 or rid >= len(planes):
-            continue
-        i0, i1 = max(sl[0].start - radius, 0), min(sl[0].stop + radius, ny)
-        j0, j1 = max(sl[1].start - radius, 0), min(sl[1].stop + radius, nx)
-        sub = region[i0:i1, j0:j1]
-        m = sub == rid
-        closed = ndimage.binary_closing(np.pad(m, radius), structure=st)[radius:-radius, radius:-radius]
-        new = closed & (sub < 0)
-        if not new.any():
-            continue
-        ii, jj = np.nonzero(new)
-        sub[ii, jj] = rid
-        pl = planes[rid]
-        height[i0 + ii, j0 + jj] = pl.a * (gx0 + (j0 + jj + 0.5) * res) + pl.b * (gy0 + (i0 + ii + 0.5) * res) + pl.c
-    return region, height
 
 
 def _fill_notches(

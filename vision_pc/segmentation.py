@@ -6,8 +6,9 @@ merges stones a few cm apart in height into one tilted plane and costs ~46 ms pe
 
 1. `height_grid`: bin the points into map cells at the map resolution (this is the voxel
    downsample): per cell count and mean x/y/z of its top cluster (the points within `top_band_m`
-   of its highest one) and the z range of all its points. A cell whose range exceeds
-   `max_cell_range_m` holds two surfaces (a top and its side face, a riser) and is left out of
+   of its highest one) and the z range of its points. A cell whose range exceeds
+   `max_cell_range_m` holds two surfaces (a top and its side face, a riser; points more than
+   `overhang_gap_m` below its top, the pit floor seen under a slab, do not count) and is left out of
    growing and fitting; after the fit, planes grow over such cells whose top cluster lies on them
    (under a tilted stone's undercut face, which spans 4 cm in plan view at 14 deg, dropping them
    lost those 4 cm of the top).
@@ -49,6 +50,10 @@ class SegmentationConfig:
         0.012  # the surface of such a cell: its points within this of the highest [m]
     )
     grow_mixed_m: float = 0.05  # planes grow this far over such cells whose top fits them [m]
+    # points more than this below a cell's highest one are a surface seen beneath an overhang (the
+    # pit floor under a slab, through the gap before it), not a face of the top: they do not make
+    # the cell hold two surfaces. More than a slab's thickness (0.1 m) [m]
+    overhang_gap_m: float = 0.2
     fit_max_range_m: float = 0.008  # cells with a wider z range do not enter the plane fit [m]
     fit_max_cells: int = 3000  # about this many cells (evenly thinned) enter the plane fits
     max_step_m: float = 0.012  # height difference between neighbour cells of one surface [m]
@@ -116,13 +121,18 @@ def height_grid(
     ny: int,
     resolution_m: float,
     top_band_m: float = np.inf,
+    overhang_gap_m: float = np.inf,
 ) -> HeightGrid:
     """Bin map-frame points (x, y, z arrays) into an (ny, nx) grid; points outside get cell -1.
 
     Per cell the statistics are those of its top cluster: the points within `top_band_m` of the
     cell's highest point (all points with the default). A cell at a stone's edge also holds points
     of its side face (or, under a tilted stone, of an undercut face); the top cluster is the
-    surface one can stand on. `z_range` is the range of all the cell's points.
+    surface one can stand on. `z_range` is the range of the cell's points within `overhang_gap_m`
+    of its highest (all points with the default): the pit floor seen under a floating slab through
+    the gap before it lands in the slab's cells 0.6 m below its top, and counting it made those
+    cells two-surface cells, cut out of the slab's component (notches 3-4 cm deep, measured in
+    closed-loop frames with the camera at 0.77-0.80 m).
     """
     # floor by truncation after shifting by a whole number of cells (points far outside: cell -1)
     ix = ((x - x_min_m) * (1.0 / resolution_m) + 1.0).astype(np.int64) - 1
@@ -138,12 +148,21 @@ def height_grid(
     zmin = np.full(ncell, np.inf, np.float32)
     np.maximum.at(zmax, c, pz)
     np.minimum.at(zmin, c, pz)
+    spread = bool((zmax - zmin > top_band_m).any())  # some cell has points below its top cluster
+    if np.isfinite(overhang_gap_m) and spread:
+        far = pz < zmax[c] - np.float32(overhang_gap_m)
+        if far.any():  # the range of those cells without their far points (rare: one more pass)
+            hit = np.zeros(ncell, bool)
+            hit[c[far]] = True
+            zmin[hit] = np.inf
+            near = hit[c] & ~far
+            np.minimum.at(zmin, c[near], pz[near])
     rng = np.where(zmax >= zmin, zmax - zmin, 0.0).astype(np.float32)
     cnt = np.bincount(c, minlength=ncell)
     sz = np.bincount(c, weights=pz, minlength=ncell)
     sx = np.bincount(c, weights=px, minlength=ncell)
     sy = np.bincount(c, weights=py, minlength=ncell)
-    if np.isfinite(top_band_m) and (rng > top_band_m).any():
+    if np.isfinite(top_band_m) and spread:
         # remove the points below the top cluster of the few cells that have any
         low = np.flatnonzero(pz < zmax[c] - np.float32(top_band_m))
         cl = c[low]

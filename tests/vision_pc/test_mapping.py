@@ -512,6 +512,44 @@ def test_moved_stone_appears_moved_in_next_frame():
     assert before.contains_xy(m1.cells_to_world(ii, jj), margin=0.01).sum() > 200
 
 
+# ---- walking height: the pit floor under the slabs ------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "camera_z_m, window_m",
+    [
+        (0.795, None),  # the closed-loop frame where every plan on s4 failed (seed 0, t = 2.86 s)
+        (0.745, (-1.35, -0.20)),  # a window that reaches the floor: the floor still cuts nothing
+    ],
+)
+def test_walking_height_frame_keeps_stone_whole(camera_z_m, window_m):
+    """Stepping stones seed 0 from the torso pose of a failed closed-loop plan, noise on (fixed
+    seed). Rays through the gap before s4 see the pit floor under the slab, 0.6 m below its top in
+    its cells; kept by the crop (camera below 0.80 m) they made those cells two-surface cells and cut
+    notches 3-4 cm deep into both long edges of s4, so the validity test rejected every pose on it.
+    Now a sole at s4's centre is valid and no cell more than 1 cm inside s4 is off its region."""
+    course = BUILTIN["stepping-stones"](0)
+    s4 = next(b for b in course.blocks if b.id == "s4")
+    cam_cfg = CameraConfig()
+    torso_z = camera_z_m - cam_cfg.mount_offset_m[2]
+    with DepthCamera(course, cam_cfg) as cam:
+        f = cam.render(standing_torso_pose(0.628, -0.069, 0.041, 0.0, height_m=torso_z))
+    assert f.camera_pose_world_true[2, 3] == pytest.approx(camera_z_m, abs=1e-6)
+    cfg = NOISY if window_m is None else MappingConfig(height_window_m=window_m)
+    m = map_from_frame(f, cfg)
+    from vision_pc.safety import validity_test
+
+    ok, rid, _ = validity_test(
+        m, np.array([s4.center[0]]), np.array([s4.center[1]]), np.array([s4.yaw])
+    )
+    assert ok[0], "a sole at s4's centre is not a valid footstep"
+    ii, jj = np.nonzero(np.ones(m.shape, bool))
+    xy = m.cells_to_world(ii, jj)
+    deep = s4.contains_xy(xy) & (s4.edge_distance_xy(xy) > 0.01)
+    off = deep & (m.region[ii, jj] != rid[0])
+    assert not off.any(), f"notch cells > 1 cm inside s4: {np.round(xy[off], 3).tolist()}"
+
+
 # ---- bad frames ---------------------------------------------------------------------------------
 
 

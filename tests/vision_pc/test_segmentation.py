@@ -36,7 +36,7 @@ def grid_of(*parts, nx=100, ny=60, x0=0.0, y0=-0.3):
     x = np.concatenate([p[0] for p in parts]).astype(np.float32)
     y = np.concatenate([p[1] for p in parts]).astype(np.float32)
     z = np.concatenate([p[2] for p in parts]).astype(np.float32)
-    return height_grid(x, y, z, x0, y0, nx, ny, RES, CFG.top_band_m)
+    return height_grid(x, y, z, x0, y0, nx, ny, RES, CFG.top_band_m, CFG.overhang_gap_m)
 
 
 def test_height_grid_statistics_and_top_cluster():
@@ -61,6 +61,24 @@ def test_height_grid_statistics_and_top_cluster():
         RES,
     )
     assert g.cell_of_point[0] == -1 and g.count.sum() == 0
+
+
+def test_floor_seen_under_an_overhang_does_not_make_a_two_surface_cell():
+    """The pit floor seen under a floating slab lands in the slab's cells 0.6 m below its top: the
+    cell stays one surface (its range is that of its top); a side-face point 10 cm down does not."""
+    x = np.array([0.005, 0.006, 0.004, 0.015, 0.016, 0.014], np.float32)
+    y = np.full(6, 0.005, np.float32)
+    z = np.array([0.10, 0.102, -0.50, 0.10, 0.101, 0.0], np.float32)  # floor / face point
+    g = height_grid(x, y, z, 0.0, 0.0, 2, 1, RES, CFG.top_band_m, CFG.overhang_gap_m)
+    assert g.z_range[0, 0] == pytest.approx(0.002, abs=1e-6)
+    assert g.z_range[0, 1] == pytest.approx(0.101, abs=1e-6)
+    assert g.z[0, 0] == pytest.approx(0.101, abs=1e-6) and list(g.count[0]) == [2, 2]
+    # a slab whose cells in a band hold floor points keeps that band: one plane, no hole
+    top = sample_top(0.10, 0.40, -0.10, 0.10, lambda x, y: np.full(x.shape, 0.01))
+    fx, fy = np.meshgrid(np.arange(0.1812, 0.32, 0.004), np.arange(-0.0988, 0.1, 0.004))
+    floor = (fx.ravel(), fy.ravel(), np.full(fx.size, -0.59))
+    planes, lab = segment_planes(grid_of(top, floor), CFG, (-0.5, 0.5))
+    assert len(planes) == 1 and (lab[21:39, 11:39] == 0).all()
 
 
 def test_fill_gaps_bridges_short_runs_only():
