@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from shared.bus import free_tcp_port
+from shared.analysis import analyze
 from shared.recorder import read_log
 
 pytestmark = pytest.mark.slow
@@ -103,7 +104,10 @@ def test_vision_killed_mid_course_motion_stops_safely(tmp_path):
     assert doc["motion"]["fall_reason"] is None
     assert len(doc["steps"]) <= killed_at_steps + 2 + 1  # the step under way, at most one more
     topics = {m.topic for m in read_log(mcap)}
-    assert {"/summary", "/steps/landed", "/loop"} <= topics
+    assert {"/summary", "/steps/landed", "/loop", "/latency", "/sdb"} <= topics
+    # the log explains the run: `stepstone analyze` recomputes the summary's figures from it
+    report = analyze(mcap)
+    assert report["agreement"]["ok"], report["agreement"]
 
 
 @pytest.mark.xfail(strict=True, reason="issue 5 acceptance not yet met: the closed loop falls after a few "
