@@ -3,6 +3,14 @@
     sense -> estimate -> gait / SDB -> ZMP reference + preview (every tick: short cycle) ->
     swing (re-targeted when footstep 0 of the SDB changed) -> stabilise -> IK -> joint set points
 
+The preview plans the LIPM around the swing legs' own ZMP shift (`swing_zmp`, a simplified
+dynamics filter): it is fed p_ref - dp, and the stabiliser's reference is the pattern's ZMP plus dp,
+so that the robot's multi-body ZMP tracks p_ref. A landing change too late for the swing's time
+(its planned foot acceleration beyond `retarget_acc_max_mps2`) lengthens the swing: balance
+control's write into the SDB (paper §VI-A). The servo set points of unloaded legs carry a velocity
+feed-forward; in the stabiliser's torque mode the loaded ankles' set points are computed from the
+encoders so that the position servo applies the wanted ankle torque.
+
 Whole-body reference: the preview gives the CoM in x, y (plus the stabiliser's damping correction);
 its height is the constant LIPM height above the mean support height of the two feet (the swing
 foot's share moves from its lift-off height to its target's: stairs, uneven stones). The torso is
@@ -100,6 +108,14 @@ class ControllerConfig:
     # velocity feed-forward of the servo set points: "off", "swing" (legs not in contact) or "all"
     servo_velocity_ff: str = "swing"
 
+    def __post_init__(self) -> None:
+        if self.servo_velocity_ff not in ("off", "swing", "all"):
+            raise ValueError(
+                f"servo_velocity_ff must be 'off', 'swing' or 'all', got {self.servo_velocity_ff!r}"
+            )
+        if min(self.retarget_acc_max_mps2) <= 0 or self.retarget_extension_step_s <= 0:
+            raise ValueError("need retarget_acc_max_mps2 > 0 and retarget_extension_step_s > 0")
+
 
 _SERVO_KP = robot.SERVO_KP * 2  # per joint of the controller's order (left leg, right leg)
 _SERVO_KV = tuple(kv + robot.JOINT_DAMPING for kv in robot.SERVO_KV * 2)  # servo + joint damping
@@ -179,7 +195,7 @@ class Controller:
         self._swing_target = np.zeros(4)  # x, y, z, yaw the swing is heading to
         self._swing_p0 = np.zeros(4)
         self._swing_version = -1
-        self._support_rate = 0.0
+        self._support_acc = 0.0
         self._q_vff_prev = np.zeros(robot.N_JOINTS)
         self._vff_ready = False
         self.event = NO_EVENT
@@ -304,7 +320,6 @@ class Controller:
         est = self.estimator
         st = self.stabilizer
         z_sup = self._support_height()
-        zd_ref = self._support_rate
         st.update(
             contact,
             self.feet_ref,
@@ -316,7 +331,7 @@ class Controller:
             est.fz,
             est.cop_local,
             est.fxy,
-            zd_ref,
+            self._support_acc,
         )
         # offsets apply to both soles: they leak to zero in swing, so lift-off does not jump
         self.feet_ref[0, 2] += st.dz[0] + st.dz_common
@@ -332,8 +347,8 @@ class Controller:
         return self.q_cmd
 
     def _servo_feed_forward(self) -> None:
-        """Velocity feed-forward through the position servos: q* = q_ik + (k_v / k_p) q_ik' (the
-        servo's damping then acts on the tracking error, not on the motion: no lag of k_v/k_p q')."""
+        """Velocity feed-forward through the position servos: q* = q_ik + (k_v / k_p) q_ik', so the
+        servo's damping acts on the tracking error, not on the motion (no k_v/k_p q' of lag)."""
         mode = self.cfg.servo_velocity_ff
         if mode == "off":
             return
@@ -401,15 +416,16 @@ class Controller:
         a height moving smoothly from its lift-off height to its target's, so the CoM steps up or
         down with the feet (stairs, uneven stones) and is continuous at lift-off and touchdown."""
         g, poses = self.gait, self.sdb.poses
-        self._support_rate = 0.0  # [m/s] its rate of change (the vertical damping's reference)
+        self._support_acc = 0.0  # [m/s^2] its acceleration (the vertical damping's reference)
         if g.phase != SINGLE:
             return 0.5 * (poses[0, 2] + poses[1, 2])
         k = g.swing_side
-        u = g.elapsed_s / g.duration_s
+        T = g.duration_s
+        u = g.elapsed_s / T
         s = min(1.0, max(0.0, u))
         dz = self._swing_target[2] - self._swing_p0[2]
         if 0.0 < u < 1.0:
-            self._support_rate = 0.5 * dz * 30.0 * s * s * (1.0 - s) * (1.0 - s) / g.duration_s
+            self._support_acc = 0.5 * dz * 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / (T * T)
         s = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
         z_swing = self._swing_p0[2] + s * dz
         return 0.5 * (poses[1 - k, 2] + z_swing)

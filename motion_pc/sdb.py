@@ -360,7 +360,9 @@ class StepDataBuffer:
         elif not math.isfinite(t):
             reason = f"t_single_s is not finite ({t})"
         elif t < self._steps[0, F_T_SINGLE] - 1e-9:
-            reason = f"t_single_s={t:.3f} shorter than the swing's {self._steps[0, F_T_SINGLE]:.3f} s"
+            reason = (
+                f"t_single_s={t:.3f} shorter than the swing's {self._steps[0, F_T_SINGLE]:.3f} s"
+            )
         elif t > self.cfg.t_single_max_s + 1e-12:
             reason = f"t_single_s={t:.3f} above t_single_max_s={self.cfg.t_single_max_s} s"
         ok = not reason
@@ -373,7 +375,9 @@ class StepDataBuffer:
         self.history.append(
             WriteRecord(float(now_s), source, ok, reason, self._n, False, True, self._version)
         )
-        return WriteResult(ok, reason, -1 if ok else 0, "" if ok else "timing", False, self._version)
+        return WriteResult(
+            ok, reason, -1 if ok else 0, "" if ok else "timing", False, self._version
+        )
 
     def touchdown(self, side: int, measured_pose: Sequence[float] | None = None) -> None:
         """Touchdown of the swinging foot: pops footstep 0, the foot's pose becomes `measured_pose`.

@@ -20,11 +20,13 @@
     vertical and horizontal sole forces, h the ankle height), which the controller turns into a
     set point of the position servo from the encoder: q* = q + (tau + k_v q') / k_p. The vertical
     force split follows by leg-length control: a feed-forward of the legs' vertical compliance
-    (each sole lowered by f_des / k_leg, the part common to both as a raised CoM) plus the foot
-    force difference feedback ([8]: d(dz)/dt from the force-difference error, leaking to zero).
-(c) Vertical damping: the commanded CoM height gets -k_z z_c' (measured through the soles' total
-    vertical force, see `update`), which damps the bounce of the body on its stiff, lightly damped
-    legs after a touchdown (the force oscillation it causes moves every sole's CoP).
+    (each sole lowered by f_des / k_leg: without it the just-landed sole takes its load only after
+    the slow feedback has pushed it the ~4 mm the other leg sags, and the ZMP lags the transfer)
+    plus the foot force difference feedback ([8]: d(dz)/dt from the force-difference error,
+    leaking to zero); a swing sole touching down early is lifted by its force / k_td.
+(c) Vertical damping: the commanded CoM height gets -k_z (z_c' - z_c'_ref) (measured through the
+    soles' total vertical force, see `update`), which damps the bounce of the body on its stiff,
+    lightly damped legs after a touchdown (the force oscillation it causes moves every sole's CoP).
 
 Each part switches off in `StabilizerConfig` so its effect can be shown.
 """
@@ -281,12 +283,13 @@ class Stabilizer:
         fz: np.ndarray,
         cop_local: np.ndarray,
         fxy: np.ndarray | None = None,
-        comd_z_ref: float = 0.0,
+        comdd_z_ref: float = 0.0,
     ) -> None:
         """One tick. `contact`: which soles support; `feet` (2, 4) their reference poses (x, y, z, yaw);
         `com`, `comd` estimated (xy, or xyz for the vertical damping), `com_ref`, `comd_ref`,
         `zmp_ref` the pattern's (xy); `fz` (2,), `cop_local` (2, 2) and `fxy` (2, 2, sole frame;
-        None = 0) measured per sole; `comd_z_ref` the commanded CoM height's rate [m/s]."""
+        None = 0) measured per sole; `comdd_z_ref` the commanded CoM height's acceleration [m/s^2]
+        (stairs: the vertical damping lets the planned vertical motion through)."""
         cfg, om, dt = self.cfg, self.omega, self.dt
         # (a) vibration damping: state feedback onto the commanded CoM
         if cfg.damping_enabled:
@@ -385,7 +388,9 @@ class Stabilizer:
         # frequencies, without differentiating the kinematic height (which jumps with a rocking sole)
         if cfg.vertical_damping_enabled and n_contact > 0:
             f = (fz[0] if contact[0] else 0.0) + (fz[1] if contact[1] else 0.0)
-            self._dcz += -cfg.vertical_damping_s * (f - self.weight_n) / self.mass * dt
+            self._dcz += (
+                -cfg.vertical_damping_s * ((f - self.weight_n) / self.mass - comdd_z_ref) * dt
+            )
             self._dcz -= dt / cfg.vertical_leak_s * self._dcz
             self._dcz = min(cfg.vertical_max_m, max(-cfg.vertical_max_m, self._dcz))
         else:

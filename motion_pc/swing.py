@@ -11,13 +11,17 @@ edge of the block it leaves nor hit the edge of a higher block it lands on.
 again quintics with those initial conditions), so position, velocity and acceleration stay
 continuous, and the foot still lands exactly on the new target with zero velocity at the planned
 touchdown time. Late retargets (the SDB refuses those with less than 0.08 s left) degrade
-gracefully: the descent is compressed, never below `min_segment_s`, and nothing becomes NaN.
+gracefully: the descent is compressed, never below `min_segment_s`, and nothing becomes NaN; the
+caller may lengthen the swing with the retarget (`duration_s`). With `touchdown_speed_mps` > 0 the
+descent meets the landing height moving down at that speed (the sole touches at the planned time
+instead of hovering a fraction of a millimetre above the ground for its last tens of ms).
 
 Times are measured from lift-off [s]; poses are (x, y, z, yaw) [m, rad]; z is the sole's height.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -57,8 +61,9 @@ class SwingConfig:
         return 1.0 - (self.rise_fraction + self.descend_fraction) * s
 
 
+@functools.lru_cache(maxsize=512)
 def _min_jerk_inverse(f: float) -> float:
-    """tau in [0, 1] with 10 t^3 - 15 t^4 + 6 t^5 = f."""
+    """tau in [0, 1] with 10 t^3 - 15 t^4 + 6 t^5 = f (memoised: the same few ratios recur)."""
     lo, hi = 0.0, 1.0
     for _ in range(60):
         m = 0.5 * (lo + hi)
@@ -213,7 +218,9 @@ class SwingTrajectory:
             col += 2.0 * c2
         return out
 
-    def peak_horizontal_acc(self, t_from: float, yaw: float, samples: int = 16) -> tuple[float, float]:
+    def peak_horizontal_acc(
+        self, t_from: float, yaw: float, samples: int = 16
+    ) -> tuple[float, float]:
         """Largest |acceleration| [m/s^2] of the planned horizontal travel from `t_from` on, along
         and across the heading `yaw` (sampled; for the retarget's timing check, not per tick)."""
         t0 = max(t_from, self._h_t0) - self._h_t0
@@ -304,7 +311,9 @@ class SwingTrajectory:
         if duration_s is not None:
             ext = float(duration_s) - self._T
             if not (math.isfinite(ext) and ext >= 0.0):
-                raise ValueError(f"duration_s must be >= the planned {self._T} s, got {duration_s!r}")
+                raise ValueError(
+                    f"duration_s must be >= the planned {self._T} s, got {duration_s!r}"
+                )
             if ext > 0.0:
                 self._T += ext
                 if t_s < self._t_d:

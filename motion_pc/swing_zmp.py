@@ -10,8 +10,11 @@ such term is the swing leg: its links sit well below the CoM and accelerate with
 
 a_foot being the swing foot's horizontal acceleration and k_s [s^2] the leg's "lever" (each link's
 acceleration taken as the foot's scaled by its height fraction between hip and sole;
-`swing_leg_gain_s2`). Feeding the preview the reference p_ref - dp over its whole horizon makes the
-pattern's CoM lean against the coming leg swings, so that the robot's multi-body ZMP tracks p_ref.
+`swing_leg_gain_s2`: 1.5e-3 s^2 for this robot). Feeding the preview the reference p_ref - dp over
+its whole horizon makes the pattern's CoM lean against the coming leg swings, so that the robot's
+multi-body ZMP tracks p_ref. The default gain, 2.4e-3 s^2, is the one measured best in MuJoCo (the
+rigid-lever model leaves out e.g. the torso's reaction and the knee's own swing); a regression of
+the measured ZMP's deviation from the whole-body LIPM on the swing foot's acceleration gave 1.9e-3.
 
 `fill` gives dp for the N rows of the horizon: the current swing from its own (possibly
 re-targeted) trajectory, the future ones as the rest-to-rest quintics `SwingTrajectory.start` will
@@ -62,6 +65,12 @@ class SwingZmpConfig:
     gain_s2: float | None = 0.0024
     hip_height_m: float = 0.61  # [m] hip above the stance sole while walking (mass-model lever)
     max_future_steps: int = 8  # future swings evaluated inside the horizon
+
+    def __post_init__(self) -> None:
+        if self.gain_s2 is not None and not (0.0 <= self.gain_s2 < 0.05):
+            raise ValueError(f"gain_s2 must be in [0, 0.05) s^2, got {self.gain_s2!r}")
+        if self.hip_height_m <= 0 or self.max_future_steps < 0:
+            raise ValueError("need hip_height_m > 0 and max_future_steps >= 0")
 
 
 class SwingZmp:

@@ -235,6 +235,35 @@ def test_midswing_retarget_rules():
     assert_unchanged(sdb, snap)
 
 
+def test_balance_control_may_lengthen_the_swing_in_progress():
+    sdb = in_swing()
+    v0 = sdb.version
+    res = sdb.extend_swing(TS + 0.12, source="stabilizer", now_s=0.4)
+    assert res.ok and sdb.peek(0)[5] == pytest.approx(TS + 0.12) and sdb.version == v0 + 1
+    rec = sdb.history[-1]
+    assert rec.ok and rec.source == "stabilizer" and rec.midswing
+    # a later planner write with the swing's original timing keeps the extension...
+    moved = walk(4)
+    moved[0] = moved[0]._replace(y=0.14)
+    res = sdb.write(moved, source="planner", now_s=0.45, swing_state=((0.2, 0.1), 0.3))
+    assert res.ok and sdb.peek(0)[5] == pytest.approx(TS + 0.12)
+    # ...as does a write that repeats the extended one; any other timing is refused
+    assert sdb.write(list(sdb.steps), source="planner", now_s=0.46).ok
+    res = sdb.write([moved[0]._replace(t_single_s=TS + 0.05)], source="p", now_s=0.47)
+    assert not res.ok and res.rule == "timing"
+    # shorter, beyond the limit, non-finite, or with no swing under way: refused, buffer untouched
+    snap = snapshot(sdb)
+    for t in (TS, 2.5, math.nan):
+        res = sdb.extend_swing(t, source="stabilizer", now_s=0.5)
+        assert not res.ok and res.rule == "timing" and not sdb.history[-1].ok
+        assert_unchanged(sdb, snap)
+    idle = fresh()
+    assert idle.write(walk(4), source="test", now_s=0.0).ok
+    snap = snapshot(idle)
+    assert not idle.extend_swing(TS + 0.1, source="stabilizer", now_s=0.1).ok
+    assert_unchanged(idle, snap)
+
+
 def test_unchanged_target_needs_no_swing_state_and_tiny_changes_keep_it():
     sdb = in_swing()
     same = walk(4)

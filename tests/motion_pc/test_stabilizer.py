@@ -214,3 +214,88 @@ def test_damping_opposes_the_velocity_error_and_switches_off():
         np.zeros((2, 2)),
     )
     assert np.all(off.dcom == 0.0)
+
+
+def stance_right(st: Stabilizer, fz: np.ndarray, fxy: np.ndarray | None = None, n: int = 1) -> None:
+    """n ticks of single support on the right sole (FEET[1]) with the cZMP 2 cm ahead of it."""
+    zero = np.zeros(2)
+    com = np.array([0.3, -0.1, 0.7])
+    for _ in range(n):
+        st.update(
+            (False, True),
+            FEET,
+            com,
+            zero,
+            com[:2],
+            zero,
+            np.array([0.3 + 0.02 * math.cos(0.2), -0.1 + 0.02 * math.sin(0.2)]),
+            fz,
+            np.zeros((2, 2)),
+            fxy,
+        )
+
+
+def test_torque_mode_asks_the_ankle_for_the_cop_target_at_the_measured_load():
+    st = make()
+    fxy = np.array([[0.0, 0.0], [10.0, -4.0]])  # ground's horizontal push on the right sole
+    stance_right(st, np.array([0.0, 0.8 * W]), fxy)
+    h = robot.ANKLE_HEIGHT_M
+    cx, cy = st.cop_des[1]
+    assert cx == pytest.approx(0.02, abs=1e-9) and cy == pytest.approx(0.0, abs=1e-9)
+    # pitch: f_z cop_x + h f_x (toes pressed for a CoP ahead); roll: -(f_z cop_y + h f_y)
+    assert st.ankle_tau[1, 0] == pytest.approx(0.8 * W * cx + h * 10.0)
+    assert st.ankle_tau[1, 1] == pytest.approx(-(0.8 * W * cy + h * -4.0))
+    assert st.ankle_tau_weight[1] == 1.0 and st.ankle_tau_weight[0] == 0.0
+    # a lightly loaded sole blends in, in proportion to its load
+    stance_right(st, np.array([0.0, 0.15 * W]), fxy)
+    assert st.ankle_tau_weight[1] == pytest.approx(0.15 / st.cfg.ankle_torque_load_ratio)
+    for kw in (dict(ankle_mode="admittance"), dict(ankle_enabled=False)):
+        other = make(**kw)
+        stance_right(other, np.array([0.0, 0.8 * W]), fxy)
+        assert np.all(other.ankle_tau_weight == 0.0)
+    with pytest.raises(ValueError, match="ankle_mode"):
+        StabilizerConfig(ankle_mode="stiff")
+
+
+def test_leg_compliance_feed_forward_lowers_the_loaded_sole():
+    st = make()
+    stance_right(st, np.array([0.0, W]))
+    k = st.cfg.leg_stiffness_n_per_m
+    # the stance sole goes down by W / k overall, the swing sole not at all
+    assert st.dz[1] + st.dz_common == pytest.approx(-W / k, rel=1e-6)
+    assert st.dz[0] + st.dz_common == pytest.approx(0.0, abs=1e-12)
+    off = make(force_enabled=False)
+    stance_right(off, np.array([0.0, W]))
+    assert off.dz_common == 0.0 and np.all(off.dz == 0.0)
+
+
+def test_a_swing_sole_touching_early_is_lifted_and_lets_go_on_contact():
+    st = make()
+    stance_right(st, np.array([40.0, W - 40.0]), n=20)  # left (swing) sole already feels 40 N
+    lift = st.dz[0] + st.dz_common
+    assert lift == pytest.approx(40.0 / st.cfg.touchdown_stiffness_n_per_m, rel=0.05)
+    for _ in range(100):  # double support: the lift leaks out
+        st.update(
+            (True, True),
+            FEET,
+            np.array([0.15, 0.0, 0.7]),
+            np.zeros(2),
+            np.array([0.15, 0.0]),
+            np.zeros(2),
+            np.array([0.15, 0.0]),
+            np.full(2, W / 2),
+            np.zeros((2, 2)),
+        )
+    assert abs(st._td[0]) < 0.01 * lift
+
+
+def test_vertical_damping_lowers_the_com_while_the_soles_push_it_up():
+    st = make()
+    stance_right(st, np.array([0.0, 1.3 * W]), n=10)  # accelerating upwards: z' grows
+    assert st.dcom_z < 0.0
+    z = st.dcom_z
+    stance_right(st, np.array([0.0, W]), n=600)  # at rest again: the correction leaks away
+    assert abs(st.dcom_z) < 0.01 * abs(z)
+    off = make(vertical_damping_enabled=False)
+    stance_right(off, np.array([0.0, 1.3 * W]), n=10)
+    assert off.dcom_z == 0.0

@@ -209,3 +209,72 @@ def test_sample_does_not_allocate_arrays():
     tracemalloc.stop()
     assert p2 is p and v2 is v
     assert peak - base < 1024
+
+
+@pytest.mark.parametrize(("z0", "z1"), [(0.0, 0.0), (0.0, 0.08), (0.1, 0.0), (0.05, 0.02)])
+def test_travel_window_of_a_future_swing_is_the_one_start_plans(z0, z1):
+    cfg = SwingConfig(edge_margin_m=0.005, descend_fraction=0.3)
+    sw = SwingTrajectory(cfg)
+    sw.start((0.0, 0.1, z0, 0.0), (0.5, 0.1, z1, 0.0), 0.4)
+    assert sw.travel_window_for(0.4, z0, z1) == pytest.approx(sw.travel_window_s, abs=1e-9)
+
+
+def test_horizontal_acceleration_rows_are_the_second_derivative_of_the_path():
+    sw = SwingTrajectory(SwingConfig())
+    sw.start(P0, P1, T)
+    sw.retarget((0.55, 0.2, 0.0, 0.0), 0.35)  # non-zero initial velocity and acceleration
+    dt = 0.002
+    out = np.zeros((int(T / dt) + 20, 2))
+    sw.horizontal_acc(0.0, dt, out)
+    ts, pos, _ = samples(sw, 0.0, T, dt=1e-4)
+    num = np.gradient(np.gradient(pos[:, :2], 1e-4, axis=0), 1e-4, axis=0)
+    t0, t1 = sw.travel_window_s
+    for j in range(out.shape[0]):
+        t = j * dt
+        if t > T:
+            assert np.all(out[j] == 0.0)
+        elif t0 + 0.005 < t < t1 - 0.005:
+            i = int(round(t / 1e-4))
+            np.testing.assert_allclose(out[j], num[i], atol=0.05)
+        elif t < t0 - 1e-9:
+            assert np.all(out[j] == 0.0)
+
+
+def test_retarget_may_lengthen_the_swing_and_that_lowers_its_acceleration():
+    sw = SwingTrajectory(SwingConfig(edge_margin_m=0.005, descend_fraction=0.3))
+    sw.start(P0, P1, 0.4)
+    t_now = 0.28
+    p_old, v_old = (a.copy() for a in sw.sample(t_now))
+    new = (P1[0], P1[1] - 0.10, 0.0, 0.0)
+    trial = SwingTrajectory()
+    peaks = []
+    for d in (0.4, 0.45, 0.5, 0.55):
+        trial.copy_from(sw)
+        trial.retarget(new, t_now, d)
+        peaks.append(trial.peak_horizontal_acc(t_now, 0.0)[1])
+        assert trial.touchdown_s == pytest.approx(d)
+    assert peaks == sorted(peaks, reverse=True) and peaks[-1] < 0.5 * peaks[0]
+    assert sw.touchdown_s == pytest.approx(0.4)  # trials leave the live plan alone
+    sw.retarget(new, t_now, 0.52)
+    p, v = sw.sample(t_now)
+    np.testing.assert_allclose(p, p_old, atol=1e-12)
+    np.testing.assert_allclose(v, v_old, atol=1e-9)
+    assert sw.remaining_s(t_now) == pytest.approx(0.52 - t_now)
+    p, v = sw.sample(0.52)
+    np.testing.assert_allclose(p, new, atol=1e-12)
+    np.testing.assert_allclose(v, 0.0, atol=1e-12)
+    assert np.all(np.isfinite(samples(sw, t_now, 0.52)[1]))
+    with pytest.raises(ValueError):
+        sw.retarget(new, 0.3, 0.45)  # shorter than planned
+
+
+def test_touchdown_speed_meets_the_ground_moving_down():
+    sw = SwingTrajectory(SwingConfig(touchdown_speed_mps=0.15))
+    sw.start(P0, P1, T)
+    _, v = sw.sample(T - 1e-6)
+    assert v[2] == pytest.approx(-0.15, abs=1e-4)
+    ts, pos, _ = samples(sw)
+    assert pos[:, 2].min() >= -1e-12  # never below the landing height
+    p, v = sw.sample(T)
+    np.testing.assert_allclose(p, P1, atol=1e-12)
+    np.testing.assert_allclose(v, 0.0)

@@ -109,6 +109,9 @@ def test_mid_swing_retarget_lands_on_the_new_target(direction_deg, at):
     assert s.target[:2] == pytest.approx(tuple(log["new"]))
     assert math.hypot(s.landed[0] - s.target[0], s.landed[1] - s.target[1]) <= 0.02
     assert len(w.loop.steps) == 8 and max(w.landing_errors_m) <= 0.02  # and it keeps walking
+    if at == 0.7 and direction_deg in (180, 270):
+        # too late for the swing's time: balance control lengthened it through the SDB
+        assert any(r.ok and r.source == "stabilizer" for r in w.controller.sdb.history)
 
 
 def test_mid_swing_retarget_does_not_make_the_com_reference_jump():
