@@ -291,10 +291,12 @@ class MotionNode:
         same = 0
         for i in range(min(n, sdb.n_steps)):
             cur = sdb.peek(i)
+            # the swing under way ignores yaw-only changes (a late turn of the foot costs balance and
+            # buys no safety: the planner found the held place valid to within the deadband)
+            yaw_ok = (i == 0 and single_now) or abs(rows[i, 4] - cur[4]) < self.cfg.retarget_deadband_rad
             if (int(cur[0]) == int(rows[i, 0])
                     and math.hypot(rows[i, 1] - cur[1], rows[i, 2] - cur[2]) < self.cfg.retarget_deadband_m
-                    and abs(rows[i, 3] - cur[3]) < self.cfg.retarget_deadband_m
-                    and abs(rows[i, 4] - cur[4]) < self.cfg.retarget_deadband_rad):
+                    and abs(rows[i, 3] - cur[3]) < self.cfg.retarget_deadband_m and yaw_ok):
                 rows[i, 1:5] = cur[1:5]
                 same += 1 if same == i else 0
             else:

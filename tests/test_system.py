@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from shared.bus import free_tcp_port
 from shared.analysis import analyze
+from shared.bus import free_tcp_port
 from shared.recorder import read_log
 
 pytestmark = pytest.mark.slow
@@ -110,13 +110,28 @@ def test_vision_killed_mid_course_motion_stops_safely(tmp_path):
     assert report["agreement"]["ok"], report["agreement"]
 
 
-@pytest.mark.xfail(strict=True, reason="issue 5 acceptance not yet met: the closed loop falls after a few "
-                   "stones (map notches at stone edges make plans fail; stop/resume is not yet stable)")
-def test_stepping_stones_completes_with_every_sole_on_a_stone(tmp_path):
-    s = tmp_path / "s.json"
-    p = run_cli(["run", "--course", "stepping-stones", "--seed", "0", "--mode", "lockstep", "--summary", str(s),
-                 "--quiet"], 400)
+def _walk(tmp_path, course: str, seed: int) -> dict:
+    s = tmp_path / f"{course}-{seed}.json"
+    p = run_cli(["run", "--course", course, "--seed", str(seed), "--mode", "lockstep", "--summary", str(s),
+                 "--no-log", "--quiet"], 400)
     doc = json.loads(s.read_text())
-    assert p.returncode == 0 and doc["result"] == "completed", p.stdout[-2000:]
-    assert all(st["block"] is not None and st["edge_margin_m"] > 0 for st in doc["steps"])
+    assert p.returncode == (0 if doc["result"] == "completed" else 1), p.stdout[-2000:]
+    return doc
+
+
+def test_stepping_stones_completes_with_every_sole_on_a_stone(tmp_path):
+    """Paper VII-A in the closed loop: 3 m of stones, 0.3 m apart per footstep, >= 0.3 m/s."""
+    doc = _walk(tmp_path, "stepping-stones", 0)
+    assert doc["result"] == "completed", doc.get("motion")
+    assert all(st["block"] is not None and st["edge_margin_m"] > 0 for st in doc["steps"]), doc["steps"]
     assert doc["mean_speed_mps"] >= 0.3
+    assert doc["latency_ms"]["replan"]["n"] > 0 and doc["latency_ms"]["mapping"]["n"] > 0
+
+
+def test_moving_stone_is_followed_mid_swing(tmp_path):
+    """Paper VII-B: the stone under the landing foot is pulled 8 cm during the swing; the landing is
+    re-planned within that swing and the sole lands on the stone where it now is."""
+    doc = _walk(tmp_path, "moving-stone", 1)
+    assert doc["result"] == "completed", doc.get("motion")
+    on_s5 = [st for st in doc["steps"] if st["block"] == "s5"]
+    assert on_s5 and on_s5[0]["replanned_mid_swing"] and on_s5[0]["edge_margin_m"] > 0, doc["steps"]
