@@ -68,7 +68,7 @@ from vision_pc.planner import Footstep as PlanFootstep
 from vision_pc.planner import Plan
 
 ROOT = Path(__file__).resolve().parents[1]
-SEED = 2
+SEED = 3  # an outward 8 cm shift (seed 2's inward shift: see the issue notes)
 WAIT_S = 20.0  # bound of every wait for a process or a message
 # The planner's default validity cover needs a stone >= ~0.255 m long for the 0.22 m sole; the
 # built-in stones are 0.22-0.25 m (see the report of issue 5). These tests are about the processes,
@@ -362,6 +362,7 @@ def test_vision_core_no_replan_resends_the_step_plan(rendered: dict) -> None:
     live = VisionCore(cfg, course, mode="lockstep", seed=SEED)
     live.on_frame(frames[2], 0)
     (c,) = live.on_request(refresh, 0)
+    assert c.footsteps, c.reason
     assert on_block(rendered["moved_s5"], c.footsteps[0])
     assert not sole_on(rendered["moved_s5"], a.footsteps[0])  # the old landing overhangs it
 
