@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml deploy/setup.sh
 setup: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/stepstone walk --course stepping-stones --summary runs/demo-summary.json
+	$(VENV)/bin/stepstone run --course stepping-stones --mode lockstep --summary runs/demo-summary.json
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
