@@ -135,3 +135,52 @@ def test_moving_stone_is_followed_mid_swing(tmp_path):
     assert doc["result"] == "completed", doc.get("motion")
     on_s5 = [st for st in doc["steps"] if st["block"] == "s5"]
     assert on_s5 and on_s5[0]["replanned_mid_swing"] and on_s5[0]["edge_margin_m"] > 0, doc["steps"]
+
+
+def test_restarted_vision_lets_walking_resume(tmp_path):
+    """Vision killed mid-course: the robot stands in double support; a new vision process on the same
+    endpoint brings plans back and the walk resumes and completes (issue 5)."""
+    ports = {n: free_tcp_port() for n in ("motion", "vision", "camera")}
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[motion]\nlockstep_lost_timeout_s = 0.5\nlockstep_reply_timeout_s = 3.0\nstop_timeout_s = 30.0\n")
+
+    def bus(me: str) -> list[str]:
+        out = ["--listen", f"tcp/127.0.0.1:{ports[me]}"]
+        for other, p in ports.items():
+            if other != me:
+                out += ["--connect", f"tcp/127.0.0.1:{p}"]
+        return out
+
+    common = ["--course", "stepping-stones", "--seed", "3", "--mode", "lockstep", "--config", str(cfg)]
+    summary = tmp_path / "summary.json"
+    logs = {n: tmp_path / f"{n}.out" for n in ("motion", "vision", "vision2", "camera")}
+    procs = {}
+    try:
+        procs["camera"] = _start("camera", [*common, *bus("camera")], logs["camera"])
+        procs["vision"] = _start("vision", [*common, *bus("vision")], logs["vision"])
+        procs["motion"] = _start("motion", [*common, *bus("motion"), "--summary", str(summary), "--timeout", "60"],
+                                 logs["motion"])
+        deadline = time.monotonic() + 200
+        state = "walking"
+        while time.monotonic() < deadline and procs["motion"].poll() is None:
+            text = logs["motion"].read_text()
+            steps = [int(v) for v in re.findall(r"steps\s+(\d+)", text)]
+            if state == "walking" and steps and steps[-1] >= 2:
+                procs["vision"].send_signal(signal.SIGKILL)
+                procs["vision"].wait(10)
+                state = "killed"
+            elif state == "killed" and "stopping in double support" in text:
+                procs["vision2"] = _start("vision", [*common, *bus("vision")], logs["vision2"])
+                state = "restarted"
+            time.sleep(0.2)
+        assert state == "restarted", logs["motion"].read_text()[-2000:]
+        assert procs["motion"].wait(120) == 0, logs["motion"].read_text()[-2000:]
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait(10)
+    text = logs["motion"].read_text()
+    assert "plans are back" in text
+    doc = json.loads(summary.read_text())
+    assert doc["result"] == "completed" and doc["motion"]["fall_reason"] is None
