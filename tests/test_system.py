@@ -60,6 +60,15 @@ def _start(name: str, args: list[str], log: Path) -> subprocess.Popen:
                             start_new_session=True)
 
 
+def _mesh(ports: dict[str, int], me: str) -> list[str]:
+    """Bus flags of process `me`: listen on its own loopback port, connect to the others'."""
+    out = ["--listen", f"tcp/127.0.0.1:{ports[me]}"]
+    for other, p in ports.items():
+        if other != me:
+            out += ["--connect", f"tcp/127.0.0.1:{p}"]
+    return out
+
+
 def test_vision_killed_mid_course_motion_stops_safely(tmp_path):
     """SIGKILL the vision process while walking: motion finishes its step, stops in double support
     (no fall), ends `stopped`, and still writes its summary and a readable MCAP log (issue 5)."""
@@ -68,11 +77,7 @@ def test_vision_killed_mid_course_motion_stops_safely(tmp_path):
     cfg.write_text("[motion]\nlockstep_lost_timeout_s = 0.5\nlockstep_reply_timeout_s = 3.0\nstop_timeout_s = 1.5\n")
 
     def bus(me: str) -> list[str]:
-        out = ["--listen", f"tcp/127.0.0.1:{ports[me]}"]
-        for other, p in ports.items():
-            if other != me:
-                out += ["--connect", f"tcp/127.0.0.1:{p}"]
-        return out
+        return _mesh(ports, me)
 
     common = ["--course", "stepping-stones", "--seed", "2", "--mode", "lockstep", "--config", str(cfg)]
     summary, mcap = tmp_path / "summary.json", tmp_path / "run.mcap"
@@ -145,11 +150,7 @@ def test_restarted_vision_lets_walking_resume(tmp_path):
     cfg.write_text("[motion]\nlockstep_lost_timeout_s = 0.5\nlockstep_reply_timeout_s = 3.0\nstop_timeout_s = 30.0\n")
 
     def bus(me: str) -> list[str]:
-        out = ["--listen", f"tcp/127.0.0.1:{ports[me]}"]
-        for other, p in ports.items():
-            if other != me:
-                out += ["--connect", f"tcp/127.0.0.1:{p}"]
-        return out
+        return _mesh(ports, me)
 
     common = ["--course", "stepping-stones", "--seed", "3", "--mode", "lockstep", "--config", str(cfg)]
     summary = tmp_path / "summary.json"
