@@ -31,7 +31,7 @@ import numpy as np
 
 from motion_pc.controller import LIFTOFF, SINGLE, STANDING, TOUCHDOWN, Controller, ControllerConfig
 from motion_pc.loop import Loop, LoopConfig
-from motion_pc.walk import start_poses
+from motion_pc.walk import SIDE_INDEX, start_poses
 from shared import config as shared_config
 from shared.bus import (
     BusError,
@@ -66,7 +66,6 @@ from sim.course import Course, load_course
 from sim.world import World
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
-SIDE_INDEX = {"left": 0, "right": 1}
 
 
 @dataclass(frozen=True)

@@ -185,3 +185,37 @@ def test_restarted_vision_lets_walking_resume(tmp_path):
     assert "plans are back" in text
     doc = json.loads(summary.read_text())
     assert doc["result"] == "completed" and doc["motion"]["fall_reason"] is None
+
+
+def test_rogue_footsteps_and_garbage_never_become_falls(tmp_path):
+    """A peer answers every other plan request first, with footsteps beyond the 0.5 m bound and on the
+    wrong side, and sprays random bytes on the footsteps key: motion refuses them with a reason, counts
+    the garbage, and walks on with vision's valid plans (issue 7: faults never become falls)."""
+    ports = {n: free_tcp_port() for n in ("motion", "vision", "camera")}
+    common = ["--course", "stepping-stones", "--seed", "1", "--mode", "lockstep"]
+    summary = tmp_path / "summary.json"
+    logs = {n: tmp_path / f"{n}.out" for n in ("motion", "vision", "camera", "rogue")}
+    procs = {}
+    try:
+        procs["camera"] = _start("camera", [*common, *_mesh(ports, "camera")], logs["camera"])
+        procs["vision"] = _start("vision", [*common, *_mesh(ports, "vision")], logs["vision"])
+        rogue = [sys.executable, str(Path(__file__).with_name("rogue_peer.py"))]
+        for p in ports.values():
+            rogue += ["--connect", f"tcp/127.0.0.1:{p}"]
+        procs["rogue"] = subprocess.Popen(rogue, stdout=logs["rogue"].open("w"), stderr=subprocess.STDOUT, env=ENV)
+        time.sleep(1.0)
+        procs["motion"] = _start("motion", [*common, *_mesh(ports, "motion"), "--summary", str(summary),
+                                            "--timeout", "40"], logs["motion"])
+        rc = procs["motion"].wait(240)
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait(10)
+    doc = json.loads(summary.read_text())
+    m = doc["motion"]
+    assert rc in (0, 1) and doc["result"] in ("completed", "stopped"), (doc["result"], m)
+    assert m["fall_reason"] is None
+    assert m["plans_refused"] > 0 and m["footsteps_decode_failures"] > 0, m
+    assert "refused" in logs["motion"].read_text()
+    assert all(st["block"] is not None and st["edge_margin_m"] > 0 for st in doc["steps"])
