@@ -312,7 +312,9 @@ class MotionNode:
                        self.world.t_s, previous_index0=None if prev0 is None else prev0.tolist())
         if not res.ok:
             self.n_refused += 1
-            print(f"[motion] t={self.world.t_s:6.2f} s plan {msg.seq} refused: {res.reason}", flush=True)
+            if self.n_refused <= 5 or self.n_refused % 50 == 0:  # every refusal is in the log's /sdb
+                print(f"[motion] t={self.world.t_s:6.2f} s plan {msg.seq} refused ({self.n_refused} so far): "
+                      f"{res.reason}", flush=True)
             return
         self.last_plan_ok_s = self.world.t_s
         if mid:
