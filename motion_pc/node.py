@@ -194,7 +194,13 @@ class MotionNode:
             remaining = max(float(c.swing.remaining_s(c.gait.elapsed_s)), 0.0)
         else:
             first = sdb.required_first_side
-            swing = first if first in (0, 1) else 0  # from standing: left first
+            if first not in (0, 1):
+                # standing, either foot may go: swing the rear one (after a mid-course stop the
+                # front foot is the stance; side by side at the start: left first)
+                h = self.course.start[2]
+                ahead = [sdb.stance_pose(k)[0] * math.cos(h) + sdb.stance_pose(k)[1] * math.sin(h) for k in (0, 1)]
+                first = 1 if ahead[1] < ahead[0] - 0.05 else 0
+            swing = first
             stance = 1 - swing
             target, swing_pos, remaining = None, None, 0.0
         sp = sdb.stance_pose(stance)
