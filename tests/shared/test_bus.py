@@ -545,7 +545,9 @@ def test_two_processes_pub_sub_over_loopback() -> None:
         assert frames.wait(WAIT_S)
         got, _ = frames.take()
         assert got == frame
-        assert steps_box.decode_failures >= 1  # the FootstepArray mailbox refused the frame
+        # the FootstepArray mailbox on the same key refuses the frame (its callback runs on its own
+        # Zenoh thread, so the count may land just after the DepthFrame mailbox has the frame)
+        assert until(lambda: steps_box.decode_failures >= 1)
     assert proc.returncode is not None
 
 
