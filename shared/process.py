@@ -27,9 +27,45 @@ from typing import Any, TextIO
 
 import zenoh
 
-from shared.bus import Mailbox, topic_mailbox, topic_publisher
+from shared.bus import (
+    BusConfig,
+    BusError,
+    Mailbox,
+    bus_config_from_args,
+    keys_from_args,
+    open_session,
+    topic_mailbox,
+    topic_publisher,
+)
+from shared.config import ConfigError
 from shared.keys import Keys
 from shared.messages import Status
+from sim.course import Course, load_course
+
+
+class StartupError(Exception):
+    """Bad configuration or bus flags: the process prints this and exits 2."""
+
+
+def start_process(
+    ns: Any, load_config: Callable[[str | None], Any]
+) -> tuple[Any, Course, Keys, zenoh.Session, BusConfig]:
+    """Config (from --config via `load_config`), course, keys, an open Zenoh session and the bus config.
+
+    Raises `StartupError` with a one-line reason for bad config or bus flags; a bad course raises
+    `CourseError`, which shared.cli turns into exit code 2."""
+    try:
+        cfg = load_config(getattr(ns, "config", None))
+        bus_cfg = bus_config_from_args(ns)
+        keys = keys_from_args(ns)
+    except (ConfigError, BusError, ValueError, OSError) as e:
+        raise StartupError(f"bad configuration: {e}") from None
+    course = load_course(ns.course, ns.seed)
+    try:
+        session = open_session(bus_cfg)
+    except BusError as e:
+        raise StartupError(str(e)) from None
+    return cfg, course, keys, session, bus_cfg
 
 
 class ProcessShell:

@@ -24,9 +24,8 @@ import time
 import numpy as np
 
 from shared import messages as msgs
-from shared.config import ConfigError, load
+from shared.config import load
 from sim.camera import CameraConfig, DepthCamera, DepthImage
-from sim.course import load_course
 from vision_pc.depth import matrix_to_quat, pose_matrix
 
 PROCESS = "camera"
@@ -133,28 +132,15 @@ def load_camera_config(source: str | None, seed: int) -> CameraConfig:
 def main(ns: argparse.Namespace) -> int:
     """Run the camera process until SIGTERM/SIGINT or Control("shutdown"); 0 then, 2 on bad
     configuration."""
-    from shared.bus import (
-        BusError,
-        bus_config_from_args,
-        keys_from_args,
-        open_session,
-        topic_mailbox,
-        topic_publisher,
-    )
-    from shared.process import ProcessShell, RateLimiter
+    from shared.bus import topic_mailbox, topic_publisher
+    from shared.process import ProcessShell, RateLimiter, StartupError, start_process
 
     lockstep = ns.mode == "lockstep"
-    try:
-        cfg = load_camera_config(getattr(ns, "config", None), ns.seed)
-        bus_cfg = bus_config_from_args(ns)
-        keys = keys_from_args(ns)
-    except (ConfigError, BusError, ValueError, OSError) as e:
-        print(f"[{PROCESS}] bad configuration: {e}", flush=True)
-        return EXIT_BAD_INPUT
-    course = load_course(ns.course, ns.seed)  # CourseError -> exit 2 in shared.cli
-    try:
-        session = open_session(bus_cfg)
-    except BusError as e:
+    try:  # a bad course raises CourseError -> exit 2 in shared.cli
+        cfg, course, keys, session, bus_cfg = start_process(
+            ns, lambda path: load_camera_config(path, ns.seed)
+        )
+    except StartupError as e:
         print(f"[{PROCESS}] {e}", flush=True)
         return EXIT_BAD_INPUT
     with session:

@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from shared import messages as msgs
-from shared.config import ConfigError, load
-from sim.course import Course, load_course
+from shared.config import load
+from sim.course import Course
 from vision_pc.depth import Intrinsics, base_pose_of, pose_matrix
 from vision_pc.grid import SteppableMap, ground_truth_map
 from vision_pc.mapping import MappingConfig, build_map
@@ -301,8 +301,15 @@ def map_frame(frame: msgs.DepthFrame, cfg: MappingConfig, clock: Callable[[], in
     )
 
 
-def footprint_in_view(entry: MapEntry, x: float, y: float, z: float, yaw: float, margin_px: float = 2.0,
-                      sole: tuple[float, float] = (0.22, 0.13)) -> bool:
+def footprint_in_view(
+    entry: MapEntry,
+    x: float,
+    y: float,
+    z: float,
+    yaw: float,
+    margin_px: float = 2.0,
+    sole: tuple[float, float] = (0.22, 0.13),
+) -> bool:
     """Whether the sole at (x, y, z, yaw) lies wholly inside the image the map was built from.
 
     A per-frame local map (paper §IV) knows nothing of ground outside the camera's view: a landing
@@ -313,7 +320,9 @@ def footprint_in_view(entry: MapEntry, x: float, y: float, z: float, yaw: float,
         return True
     hx, hy = sole[0] / 2, sole[1] / 2
     c, s_ = math.cos(yaw), math.sin(yaw)
-    pts = np.array([[x + c * dx - s_ * dy, y + s_ * dx + c * dy, z] for dx in (-hx, hx) for dy in (-hy, hy)])
+    pts = np.array(
+        [[x + c * dx - s_ * dy, y + s_ * dx + c * dy, z] for dx in (-hx, hx) for dy in (-hy, hy)]
+    )
     R, t = entry.T_world_cam[:3, :3], entry.T_world_cam[:3, 3]
     pc = (pts - t) @ R  # world -> optical frame (x right, y down, z forward)
     if (pc[:, 2] <= 0.05).any():
@@ -321,7 +330,14 @@ def footprint_in_view(entry: MapEntry, x: float, y: float, z: float, yaw: float,
     k = entry.intrinsics
     u = k.fx * pc[:, 0] / pc[:, 2] + k.cx
     v = k.fy * pc[:, 1] / pc[:, 2] + k.cy
-    return bool(((u >= margin_px) & (u <= k.width - 1 - margin_px) & (v >= margin_px) & (v <= k.height - 1 - margin_px)).all())
+    return bool(
+        (
+            (u >= margin_px)
+            & (u <= k.width - 1 - margin_px)
+            & (v >= margin_px)
+            & (v <= k.height - 1 - margin_px)
+        ).all()
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -477,12 +493,21 @@ class VisionCore:
                     req, seed=planner_seed(self.seed, req.seq), default_goal=self.goal
                 )
                 t = req.target
-                if preq.swing is not None and t is not None and not footprint_in_view(entry, t.x, t.y, t.z, t.yaw):
-                    preq = dataclasses.replace(preq, swing=dataclasses.replace(preq.swing, trusted=True))
+                if (
+                    preq.swing is not None
+                    and t is not None
+                    and not footprint_in_view(entry, t.x, t.y, t.z, t.yaw)
+                ):
+                    preq = dataclasses.replace(
+                        preq, swing=dataclasses.replace(preq.swing, trusted=True)
+                    )
                 plan = self.planner.plan(entry.grid, preq)
                 if plan.reason and os.environ.get("STEPSTONE_DUMP_FAILED"):
                     import pickle
-                    with open(f"{os.environ['STEPSTONE_DUMP_FAILED']}/fail-{req.seq}.pkl", "wb") as fh:
+
+                    with open(
+                        f"{os.environ['STEPSTONE_DUMP_FAILED']}/fail-{req.seq}.pkl", "wb"
+                    ) as fh:
                         pickle.dump((req, preq, entry), fh)
             except Exception as e:  # noqa: BLE001 - never let one request kill the process
                 self.last_error = f"request {req.seq}: {type(e).__name__}: {e}"
@@ -551,27 +576,12 @@ def load_vision_config(source: str | None) -> VisionConfig:
 def main(ns: argparse.Namespace) -> int:
     """Run the vision process until SIGTERM/SIGINT or Control("shutdown"); 0 then, 2 on bad
     configuration."""
-    from shared.bus import (
-        BusError,
-        bus_config_from_args,
-        keys_from_args,
-        open_session,
-        topic_mailbox,
-        topic_publisher,
-    )
-    from shared.process import ProcessShell, RateLimiter
+    from shared.bus import topic_mailbox, topic_publisher
+    from shared.process import ProcessShell, RateLimiter, StartupError, start_process
 
-    try:
-        cfg = load_vision_config(getattr(ns, "config", None))
-        bus_cfg = bus_config_from_args(ns)
-        keys = keys_from_args(ns)
-    except (ConfigError, BusError, ValueError, OSError) as e:
-        print(f"[{PROCESS}] bad configuration: {e}", flush=True)
-        return EXIT_BAD_INPUT
-    course = load_course(ns.course, ns.seed)  # CourseError -> exit 2 in shared.cli
-    try:
-        session = open_session(bus_cfg)
-    except BusError as e:
+    try:  # a bad course raises CourseError -> exit 2 in shared.cli
+        cfg, course, keys, session, bus_cfg = start_process(ns, load_vision_config)
+    except StartupError as e:
         print(f"[{PROCESS}] {e}", flush=True)
         return EXIT_BAD_INPUT
     with session:
