@@ -142,8 +142,7 @@ def run_main(ns: argparse.Namespace) -> int:
             time.sleep(0.05)
     except KeyboardInterrupt:
         interrupted = True
-        print("[run] interrupted: stopping the robot", flush=True)
-        _stop(procs["motion"], signal.SIGINT) if "motion" in procs else None
+        print("[run] interrupted: stopping the robot", flush=True)  # `finally` stops motion first
     finally:
         if "motion" in procs:
             _stop(procs["motion"], signal.SIGINT)

@@ -34,11 +34,7 @@ from motion_pc.loop import Loop, LoopConfig
 from motion_pc.walk import SIDE_INDEX, start_poses
 from shared import config as shared_config
 from shared.bus import (
-    BusError,
     StatusBoard,
-    bus_config_from_args,
-    keys_from_args,
-    open_session,
     topic_mailbox,
     topic_publisher,
 )
@@ -54,6 +50,7 @@ from shared.messages import (
     link_one_way_ns,
     replan_latency_ns,
 )
+from shared.process import StartupError, start_process
 from shared.summary import (
     build_summary,
     forward_progress_m,
@@ -62,7 +59,7 @@ from shared.summary import (
     write_summary,
 )
 from sim import robot
-from sim.course import Course, load_course
+from sim.course import Course
 from sim.world import World
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -531,21 +528,16 @@ class MotionNode:
 
 def main(ns: argparse.Namespace) -> int:
     """Entry point of `stepstone motion` (arguments: shared/cli.py)."""
-    try:
-        cfg = shared_config.load(MotionNodeConfig, ns.config, section="motion")
-    except (shared_config.ConfigError, OSError) as e:
-        print(f"stepstone motion: bad config: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
     if ns.timeout is not None and not (math.isfinite(ns.timeout) and ns.timeout > 0):
         print(f"stepstone motion: --timeout must be > 0 s, got {ns.timeout}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    course = load_course(ns.course, ns.seed)
-    try:
-        session = open_session(bus_config_from_args(ns))
-    except BusError as e:
+    try:  # a bad course raises CourseError -> exit 2 in shared.cli
+        cfg, course, keys, session, _ = start_process(
+            ns, lambda path: shared_config.load(MotionNodeConfig, path, section="motion")
+        )
+    except StartupError as e:
         print(f"stepstone motion: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    keys = keys_from_args(ns)
     logger = None
     if ns.log:
         from shared.recorder import open_run_log
