@@ -42,6 +42,7 @@ from shared.messages import (
 )
 
 MODES = ("peer", "client", "router")
+URGENT_TX_QUEUE_BATCHES = 16  # tx queue size of the REAL_TIME and INTERACTIVE_HIGH priorities
 _ENDPOINT = re.compile(r"^[a-z][a-z0-9-]*/\S+$")  # <protocol>/<address>[?metadata][#config]
 
 M = TypeVar("M", bound=Message)
@@ -114,6 +115,12 @@ class BusConfig:
                 cfg.insert_json5(
                     "scouting/multicast/enabled", json.dumps(bool(self.multicast_scouting))
                 )
+            if no_file:
+                # the urgent priorities' tx queues hold 2 batches by default; with congestion
+                # control DROP, back-to-back footstep arrays were then lost under load (2 of 12
+                # loaded runs; 0 of 12 with 16). A file keeps its own setting.
+                for prio in ("real_time", "interactive_high"):
+                    cfg.insert_json5(f"transport/link/tx/queue/size/{prio}", str(URGENT_TX_QUEUE_BATCHES))
         except zenoh.ZError as e:
             raise BusError(f"zenoh config: {e}") from None
         return cfg
