@@ -10,10 +10,22 @@ Algorithm 1, batched:
     P <- FootstepPathCandidates(T)                   root-to-node paths
     return BestFootstepPath(P, G)                    more footsteps first, then the objective
 
-The tree lives in preallocated numpy arrays; a round samples all its candidates at once and tests
-them with two table lookups (the sole centre, then the footprint and the Eq. 2 test points). The
-default is 4 rounds of 192 samples (a path of 4 footsteps needs 4 rounds). What a map needs once
-(padded lookup grids, region boxes) is computed by `prepare_map` and cached on the map object.
+The tree lives in preallocated arrays. The default is 4 rounds of 192 samples (a path of 4
+footsteps needs 4 rounds); each round's random numbers are one numpy draw, and the round itself
+(support choice, sampling, reachability, centre prefilter, footprint test, score, insertion) is one
+compiled kernel, `_round` (numba, `cache=True`), that goes through the candidates one by one: the
+sole centre first (a table lookup), then the footprint's cover points, stopping at the first that
+fails, then the Eq. 2 ring points. What a map needs once (padded lookup grids, region boxes) is
+computed by `prepare_map` and cached on the map object.
+
+Why compiled: the same algorithm written as batched numpy (one array op per step over a round's 192
+candidates) spent its time in numpy's per-call overhead (~150 ufunc calls per round), not in
+arithmetic. Measured A/B in one process (`stepstone bench planner` maps, 1000 plans, 5 runs, 2-core
+machine): numpy p50 1.30 ms / p99 1.6-1.8 ms, compiled p50 0.27 ms / p99 0.5 ms (4.8x); in the
+benchmark itself p50 0.20 ms. The results are the numpy version's to ~1e-15 (same tree, same draws).
+Compiling costs ~3 s once (cold cache, written to `vision_pc/__pycache__`), loading the cache
+~0.3 s per process, on first use: a process that must not stall a plan calls `warm_up()` at start.
+All kernels live in this file: numba's cache notices edits of a kernel's own file only.
 
 **Sampling (RandomFootstep).** A mixture, each component inside the reachable region:
 - the paper's *forward-driven bias*: a Gaussian around the nominal step (stride ahead, step width to
@@ -65,8 +77,10 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
-from vision_pc.grid import SteppableMap
+from sim.course import Block
+from vision_pc.grid import SteppableMap, ground_truth_map
 from vision_pc.reachability import (
     SIDE_NAME,
     SIDE_SIGN,
@@ -288,13 +302,25 @@ def region_boxes(grid: SteppableMap, min_area_m2: float) -> np.ndarray:
 
 @dataclass
 class PreparedMap:
-    """What the planner derives from one map, once: the footprint evaluator and the region boxes."""
+    """What the planner derives from one map, once: the footprint evaluator, its lookup tables for
+    the compiled kernels, and the region boxes."""
 
     evaluator: FootprintEvaluator
     boxes: np.ndarray  # (R, 6) region_boxes rows
     box_row: np.ndarray  # region id + 1 -> row of `boxes`, -1 for none
     proposal: np.ndarray  # (9, R): cx, cy, theta, cos, sin, the sole's room along the box's u, v
     #                      when its long axis is along u, then when it is along v
+    label: np.ndarray  # padded flat grid: region id where a sole centre may be (edge prefilter), else -1
+    region: np.ndarray  # padded flat grids of the evaluator (FootprintEvaluator.tables)
+    deep: np.ndarray
+    grade: np.ndarray
+    height: np.ndarray
+    geo: np.ndarray  # the world -> padded cell transform and grid size (FootprintEvaluator.tables)
+    lu: np.ndarray  # footprint points (cover points, then ring test points) in cell units, sole frame
+    lv: np.ndarray
+    n_cover: int
+    w_ring: np.ndarray  # Eq. 2 weights of the ring test points
+    w_centre: float  # and of the centre point
     prepare_ms: float = 0.0
 
 
@@ -311,9 +337,14 @@ def prepare_map(grid: SteppableMap, cfg: PlannerConfig | None = None) -> Prepare
     if cached is not None and cached[0] == key and cached[1] is grid.regions and cached[2] is grid.region:
         return cached[3]
     t0 = time.perf_counter()
-    ev = FootprintEvaluator(grid, cfg.safety, _layout_for(cfg.safety))
+    layout = _layout_for(cfg.safety)
+    ev = FootprintEvaluator(grid, cfg.safety, layout)
     sc = cfg.safety
-    ev.centre_region(np.zeros(1), np.zeros(1), sc.sole_width_m / 2 + sc.inflation_m - ev.res)  # its label grid
+    # the centre prefilter: a sole centre nearer an edge than half the inflated sole width (less a
+    # cell for the discretisation) cannot be valid
+    label = ev.centre_label(sc.sole_width_m / 2 + sc.inflation_m - ev.res)
+    reg, deep, grade, height, geo = ev.tables()
+    lx, ly, _, n_cover, w_ring, w_centre = layout
     rc = cfg.reach
     boxes = region_boxes(grid, rc.sole_length_m * rc.sole_width_m) if cfg.p_region > 0 else _NO_BOXES
     max_id = max([r.id for r in grid.regions] + [int(grid.region.max()) if grid.region.size else -1])
@@ -323,8 +354,11 @@ def prepare_map(grid: SteppableMap, cfg: PlannerConfig | None = None) -> Prepare
     l2, w2 = rc.sole_length_m / 2 + cfg.region_margin_m, rc.sole_width_m / 2 + cfg.region_margin_m
     bx, by, th, hu, hv = boxes[:, :5].T
     room = np.maximum(np.stack([hu - l2, hv - w2, hu - w2, hv - l2]), 0.0)
-    proposal = np.concatenate([np.stack([bx, by, th, np.cos(th), np.sin(th)]), room])
-    pm = PreparedMap(ev, boxes, box_row, proposal, (time.perf_counter() - t0) * 1e3)
+    proposal = np.ascontiguousarray(np.concatenate([np.stack([bx, by, th, np.cos(th), np.sin(th)]), room]))
+    inv_res = geo[_G_INV_RES]
+    pm = PreparedMap(ev, boxes, box_row, proposal, label, reg, deep, grade, height, geo, lx * inv_res,
+                     ly * inv_res, int(n_cover), w_ring, float(w_centre))
+    pm.prepare_ms = (time.perf_counter() - t0) * 1e3
     if store is not None:
         store["_planner_prepared"] = (key, grid.regions, grid.region, pm)
     return pm
@@ -340,121 +374,342 @@ def _layout_for(sc: SafetyConfig) -> tuple:
     return lay
 
 
-# node table columns
+# ---------------------------------------------------------------------------------------------
+# Compiled kernels. They all live in this file on purpose: numba's on-disk cache is invalidated by
+# edits of the kernel's own source file only, not by edits of compiled functions it calls elsewhere.
+
+# float node table columns
 _X, _Y, _Z, _YAW, _C, _S, _SIDE, _NDX, _NDY, _NDYAW, _GX, _GY, _NEED, _CUM, _SAFE, _WSUP = range(16)
 _NCOL = 16
+# int node table columns: depth, parent, the depth-1 ancestor (first footstep), map region
+_DEPTH, _PARENT, _FIRST, _REGION = range(4)
+# the kernels' parameter vector: config constants (set once per planner) ...
+(_Q_TURN, _Q_STRIDE, _Q_STEP_WIDTH, _Q_GOAL_TOL, _Q_PROGRESS_STEP, _Q_INV_SDX, _Q_INV_SLAT, _Q_INV_SYAW,
+ _Q_PROGRESS_W, _Q_PREF_W, _Q_SUP_FLOOR, _Q_SUP_POWER, _Q_DX_MIN, _Q_DX_MAX, _Q_LAT_MIN, _Q_LAT_MAX,
+ _Q_YAW_MAX, _Q_DZ_MAX, _Q_D2_MAX, _Q_CLEAR, _Q_YAW_LIM, _Q_SIG_DX, _Q_SIG_LAT, _Q_SIG_YAW,
+ _Q_SIG_CHOICE, _Q_SIG_POS, _Q_YAW_PER_POS, _Q_BLEND_MAX, _Q_HL, _Q_HW,
+ # ... and per plan
+ _Q_AHEAD, _Q_ROOT_YAW, _Q_GOAL_X, _Q_GOAL_Y, _Q_GOAL_YAW, _Q_HEAD_X, _Q_HEAD_Y,
+ _Q_SWING_LIMIT, _Q_SWING_X, _Q_SWING_Y, _Q_SWING_R2, _Q_N_REGION) = range(42)
+_NQ = 42
+# FootprintEvaluator.tables()'s geometry vector
+_G_A00, _G_A01, _G_A10, _G_A11, _G_B0, _G_B1, _G_W, _G_UMAX, _G_VMAX, _G_MAP_YAW, _G_INV_RES = range(11)
 _NORMALS = np.random.default_rng(0x5EED).standard_normal(1 << 16)  # normal variates by table lookup
+
+# cache: compiled once into vision_pc/__pycache__; error_model "numpy": float division as IEEE (no
+# ZeroDivisionError checks); nogil: other threads of the process (the bus) run during a plan
+_jit = njit(cache=True, error_model="numpy", nogil=True)
+
+
+@_jit
+def _wrap1(a: float) -> float:
+    return a - _TWO_PI * math.floor((a + math.pi) * (1 / _TWO_PI))
+
+
+@_jit
+def _clamp(a: float, lo: float, hi: float) -> float:
+    return lo if a < lo else (hi if a > hi else a)
+
+
+@_jit
+def _cell(geo, x: float, y: float) -> int:
+    """Flat index of the padded grid cell under the world point (x, y) (clamped onto the grid)."""
+    u = geo[_G_A00] * x + geo[_G_A01] * y + geo[_G_B0]
+    v = geo[_G_A10] * x + geo[_G_A11] * y + geo[_G_B1]
+    if not u >= 0.0:  # also NaN
+        u = 0.0
+    elif u > geo[_G_UMAX]:
+        u = geo[_G_UMAX]
+    if not v >= 0.0:
+        v = 0.0
+    elif v > geo[_G_VMAX]:
+        v = geo[_G_VMAX]
+    return int(v) * int(geo[_G_W]) + int(u)  # truncation == floor for u, v >= 0
+
+
+@_jit
+def _footprint(x, y, yaw, rid0, geo, reg, deep, grade, lu, lv, n_cover, w_ring, w_centre):
+    """ValidityTest + Eq. 2 of one pose whose centre cell is of region `rid0` >= 0: (valid, score).
+
+    FootprintEvaluator.footprints for one pose; it stops at the first cover point that fails. A
+    centre on the map keeps every footprint point inside the padding (no clipping needed).
+    """
+    th = yaw - geo[_G_MAP_YAW]
+    ct, st = math.cos(th), math.sin(th)
+    u0 = geo[_G_A00] * x + geo[_G_A01] * y + geo[_G_B0]
+    v0 = geo[_G_A10] * x + geo[_G_A11] * y + geo[_G_B1]
+    w = int(geo[_G_W])
+    for j in range(n_cover):
+        k = int(v0 + ct * lv[j] + st * lu[j]) * w + int(u0 + ct * lu[j] - st * lv[j])
+        if deep[k] != rid0:
+            return False, 0.0
+    score = w_centre
+    for j in range(n_cover, len(lu)):
+        k = int(v0 + ct * lv[j] + st * lu[j]) * w + int(u0 + ct * lu[j] - st * lv[j])
+        if reg[k] == rid0:
+            score += grade[k] * w_ring[j - n_cover]
+    return True, score
+
+
+@_jit
+def _footprints_kernel(x, y, yaw, geo, reg, deep, grade, height, lu, lv, n_cover, w_ring, w_centre,
+                       ok, rid, z, score):
+    for i in range(len(x)):
+        k = _cell(geo, x[i], y[i])
+        r = reg[k]
+        h = height[k]
+        good, sc = False, 0.0
+        if r >= 0 and h == h:
+            good, sc = _footprint(x[i], y[i], yaw[i], r, geo, reg, deep, grade, lu, lv, n_cover, w_ring, w_centre)
+        ok[i], score[i] = good, sc
+        rid[i] = r if good else -1
+        z[i] = h if good else np.nan
+
+
+@_jit
+def _prepare_node(T, j, q):
+    """Per-node data for sampling node j's children: the nominal step and the progress direction."""
+    x, y, yaw, side = T[j, _X], T[j, _Y], T[j, _YAW], T[j, _SIDE]
+    c, s = math.cos(yaw), math.sin(yaw)
+    T[j, _C], T[j, _S] = c, s
+    turn, stride = q[_Q_TURN], q[_Q_STRIDE]
+    if q[_Q_AHEAD] > 0:  # the forward-driven bias: straight along the root's heading
+        ndyaw = _clamp(q[_Q_ROOT_YAW] - yaw, -turn, turn)
+        step = stride
+        T[j, _GX], T[j, _GY], T[j, _NEED] = q[_Q_HEAD_X], q[_Q_HEAD_Y], q[_Q_PROGRESS_STEP]
+    else:  # toward the goal, seen from the feet's midpoint; its yaw near it
+        hw = side * (q[_Q_STEP_WIDTH] / 2)
+        ex = q[_Q_GOAL_X] - (x + s * hw)
+        ey = q[_Q_GOAL_Y] - (y - c * hw)
+        dist = math.sqrt(ex * ex + ey * ey)
+        inv = 1.0 / max(dist, 1e-9)
+        T[j, _GX], T[j, _GY] = ex * inv, ey * inv  # direction in which the children's progress counts
+        T[j, _NEED] = 0.0 if dist < q[_Q_GOAL_TOL] else min(dist, q[_Q_PROGRESS_STEP])
+        gyaw = q[_Q_GOAL_YAW]
+        if gyaw == gyaw and dist < stride:
+            head = _wrap1(gyaw - yaw)
+        else:
+            head = _wrap1(math.atan2(ey, ex) - yaw)
+        ndyaw = _clamp(head, -turn, turn)
+        hy = yaw + ndyaw
+        step = _clamp(ex * math.cos(hy) + ey * math.sin(hy), 0.0, stride)
+    ch, sh = math.cos(0.5 * ndyaw), math.sin(0.5 * ndyaw)
+    lat = side * -q[_Q_STEP_WIDTH]  # the children are on the other side
+    T[j, _NDX], T[j, _NDY], T[j, _NDYAW] = ch * step - sh * lat, sh * step + ch * lat, ndyaw
+
+
+@_jit
+def _insert_node(T, I, pw, q, j, sup, x, y, z, yaw, dx, dy, dyaw, safe, region):
+    """Insert node j = (x, y, z, yaw), child of `sup`, reached by step (dx, dy, dyaw); its objective."""
+    # the objective's bias terms: preference for the nominal step, progress toward the goal
+    ex = (dx - T[sup, _NDX]) * q[_Q_INV_SDX]
+    ey = (dy - T[sup, _NDY]) * q[_Q_INV_SLAT]
+    ez = (dyaw - T[sup, _NDYAW]) * q[_Q_INV_SYAW]
+    pref = math.exp(-0.5 * (ex * ex + ey * ey + ez * ez))
+    adv = (x - T[sup, _X]) * T[sup, _GX] + (y - T[sup, _Y]) * T[sup, _GY]
+    if q[_Q_AHEAD] > 0:
+        prog = min(adv * (1 / q[_Q_PROGRESS_STEP]), 1.0)
+    else:
+        need = T[sup, _NEED]
+        prog = min(adv / max(need, 1e-9), 1.0) if need > 0 else 1.0  # 1 at the goal
+    prog = max(prog, -1.0)
+    T[j, _X], T[j, _Y], T[j, _Z], T[j, _YAW] = x, y, z, yaw
+    T[j, _SIDE] = -T[sup, _SIDE]
+    T[j, _SAFE] = safe
+    T[j, _CUM] = T[sup, _CUM] + safe + q[_Q_PROGRESS_W] * prog + q[_Q_PREF_W] * pref
+    d = I[sup, _DEPTH] + 1
+    w = q[_Q_SUP_FLOOR] + pref
+    power = q[_Q_SUP_POWER]
+    T[j, _WSUP] = (pw[d] if d < len(pw) else 0.0) * (w * w if power == 2.0 else w**power)
+    I[j, _DEPTH], I[j, _PARENT], I[j, _REGION] = d, sup, region
+    I[j, _FIRST] = j if sup == 0 else I[sup, _FIRST]
+    _prepare_node(T, j, q)
+
+
+@_jit
+def _round(T, I, n, U, B, q, pw, uniform, normals, cw, stats, geo, box_row, bt, label, reg, deep, grade,
+           height, lu, lv, n_cover, w_ring, w_centre):
+    """One round of Algorithm 1: B candidates from the tree's n nodes; the new node count (-1: no
+    node may be extended). Every candidate's support is drawn from the tree as it was at the start
+    of the round, so going through them one by one builds the tree a batched round would."""
+    # RandomSupportFootstep(T): cumulative weights
+    acc = 0.0
+    for j in range(n):
+        acc += T[j, _WSUP]
+        cw[j] = acc
+    if acc <= 0:
+        return -1
+    cwn = cw[:n]
+    n0 = n
+    br = min(int(q[_Q_N_REGION]), B)
+    dx_min, dx_max, lat_min, lat_max = q[_Q_DX_MIN], q[_Q_DX_MAX], q[_Q_LAT_MIN], q[_Q_LAT_MAX]
+    yaw_max, hl, hw, clear = q[_Q_YAW_MAX], q[_Q_HL], q[_Q_HW], q[_Q_CLEAR]
+    swing_limit = q[_Q_SWING_LIMIT] > 0
+    stats[0] += B
+    for i in range(B):
+        sup = np.searchsorted(cwn, U[0, i] * acc, side="right")
+        if sup > n0 - 1:
+            sup = n0 - 1
+        sx, sy, syaw, c, s = T[sup, _X], T[sup, _Y], T[sup, _YAW], T[sup, _C], T[sup, _S]
+        sn = -T[sup, _SIDE]
+        g0 = normals[int(U[7, i] * 65535.999)]
+        g1 = normals[int(U[8, i] * 65535.999)]
+        g2 = normals[int(U[9, i] * 65535.999)]
+        # RandomFootstep(q_sup): uniform over the box / nominal Gaussian / region-guided
+        if uniform[i]:
+            dx = dx_min + (dx_max - dx_min) * U[1, i]
+            dy = sn * (lat_min + (lat_max - lat_min) * U[2, i])
+            dyaw = yaw_max * (2.0 * U[3, i] - 1.0)
+        else:
+            dx = T[sup, _NDX] + q[_Q_SIG_DX] * g0
+            dy = T[sup, _NDY] + q[_Q_SIG_LAT] * g1
+            dyaw = T[sup, _NDYAW] + q[_Q_SIG_YAW] * g2
+        x = sx + c * dx - s * dy
+        y = sy + s * dx + c * dy
+        if i < br:
+            # the region under a random point around the nominal one, then a pose in its box
+            ndx, ndy = T[sup, _NDX], T[sup, _NDY]
+            px, py, pyaw = sx + c * ndx - s * ndy, sy + s * ndx + c * ndy, syaw + T[sup, _NDYAW]
+            sig = q[_Q_SIG_CHOICE]
+            g3 = normals[int(U[10, i] * 65535.999)]
+            g4 = normals[int(U[11, i] * 65535.999)]
+            row = box_row[reg[_cell(geo, px + sig * g3, py + sig * g4)] + 1]
+            if row >= 0:
+                bx, by, bth, cb, sb = bt[0, row], bt[1, row], bt[2, row], bt[3, row], bt[4, row]
+                k = math.floor((pyaw - bth) * (1 / _HALF_PI) + 0.5)  # the box edge closest to the nominal yaw
+                if int(k) & 1:  # the sole's long axis along the box's v
+                    ru, rv = bt[7, row], bt[8, row]
+                else:
+                    ru, rv = bt[5, row], bt[6, row]
+                ex, ey = px - bx, py - by
+                # a quarter exactly at the box centre (the safest place on a convex stone), the
+                # rest between it and the nominal point (clamped to fit), with noise; the yaw along
+                # the box's edge, turned toward the nominal yaw for half of them
+                u6 = U[6, i]
+                exact = u6 < 0.25
+                lam = 0.0 if exact else U[5, i]
+                noise = 0.0 if exact else q[_Q_SIG_POS]
+                qu = _clamp(cb * ex + sb * ey, -ru, ru)
+                qv = _clamp(cb * ey - sb * ex, -rv, rv)
+                blend = q[_Q_BLEND_MAX]
+                qu = (lam * qu if ru < blend else qu) + noise * g0
+                qv = (lam * qv if rv < blend else qv) + noise * g1
+                al = bth + k * _HALF_PI
+                mu = max(2.0 * u6 - 1.0, 0.0)
+                lim = q[_Q_YAW_LIM]
+                dyaw = _clamp(al + mu * mu * (pyaw - al) - syaw, -lim, lim) + (noise * q[_Q_YAW_PER_POS]) * g2
+                x = bx + cb * qu - sb * qv
+                y = by + sb * qu + cb * qv
+                ex, ey = x - sx, y - sy
+                dx = c * ex + s * ey
+                dy = c * ey - s * ex
+        # kinematic reachability (reachability.reachable, dz once z is known). The soles'
+        # separation is taken on the support sole's axes only: a lower bound of the
+        # separating-axis gap, so the test is slightly conservative
+        lat = sn * dy
+        if not (dx >= dx_min and dx <= dx_max and lat >= lat_min and lat <= lat_max and abs(dyaw) <= yaw_max):
+            continue
+        ca, sa = abs(math.cos(dyaw)), abs(math.sin(dyaw))
+        if max(abs(dx) - (hl + hl * ca + hw * sa), abs(dy) - (hw + hl * sa + hw * ca)) < clear:
+            continue
+        if swing_limit and sup == 0:
+            ex, ey = x - q[_Q_SWING_X], y - q[_Q_SWING_Y]
+            if ex * ex + ey * ey > q[_Q_SWING_R2]:
+                continue
+        stats[1] += 1
+        # ValidityTest(q_rand, G): the sole centre first (cheap), then the whole footprint
+        kc = _cell(geo, x, y)
+        rid = label[kc]  # -1 where a sole cannot be centred
+        if rid < 0:
+            continue
+        z = np.float64(height[kc])
+        dz = z - T[sup, _Z]
+        if not (dx * dx + dy * dy + dz * dz <= q[_Q_D2_MAX] and abs(dz) <= q[_Q_DZ_MAX]):
+            continue
+        stats[2] += 1
+        yaw = syaw + dyaw
+        ok, score = _footprint(x, y, yaw, rid, geo, reg, deep, grade, lu, lv, n_cover, w_ring, w_centre)
+        if not ok:
+            continue
+        stats[3] += 1
+        if i < br:
+            stats[4] += 1
+        _insert_node(T, I, pw, q, n, sup, x, y, z, yaw, dx, dy, dyaw, score, rid)
+        n += 1
+    return n
+
+
+def footprints(pm: PreparedMap, x, y, yaw) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The planner's compiled ValidityTest + Eq. 2 for poses (N,): (valid, region id or -1, z or NaN,
+    score or 0). The same definitions as `safety.validity_test` / `safety.safety_score`."""
+    x, y, yaw = (np.ascontiguousarray(v, dtype=np.float64).reshape(-1) for v in (x, y, yaw))
+    k = len(x)
+    ok, rid, z, score = np.zeros(k, np.bool_), np.zeros(k, np.int64), np.zeros(k), np.zeros(k)
+    _footprints_kernel(x, y, yaw, pm.geo, pm.region, pm.deep, pm.grade, pm.height, pm.lu, pm.lv, pm.n_cover,
+                       pm.w_ring, pm.w_centre, ok, rid, z, score)
+    return ok, rid, z, score
 
 
 class FootstepPlanner:
     """Algorithm 1 with a preallocated tree; `plan()` is the per-request call (not thread-safe).
 
     The tree is one (capacity, 16) float table (pose, side, the nominal step its children are
-    sampled around, progress direction, objective, Eq. 2 score, support weight) plus int arrays
-    (parent, depth, depth-1 ancestor, region). Node data needed to sample children is computed
-    once, when a node is inserted. Yaws are kept unwrapped inside the tree (wrapped on output).
+    sampled around, progress direction, objective, Eq. 2 score, support weight) plus one
+    (capacity, 4) int table (depth, parent, depth-1 ancestor, region). Node data needed to sample
+    children is computed once, when a node is inserted. Yaws are kept unwrapped inside the tree
+    (wrapped on output).
     """
 
     def __init__(self, cfg: PlannerConfig | None = None):
         self.cfg = cfg = cfg or PlannerConfig()
         cap = cfg.sample_budget + 2
         self._t = np.zeros((cap, _NCOL))
-        self._depth = np.zeros(cap, np.intp)
-        self._parent = np.zeros(cap, np.intp)
-        self._first = np.zeros(cap, np.intp)
-        self._region = np.zeros(cap, np.int16)
+        self._ti = np.zeros((cap, 4), np.int64)
+        self._cw = np.zeros(cap)
+        self._stats = np.zeros(5, np.int64)
         self._pow = cfg.depth_bias ** np.arange(cfg.max_footsteps + 1, dtype=float)
         self._pow[cfg.max_footsteps] = 0.0  # full-length paths are not extended
-        sc = cfg.safety
-        self._prefilter_edge_m = sc.sole_width_m / 2 + sc.inflation_m
         b0 = cfg.batch_size
         self._n_region = round(cfg.p_region * b0)  # candidates [0, n_region) of a round: region-guided
         n_uni = round(cfg.p_uniform * b0)  # [n_region, n_region + n_uni): uniform; the rest: nominal
-        self._uniform = np.zeros(b0, bool)
+        self._uniform = np.zeros(b0, np.bool_)
         self._uniform[self._n_region:self._n_region + n_uni] = True
-        self._goal: tuple[float, float, float] = (0.0, 0.0, math.nan)
-        self._ahead = True  # no goal: walk along the stance foot's heading
-        self.collect_stats = False  # count candidates per stage into `last_stats` (debugging)
+        rc = cfg.reach
+        q = self._q = np.zeros(_NQ)
+        q[_Q_TURN] = cfg.turn_fraction * rc.dyaw_max_rad
+        q[_Q_STRIDE], q[_Q_STEP_WIDTH], q[_Q_GOAL_TOL] = cfg.stride_m, cfg.step_width_m, cfg.goal_tolerance_m
+        q[_Q_PROGRESS_STEP] = cfg.progress_step_m
+        q[_Q_INV_SDX], q[_Q_INV_SLAT] = 1 / cfg.sigma_dx_m, 1 / cfg.sigma_lateral_m
+        q[_Q_INV_SYAW] = 1 / cfg.sigma_dyaw_rad
+        q[_Q_PROGRESS_W], q[_Q_PREF_W] = cfg.progress_weight, cfg.preference_weight
+        q[_Q_SUP_FLOOR], q[_Q_SUP_POWER] = cfg.support_pref_floor, cfg.support_pref_power
+        q[_Q_DX_MIN], q[_Q_DX_MAX], q[_Q_LAT_MIN], q[_Q_LAT_MAX] = (rc.dx_min_m, rc.dx_max_m, rc.lateral_min_m,
+                                                                   rc.lateral_max_m)
+        q[_Q_YAW_MAX], q[_Q_DZ_MAX], q[_Q_D2_MAX] = rc.dyaw_max_rad, rc.dz_max_m, rc.distance_max_m**2
+        q[_Q_CLEAR], q[_Q_YAW_LIM] = rc.sole_clearance_m, 0.95 * rc.dyaw_max_rad
+        q[_Q_SIG_DX], q[_Q_SIG_LAT], q[_Q_SIG_YAW] = cfg.sigma_dx_m, cfg.sigma_lateral_m, cfg.sigma_dyaw_rad
+        q[_Q_SIG_CHOICE], q[_Q_SIG_POS] = cfg.region_choice_sigma_m, cfg.region_sigma_m
+        q[_Q_YAW_PER_POS] = cfg.region_sigma_yaw_rad / cfg.region_sigma_m
+        q[_Q_BLEND_MAX] = cfg.region_blend_max_slack_m
+        q[_Q_HL], q[_Q_HW] = rc.sole_length_m / 2, rc.sole_width_m / 2
+        self.collect_stats = False  # put the candidates' count per stage into `last_stats` (debugging)
         self.last_stats: dict[str, int] = {}
 
     # ---- helpers --------------------------------------------------------------------------
     def _fail(self, reason: str, t0: float, samples: int = 0, nodes: int = 0) -> Plan:
         return Plan((), (), samples, (time.perf_counter() - t0) * 1e3, reason, nodes)
 
-    def _prepare(self, lo: int, hi: int) -> None:
-        """Per-node data for sampling the children of nodes [lo, hi): the nominal step and progress."""
-        cfg = self.cfg
-        t = self._t[lo:hi]
-        x, y, yaw, side = t[:, _X], t[:, _Y], t[:, _YAW], t[:, _SIDE]
-        c, s = np.cos(yaw), np.sin(yaw)
-        t[:, _C], t[:, _S] = c, s
-        turn = cfg.turn_fraction * cfg.reach.dyaw_max_rad
-        if self._ahead:  # the forward-driven bias: straight along the root's heading
-            ndyaw = np.minimum(np.maximum(self._t[0, _YAW] - yaw, -turn), turn)
-            step = cfg.stride_m
-        else:  # toward the goal, seen from the feet's midpoint; its yaw near it
-            gx, gy, gyaw = self._goal
-            hw = side * (cfg.step_width_m / 2)
-            ex = gx - (x + s * hw)
-            ey = gy - (y - c * hw)
-            dist = np.sqrt(ex * ex + ey * ey)
-            inv = 1.0 / np.maximum(dist, 1e-9)
-            t[:, _GX], t[:, _GY] = ex * inv, ey * inv  # direction in which the children's progress counts
-            t[:, _NEED] = np.where(dist < cfg.goal_tolerance_m, 0.0, np.minimum(dist, cfg.progress_step_m))
-            head = _wrap(np.arctan2(ey, ex) - yaw)
-            if gyaw == gyaw:
-                head = np.where(dist < cfg.stride_m, _wrap(gyaw - yaw), head)
-            ndyaw = np.minimum(np.maximum(head, -turn), turn)
-            hy = yaw + ndyaw
-            step = np.minimum(np.maximum(ex * np.cos(hy) + ey * np.sin(hy), 0.0), cfg.stride_m)
-        ch, sh = np.cos(0.5 * ndyaw), np.sin(0.5 * ndyaw)
-        lat = side * -cfg.step_width_m  # the children are on the other side
-        ndx, ndy = ch * step - sh * lat, sh * step + ch * lat
-        t[:, _NDX], t[:, _NDY], t[:, _NDYAW] = ndx, ndy, ndyaw
-
-    def _insert(self, n: int, sup, sp: np.ndarray, x, y, z, yaw, dx, dy, dyaw, safe, region) -> int:
-        """Insert children (x, y, z, yaw) of nodes `sup` (whose table rows are `sp`); new node count."""
-        cfg = self.cfg
-        k = len(x)
-        # the objective's bias terms: preference for the nominal step, progress toward the goal
-        ex = (dx - sp[:, _NDX]) * (1 / cfg.sigma_dx_m)
-        ey = (dy - sp[:, _NDY]) * (1 / cfg.sigma_lateral_m)
-        ez = (dyaw - sp[:, _NDYAW]) * (1 / cfg.sigma_dyaw_rad)
-        pref = np.exp(-0.5 * (ex * ex + ey * ey + ez * ez))
-        adv = (x - sp[:, _X]) * sp[:, _GX] + (y - sp[:, _Y]) * sp[:, _GY]
-        if self._ahead:
-            prog = np.minimum(adv * (1 / cfg.progress_step_m), 1.0)
-        else:
-            need = sp[:, _NEED]
-            prog = np.where(need > 0, np.minimum(adv / np.maximum(need, 1e-9), 1.0), 1.0)  # 1 at the goal
-        np.maximum(prog, -1.0, out=prog)
-        t = self._t[n:n + k]
-        t[:, _X], t[:, _Y], t[:, _Z], t[:, _YAW] = x, y, z, yaw
-        t[:, _SIDE] = -sp[:, _SIDE]
-        t[:, _SAFE] = safe
-        t[:, _CUM] = sp[:, _CUM] + safe + cfg.progress_weight * prog + cfg.preference_weight * pref
-        depth = self._depth[sup] + 1
-        self._depth[n:n + k] = depth
-        w = cfg.support_pref_floor + pref
-        t[:, _WSUP] = self._pow[depth] * (w * w if cfg.support_pref_power == 2.0 else w**cfg.support_pref_power)
-        self._parent[n:n + k] = sup
-        self._first[n:n + k] = np.where(sup == 0, np.arange(n, n + k), self._first[sup])
-        self._region[n:n + k] = region
-        self._prepare(n, n + k)
-        return n + k
-
-    def _test_root_child(self, ev: FootprintEvaluator, x: float, y: float, yaw: float
+    def _test_root_child(self, pm: PreparedMap, x: float, y: float, yaw: float
                          ) -> tuple[bool, float, float, int, tuple[float, float, float], float]:
         """ValidityTest + reachability of one pose from the root: ok, z, safety, region, step, yaw."""
         r = self._t[0]
         dx, dy, dyaw = (float(v) for v in relative_step(r[_X], r[_Y], r[_YAW], x, y, yaw))
         yaw = float(r[_YAW] + dyaw)  # continuous with the root's yaw
-        xa, ya, yawa = np.array([x]), np.array([y]), np.array([yaw])
-        rid, _, h = ev.centre(xa, ya)
-        ok, score = ev.footprints(xa, ya, yawa, rid)
-        dz = float(h[0]) - r[_Z] if np.isfinite(h[0]) else math.inf
+        ok, rid, z, score = footprints(pm, x, y, yaw)
+        h = float(z[0])
+        dz = h - r[_Z] if ok[0] else math.inf
         ok = bool(ok[0]) and bool(reachable(dx, dy, dyaw, dz, -r[_SIDE], self.cfg.reach))
-        return ok, float(h[0]), float(score[0]), int(rid[0]), (dx, dy, dyaw), yaw
+        return ok, h, float(score[0]), int(rid[0]), (dx, dy, dyaw), yaw
 
     # ---- Algorithm 1 ----------------------------------------------------------------------
     def plan(self, grid: SteppableMap, req: PlanRequest) -> Plan:
@@ -476,37 +731,33 @@ class FootstepPlanner:
 
     def _plan(self, pm: PreparedMap, req: PlanRequest, t0: float) -> Plan:
         cfg, rc = self.cfg, self.cfg.reach
-        T = self._t
-        ev, box_row, bt = pm.evaluator, pm.box_row, pm.proposal
-        nbox = len(pm.boxes)
+        T, I, q = self._t, self._ti, self._q
         rng = np.random.default_rng(int(req.seed))
         deadline = t0 + cfg.time_budget_ms * 1e-3 if cfg.time_budget_ms > 0 else math.inf
-        stats = dict.fromkeys(("drawn", "reachable", "prefilter", "valid", "valid_region"), 0)
 
         sx0, sy0, sz0, syaw0 = (float(v) for v in req.stance_pose)
-        self._ahead = req.goal is None
-        if self._ahead:  # progress counts along the stance foot's heading, a full step per footstep
-            T[:, _GX], T[:, _GY], T[:, _NEED] = math.cos(syaw0), math.sin(syaw0), cfg.progress_step_m
-        else:
+        q[_Q_AHEAD] = req.goal is None  # then progress counts along the stance heading, a full step a footstep
+        q[_Q_ROOT_YAW], q[_Q_HEAD_X], q[_Q_HEAD_Y] = syaw0, math.cos(syaw0), math.sin(syaw0)
+        if req.goal is not None:
             g = [float(v) for v in req.goal]
-            self._goal = (g[0], g[1], float(_wrap(g[2])) if len(g) == 3 else math.nan)
+            q[_Q_GOAL_X], q[_Q_GOAL_Y] = g[0], g[1]
+            q[_Q_GOAL_YAW] = float(_wrap(g[2])) if len(g) == 3 else math.nan
+        q[_Q_SWING_LIMIT] = 0.0
+        q[_Q_N_REGION] = self._n_region if len(pm.boxes) else 0
 
         # T <- {q_init}
         T[0] = 0.0
         T[0, _X], T[0, _Y], T[0, _Z], T[0, _YAW] = sx0, sy0, sz0, syaw0
         T[0, _SIDE] = SIDE_SIGN[req.stance_side]
         T[0, _WSUP] = self._pow[0] * (cfg.support_pref_floor + 1.0) ** cfg.support_pref_power
-        if self._ahead:
-            T[0, _GX], T[0, _GY], T[0, _NEED] = math.cos(syaw0), math.sin(syaw0), cfg.progress_step_m
-        self._parent[0], self._first[0], self._depth[0], self._region[0] = -1, -1, 0, -1
-        self._prepare(0, 1)
+        I[0] = (0, -1, -1, -1)
+        _prepare_node(T, 0, q)
         n, drawn, keep = 1, 0, -1
         sw = req.swing
-        swing_r2, swx, swy = math.inf, 0.0, 0.0
         if sw is not None:
             drawn += 1
             tx, ty, _, tyaw = (float(v) for v in sw.target)
-            ok, z, score, rid, (dx, dy, dyaw), tyaw = self._test_root_child(ev, tx, ty, tyaw)
+            ok, z, score, rid, (dx, dy, dyaw), tyaw = self._test_root_child(pm, tx, ty, tyaw)
             if not ok and sw.trusted:  # unobserved, planned on an earlier map: keep it as it is
                 ok, z, score, rid = True, float(sw.target[2]), cfg.keep_min_safety, -1
             locked = sw.remaining_s < rc.retarget_lock_s
@@ -515,153 +766,59 @@ class FootstepPlanner:
                                   f"on this map and only {sw.remaining_s:.3f} s remain", t0, drawn, n)
             if ok:
                 keep = n
-                a = np.array
-                n = self._insert(n, np.zeros(1, np.intp), T[:1], a([tx]), a([ty]), a([z]), a([tyaw]), a([dx]),
-                                 a([dy]), a([dyaw]), a([score]), a([rid]))
+                _insert_node(T, I, self._pow, q, n, 0, tx, ty, z, tyaw, dx, dy, dyaw, score, rid)
+                n += 1
                 T[keep, _WSUP] *= cfg.keep_support_boost  # grow its subtree first: it must reach full length
             if locked:
                 T[0, _WSUP] = 0.0  # the first footstep cannot change: the root has no other child
-            swing_r2 = (rc.retarget_speed_max_mps * sw.remaining_s) ** 2
-            swx, swy = float(sw.xy[0]), float(sw.xy[1])
-        swing_limit = sw is not None and T[0, _WSUP] > 0
+            q[_Q_SWING_LIMIT] = T[0, _WSUP] > 0
+            q[_Q_SWING_R2] = (rc.retarget_speed_max_mps * sw.remaining_s) ** 2
+            q[_Q_SWING_X], q[_Q_SWING_Y] = float(sw.xy[0]), float(sw.xy[1])
 
-        # constants of the loop
         b0 = cfg.batch_size
-        hl, hw = rc.sole_length_m / 2, rc.sole_width_m / 2
-        dx_lo, dx_span = rc.dx_min_m, rc.dx_max_m - rc.dx_min_m
-        lat_lo, lat_span = rc.lateral_min_m, rc.lateral_max_m - rc.lateral_min_m
-        dxmin, dxmax, latmin, latmax = rc.dx_min_m, rc.dx_max_m, rc.lateral_min_m, rc.lateral_max_m
-        yaw_max, dz_max, d2_max, clear = rc.dyaw_max_rad, rc.dz_max_m, rc.distance_max_m**2, rc.sole_clearance_m
-        yaw_lim = 0.95 * yaw_max
-        sig_dx, sig_lat, sig_yaw = cfg.sigma_dx_m, cfg.sigma_lateral_m, cfg.sigma_dyaw_rad
-        sig_choice, sig_pos = cfg.region_choice_sigma_m, cfg.region_sigma_m
-        yaw_per_pos = cfg.region_sigma_yaw_rad / cfg.region_sigma_m
-        blend_max = cfg.region_blend_max_slack_m
-        edge_min = self._prefilter_edge_m - ev.res
-        uniform = self._uniform
-        n_region = self._n_region if nbox else 0
+        stats = self._stats
+        stats[:] = 0
         timed_out = False
         while drawn < cfg.sample_budget:
             if time.perf_counter() > deadline:
                 timed_out = True
                 break
             B = min(b0, cfg.sample_budget - drawn)
-            U = rng.random((12, b0))[:, :B]  # fixed-size draws: a larger budget extends the same tree
+            U = rng.random((12, b0))  # fixed-size draws: a larger budget extends the same tree
             drawn += B
-            # RandomSupportFootstep(T)
-            cw = np.cumsum(T[:n, _WSUP])
-            if cw[-1] <= 0:
+            n_new = _round(T, I, n, U, B, q, self._pow, self._uniform, _NORMALS, self._cw, stats, pm.geo,
+                           pm.box_row, pm.proposal, pm.label, pm.region, pm.deep, pm.grade, pm.height, pm.lu,
+                           pm.lv, pm.n_cover, pm.w_ring, pm.w_centre)
+            if n_new < 0:
                 break
-            sup = np.searchsorted(cw, U[0] * cw[-1], side="right")
-            np.minimum(sup, n - 1, out=sup)
-            S = T[sup]
-            sx, sy, syaw, c, s = S[:, _X], S[:, _Y], S[:, _YAW], S[:, _C], S[:, _S]
-            sn = -S[:, _SIDE]
-            # RandomFootstep(q_sup): nominal Gaussian / uniform over the box / region-guided
-            G = _NORMALS[(U[7:12] * 65535.999).astype(np.intp)]
-            uni = uniform[:B]
-            dx = np.where(uni, dx_lo + dx_span * U[1], S[:, _NDX] + sig_dx * G[0])
-            dy = np.where(uni, sn * (lat_lo + lat_span * U[2]), S[:, _NDY] + sig_lat * G[1])
-            dyaw = np.where(uni, yaw_max * (2.0 * U[3] - 1.0), S[:, _NDYAW] + sig_yaw * G[2])
-            x = sx + c * dx - s * dy
-            y = sy + s * dx + c * dy
-            br = min(n_region, B)
-            if br:
-                # the region under a random point around the nominal one, then a pose in its box
-                Sr, cr, sr, syr = S[:br], c[:br], s[:br], syaw[:br]
-                ndx, ndy = Sr[:, _NDX], Sr[:, _NDY]
-                px, py, pyaw = sx[:br] + cr * ndx - sr * ndy, sy[:br] + sr * ndx + cr * ndy, syr + Sr[:, _NDYAW]
-                row = box_row[ev.region_at(px + sig_choice * G[3, :br], py + sig_choice * G[4, :br]) + 1]
-                bx, by, bth, cb, sb, rue, rve, ruo, rvo = bt[:, row]
-                k = np.floor((pyaw - bth) * (1 / _HALF_PI) + 0.5)  # the box edge closest to the nominal yaw
-                odd = (k.astype(np.intp) & 1).astype(bool)  # the sole's long axis along the box's v
-                ru, rv = np.where(odd, ruo, rue), np.where(odd, rvo, rve)
-                ex, ey = px - bx, py - by
-                # a quarter exactly at the box centre (the safest place on a convex stone), the
-                # rest between it and the nominal point (clamped to fit), with noise; the yaw along
-                # the box's edge, turned toward the nominal yaw for half of them
-                u6 = U[6, :br]
-                exact = u6 < 0.25
-                lam = np.where(exact, 0.0, U[5, :br])
-                noise = np.where(exact, 0.0, sig_pos)
-                qu = np.minimum(np.maximum(cb * ex + sb * ey, -ru), ru)
-                qv = np.minimum(np.maximum(cb * ey - sb * ex, -rv), rv)
-                qu = np.where(ru < blend_max, lam * qu, qu) + noise * G[0, :br]
-                qv = np.where(rv < blend_max, lam * qv, qv) + noise * G[1, :br]
-                al = bth + k * _HALF_PI
-                mu = np.maximum(2.0 * u6 - 1.0, 0.0)
-                ya = np.minimum(np.maximum(al + mu * mu * (pyaw - al) - syr, -yaw_lim), yaw_lim)
-                ya += (noise * yaw_per_pos) * G[2, :br]
-                has = row >= 0
-                xr = np.where(has, bx + cb * qu - sb * qv, x[:br])
-                yr = np.where(has, by + sb * qu + cb * qv, y[:br])
-                x[:br], y[:br] = xr, yr
-                dyaw[:br] = np.where(has, ya, dyaw[:br])
-                ex, ey = xr - sx[:br], yr - sy[:br]
-                dx[:br] = cr * ex + sr * ey
-                dy[:br] = cr * ey - sr * ex
-            # kinematic reachability (reachability.reachable, inlined; dz once z is known). The
-            # soles' separation is taken on the support sole's axes only: a lower bound of the
-            # separating-axis gap, so the test is slightly conservative
-            lat = sn * dy
-            ok = (dx >= dxmin) & (dx <= dxmax) & (lat >= latmin) & (lat <= latmax) & (np.abs(dyaw) <= yaw_max)
-            ca, sa = np.abs(np.cos(dyaw)), np.abs(np.sin(dyaw))
-            gap = np.maximum(np.abs(dx) - (hl + hl * ca + hw * sa), np.abs(dy) - (hw + hl * sa + hw * ca))
-            ok &= gap >= clear
-            if swing_limit:
-                ok &= (sup != 0) | ((x - swx) ** 2 + (y - swy) ** 2 <= swing_r2)
-            idx = np.flatnonzero(ok)
-            if self.collect_stats:
-                stats["drawn"] += B
-                stats["reachable"] += idx.size
-            if idx.size == 0:
-                continue
-            # ValidityTest(q_rand, G): the sole centre first (cheap), then the whole footprint
-            xi, yi, dxi, dyi = x[idx], y[idx], dx[idx], dy[idx]
-            rid, h = ev.centre_region(xi, yi, edge_min)  # -1 where a sole cannot be centred
-            dz = h - S[idx, _Z]
-            ok2 = (rid >= 0) & (dxi * dxi + dyi * dyi + dz * dz <= d2_max) & (np.abs(dz) <= dz_max)
-            sel = np.flatnonzero(ok2)
-            if self.collect_stats:
-                stats["prefilter"] += sel.size
-            if sel.size == 0:
-                continue
-            idx = idx[sel]
-            yawi = syaw[idx] + dyaw[idx]
-            valid, score = ev.footprints(xi[sel], yi[sel], yawi, rid[sel])
-            good = np.flatnonzero(valid)
-            if self.collect_stats:
-                stats["valid"] += good.size
-                stats["valid_region"] += int((idx[good] < br).sum())
-            if good.size == 0:
-                continue
-            ig, sg = idx[good], sel[good]
-            n = self._insert(n, sup[ig], S[ig], x[ig], y[ig], h[sg], yawi[good], dx[ig], dy[ig], dyaw[ig],
-                             score[good], rid[sg])
-        self.last_stats = stats
+            n = n_new
+        if self.collect_stats:
+            self.last_stats = dict(zip(("drawn", "reachable", "prefilter", "valid", "valid_region"),
+                                       stats.tolist(), strict=True))
 
         # FootstepPathCandidates(T) + BestFootstepPath: more footsteps first, then the objective
         if n == 1:
             return self._fail(f"{FAIL_NO_VALID_SAMPLE}: none of {drawn} samples was a valid footstep", t0, drawn, n)
-        key = self._depth[:n] * 1e3 + T[:n, _CUM]
+        depth = I[:n, _DEPTH]
+        key = depth * 1e3 + T[:n, _CUM]
         if keep > 0 and T[keep, _SAFE] >= cfg.keep_min_safety:
-            key += np.where(self._first[:n] == keep, cfg.keep_bonus, 0.0)
+            key += np.where(I[:n, _FIRST] == keep, cfg.keep_bonus, 0.0)
         key[0] = -np.inf
         best = int(np.argmax(key))
-        nd = int(self._depth[best])
+        nd = int(depth[best])
         if nd < cfg.min_footsteps:
             code = FAIL_TIME if timed_out else FAIL_BUDGET
             return self._fail(f"{code}: the best path has {nd} footstep(s) after {drawn} samples "
                               f"(need {cfg.min_footsteps})", t0, drawn, n)
         path = [best]
-        while self._parent[path[-1]] > 0:
-            path.append(int(self._parent[path[-1]]))
+        while I[path[-1], _PARENT] > 0:
+            path.append(int(I[path[-1], _PARENT]))
         path.reverse()
         P = T[path].tolist()
         steps = tuple(Footstep(SIDE_NAME[int(r[_SIDE])], r[_X], r[_Y], r[_Z], float(_wrap(r[_YAW]))) for r in P)
         return Plan(steps, tuple(r[_SAFE] for r in P), drawn, (time.perf_counter() - t0) * 1e3,
                     None, n, float(T[best, _CUM]), keep > 0 and path[0] == keep,
-                    tuple(int(self._region[j]) for j in path))
+                    tuple(int(I[j, _REGION]) for j in path))
 
 
 _PLANNERS: dict[PlannerConfig, FootstepPlanner] = {}
@@ -676,3 +833,26 @@ def plan_footsteps(grid: SteppableMap, request: PlanRequest, cfg: PlannerConfig 
             _PLANNERS.clear()
         planner = _PLANNERS[cfg] = FootstepPlanner(cfg)
     return planner.plan(grid, request)
+
+
+def warm_up() -> float:
+    """Compile every planner kernel now (or load it from numba's on-disk cache); seconds spent.
+
+    The kernels are compiled on first use (numba, `cache=True`): with a cold cache that takes a few
+    seconds, loading cached ones a few tenths. A process that must not stall its first plan (the
+    vision node) calls this once at start: a plan from double support, then one mid-swing, on a
+    small synthetic map, which runs every kernel with the argument types a real plan passes.
+    """
+    t0 = time.perf_counter()
+    grid = ground_truth_map([Block("floor", (0.3, 0.0, -0.05), (1.6, 0.8, 0.1))], (0.0, 0.0, 0.0), (-0.5, 1.1),
+                            (-0.5, 0.5), 0.01)
+    planner = FootstepPlanner()
+    first = planner.plan(grid, PlanRequest("right", (0.0, -0.1, 0.0, 0.0), seed=0))
+    if not first.found:
+        raise RuntimeError(f"planner warm-up plan failed: {first.reason}")
+    f = first.footsteps[0]  # then re-plan mid-swing toward it (the swing target's kernels)
+    swing = SwingState("left", (-0.1, 0.1), (f.x, f.y, f.z, f.yaw), 0.3)
+    again = planner.plan(grid, PlanRequest("right", (0.0, -0.1, 0.0, 0.0), swing=swing, goal=(1.0, 0.0), seed=1))
+    if not again.found:
+        raise RuntimeError(f"planner warm-up plan failed: {again.reason}")
+    return time.perf_counter() - t0

@@ -20,7 +20,9 @@ plane's edge, `I * g(d)` with the concave `g(d) = 1 - (1 - min(d / grade_distanc
 makes the centre the best place between two edges. `grade_distance_m = 0` is the paper's indicator.
 
 `validity_test` and `safety_score` are the plain reference implementations on `SteppableMap.query`;
-`FootprintEvaluator` is the planner's batched fast path over the same definitions (tested equal).
+`FootprintEvaluator` is a batched fast path over the same definitions (tested equal). Its padded
+lookup tables (`tables()`, `centre_label()`) are also what the planner's compiled kernel reads
+(planner.py, its own copy of the footprint loop, tested equal there).
 """
 
 from __future__ import annotations
@@ -223,11 +225,26 @@ class FootprintEvaluator:
         u, v = self.to_cells(x, y)
         return self._reg[self._flat(u, v)]
 
-    def centre_region(self, x: np.ndarray, y: np.ndarray, min_edge_m: float) -> tuple[np.ndarray, np.ndarray]:
-        """Region id at points whose edge distance is at least `min_edge_m` (-1 elsewhere), and height."""
+    def centre_label(self, min_edge_m: float) -> np.ndarray:
+        """Padded flat grid: the region id where the edge distance is at least `min_edge_m`, else -1."""
         if min_edge_m != self._centre_edge_m:
             self._centre_edge_m = min_edge_m
             self._centre_lab = np.where(self._ed >= min_edge_m, self._reg, np.int16(-1)).astype(np.int16)
+        return self._centre_lab
+
+    def tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """What a compiled kernel needs to do `footprints` itself (planner.py): the padded flat grids
+        region (int16), deep (int16: region where a cover disc clears the edge, else -2), grade
+        (float64: the Eq. 2 indicator grade), height (float32), and `(a00, a01, a10, a11, b0, b1,
+        row_width, umax, vmax, map_yaw, 1 / resolution)`: padded cell (u, v) = A @ (x, y) + b,
+        flat index = floor(v) * row_width + floor(u), u and v clamped to [0, umax] x [0, vmax]."""
+        a, b = self._a, self._b
+        geo = np.array([*a, *b, self._w, self._umax, self._vmax, self.map_yaw, 1.0 / self.res])
+        return self._reg, self._deep, self._grade, self._h, geo
+
+    def centre_region(self, x: np.ndarray, y: np.ndarray, min_edge_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """Region id at points whose edge distance is at least `min_edge_m` (-1 elsewhere), and height."""
+        self.centre_label(min_edge_m)
         u, v = self.to_cells(x, y)
         k = self._flat(u, v)
         return self._centre_lab[k], self._h[k]

@@ -22,7 +22,10 @@ from vision_pc.planner import (
     PlannerConfig,
     PlanRequest,
     SwingState,
+    footprints,
     plan_footsteps,
+    prepare_map,
+    warm_up,
 )
 from vision_pc.planner_bench import STANCE, bench_planner, random_stones
 from vision_pc.reachability import (
@@ -34,7 +37,7 @@ from vision_pc.reachability import (
     retarget_violations,
     step_violations,
 )
-from vision_pc.safety import SafetyConfig, validity_test
+from vision_pc.safety import SafetyConfig, safety_score, validity_test
 
 CFG = PlannerConfig()
 X_RANGE, Y_RANGE = (-0.30, 1.70), (-0.50, 0.50)
@@ -137,6 +140,26 @@ def test_more_samples_never_make_the_best_path_worse():
             # a larger budget extends the same tree: the best path's rank can only improve
             assert keys == sorted(keys), keys
     assert np.all(np.diff(mean_safety) >= -1e-9), mean_safety
+
+
+@pytest.mark.parametrize("pose", [(0.0, 0.0, 0.0), (0.2, 0.1, -0.4)])
+def test_compiled_footprint_test_equals_the_plain_implementation(pose):
+    """The planner's compiled ValidityTest + Eq. 2 (the kernels' own copy) against safety.py's plain
+    implementation, on poses all over and beyond the map."""
+    grid = ground_truth_map(random_stones(7), pose, (-0.5, 1.7), (-0.6, 0.6))
+    rng = np.random.default_rng(3)
+    n = 20000
+    x, y, yaw = rng.uniform(-0.9, 2.1, n), rng.uniform(-0.9, 0.9, n), rng.uniform(-3, 3, n)
+    ok, rid, z, score = footprints(prepare_map(grid), x, y, yaw)
+    ok_ref, rid_ref, z_ref = validity_test(grid, x, y, yaw)
+    assert (ok == ok_ref).all() and ok.sum() > 300
+    assert (rid == rid_ref).all() and np.array_equal(z, z_ref, equal_nan=True)
+    np.testing.assert_allclose(score[ok], safety_score(grid, x[ok], y[ok], yaw[ok], rid_ref[ok]), atol=1e-12)
+    assert (score[~ok] == 0).all()
+
+
+def test_warm_up_runs_the_kernels():
+    assert warm_up() > 0
 
 
 # ---------------------------------------------------------------------------------------------

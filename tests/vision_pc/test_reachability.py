@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from shared.config import ConfigError, load
@@ -90,11 +90,24 @@ def test_sole_separation_is_a_lower_bound_of_the_distance(dx, dy, dyaw):
         assert _inside(b, 0, 0, 0).any() or _inside(a, dx, dy, dyaw).any()
 
 
+def limit_margin(dx, dy, dyaw, dz, side_new, rc):
+    """How far a step is from the nearest limit of `rc` (0: exactly on one)."""
+    lat = side_new * dy
+    gap = float(sole_separation(dx, dy, dyaw, rc.sole_length_m, rc.sole_width_m))
+    return min(abs(dx - rc.dx_min_m), abs(dx - rc.dx_max_m), abs(lat - rc.lateral_min_m),
+               abs(lat - rc.lateral_max_m), abs(abs(dyaw) - rc.dyaw_max_rad), abs(abs(dz) - rc.dz_max_m),
+               abs(math.sqrt(dx * dx + dy * dy + dz * dz) - rc.distance_max_m), abs(gap - rc.sole_clearance_m))
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.floats(-0.3, 0.5), st.floats(-0.45, 0.45), st.floats(-0.6, 0.6), st.floats(-0.25, 0.25),
        st.sampled_from(["left", "right"]))
+@example(0.0, 0.16, 0.0, 0.0, "left").via("a step next to a limit: soles 3 cm apart, 2 cm needed")
 def test_reachable_agrees_with_the_scalar_check(dx, dy, dyaw, dz, side):
     rc = ReachabilityConfig()
+    # exactly on a limit (e.g. soles exactly `sole_clearance_m` apart), the world-frame round trip of
+    # the scalar check decides the tie by rounding: no answer is the right one there
+    assume(limit_margin(dx, dy, dyaw, dz, 1 if side == "left" else -1, rc) > 1e-9)
     prev_side = "right" if side == "left" else "left"
     x, y, yaw = (float(v) for v in step_to_world(0.3, -0.2, 0.4, dx, dy, dyaw))
     violations = step_violations((prev_side, 0.3, -0.2, 0.05, 0.4), (side, x, y, 0.05 + dz, yaw), rc)
