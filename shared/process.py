@@ -43,6 +43,13 @@ from shared.messages import Status
 from sim.course import Course, load_course
 
 
+# The interpreter hands the GIL to a waiting thread after this long (CPython's default: 5 ms). A
+# Zenoh callback that stamps a message's arrival waits for the GIL while the main thread computes
+# (mapping, the 500 Hz tick), so with the default one message can be stamped up to 5 ms late and
+# published up to 5 ms late: that is most of the realtime `link` tail on a loaded host.
+GIL_SWITCH_INTERVAL_S = 0.0005
+
+
 class StartupError(Exception):
     """Bad configuration or bus flags: the process prints this and exits 2."""
 
@@ -54,6 +61,7 @@ def start_process(
 
     Raises `StartupError` with a one-line reason for bad config or bus flags; a bad course raises
     `CourseError`, which shared.cli turns into exit code 2."""
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     try:
         cfg = load_config(getattr(ns, "config", None))
         bus_cfg = bus_config_from_args(ns)

@@ -63,6 +63,7 @@ from vision_pc.node import (
     mapping_inputs_from_frame,
     plan_request_from_msg,
     planner_seed,
+    target_hidden_by_swing,
 )
 from vision_pc.planner import Footstep as PlanFootstep
 from vision_pc.planner import Plan
@@ -365,6 +366,60 @@ def test_vision_core_no_replan_resends_the_step_plan(rendered: dict) -> None:
     assert c.footsteps, c.reason
     assert on_block(rendered["moved_s5"], c.footsteps[0])
     assert not sole_on(rendered["moved_s5"], a.footsteps[0])  # the old landing overhangs it
+
+
+def test_realtime_core_replans_the_swing_on_each_new_map(rendered: dict) -> None:
+    """Realtime: a new map during the swing is planned at once for the swing's last request (its
+    remaining time advanced), so a moved stone is followed without waiting for the next request."""
+    course, cfg, frames = rendered["course"], rendered["cfg"], rendered["frames"]
+    now = [0]
+    core = VisionCore(cfg, course, mode="realtime", seed=SEED, clock=lambda: now[0])
+    core.warm_up(course)  # compiled kernels: the realtime time budget is not spent compiling
+    summary, answers = core.on_frame(frames[1], 0)
+    assert answers == []  # no request yet
+    fh = course.footholds
+    stance, tgt = fh[3], fh[4]
+    refresh = plan_request(5, None, stance, course.goal, swing=(tgt, tgt[1:3], 0.4),
+                           reason="swing_refresh", step_index=4)  # fmt: skip
+    (a,) = core.on_request(refresh, 0)
+    assert a.frame_seq == frames[1].seq and a.footsteps
+    now[0] = 30_000_000  # 30 ms later the frame with s5 moved is mapped
+    _, answers = core.on_frame(frames[2], now[0])
+    (b,) = answers
+    assert b.request_seq == 5 and b.frame_seq == frames[2].seq and core.map_replans == 1
+    assert on_block(rendered["moved_s5"], b.footsteps[0]), b.footsteps[0]
+    # the answer's own stamps still give the link: received at 0, published after the map
+    assert b.request_to_publish_ns >= 30_000_000
+    # a request older than live_request_s is not re-planned any more
+    now[0] += int(cfg.live_request_s * 1e9) + 1
+    assert core.on_frame(frames[2], now[0])[1] == []
+    # double support requests are answered once, not on every map
+    core.on_request(plan_request(6, None, stance, course.goal), now[0])
+    assert core.on_frame(frames[1], now[0])[1] == []
+    # lockstep never answers on its own (a request names its frame)
+    lock = VisionCore(cfg, course, mode="lockstep", seed=SEED)
+    lock.on_frame(frames[1], 0)
+    lock.on_request(dataclasses.replace(refresh, frame_world_seq=2), 0)
+    assert lock.on_frame(frames[2], 0)[1] == [] and lock.map_replans == 0
+
+
+def test_a_target_hidden_by_the_swing_foot_is_trusted_only_if_the_rest_is_ground(
+    rendered: dict,
+) -> None:
+    course, cfg, frames = rendered["course"], rendered["cfg"], rendered["frames"]
+    near = map_frame(frames[1], cfg.mapping, time.monotonic_ns)  # s5 in place
+    moved = map_frame(frames[2], cfg.mapping, time.monotonic_ns)  # s5 shifted 8 cm
+    side, x, y, z, yaw = course.footholds[4]  # the landing on s5
+    cam = near.T_world_cam[:3, 3]
+    # the swing foot on the line of sight from the camera to the target's toe, 20 % of the way
+    toe = np.array([x + 0.11 * math.cos(yaw), y + 0.11 * math.sin(yaw), z])
+    foot = toe + 0.2 * (cam - toe) - np.array([0.0, 0.0, 0.08])
+    pose = (x, y, z, yaw)
+    assert target_hidden_by_swing(near, pose, tuple(foot))
+    # the same foot over the moved stone: visible parts of the old target are off the stone
+    assert not target_hidden_by_swing(moved, pose, tuple(foot))
+    # a foot far from the line of sight hides nothing
+    assert not target_hidden_by_swing(near, pose, (x - 0.6, y + 0.3, z + 0.05))
 
 
 # ---------------------------------------------------------------------------------------------

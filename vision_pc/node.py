@@ -37,6 +37,7 @@ from vision_pc.depth import Intrinsics, base_pose_of, pose_matrix
 from vision_pc.grid import SteppableMap, ground_truth_map
 from vision_pc.mapping import MappingConfig, build_map
 from vision_pc.planner import FootstepPlanner, Plan, PlannerConfig, PlanRequest, SwingState
+from vision_pc.planner import warm_up as planner_warm_up
 
 PROCESS = "vision"
 DEPTH_SCALE_M = 0.001  # DepthFrame.depth is uint16 millimetres
@@ -55,6 +56,7 @@ class VisionConfig:
     map_summary_every: int = 3  # publish a MapSummary for every Nth map (the first included)
     summary_grid_resolution_m: float = 0.02  # MapSummary.grid_z cell size; 0 = no grid
     progress_period_s: float = 5.0  # one progress line (and one of problems) this often
+    live_request_s: float = 0.1  # realtime: re-plan a swing request on newer maps for this long [s]
 
     def __post_init__(self) -> None:
         if self.maps_kept < 1 or self.map_summary_every < 0:
@@ -340,6 +342,70 @@ def footprint_in_view(
     )
 
 
+def _sole_points(
+    x: float,
+    y: float,
+    z: float,
+    yaw: float,
+    nx: int = 7,
+    ny: int = 4,
+    sole: tuple[float, float] = (0.22, 0.13),
+) -> np.ndarray:
+    """(nx * ny, 3) points spread over a sole's rectangle (edges included), world frame."""
+    u = np.linspace(-sole[0] / 2, sole[0] / 2, nx)
+    v = np.linspace(-sole[1] / 2, sole[1] / 2, ny)
+    uu, vv = (a.ravel() for a in np.meshgrid(u, v))
+    c, s_ = math.cos(yaw), math.sin(yaw)
+    return np.stack([x + c * uu - s_ * vv, y + s_ * uu + c * vv, np.full(uu.shape, z)], -1)
+
+
+def target_hidden_by_swing(
+    entry: MapEntry,
+    target: tuple[float, float, float, float],
+    swing_pos: tuple[float, float, float],
+    *,
+    foot_half_m: tuple[float, float, float] = (0.15, 0.10, 0.08),
+) -> bool:
+    """Whether the landing target fails on this map only where the swing foot hides it.
+
+    Late in a swing the foot passes between the head camera and the ground it is about to land on,
+    so the map has a hole exactly at the target: *unobserved*, not unsafe (like a target out of
+    view). Re-targeting because of it sends the foot elsewhere at the worst moment (measured on
+    narrow-path: 13 cm moves at 65 % of the swing, then falls). Points over the target's sole are
+    tested for a line of sight from the camera through a box around the swing foot (turned like the
+    target, grown for the ankle and the mapping's edge erosion); True when some are hidden and every
+    visible one still lies on one steppable region at the target's height. A stone that really moved
+    leaves visible points off it, so its target is not trusted.
+    """
+    if entry.T_world_cam is None or entry.intrinsics is None:
+        return False
+    x, y, z, yaw = (float(v) for v in target)
+    sx, sy, sz = (float(v) for v in swing_pos)
+    pts = _sole_points(x, y, z, yaw)
+    cam = entry.T_world_cam[:3, 3]
+    # the segment camera -> point in the foot box's frame (axes along the target's yaw)
+    c, s_ = math.cos(yaw), math.sin(yaw)
+    rot = np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]])
+    hx, hy, hz = foot_half_m
+    centre = np.array([sx, sy, sz + hz])
+    o = rot @ (cam - centre)
+    d = (pts - cam) @ rot.T
+    half = np.array([hx, hy, hz])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t0 = (-half - o) / d
+        t1 = (half - o) / d
+    lo = np.nanmax(np.minimum(t0, t1), axis=1)
+    hi = np.nanmin(np.maximum(t0, t1), axis=1)
+    hidden = (lo <= hi) & (hi > 0.0) & (lo < 0.98)
+    if not hidden.any():
+        return False
+    vis = pts[~hidden]
+    if len(vis) == 0:
+        return True
+    rid, h, _ = entry.grid.query(vis[:, :2])
+    return bool((rid >= 0).all() and (rid == rid[0]).all() and np.all(np.abs(h - z) < 0.03))
+
+
 # ---------------------------------------------------------------------------------------------
 # The protocol's state machine, without the bus
 
@@ -389,6 +455,8 @@ class VisionCore:
         self.frames = self.maps = self.empty_maps = self.frame_errors = 0
         self.plans = self.failed = self.partial = self.resent = self.superseded = 0
         self.timeouts = 0
+        self.map_replans = 0  # realtime: answers to the live swing request on a newer map
+        self._live: tuple[msgs.PlanRequest, int] | None = None  # realtime: the swing's last request
         self.map_ms: collections.deque[float] = collections.deque(maxlen=300)
         self.plan_ms: collections.deque[float] = collections.deque(maxlen=300)
         self.last_error = ""
@@ -435,7 +503,28 @@ class VisionCore:
         if p is not None and p.request.frame_world_seq == entry.world_seq:
             self.pending = None
             out.append(self._answer(p.request, p.received_ns, entry))
+        live = self._live_request()
+        if live is not None:
+            self.map_replans += 1
+            out.append(self._answer(live[0], live[1], entry))
         return summary, out
+
+    def _live_request(self) -> tuple[msgs.PlanRequest, int] | None:
+        """Realtime: the swing's last request, its remaining time advanced to now, while it can still
+        change the landing (paper §VI: re-plan on each new map during the swing, not only when asked).
+
+        Planning on every new map rather than waiting for the next request takes up to one request
+        period (1/30 s) off the capture -> SDB latency. None in lockstep (requests name their frame),
+        without replanning, in double support, and for a request older than `live_request_s`."""
+        if self._live is None or self.mode != "realtime" or not self.replan:
+            return None
+        req, received_ns = self._live
+        age_s = (self._clock() - received_ns) * 1e-9
+        remaining = req.swing_remaining_s - age_s
+        if age_s > self.cfg.live_request_s or remaining < self.planner_cfg.reach.retarget_lock_s:
+            self._live = None
+            return None
+        return dataclasses.replace(req, swing_remaining_s=remaining), received_ns
 
     # ---- requests ---------------------------------------------------------------------------
     def on_request(self, req: msgs.PlanRequest, received_ns: int) -> list[msgs.FootstepArray]:
@@ -447,6 +536,8 @@ class VisionCore:
                 self.resent += 1
                 plan, entry = held
                 return [self._publishable(plan, req, received_ns, 0, entry)]
+        live = req.phase == "single" and req.target is not None and req.swing_side is not None
+        self._live = (req, received_ns) if live else None
         w = req.frame_world_seq
         if self.mode == "lockstep" and w is not None:
             entry = self._by_world.get(w)
@@ -496,7 +587,13 @@ class VisionCore:
                 if (
                     preq.swing is not None
                     and t is not None
-                    and not footprint_in_view(entry, t.x, t.y, t.z, t.yaw)
+                    and (
+                        not footprint_in_view(entry, t.x, t.y, t.z, t.yaw)
+                        or (
+                            req.swing_pos is not None
+                            and target_hidden_by_swing(entry, (t.x, t.y, t.z, t.yaw), req.swing_pos)
+                        )
+                    )
                 ):
                     preq = dataclasses.replace(
                         preq, swing=dataclasses.replace(preq.swing, trusted=True)
@@ -546,7 +643,8 @@ class VisionCore:
 
         return (
             f"frames {self.frames}, maps {self.maps} (empty {self.empty_maps}), plans {self.plans} "
-            f"(failed {self.failed}, partial {self.partial}, resent {self.resent}), "
+            f"(failed {self.failed}, partial {self.partial}, resent {self.resent}, "
+            f"on new maps {self.map_replans}), "
             f"p50 mapping {p50(self.map_ms)} ms, planning {p50(self.plan_ms)} ms"
         )
 
@@ -558,7 +656,9 @@ class VisionCore:
         return "; ".join(parts)
 
     def warm_up(self, course: Course) -> None:
-        """One plan on the course's ground truth (imports, first-call costs) before "ready"."""
+        """The planner's compiled kernels (planner.warm_up: double support and mid-swing) and one
+        plan on the course's ground truth (imports, first-call costs), before "ready"."""
+        planner_warm_up()
         x, y, yaw = course.start
         g = ground_truth_map(course.blocks, (x, y, yaw), (-0.3, 1.7), (-0.5, 0.5))
         self.planner.plan(g, PlanRequest("right", (x, y - 0.1, 0.0, yaw), None, self.goal, 0))
