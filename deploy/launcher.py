@@ -4,7 +4,9 @@ Starts `stepstone camera`, `stepstone vision` and `stepstone motion` as separate
 listening on its own free loopback port and connecting to the other two (no multicast scouting), passes
 through their progress output, and stops them cleanly when the motion process ends (completion, fall,
 timeout, safe stop) or on Ctrl-C. The motion process owns the result: it writes the summary and the log;
-the launcher prints a short human summary and returns motion's exit code.
+the launcher prints a short human summary and returns motion's exit code. `--motion-core` /
+`--fifo` go to `stepstone motion --core / --fifo`; `--vision-core` pins vision and camera from their
+start; the `--log-rotate-*` / `--log-keep` flags go to the motion process's recorder.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from shared.bus import free_tcp_port
@@ -78,7 +81,35 @@ def process_commands(ns: argparse.Namespace, summary: str, log: str | None) -> d
         cmds["motion"] += ["--viewer"]
     if getattr(ns, "replan", None) is False:
         cmds["vision"] += ["--no-replan"]
+    if getattr(ns, "motion_core", None) is not None:
+        cmds["motion"] += ["--core", str(ns.motion_core)]
+    if getattr(ns, "fifo", None) is not None:
+        cmds["motion"] += ["--fifo", str(ns.fifo)]
+    for flag, attr in (("--log-rotate-mb", "log_rotate_mb"), ("--log-rotate-s", "log_rotate_s"),
+                       ("--log-keep", "log_keep")):
+        if log and getattr(ns, attr, None) is not None:
+            cmds["motion"] += [flag, str(getattr(ns, attr))]
     return cmds
+
+
+def pin_preexec(core: int | None, tag: str = "run") -> Callable[[], None] | None:
+    """A Popen `preexec_fn` pinning the child (and every thread it will start) to CPU `core`; None
+    (with a warning line) when `core` is not among this process's CPUs, or when no core is given."""
+    if core is None:
+        return None
+    allowed = os.sched_getaffinity(0)
+    if core not in allowed:
+        print(f"[{tag}] warning: core {core} is not among the CPUs this process may use "
+              f"{sorted(allowed)}: not pinned", flush=True)
+        return None
+
+    def pin() -> None:
+        try:
+            os.sched_setaffinity(0, {core})
+        except OSError:
+            pass  # the child runs unpinned rather than not at all
+
+    return pin
 
 
 def print_summary(s: dict) -> None:
@@ -127,10 +158,11 @@ def run_main(ns: argparse.Namespace) -> int:
     interrupted = False
     try:
         # camera and vision first: motion waits (bounded) for both to report ready before it walks
+        vision_pin = pin_preexec(getattr(ns, "vision_core", None))
         for name in ("camera", "vision", "motion"):
             procs[name] = subprocess.Popen(
                 cmds[name], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
-                start_new_session=True,
+                start_new_session=True, preexec_fn=vision_pin if name != "motion" else None,
             )
             pumps.append(_pump(procs[name], name, ns.quiet and name != "motion"))
         while procs["motion"].poll() is None:

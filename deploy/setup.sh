@@ -15,7 +15,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e '.[dev]'
-.venv/bin/python -c "import open3d, mujoco, zenoh, osqp, mcap, msgpack" \
+.venv/bin/python -c "import open3d, mujoco, zenoh, osqp, mcap, msgpack, numba" \
   || { echo "setup: an installed package does not import" >&2; exit 1; }
 touch .venv/.installed
 echo "setup: done"

@@ -13,12 +13,25 @@ A thin shell around `motion_pc.loop.Loop` (the stages live in their own files). 
   only at request instants, a bounded wait for the answer, and the plan applied `lockstep_latency_s` of
   sim time after the request;
 - latencies on one clock (link = half the round trip less vision's own time; replan = frame capture →
-  applied in the SDB), the summary JSON and the MCAP log.
+  applied in the SDB), the summary JSON and the MCAP log;
+- screening of every footstep array before it can reach the SDB (`screen_footsteps`): an answer to a
+  request this process never sent, a request echo that does not match (forged or time-jumped
+  stamps), an exact duplicate, an answer older than one already taken (out of order / stale), a
+  second answer to one request (unless a re-plan on a newer map), a plan naming no depth frame, and
+  timing that cannot be true (a frame from the future of the simulation, frame sim time going
+  backwards, vision holding a request longer than the round trip, a map from a frame older than
+  `max_frame_age_s`) are refused with a reason, counted, printed
+  (rate-limited) and logged as `footsteps_rejected` events; payloads that do not decode (random
+  bytes, wrong schema version, missing fields, NaN, too many footsteps, oversize) are counted and
+  logged as `bad_input` events. The motion loop never stops for any of them;
+- `--core N --fifo PRIO [--no-mlock]`: `deploy.realtime.apply_realtime` from the loop's thread,
+  warnings (never an error) where not permitted.
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import dataclasses
 import math
 import os
@@ -83,6 +96,10 @@ class MotionNodeConfig:
     status_period_s: float = 0.5  # [s] wall: heartbeat period
     progress_period_s: float = 2.0  # [s] wall: progress line period
     log_state_hz: float = 100.0  # /robot/state rate in the MCAP log
+    max_answer_age_s: float = 1.0  # [s] sim: an answer to a request older than this is stale
+    max_frame_age_s: float = 1.0  # [s] wall, realtime: a plan from an older depth frame is refused
+    rejected_print_first: int = 5  # print the first N rejections of each kind, then every 50th
+    rejected_events_max: int = 200  # MCAP events per rejection kind, then every 100th
     controller: ControllerConfig = field(default_factory=ControllerConfig)
 
 
@@ -92,6 +109,18 @@ class _Request:
     sim_time_s: float
     phase_single: bool
     liftoffs: int  # lift-offs counted when it was sent
+    stamp_ns: int = 0  # PlanRequest.stamp_ns (motion clock), which the answer must echo
+    answered_by: int | None = None  # FootstepArray.seq of the answer taken
+    answered_frame: tuple[int, float] | None = None  # its (frame_seq, frame sim time), if any
+
+
+# rejection kinds of `MotionNode.screen_footsteps` (summary "footsteps_rejected" keys)
+REJECT_KINDS = (
+    "unknown_request", "echo_mismatch", "duplicate", "out_of_order", "stale", "already_answered",
+    "time_jump", "stale_frame", "no_frame",
+)
+SIM_EPS_S = 1e-6  # [s] sim-time comparisons
+RTT_SLACK_NS = 1_000_000  # [ns] clock-rate / rounding slack of "held longer than the round trip"
 
 
 class MotionNode:
@@ -145,6 +174,15 @@ class MotionNode:
         self._t_progress = time.monotonic()
         self._rows = np.zeros((16, 7))
         self._log_every = max(1, round(1.0 / (cfg.log_state_hz * self.dt))) if cfg.log_state_hz > 0 else 0
+        # screening of footstep arrays (see screen_footsteps)
+        self.rejected = dict.fromkeys(REJECT_KINDS, 0)
+        self._seen_keys: collections.deque = collections.deque(maxlen=512)
+        self._seen_set: set[tuple[int, int, int]] = set()
+        self._newest_answered = 0  # highest request seq whose answer was taken
+        self._last_frame_sim_s = -math.inf  # frame sim time of the newest plan applied or confirmed
+        self._decode_seen = 0
+        self.internal_errors = 0
+        self.realtime: dict = {}
 
     # ------------------------------------------------------------------ messages out
     def _status(self, state: str, detail: str = "") -> None:
@@ -202,11 +240,13 @@ class MotionNode:
             target, swing_pos, remaining = None, None, 0.0
         sp = sdb.stance_pose(stance)
         self.req_seq += 1
-        self.requests[self.req_seq] = _Request(self.req_seq, self.world.t_s, single, self.liftoffs)
+        stamp = time.monotonic_ns()
+        sim_t = max(self.world.t_s, 0.0)
+        self.requests[self.req_seq] = _Request(self.req_seq, sim_t, single, self.liftoffs, stamp)
         for old in [k for k in self.requests if k < self.req_seq - 64]:
             del self.requests[old]
         return PlanRequest(
-            seq=self.req_seq, stamp_ns=time.monotonic_ns(), sim_time_s=max(self.world.t_s, 0.0), reason=reason,
+            seq=self.req_seq, stamp_ns=stamp, sim_time_s=sim_t, reason=reason,
             phase="single" if single else ("standing" if c.gait.phase == STANDING else "double"),
             swing_side=robot.SIDES[swing] if single else None, step_index=self.liftoffs, target=target,
             stance=Footstep(side=robot.SIDES[stance], x=float(sp[0]), y=float(sp[1]), z=float(sp[2]), yaw=float(sp[3])),
@@ -234,8 +274,9 @@ class MotionNode:
         wait = self.cfg.lockstep_lost_timeout_s if self._unanswered else self.cfg.lockstep_reply_timeout_s
         deadline = time.monotonic() + wait
         while not self.stop_requested:
+            self._check_decode_failures()
             msg, rx = self.steps_in.take()
-            if msg is not None and msg.request_seq == seq:
+            if msg is not None and self._guarded(self.take_footsteps, msg, rx, seq):
                 self._unanswered = False
                 return msg, rx
             left = deadline - time.monotonic()
@@ -249,6 +290,106 @@ class MotionNode:
         return None, 0
 
     # ------------------------------------------------------------------ footsteps in
+    def screen_footsteps(self, msg: FootstepArray, rx_ns: int, awaited: int | None = None) -> tuple[str, str] | None:
+        """(kind, reason) if `msg` must not reach the SDB, None if it may (it decoded already).
+
+        Checks, first match reported: the request it answers was sent by this process (the last 64
+        are remembered) and its echo (stamp, sim time) matches exactly; it is not an exact
+        duplicate; it is not older than an answer already taken (out of order, or stale when that
+        request is older than `max_answer_age_s` of sim time; lockstep: not the awaited request);
+        the request was not already answered (a re-plan of it on a newer map is taken); a plan
+        with footsteps names its depth frame; its timing is possible (frame sim time not after
+        motion's own, not before the newest applied plan's frame; vision's hold time within the
+        measured round trip; frame age below `max_frame_age_s` in realtime,
+        `lockstep_reply_timeout_s` in lockstep). `stamp_ns` is vision's clock and is never used.
+        """
+        req = self.requests.get(msg.request_seq)
+        if req is None:
+            return "unknown_request", (f"answers request {msg.request_seq}, which this process did not send "
+                                       f"(newest {self.req_seq}, 64 remembered)")
+        if msg.request_stamp_ns != req.stamp_ns or abs(msg.request_sim_time_s - req.sim_time_s) > SIM_EPS_S:
+            return "echo_mismatch", (f"echo of request {req.seq} does not match: stamp {msg.request_stamp_ns} ns "
+                                     f"(sent {req.stamp_ns}, {(msg.request_stamp_ns - req.stamp_ns) / 1e9:+.3g} s), "
+                                     f"sim time {msg.request_sim_time_s:.4f} s (sent {req.sim_time_s:.4f} s)")
+        key = (msg.seq, msg.request_seq, msg.stamp_ns)
+        if key in self._seen_set:
+            return "duplicate", f"duplicate of array seq {msg.seq} for request {msg.request_seq}"
+        self._seen_set.add(key)
+        if len(self._seen_keys) == self._seen_keys.maxlen:
+            self._seen_set.discard(self._seen_keys[0])
+        self._seen_keys.append(key)
+        age_s = self.world.t_s - req.sim_time_s
+        newest = max(self._newest_answered, awaited or 0)
+        if req.seq < newest:
+            state = "awaited" if awaited == newest else "answered"
+            if age_s > self.cfg.max_answer_age_s + SIM_EPS_S or (req.answered_by is None and awaited is not None):
+                return "stale", (f"answers request {req.seq} made {age_s:.3f} s ago (sim) while the newer "
+                                 f"request {newest} is {state}")
+            if req.seq < self._newest_answered:
+                return "out_of_order", (f"answers request {req.seq} after the answer to the newer request "
+                                        f"{self._newest_answered} was taken")
+        if req.answered_by is not None and not (
+            msg.frame_seq is not None and req.answered_frame is not None and msg.frame_seq > req.answered_frame[0]
+        ):  # a second answer is taken only as a re-plan of the request on a newer map (vision does that)
+            return "already_answered", (f"request {req.seq} was already answered by array seq {req.answered_by} "
+                                        f"and this one is not from a newer map (frame {msg.frame_seq}, "
+                                        f"answer's {None if req.answered_frame is None else req.answered_frame[0]})")
+        if age_s > self.cfg.max_answer_age_s + SIM_EPS_S:
+            return "stale", f"answers request {req.seq} made {age_s:.3f} s ago (sim), over {self.cfg.max_answer_age_s} s"
+        if msg.frame_seq is None and msg.status != "failed":
+            return "no_frame", "a plan with footsteps must name the depth frame its map came from (frame_seq is null)"
+        if msg.frame_seq is not None:
+            if msg.sim_time_s > self.world.t_s + SIM_EPS_S:
+                return "time_jump", (f"map from sim time {msg.sim_time_s:.4f} s, ahead of the simulation "
+                                     f"({self.world.t_s:.4f} s)")
+            if msg.sim_time_s < self._last_frame_sim_s - SIM_EPS_S:
+                return "time_jump", (f"frame sim time went backwards: {msg.sim_time_s:.4f} s after a plan "
+                                     f"from {self._last_frame_sim_s:.4f} s")
+        rtt = rx_ns - req.stamp_ns
+        if msg.request_to_publish_ns > rtt + RTT_SLACK_NS + rtt // 100:
+            return "time_jump", (f"vision says it held request {req.seq} for {msg.request_to_publish_ns / 1e6:.1f} ms, "
+                                 f"longer than the {rtt / 1e6:.1f} ms round trip")
+        max_age = self.cfg.lockstep_reply_timeout_s if self.lockstep else self.cfg.max_frame_age_s
+        if msg.frame_age_ns is not None and msg.frame_age_ns > max_age * 1e9:
+            return "stale_frame", f"map from a depth frame {msg.frame_age_ns / 1e9:.3g} s old (limit {max_age} s)"
+        return None
+
+    def take_footsteps(self, msg: FootstepArray, rx_ns: int, awaited: int | None = None) -> bool:
+        """Screen `msg` (see `screen_footsteps`); True if it is taken as the answer to its request.
+        Lockstep passes the `awaited` request seq: only its answer is taken."""
+        verdict = self.screen_footsteps(msg, rx_ns, awaited)
+        if verdict is None and awaited is not None and msg.request_seq != awaited:
+            verdict = "stale", f"answers request {msg.request_seq} while request {awaited} is awaited"
+        if verdict is not None:
+            self._reject(verdict[0], verdict[1], msg)
+            return False
+        req = self.requests[msg.request_seq]
+        req.answered_by = msg.seq
+        if msg.frame_seq is not None:
+            req.answered_frame = (msg.frame_seq, msg.sim_time_s)
+        self._newest_answered = max(self._newest_answered, msg.request_seq)
+        return True
+
+    def _reject(self, kind: str, reason: str, msg: FootstepArray) -> None:
+        n = self.rejected[kind] = self.rejected[kind] + 1
+        text = f"footstep array seq {msg.seq} (request {msg.request_seq}) refused [{kind}]: {reason}"
+        if n <= self.cfg.rejected_print_first or n % 50 == 0:
+            print(f"[motion] t={self.world.t_s:6.2f} s {text} ({n} {kind} so far)", flush=True)
+        if self.logger and (n <= self.cfg.rejected_events_max or n % 100 == 0):
+            self.logger.log_event("footsteps_rejected", text, level="warning")
+
+    def _check_decode_failures(self) -> None:
+        """Payloads on the footsteps key that did not decode: one line / event per new batch."""
+        n = self.steps_in.decode_failures
+        if n == self._decode_seen:
+            return
+        new, self._decode_seen = n - self._decode_seen, n
+        text = f"ignored {new} undecodable footstep payload(s) ({n} in all): {self.steps_in.last_error[:200]}"
+        if n - new < self.cfg.rejected_print_first or n // 50 != (n - new) // 50:
+            print(f"[motion] t={self.world.t_s:6.2f} s {text}", flush=True)
+        if self.logger and (n - new < self.cfg.rejected_events_max or n // 100 != (n - new) // 100):
+            self.logger.log_event("bad_input", text, level="warning")
+
     def apply_plan(self, msg: FootstepArray, rx_ns: int) -> None:
         """Footstep array → SDB (validated). Skips footsteps that were landed since the request."""
         c, sdb, lg = self.controller, self.controller.sdb, self.logger
@@ -290,6 +431,7 @@ class MotionNode:
         # deadband: a footstep that moved less than this is map noise, not a terrain change; every
         # change of the queue moves the preview's ZMP reference (and mid-swing, the swing), so the
         # held footsteps are kept unless the plan really differs
+        planned = rows.copy()  # as vision planned them (each reachable from the one before it)
         same = 0
         for i in range(min(n, sdb.n_steps)):
             cur = sdb.peek(i)
@@ -305,14 +447,26 @@ class MotionNode:
                 break  # later footsteps were planned from this one: take them as they are
         if same == n and n <= sdb.n_steps:
             self.last_plan_ok_s = self.world.t_s  # the plan confirms what the robot holds
+            self._note_frame(msg)
             return
         prev0 = sdb.peek(0).copy() if sdb.n_steps > 0 else None
         res = c.write_footsteps(rows, source="planner", from_index=0)
+        if not res.ok and same > 0:
+            # the later footsteps were planned from vision's footstep `same - 1`, not from the held
+            # one it was snapped to (up to the deadband away): a chain that no longer fits the limits
+            # is taken as vision planned it, or not at all
+            if lg:
+                lg.log_sdb("planner", False, f"deadband snap refused ({res.reason}); plan as sent",
+                           False, rows.tolist(), False, self.world.t_s, plan_seq=msg.seq,
+                           request_seq=msg.request_seq)
+            rows = planned
+            res = c.write_footsteps(rows, source="planner", from_index=0)
         applied_ns = time.monotonic_ns()
         mid = bool(res.ok and single_now and res.index0_changed)
         if lg:
             lg.log_sdb("planner", bool(res.ok), res.reason or "", bool(res.index0_changed), rows.tolist(), mid,
-                       self.world.t_s, previous_index0=None if prev0 is None else prev0.tolist())
+                       self.world.t_s, previous_index0=None if prev0 is None else prev0.tolist(),
+                       plan_seq=msg.seq, request_seq=msg.request_seq)
         if not res.ok:
             self.n_refused += 1
             if self.n_refused <= 5 or self.n_refused % 50 == 0:  # every refusal is in the log's /sdb
@@ -320,6 +474,7 @@ class MotionNode:
                       f"{res.reason}", flush=True)
             return
         self.last_plan_ok_s = self.world.t_s
+        self._note_frame(msg)
         if mid:
             self.midswing_replans += 1
         if self.vision_lost:
@@ -327,8 +482,9 @@ class MotionNode:
             print(f"[motion] t={self.world.t_s:6.2f} s plans are back: walking on", flush=True)
             if lg:
                 lg.log_event("vision_back", "plans are back")
-        replan_ms = replan_latency_ns(msg, rx_ns, applied_ns) / 1e6
-        if msg.frame_age_ns is not None:
+        replan_ns = replan_latency_ns(msg, rx_ns, applied_ns)  # None without a frame
+        replan_ms = None if replan_ns is None else replan_ns / 1e6
+        if replan_ms is not None:
             self.latency["replan"].append(replan_ms)
             if lg:
                 lg.log_latency("replan", replan_ms)
@@ -338,6 +494,28 @@ class MotionNode:
                 mapping_ms=(msg.mapping_ns or 0) / 1e6, planning_ms=msg.planning_ns / 1e6, link_ms=link_ms,
                 replan_ms=replan_ms, frame_age_ms=(msg.frame_age_ns or 0) / 1e6, status=msg.status,
             )
+
+    def _guarded(self, fn, msg: FootstepArray, rx_ns: int, *args):
+        """`fn(msg, rx_ns, *args)`, but an exception while handling one footstep array is logged
+        and counted (`internal_errors`) instead of stopping the 500 Hz loop; returns fn's result
+        (False on an exception: the array is not used)."""
+        try:
+            return fn(msg, rx_ns, *args)
+        except Exception as e:  # noqa: BLE001 - one bad array must never stop the loop
+            self.internal_errors += 1
+            text = (f"internal error handling footstep array seq {msg.seq} (request {msg.request_seq}): "
+                    f"{type(e).__name__}: {e}")
+            if self.internal_errors <= 5 or self.internal_errors % 50 == 0:
+                import traceback
+
+                print(f"[motion] t={self.world.t_s:6.2f} s {text}\n{traceback.format_exc(limit=4)}", flush=True)
+            if self.logger:
+                self.logger.log_event("internal_error", text, level="error")
+            return False
+
+    def _note_frame(self, msg: FootstepArray) -> None:
+        if msg.frame_seq is not None:
+            self._last_frame_sim_s = max(self._last_frame_sim_s, msg.sim_time_s)
 
     def _truncate(self, why: str) -> None:
         sdb = self.controller.sdb
@@ -354,11 +532,12 @@ class MotionNode:
         if self.lockstep:
             while self.pending and self.pending[0][0] <= t:
                 _, msg, rx = self.pending.pop(0)
-                self.apply_plan(msg, rx)
+                self._guarded(self.apply_plan, msg, rx)
         else:
+            self._check_decode_failures()
             msg, rx = self.steps_in.take()
-            if msg is not None:
-                self.apply_plan(msg, rx)
+            if msg is not None and self._guarded(self.take_footsteps, msg, rx):
+                self._guarded(self.apply_plan, msg, rx)
         if self.goal_reached or self.stop_requested:
             return
         if c.gait.phase == SINGLE:
@@ -420,7 +599,12 @@ class MotionNode:
         now = time.monotonic()
         if now - self._t_status >= self.cfg.status_period_s:
             self._t_status = now
-            self._status("running")
+            st = lp.stats
+            self._status("running", f"ticks={lp.ticks} overruns={st.overruns} skipped={st.skipped} "
+                                    f"steps={len(lp.steps)} x={self._feet_mid()[0]:.2f} "
+                                    f"plans={self.n_plans} refused={self.n_refused} "
+                                    f"rejected={sum(self.rejected.values())} "
+                                    f"bad={self.steps_in.decode_failures}")
         if now - self._t_progress >= self.cfg.progress_period_s:
             self._t_progress = now
             mid = self._feet_mid()
@@ -484,6 +668,8 @@ class MotionNode:
     def run(self) -> dict:
         lp = self.loop
         lp.reset()
+        for a in (lp.stats.period_ms, lp.stats.compute_ms, lp.stats.slack_ms):
+            a.fill(0.0)  # commit the preallocated tick records now: no page faults, no RSS creep later
         lp.pre_tick, lp.post_tick, lp.on_event = self.pre_tick, self.post_tick, self.on_event
         if self.logger:
             self.logger.log_course(self.course)
@@ -521,9 +707,48 @@ class MotionNode:
                 "mid_swing_replans": self.midswing_replans, "stop_reason": self.stop_reason,
                 "fall_reason": self.world.fall_reason, "skipped_ticks": st.skipped,
                 "footsteps_decode_failures": self.steps_in.decode_failures,
+                "footsteps_last_decode_error": self.steps_in.last_error,
+                "footsteps_received": self.steps_in.received,
+                "footsteps_overwritten": self.steps_in.dropped,
+                "footsteps_rejected": dict(self.rejected),
+                "internal_errors": self.internal_errors,
                 "lockstep_latency_s": self.cfg.lockstep_latency_s if self.lockstep else None,
+                "realtime": self.realtime or None,
             }},
         )
+
+
+def apply_realtime_flags(ns: argparse.Namespace) -> dict:
+    """`--core`, `--fifo`, `--no-mlock` for the calling thread (the loop's): `deploy.realtime`.
+
+    Every setting that is impossible or not permitted becomes one `[motion] warning: ...` line,
+    never an error; returns what the process then runs with (affinity, policy, locked memory) and
+    the warnings, for the summary. Nothing is changed without --core or --fifo."""
+    core, fifo = getattr(ns, "core", None), getattr(ns, "fifo", None)
+    if core is None and fifo is None:
+        return {}
+    from deploy.realtime import apply_realtime, current_realtime
+
+    warnings: list[str] = []
+    if core is not None and core < 0:
+        warnings.append(f"--core {core}: must be >= 0; not pinned")
+        core = None
+    lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+    if fifo is not None and not lo <= fifo <= hi:
+        warnings.append(f"--fifo {fifo}: SCHED_FIFO priorities are {lo}..{hi}; the loop stays SCHED_OTHER")
+        fifo = None
+    lock = False if getattr(ns, "no_mlock", False) else None
+    try:
+        warnings += apply_realtime(core, fifo, lock_memory_pages=lock)
+    except (ValueError, OSError) as e:  # belt and braces: never fail for a realtime setting
+        warnings.append(f"realtime settings not applied: {e}")
+    for w in warnings:
+        print(f"[motion] warning: {w}", flush=True)
+    state = current_realtime()
+    print(f"[motion] realtime: affinity {state['affinity']}, {state['policy']} priority {state['priority']}, "
+          f"{state['locked_kb']} kB locked", flush=True)
+    return {**state, "requested": {"core": getattr(ns, "core", None), "fifo": getattr(ns, "fifo", None)},
+            "warnings": warnings}
 
 
 def main(ns: argparse.Namespace) -> int:
@@ -542,7 +767,12 @@ def main(ns: argparse.Namespace) -> int:
     if ns.log:
         from shared.recorder import open_run_log
 
-        logger = open_run_log(ns.log, state_rate_hz=cfg.log_state_hz, depth_every=1 if ns.log_depth else 0)
+        rotate_mb = getattr(ns, "log_rotate_mb", None)
+        logger = open_run_log(
+            ns.log, state_rate_hz=cfg.log_state_hz, depth_every=1 if ns.log_depth else 0,
+            max_file_bytes=int(rotate_mb * 1e6) if rotate_mb else None,
+            max_file_s=getattr(ns, "log_rotate_s", None) or None, max_files=getattr(ns, "log_keep", None) or None,
+        )
         logger.log_config({"motion": dataclasses.asdict(cfg),
                            "course": course.to_json(), "seed": ns.seed, "mode": ns.mode})
     node = MotionNode(ns, cfg, course, session, keys, logger)
@@ -554,6 +784,7 @@ def main(ns: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     node._status("starting")
+    node.realtime = apply_realtime_flags(ns)  # this (main) thread runs the 500 Hz loop
     t0 = time.monotonic()
     ok = node.board.wait_for(["vision", "camera"], ["ready", "running"], ns.wait_peers)
     if not ok:
@@ -567,7 +798,9 @@ def main(ns: argparse.Namespace) -> int:
         node._status("stopped")
     if logger:
         logger.log_summary(summary)
-        logger.close()
+        st = logger.close()
+        summary["motion"]["log_files"] = st.get("files", [ns.log])
+        summary["motion"]["log_bytes"] = st.get("bytes_on_disk")
     if ns.summary:
         write_summary(ns.summary, summary)
     print(f"[motion] result: {summary['result']}"

@@ -1,7 +1,8 @@
 """`stepstone analyze LOG.mcap [--json] [--plots DIR]`: latency and gait analysis of a run log.
 
 Reads a log written through `shared.recorder.RunLogger` (also a truncated one, see
-`shared.recorder.read_log`) and reports: per-stage latency percentiles (from `/latency`, with
+`shared.recorder.read_log`, and a rotated set given by its first file: every part is read, in
+order) and reports: per-stage latency percentiles (from `/latency`, with
 `shared.stats.summarize_ms`, the function the run's summary uses on the same samples, so the
 figures agree exactly), the end-to-end replan latency distribution (paper §VII: the pipeline
 replans within 0.12 s), the motion loop's period and compute histograms with overruns, the
@@ -34,6 +35,7 @@ class RunData:
     """A run log's messages, by channel (JSON payloads; `t` = sim time [s] of the log time)."""
 
     path: Path
+    files: list[Path] = dataclasses.field(default_factory=list)  # the parts read (rotated logs)
     complete: bool = False
     truncated_bytes: int = 0
     bad_chunks: int = 0
@@ -58,7 +60,7 @@ class RunData:
 def load_run(path: str | Path) -> RunData:
     """Read a run log into a `RunData` (raises `LogError` if it is missing or not MCAP)."""
     reader = LogReader(path)
-    run = RunData(Path(path))
+    run = RunData(Path(path), files=list(reader.parts))
     first = True
     for m in reader.messages():
         if first:
@@ -237,6 +239,7 @@ def analyze_run(run: RunData) -> dict[str, Any]:
     shifts = [c["shift_m"] for c in mid if c["shift_m"] is not None]
     report: dict[str, Any] = {
         "log": str(run.path),
+        "files": [str(p) for p in run.files],
         "complete": run.complete,
         "truncated_bytes": run.truncated_bytes,
         "bad_chunks": run.bad_chunks,
@@ -294,8 +297,11 @@ def _fmt(v: Any, nd: int = 3) -> str:
 
 def format_report(r: dict[str, Any]) -> str:
     """The human-readable report."""
+    parts = len(r.get("files") or []) > 1
     lines = [
-        f"log {r['log']}: {r['messages']} messages on {len(r['topics'])} channels"
+        f"log {r['log']}"
+        + (f" (+ {len(r['files']) - 1} rotated parts)" if parts else "")
+        + f": {r['messages']} messages on {len(r['topics'])} channels"
         + ("" if r["complete"] else f"  (INCOMPLETE: recovered, {r['truncated_bytes']} bytes cut)")
     ]
     if r.get("recorder"):

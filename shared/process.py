@@ -42,7 +42,6 @@ from shared.keys import Keys
 from shared.messages import Status
 from sim.course import Course, load_course
 
-
 # The interpreter hands the GIL to a waiting thread after this long (CPython's default: 5 ms). A
 # Zenoh callback that stamps a message's arrival waits for the GIL while the main thread computes
 # (mapping, the 500 Hz tick), so with the default one message can be stamped up to 5 ms late and

@@ -21,6 +21,19 @@ and stops quietly at the first record that runs past the end of the file. What i
 not been flushed: at most the last `flush_interval_s` of messages plus whatever was still queued.
 `recover_log(src, dst)` rewrites the recovered messages into a finished, indexed file for tools that
 need the index (the Go `mcap recover` CLI does the same job).
+
+Rotation (long runs)
+--------------------
+With `max_file_bytes` and/or `max_file_s` the recorder closes the current file (summary section and
+footer: a finished, indexed MCAP) when it reaches that size or age, and goes on in the next part:
+`run.mcap`, `run.0001.mcap`, `run.0002.mcap`, ... Every part is self-contained: the header, every
+schema and channel, the metadata records and the newest message of each *latched* channel
+(`/config`, and the course, planned and landed entities of `/scene`) are written again at its
+start, with their original log times and sequence numbers. `max_files` bounds the disk use: beyond
+it the oldest part after the first is deleted (the first keeps the run's start; the newest hold its
+end). `read_log(path)` / `LogReader(path)` on the first file read the whole set, in order (parts
+of the same run are recognised by the `run_id` in their metadata); latched copies are skipped when
+the part they repeat was read, so each message comes once. A part file given alone reads alone.
 """
 
 from __future__ import annotations
@@ -33,6 +46,8 @@ import io
 import json
 import math
 import os
+import re
+import secrets
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
@@ -134,6 +149,57 @@ class _Chan:
     to_dict: Callable[[Any], Any] | None
     encoding: str
     count: int = 0
+    metadata: dict[str, str] = dataclasses.field(default_factory=dict)
+    latch: Callable[[Any], str | None] | None = None  # payload -> latch key (None: not latched)
+
+
+PART_RE = re.compile(r"^(?P<stem>.+)\.(?P<k>\d{4,})\.mcap$")
+
+
+def part_path(first: str | Path, k: int) -> Path:
+    """Path of part `k` of a rotated log whose first file is `first` (k = 0: `first` itself)."""
+    first = Path(first)
+    return first if k == 0 else first.with_name(f"{first.stem}.{k:04d}{first.suffix or '.mcap'}")
+
+
+def _part_meta(path: Path) -> dict[str, str]:
+    """The "stepstone" metadata record near the start of an MCAP file ({} if none or unreadable)."""
+    try:
+        with open(path, "rb") as f:
+            if f.read(MAGIC_SIZE) != MCAP_MAGIC:
+                return {}
+            for _ in range(8):  # header, then the metadata records written at start
+                head = f.read(9)
+                if len(head) < 9:
+                    return {}
+                opcode, length = head[0], int.from_bytes(head[1:9], "little")
+                if length > 1 << 20:
+                    return {}
+                body = f.read(length)
+                if opcode == Opcode.METADATA:
+                    md = Metadata.read(ReadDataStream(io.BytesIO(body)))
+                    if md.name == "stepstone":
+                        return dict(md.metadata)
+    except (OSError, ValueError, EOFError):
+        return {}
+    return {}
+
+
+def log_parts(path: str | Path) -> list[Path]:
+    """The files of the log whose first file is `path`: [path, part 1, part 2, ...] in order, the
+    parts that still exist and carry the same `run_id`; [path] for an unrotated log or a part."""
+    path = Path(path)
+    if PART_RE.match(path.name) or not path.is_file():
+        return [path]
+    run_id = _part_meta(path).get("run_id")
+    if not run_id:
+        return [path]
+    found = []
+    for p in path.parent.glob(f"{path.stem}.*{path.suffix or '.mcap'}"):
+        m = PART_RE.match(p.name)
+        if m and m["stem"] == path.stem and _part_meta(p).get("run_id") == run_id:
+            found.append((int(m["k"]), p))
+    return [path, *(p for _, p in sorted(found))]
 
 
 class Recorder:
@@ -145,6 +211,8 @@ class Recorder:
     available).
     GIL etiquette: the writer thread holds the GIL for at most about `max_hold_s` [s] of writing,
     then sleeps `yield_s` [s], so a real-time thread waiting for the GIL gets it within that time.
+    Rotation (module doc): `max_file_bytes` [bytes] and/or `max_file_s` [s, wall] per file,
+    `max_files` files kept at most (None: no bound); `files` lists the parts on disk.
     """
 
     def __init__(
@@ -160,23 +228,38 @@ class Recorder:
         max_hold_s: float = 5e-5,
         yield_s: float = 1e-4,
         poll_s: float = 0.005,
+        max_file_bytes: int | None = None,
+        max_file_s: float | None = None,
+        max_files: int | None = None,
     ) -> None:
         comp = available_compression() if compression == "auto" else compression
         if comp not in _COMPRESSION:
             raise ValueError(f"compression must be zstd, lz4, none or auto, got {compression!r}")
+        if max_file_bytes is not None and max_file_bytes <= 0:
+            raise ValueError(f"max_file_bytes must be > 0, got {max_file_bytes}")
+        if max_file_s is not None and not max_file_s > 0:
+            raise ValueError(f"max_file_s must be > 0, got {max_file_s}")
+        if max_files is not None and max_files < 2:
+            raise ValueError(f"max_files must be >= 2 (the first part and the newest), got {max_files}")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.compression = comp
-        self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=_COMPRESSION[comp])
-        self._writer.start(profile=profile, library=LIBRARY)
-        self._writer.add_metadata(
-            "stepstone",
-            {
-                "started_unix_ns": str(time.time_ns()),
-                **{str(k): str(v) for k, v in (metadata or {}).items()},
-            },
-        )
+        self.max_file_bytes, self.max_file_s, self.max_files = max_file_bytes, max_file_s, max_files
+        self._chunk_size, self._profile = chunk_size, profile
+        self.run_id = secrets.token_hex(8)
+        self._meta_base = {
+            "started_unix_ns": str(time.time_ns()),
+            "run_id": self.run_id,
+            **{str(k): str(v) for k, v in (metadata or {}).items()},
+        }
+        self._meta_records: list[tuple[str, dict[str, str]]] = []  # repeated in every part
+        self._file_schema: dict[str, int] = {}  # schema name -> id in the current file
+        self._file_cid: dict[int, int] = {}  # channel id (first file's) -> id in the current file
+        self._latched: dict[tuple[int, str], tuple[int, bytes, int]] = {}
+        self.part = 0
+        self.files: list[Path] = []  # parts on disk, in order
+        self.parts_deleted = 0
+        self._open_part(self.path)
         self._lock = threading.Lock()  # guards the mcap Writer (not thread-safe)
         self._q: collections.deque = collections.deque()
         self._cap = int(queue_size)
@@ -214,11 +297,14 @@ class Recorder:
         to_dict: Callable[[Any], Any] | None = None,
         message_encoding: str = "json",
         metadata: Mapping[str, str] | None = None,
+        latch: Callable[[Any], str | None] | None = None,
     ) -> int:
         """Register `topic` with a JSON schema (or reuse it if already registered); its channel id.
 
         `to_dict`, if given, runs on the writer thread and turns the queued payload (e.g. a tuple
-        captured cheaply on the real-time thread) into the JSON object to write.
+        captured cheaply on the real-time thread) into the JSON object to write. `latch`, if given,
+        maps a written object to a key (or None): the newest message of each key is written again
+        at the start of every rotated part.
         """
         if topic in self._topics:
             return self._topics[topic]
@@ -229,20 +315,88 @@ class Recorder:
                     if schema is not None
                     else b""
                 )
-                self._schemas[schema_name] = self._writer.register_schema(
-                    schema_name, "jsonschema" if schema is not None else "", data
-                )
-            cid = self._writer.register_channel(
-                topic, message_encoding, self._schemas[schema_name], dict(metadata or {})
+                self._schemas[schema_name] = (
+                    "jsonschema" if schema is not None else "",
+                    data,
+                )  # type: ignore[assignment]
+            cid = len(self._chans) + 1
+            self._chans[cid] = _Chan(
+                cid, topic, schema_name, to_dict, message_encoding, 0, dict(metadata or {}), latch
             )
-            self._chans[cid] = _Chan(cid, topic, schema_name, to_dict, message_encoding)
+            self._register(self._chans[cid])
             self._topics[topic] = cid
         return cid
 
+    def _register(self, ch: _Chan) -> None:
+        """Schema (once per file) and channel `ch` in the current file (lock held)."""
+        if ch.schema_name not in self._file_schema:
+            enc, data = self._schemas[ch.schema_name]  # type: ignore[misc]
+            self._file_schema[ch.schema_name] = self._writer.register_schema(
+                ch.schema_name, enc, data
+            )
+        self._file_cid[ch.id] = self._writer.register_channel(
+            ch.topic, ch.encoding, self._file_schema[ch.schema_name], ch.metadata
+        )
+
+    def _open_part(self, path: Path) -> None:
+        """Start the MCAP file `path` as the current part: header, metadata, schemas, channels,
+        latched messages (lock held, or in __init__)."""
+        self._file = open(path, "wb")  # noqa: SIM115 - closed in close() / _rotate()
+        self._writer = Writer(
+            self._file, chunk_size=self._chunk_size, compression=_COMPRESSION[self.compression]
+        )
+        self._writer.start(profile=self._profile, library=LIBRARY)
+        self._writer.add_metadata(
+            "stepstone", {**self._meta_base, "part": str(self.part), "first_file": self.path.name}
+        )
+        for name, data in self._meta_records:
+            self._writer.add_metadata(name, data)
+        self._file_schema, self._file_cid = {}, {}
+        for ch in getattr(self, "_chans", {}).values():
+            self._register(ch)
+        for (cid, _key), (t, data, seq) in self._latched.items():
+            self._writer.add_message(self._file_cid[cid], t, data, t, seq)
+        self.files.append(path)
+        self._part_started = time.monotonic()
+
+    def _rotate(self) -> None:
+        """Finish the current part and open the next; delete old parts beyond `max_files`
+        (lock held, writer thread)."""
+        self._writer.finish()
+        self._file.close()
+        self.part += 1
+        self._open_part(part_path(self.path, self.part))
+        while self.max_files is not None and len(self.files) > self.max_files:
+            old = self.files.pop(1)  # the oldest after the first
+            try:
+                old.unlink()
+            except OSError as e:
+                self.errors += 1
+                self.last_error = f"rotate: cannot delete {old}: {e}"
+            self.parts_deleted += 1
+
+    def _rotation_due(self) -> bool:
+        if self.max_file_bytes is not None and self._file.tell() >= self.max_file_bytes:
+            return True
+        return self.max_file_s is not None and time.monotonic() - self._part_started >= self.max_file_s
+
+    def bytes_on_disk(self) -> int:
+        """Total size of the parts on disk [bytes]."""
+        total = 0
+        for p in self.files:
+            try:
+                total += p.stat().st_size
+            except OSError:
+                pass
+        return total
+
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
-        """Write an MCAP metadata record (string key/values) now; not for the real-time thread."""
+        """Write an MCAP metadata record (string key/values) now (and again at the start of every
+        rotated part); not for the real-time thread."""
+        rec = {str(k): str(v) for k, v in data.items()}
         with self._lock:
-            self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+            self._meta_records.append((name, rec))
+            self._writer.add_metadata(name, rec)
 
     def channel_id(self, topic: str) -> int | None:
         return self._topics.get(topic)
@@ -278,7 +432,11 @@ class Recorder:
             obj = ch.to_dict(payload) if ch.to_dict is not None else payload
             data = obj if isinstance(obj, bytes) else encode_json(obj)
             t = max(int(t), 0)
-            self._writer.add_message(cid, t, data, t, ch.count)
+            self._writer.add_message(self._file_cid[cid], t, data, t, ch.count)
+            if ch.latch is not None:
+                key = ch.latch(obj)
+                if key is not None:
+                    self._latched[(cid, key)] = (t, data, ch.count)
             ch.count += 1
             self.written += 1
         except Exception as e:  # noqa: BLE001 - one bad payload must not stop the log
@@ -289,6 +447,8 @@ class Recorder:
         try:
             self._writer.flush()  # finishes the chunk in progress and flushes the file object
             self.flushes += 1
+            if self._rotation_due():
+                self._rotate()
         except Exception as e:  # noqa: BLE001
             self.errors += 1
             self.last_error = f"flush: {type(e).__name__}: {e}"
@@ -349,6 +509,10 @@ class Recorder:
             "last_error": self.last_error,
             "compression": self.compression,
             "per_topic": {c.topic: c.count for c in self._chans.values()},
+            "files": [str(p) for p in self.files],
+            "parts_written": self.part + 1,
+            "parts_deleted": self.parts_deleted,
+            "bytes_on_disk": self.bytes_on_disk(),
         }
 
     def close(self) -> dict[str, Any]:
@@ -362,10 +526,11 @@ class Recorder:
         with self._lock:
             st = self.stats()
             self._writer.add_metadata(
-                "recorder", {k: str(v) for k, v in st.items() if k != "per_topic"}
+                "recorder", {k: str(v) for k, v in st.items() if k not in ("per_topic", "files")}
             )
             self._writer.finish()
             self._file.close()
+            st["bytes_on_disk"] = self.bytes_on_disk()
         self._closed = True
         atexit.unregister(self.close)
         return st
@@ -403,13 +568,26 @@ class ChannelInfo:
 class LogReader:
     """Sequential reader of an MCAP log that needs neither the summary nor the footer.
 
-    After (or during) `messages()`: `channels` (by id), `metadata` (name -> dict), `complete`
-    (the footer was reached), `truncated_bytes` (bytes after the last complete record),
-    `bad_chunks` (chunks skipped for a bad CRC or undecodable data).
+    `path` is one file, the first file of a rotated set (every part of the set is read, in order:
+    `log_parts`), or a list of files read as one log. After (or during) `messages()`: `channels`
+    (by id, one per topic), `metadata` (name -> dict; the first occurrence), `complete` (every
+    part's footer was reached), `truncated_bytes` (bytes after the last complete record, summed),
+    `bad_chunks` (chunks skipped for a bad CRC or undecodable data), `parts` (the files) and
+    `skipped_latched` (latched copies skipped because their original was read).
     """
 
-    def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
+    def __init__(self, path: str | Path | Sequence[str | Path]) -> None:
+        if isinstance(path, str | Path):
+            self.path = Path(path)
+            self._check(self.path)
+            self.parts = log_parts(self.path)
+        else:
+            self.parts = [Path(p) for p in path]
+            if not self.parts:
+                raise LogError("no log files given")
+            self.path = self.parts[0]
+        for p in self.parts:
+            self._check(p)
         self.channels: dict[int, ChannelInfo] = {}
         self.schemas: dict[int, Schema] = {}
         self.metadata: dict[str, dict[str, str]] = {}
@@ -418,22 +596,29 @@ class LogReader:
         self.truncated_bytes = 0
         self.bad_chunks = 0
         self.message_count = 0
-        if not self.path.exists():
-            raise LogError(f"{self.path}: no such file")
-        if not self.path.is_file():
-            raise LogError(f"{self.path}: not a file")
-        with open(self.path, "rb") as f:
+        self.skipped_latched = 0
+        self._by_topic: dict[str, ChannelInfo] = {}
+        self._truncated = 0
+        self._part_complete = False
+
+    @staticmethod
+    def _check(path: Path) -> None:
+        if not path.exists():
+            raise LogError(f"{path}: no such file")
+        if not path.is_file():
+            raise LogError(f"{path}: not a file")
+        with open(path, "rb") as f:
             magic = f.read(MAGIC_SIZE)
         if len(magic) < MAGIC_SIZE:
-            raise LogError(
-                f"{self.path}: empty or too short to be an MCAP file ({len(magic)} bytes)"
-            )
+            raise LogError(f"{path}: empty or too short to be an MCAP file ({len(magic)} bytes)")
         if magic != MCAP_MAGIC:
-            raise LogError(f"{self.path}: not an MCAP file (bad magic)")
+            raise LogError(f"{path}: not an MCAP file (bad magic)")
 
     def _records(self, f: io.BufferedReader, size: int) -> Iterator[Any]:
         pos = MAGIC_SIZE
         f.seek(pos)
+        self._part_complete = False
+        self._truncated = 0
         while pos + 9 <= size:
             head = f.read(9)
             opcode, length = head[0], int.from_bytes(head[1:9], "little")
@@ -458,60 +643,90 @@ class LogReader:
                 elif opcode == Opcode.METADATA:
                     yield Metadata.read(stream)
                 elif opcode == Opcode.HEADER:
-                    self.header = Header.read(stream)
+                    header = Header.read(stream)
+                    if self.header is None:
+                        self.header = header
                 elif opcode == Opcode.FOOTER:
-                    self.complete = True
+                    self._part_complete = True
                     return
             except Exception:  # noqa: BLE001 - a malformed record body: stop reading here
                 break
-        self.truncated_bytes = max(size - pos, 0)
+        self._truncated = max(size - pos, 0)
+
+    def _channel(self, rec: Channel, schemas: dict[int, Schema]) -> ChannelInfo:
+        ci = self._by_topic.get(rec.topic)
+        if ci is not None:
+            return ci
+        sc = schemas.get(rec.schema_id)
+        parsed = None
+        if sc is not None and sc.encoding == "jsonschema" and sc.data:
+            try:
+                parsed = json.loads(sc.data)
+            except ValueError:
+                parsed = None
+        cid = rec.id
+        while cid in self.channels:  # another topic had this id in an earlier part
+            cid += 1 << 16
+        ci = ChannelInfo(
+            cid,
+            rec.topic,
+            rec.message_encoding,
+            sc.name if sc else "",
+            sc.encoding if sc else "",
+            parsed,
+        )
+        self.channels[cid] = ci
+        self._by_topic[rec.topic] = ci
+        return ci
 
     def messages(
         self, topics: Iterable[str] | None = None, decode: bool = True
     ) -> Iterator[LogMessage]:
-        """Messages in file order (the order they were written), optionally only some topics."""
+        """Messages in file order (the order they were written, part after part), optionally
+        only some topics."""
         want = set(topics) if topics is not None else None
-        size = self.path.stat().st_size
-        with open(self.path, "rb") as f:
-            for rec in self._records(f, size):
-                if isinstance(rec, Message):
-                    ch = self.channels.get(rec.channel_id)
-                    if ch is None:
-                        continue
-                    ch.count += 1
-                    self.message_count += 1
-                    if want is not None and ch.topic not in want:
-                        continue
-                    data: Any = rec.data
-                    if decode and ch.message_encoding == "json":
-                        try:
-                            data = json.loads(rec.data)
-                        except ValueError:
-                            data = rec.data
-                    yield LogMessage(ch.topic, rec.log_time, data, ch.schema_name, rec.sequence)
-                elif isinstance(rec, Schema):
-                    self.schemas.setdefault(rec.id, rec)
-                elif isinstance(rec, Channel) and rec.id not in self.channels:
-                    sc = self.schemas.get(rec.schema_id)
-                    parsed = None
-                    if sc is not None and sc.encoding == "jsonschema" and sc.data:
-                        try:
-                            parsed = json.loads(sc.data)
-                        except ValueError:
-                            parsed = None
-                    self.channels[rec.id] = ChannelInfo(
-                        rec.id,
-                        rec.topic,
-                        rec.message_encoding,
-                        sc.name if sc else "",
-                        sc.encoding if sc else "",
-                        parsed,
-                    )
-                elif isinstance(rec, Metadata):
-                    self.metadata[rec.name] = dict(rec.metadata)
+        last_seq: dict[str, int] = {}  # topic -> highest sequence read (latched copies repeat one)
+        complete = True
+        truncated = 0
+        for k, part in enumerate(self.parts):
+            size = part.stat().st_size
+            schemas: dict[int, Schema] = {}
+            chans: dict[int, ChannelInfo] = {}
+            with open(part, "rb") as f:
+                for rec in self._records(f, size):
+                    if isinstance(rec, Message):
+                        ch = chans.get(rec.channel_id)
+                        if ch is None:
+                            continue
+                        if k > 0 and rec.sequence <= last_seq.get(ch.topic, -1):
+                            self.skipped_latched += 1
+                            continue
+                        last_seq[ch.topic] = max(rec.sequence, last_seq.get(ch.topic, -1))
+                        ch.count += 1
+                        self.message_count += 1
+                        if want is not None and ch.topic not in want:
+                            continue
+                        data: Any = rec.data
+                        if decode and ch.message_encoding == "json":
+                            try:
+                                data = json.loads(rec.data)
+                            except ValueError:
+                                data = rec.data
+                        yield LogMessage(ch.topic, rec.log_time, data, ch.schema_name, rec.sequence)
+                    elif isinstance(rec, Schema):
+                        schemas.setdefault(rec.id, rec)
+                        self.schemas.setdefault(rec.id, rec)
+                    elif isinstance(rec, Channel) and rec.id not in chans:
+                        chans[rec.id] = self._channel(rec, schemas)
+                    elif isinstance(rec, Metadata):
+                        self.metadata.setdefault(rec.name, dict(rec.metadata))
+            complete = complete and self._part_complete
+            truncated += self._truncated
+        self.complete = complete
+        self.truncated_bytes = truncated
 
     def scan(self) -> LogReader:
-        """Read through the whole file (counts, channels, metadata); returns self."""
+        """Read through the whole log (counts, channels, metadata); returns self."""
         for _ in self.messages(decode=False):
             pass
         return self
@@ -524,14 +739,17 @@ class LogReader:
 
 
 def read_log(
-    path: str | Path, topics: Iterable[str] | None = None, decode: bool = True
+    path: str | Path | Sequence[str | Path],
+    topics: Iterable[str] | None = None,
+    decode: bool = True,
 ) -> Iterator[LogMessage]:
     """Every readable message of an MCAP log, in file order, also from a truncated file.
 
     Works without the summary section: records are walked from the start, every complete chunk is
     decoded (CRC checked), and reading stops at the first record cut off by the end of the file, so
-    a log whose writer was SIGKILLed yields every message flushed before the kill. Raises `LogError`
-    only if the file is missing or not MCAP at all.
+    a log whose writer was SIGKILLed yields every message flushed before the kill. The first file
+    of a rotated set reads the whole set (`LogReader`). Raises `LogError` only if a file is missing
+    or not MCAP at all.
     """
     return LogReader(path).messages(topics, decode)
 
@@ -664,8 +882,11 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "footsteps": _FOOTSTEPS,
             "attempted": _FOOTSTEPS,
             "index0_shift_m": _NUM_OR_NULL,
+            "plan_seq": {"type": ["integer", "null"]},
+            "request_seq": {"type": ["integer", "null"]},
         },
-        description="One Step Data Buffer write; `footsteps` is the content after it",
+        description="One Step Data Buffer write; `footsteps` is the content after it; "
+        "`plan_seq` / `request_seq`: the footstep array it came from (null if none)",
     ),
     "stepstone.FootstepsReceived": _schema(
         "stepstone.FootstepsReceived",
@@ -794,7 +1015,34 @@ CHANNELS: dict[str, str] = {
     "/depth/info": "stepstone.DepthInfo",
 }
 
-EVENT_NAMES = ("start", "stop", "fall", "block_moved", "sdb_rejected", "vision_lost", "vision_back")
+EVENT_NAMES = (
+    "start",
+    "stop",
+    "fall",
+    "block_moved",
+    "sdb_rejected",
+    "vision_lost",
+    "vision_back",
+    "footsteps_rejected",
+    "bad_input",
+    "internal_error",
+)
+LANDED_CUBES_MAX = 256  # landed soles drawn in /scene (the newest; bounds a long run's messages)
+
+
+def _scene_latch(obj: Any) -> str | None:
+    """/scene: one latch slot per entity set (course, planned, landed)."""
+    try:
+        return ",".join(str(e["id"]) for e in obj["entities"]) or None
+    except (KeyError, TypeError):
+        return None
+
+
+# channels whose newest message (per key) starts every rotated part again
+LATCHED: dict[str, Callable[[Any], str | None]] = {
+    "/config": lambda _obj: "config",
+    "/scene": _scene_latch,
+}
 
 # colours (r, g, b, a) of the scene
 RGBA_BLOCK = (0.55, 0.55, 0.6, 1.0)
@@ -960,7 +1208,7 @@ class RunLogger:
         self.errors = 0
         self._blocks: dict[str, dict[str, Any]] = {}
         self._block_home: dict[str, tuple[float, float, float]] = {}
-        self._landed_cubes: list[dict[str, Any]] = []
+        self._landed_cubes: collections.deque = collections.deque(maxlen=LANDED_CUBES_MAX)
         self._last_sdb: list[list[Any]] = []
         conv: dict[str, Callable[[Any], Any]] = {
             "/loop": _loop_dict,
@@ -971,7 +1219,11 @@ class RunLogger:
         }
         self._cid = {
             topic: recorder.add_channel(
-                topic, CHANNELS[topic], schema_of(topic), to_dict=conv.get(topic)
+                topic,
+                CHANNELS[topic],
+                schema_of(topic),
+                to_dict=conv.get(topic),
+                latch=LATCHED.get(topic),
             )
             for topic in CHANNELS
         }
@@ -1120,10 +1372,12 @@ class RunLogger:
         *,
         attempted: Any = None,
         previous_index0: Sequence[Any] | None = None,
+        plan_seq: int | None = None,
+        request_seq: int | None = None,
     ) -> bool:
         """`/sdb`: one Step Data Buffer write. `footsteps` = buffer content after the write
         ([[side, x, y, z, yaw], ...], `Footstep`s or the SDB's (n, 7) array); `attempted` = what was
-        offered (for a rejected write). `index0_shift_m` is the xy distance the landing target
+        offered (for a rejected write); `plan_seq` / `request_seq` = the footstep array written. `index0_shift_m` is the xy distance the landing target
         moved: from `previous_index0` if given (preferred), else from the nearest footstep of the
         same side in the previous accepted content. A rejected write also logs an `sdb_rejected`
         event; an accepted one updates the planned footsteps in `/scene`."""
@@ -1148,6 +1402,8 @@ class RunLogger:
                 "footsteps": rows,
                 "attempted": footstep_rows(attempted),
                 "index0_shift_m": shift,
+                "plan_seq": None if plan_seq is None else int(plan_seq),
+                "request_seq": None if request_seq is None else int(request_seq),
             }
             queued = self.rec.record_id(self._cid["/sdb"], t, msg)
             if ok:
@@ -1218,7 +1474,8 @@ class RunLogger:
     def log_step_landed(self, step: Mapping[str, Any], sim_time_s: float | None = None) -> bool:
         """`/steps/landed`: the summary's step record (index, foot, block, target, landed,
         edge_margin_m, replanned_mid_swing) plus `landing_error_m` (xy distance target -> landed,
-        computed if absent) and sim time; also adds the landed sole to `/scene`."""
+        computed if absent) and sim time; also adds the landed sole to `/scene` (which shows the
+        newest `LANDED_CUBES_MAX`)."""
         try:
             target, landed = [float(v) for v in step["target"]], [float(v) for v in step["landed"]]
             err = step.get("landing_error_m")

@@ -263,16 +263,29 @@ def test_make_credentials_renders_every_file_with_its_users_password(creds) -> N
 def test_committed_files_load_hold_no_secrets_and_share_one_acl() -> None:
     files = sorted(ZENOH_DIR.glob("*.json5"))
     acls: dict[str, dict[str, Any]] = {}
+    deny_lists: dict[str, dict[str, Any]] = {}
     for f in files:
         cfg = zenoh.Config.from_file(str(f))  # Zenoh itself accepts the layout
         usrpwd = json.loads(cfg.get_json("transport/auth/usrpwd"))
         if usrpwd["password"] is not None:
             assert re.fullmatch(r"@[a-z]+_password@", usrpwd["password"]), f.name
         acl = json.loads(cfg.get_json("access_control"))
-        if acl["enabled"]:
+        if acl["enabled"] and acl["default_permission"] == "deny":
             acls[f.name] = acl
-    assert {"acl-motion-listen.json5", "acl-router.json5",
+        elif acl["enabled"]:
+            deny_lists[f.name] = acl
+    assert {"acl-motion-listen.json5", "acl-router.json5", "tls-camera.json5",
             "tls-motion-listen.json5", "tls-vision-connect.json5"} <= set(acls)  # fmt: skip
+    # the user/password processes that listen for others (vision, camera) route for their clients:
+    # a deny list keeps what a linked user sends from leaving as the vision's or camera's own
+    assert set(deny_lists) == {"auth-vision-connect.json5", "auth-camera.json5"}
+    for name, acl in deny_lists.items():
+        (rule,) = acl["rules"]
+        assert rule["permission"] == "deny" and rule["flows"] == ["ingress"] and "put" in rule["messages"]
+        assert zenoh.KeyExpr("stepstone/*/vision/**") in [zenoh.KeyExpr(k) for k in rule["key_exprs"]]
+        assert "stepstone/*/control" in rule["key_exprs"]
+        (subject,) = acl["subjects"]
+        assert set(subject["usernames"]) == set(USERS), name
     assert not list(ZENOH_DIR.glob("*.pem")) and not list(ZENOH_DIR.glob("users*"))
 
     def normalised(acl: dict[str, Any]) -> tuple[Any, ...]:
@@ -453,6 +466,25 @@ def test_acl_holds_when_the_motion_side_starts_last(creds, listeners) -> None:
     assert ok, f"fences {fences(got)}, footsteps {footsteps_seqs(got)}"
     time.sleep(GRACE_S)
     assert footsteps_seqs(lst.snapshot()) == {1, 2, 3, 4, 5}
+
+
+def test_every_shipped_file_loads_with_the_urgent_tx_queues_of_the_bus() -> None:
+    """The files replace shared/bus.py's programmatic settings, so they carry its tx queue size
+    for the urgent priorities (footsteps, plan requests, control) themselves."""
+    from shared.bus import URGENT_TX_QUEUE_BATCHES
+
+    default = json.loads(zenoh.Config().get_json("transport/link/tx/queue/size"))
+    files = sorted(ZENOH_DIR.glob("*.json5"))
+    assert len(files) >= 13
+    for f in files:
+        cfg = zenoh.Config.from_file(str(f))
+        size = json.loads(cfg.get_json("transport/link/tx/queue/size"))
+        assert size["real_time"] == size["interactive_high"] == URGENT_TX_QUEUE_BATCHES, f.name
+        others = {k: v for k, v in size.items() if k not in ("real_time", "interactive_high")}
+        assert others == {k: v for k, v in default.items() if k in others}, f.name
+        if f.name.startswith("tls-"):  # the queue section sits beside the link's TLS settings
+            assert json.loads(cfg.get_json("transport/link/protocols")) == ["tls"], f.name
+            assert json.loads(cfg.get_json("transport/link/tls/enable_mtls")) is True, f.name
 
 
 def test_the_motion_side_files_never_dial_out() -> None:

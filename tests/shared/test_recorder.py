@@ -64,11 +64,20 @@ def fake_course() -> list[dict]:
 
 
 def write_fake_walk(
-    path: Path, seed: int = 0, duration_s: float = 3.0, depth_every: int = 3
+    path: Path,
+    seed: int = 0,
+    duration_s: float = 3.0,
+    depth_every: int = 3,
+    pause_every: int = 0,
+    **recorder_kw: object,
 ) -> dict:
-    """Log a plausible 3 s walk with every channel; returns what was written (the ground truth)."""
+    """Log a plausible 3 s walk with every channel; returns what was written (the ground truth).
+    `pause_every` > 0 sleeps 2 ms every that many ticks (lets the writer flush, and rotate, mid-run);
+    `recorder_kw` go to the `Recorder`."""
     rng = np.random.default_rng(seed)
-    lg = open_run_log(path, t0_ns=1_700_000_000_000_000_000, depth_every=depth_every)
+    lg = open_run_log(
+        path, t0_ns=1_700_000_000_000_000_000, depth_every=depth_every, **recorder_kw
+    )
     blocks = fake_course()
     lg.log_config({"course": "fake", "controller": {"step_time_s": STEP_T_S, "gains": [1.0, 2.0]}})
     lg.log_course(blocks, sim_time_s=0.0)
@@ -94,6 +103,8 @@ def write_fake_walk(
     q = np.zeros(12)
     moved = False
     for tick in range(n_ticks):
+        if pause_every and tick % pause_every == 0:
+            time.sleep(0.002)
         t = tick * 0.002
         spike = tick in spikes
         c = float(rng.normal(0.35, 0.03)) + (2.4 if spike else 0.0)
@@ -693,3 +704,121 @@ def test_typescript_mcap_reader_agrees(walk: tuple[Path, dict]) -> None:
     assert all(
         c["schemaEncoding"] == "jsonschema" and c["schemaName"] for c in out["channels"].values()
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# Rotation: size-capped parts, each a complete MCAP; the set reads back as one log
+
+
+def _rotated_walk(tmp_path: Path, **kw: object) -> tuple[Path, dict]:
+    path = tmp_path / "rot.mcap"
+    truth = write_fake_walk(
+        path, pause_every=40, chunk_size=8 * 1024, flush_interval_s=0.002, **kw
+    )
+    return path, truth
+
+
+def test_rotated_parts_are_each_a_complete_self_contained_mcap(tmp_path: Path) -> None:
+    path, truth = _rotated_walk(tmp_path, max_file_bytes=40_000)
+    files = [Path(f) for f in truth["stats"]["files"]]
+    assert len(files) >= 3 and files[0] == path and truth["stats"]["parts_deleted"] == 0
+    assert files[1].name == "rot.0001.mcap" and all(f.exists() for f in files)
+    run_ids = set()
+    for f in files:
+        with open(f, "rb") as fh:
+            reader = make_reader(fh, validate_crcs=True)
+            summary = reader.get_summary()  # a footer and summary section: a finished file
+            assert summary is not None and summary.statistics is not None
+            topics = {ch.topic for ch in summary.channels.values()}
+            assert topics == set(CHANNELS), f.name  # every channel and schema in every part
+            for ch in summary.channels.values():
+                assert json.loads(summary.schemas[ch.schema_id].data) == schema_of(ch.topic)
+            msgs = [(ch.topic, m) for _, ch, m in reader.iter_messages(log_time_order=False)]
+            assert sum(1 for t, _ in msgs if t == "/config") >= 1, f.name  # latched copy
+            scene = [json.loads(m.data) for t, m in msgs if t == "/scene"]
+            assert any(e["id"] == "course" for s_ in scene for e in s_["entities"]), f.name
+            meta = {m.name: m.metadata for m in reader.iter_metadata()}
+            assert "run_logger" in meta and meta["stepstone"]["first_file"] == "rot.mcap"
+            run_ids.add(meta["stepstone"]["run_id"])
+    assert len(run_ids) == 1
+    # a part given alone reads alone (latched state included)
+    alone = {m.topic for m in read_log(files[1])}
+    assert "/config" in alone and "/loop" in alone
+
+
+def test_rotated_set_reads_back_as_one_log(tmp_path: Path) -> None:
+    path, truth = _rotated_walk(tmp_path, max_file_bytes=40_000)
+    plain = tmp_path / "plain.mcap"
+    write_fake_walk(plain)
+    def rows(p: Path) -> list[tuple]:
+        out = []
+        for m in read_log(p):
+            d = dict(m.data, log="") if m.topic == "/summary" else m.data  # the path differs
+            out.append((m.topic, m.sequence, encode_json(d)))
+        return out
+
+    got, want = rows(path), rows(plain)
+    assert sorted(got) == sorted(want)  # each message exactly once: latched copies skipped
+    ticks = [m.data["tick"] for m in read_log(path, topics=["/loop"])]
+    assert ticks == list(range(truth["ticks"]))  # in order across the parts
+    reader = LogReader(path).scan()
+    assert reader.complete and len(reader.parts) == len(truth["stats"]["files"])
+    assert reader.skipped_latched > 0
+    assert reader.counts() == LogReader(plain).scan().counts()
+
+
+def test_keep_bounds_the_files_on_disk_and_keeps_the_first(tmp_path: Path) -> None:
+    path, truth = _rotated_walk(tmp_path, max_file_bytes=25_000, max_files=3)
+    st = truth["stats"]
+    on_disk = sorted(tmp_path.glob("rot*.mcap"))
+    assert len(on_disk) == 3 and path in on_disk
+    assert st["parts_deleted"] >= 1 and st["parts_written"] == 3 + st["parts_deleted"]
+    assert st["bytes_on_disk"] == sum(p.stat().st_size for p in on_disk)
+    reader = LogReader(path)
+    msgs = list(reader.messages())
+    topics = {m.topic for m in msgs}
+    assert {"/config", "/summary", "/events", "/loop"} <= topics
+    ticks = [m.data["tick"] for m in msgs if m.topic == "/loop"]
+    assert ticks[0] == 0 and ticks[-1] == truth["ticks"] - 1  # start and end, a gap between
+    assert ticks == sorted(ticks) and len(ticks) < truth["ticks"]
+
+
+def test_time_based_rotation(tmp_path: Path) -> None:
+    path, truth = _rotated_walk(tmp_path, max_file_s=0.05)
+    assert truth["stats"]["parts_written"] >= 2
+    assert [m.data["tick"] for m in read_log(path, topics=["/loop"])] == list(range(truth["ticks"]))
+
+
+def test_landed_soles_in_the_scene_are_bounded(tmp_path: Path) -> None:
+    from shared.recorder import LANDED_CUBES_MAX
+
+    lg = open_run_log(tmp_path / "many.mcap")
+    n = LANDED_CUBES_MAX + 40
+    for k in range(n):
+        lg.log_step_landed({"index": k, "foot": "left", "block": "b", "target": [k, 0, 0, 0],
+                            "landed": [k, 0, 0, 0], "edge_margin_m": 0.05}, sim_time_s=k * 0.5)
+    lg.close()
+    scenes = [m.data for m in read_log(tmp_path / "many.mcap", topics=["/scene"])]
+    last = [e for e in scenes[-1]["entities"] if e["id"] == "landed"][0]["cubes"]
+    assert len(last) == LANDED_CUBES_MAX
+    assert last[-1]["pose"]["position"]["x"] == n - 1  # the newest are kept
+    assert len(list(read_log(tmp_path / "many.mcap", topics=["/steps/landed"]))) == n
+
+
+def test_rotation_arguments_are_checked(tmp_path: Path) -> None:
+    for kw in ({"max_file_bytes": 0}, {"max_file_s": -1.0}, {"max_files": 1}):
+        with pytest.raises(ValueError):
+            Recorder(tmp_path / "x.mcap", **kw)
+
+
+def test_analyze_reads_a_rotated_set_like_one_file(tmp_path: Path) -> None:
+    from shared.analysis import analyze
+
+    path, _ = _rotated_walk(tmp_path, max_file_bytes=40_000)
+    plain = tmp_path / "plain.mcap"
+    write_fake_walk(plain)
+    a, b = analyze(path), analyze(plain)
+    assert len(a["files"]) >= 3 and b["files"] == [str(plain)]
+    assert a["agreement"]["ok"], a["agreement"]
+    for k in ("latency_ms", "loop", "steps", "mid_swing", "sdb", "topics", "messages", "events"):
+        assert a[k] == b[k], k
