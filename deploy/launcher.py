@@ -12,6 +12,7 @@ start; the `--log-rotate-*` / `--log-keep` flags go to the motion process's reco
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import os
 import signal
@@ -112,6 +113,24 @@ def pin_preexec(core: int | None, tag: str = "run") -> Callable[[], None] | None
     return pin
 
 
+PR_SET_PDEATHSIG = 1
+
+
+def child_preexec(core: int | None, tag: str = "run") -> Callable[[], None]:
+    """A Popen `preexec_fn`: the child gets SIGTERM if the launcher dies (even by SIGKILL: Linux
+    PR_SET_PDEATHSIG), so no process is left walking or waiting on its own; pinned to `core` if
+    given (`pin_preexec`)."""
+    pin = pin_preexec(core, tag)
+    libc = ctypes.CDLL(None, use_errno=True)
+
+    def preexec() -> None:
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        if pin is not None:
+            pin()
+
+    return preexec
+
+
 def print_summary(s: dict) -> None:
     lat = s.get("latency_ms", {})
     loop = s.get("loop", {})
@@ -158,11 +177,11 @@ def run_main(ns: argparse.Namespace) -> int:
     interrupted = False
     try:
         # camera and vision first: motion waits (bounded) for both to report ready before it walks
-        vision_pin = pin_preexec(getattr(ns, "vision_core", None))
+        vision_pre, motion_pre = child_preexec(getattr(ns, "vision_core", None)), child_preexec(None)
         for name in ("camera", "vision", "motion"):
             procs[name] = subprocess.Popen(
                 cmds[name], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
-                start_new_session=True, preexec_fn=vision_pin if name != "motion" else None,
+                start_new_session=True, preexec_fn=vision_pre if name != "motion" else motion_pre,
             )
             pumps.append(_pump(procs[name], name, ns.quiet and name != "motion"))
         while procs["motion"].poll() is None:

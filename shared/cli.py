@@ -226,13 +226,43 @@ def main(argv: list[str] | None = None) -> int:
     from sim.course import CourseError
 
     try:
-        return int(ns.func(ns) or 0)
+        return _leave(int(ns.func(ns) or 0))
     except CourseError as e:
         print(f"stepstone: bad course: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("stepstone: interrupted", file=sys.stderr)
-        return EXIT_FAILED
+        return _leave(EXIT_FAILED)
+    except BrokenPipeError:  # whoever read our output is gone (a launcher killed with SIGKILL)
+        sys.stdout = sys.stderr = open(os.devnull, "w")  # noqa: SIM115 - until the process ends
+        return _leave(EXIT_FAILED)
+
+
+def _leave(code: int, grace_s: float = 2.0) -> int:
+    """`code`, once the non-daemon threads have ended; if some are still alive after `grace_s`, exit
+    at once with `code` (os._exit, after flushing stdout/stderr).
+
+    zenoh-python runs Python callbacks on its own non-daemon threads, which end only when their
+    subscriber is dropped: a process whose shutdown path was cut short (e.g. its stdout pipe closed
+    when the launcher was SIGKILLed) would otherwise hang at interpreter exit forever (seen: a
+    motion process alive 40 min after its run)."""
+    import os
+    import threading
+    import time
+
+    main = threading.main_thread()
+    others = [t for t in threading.enumerate() if t is not main and not t.daemon]
+    deadline = time.monotonic() + grace_s
+    for t in others:
+        t.join(max(0.0, deadline - time.monotonic()))
+    if any(t.is_alive() for t in others):
+        for f in (sys.stdout, sys.stderr):
+            try:
+                f.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(code)
+    return code
 
 
 if __name__ == "__main__":

@@ -40,6 +40,45 @@ def test_bad_course_is_refused_before_any_process_starts(tmp_path):
     assert not (tmp_path / "s.json").exists()
 
 
+def _processes_with(marker: str) -> list[int]:
+    pids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if marker in (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace"):
+                    pids.append(int(d.name))
+            except OSError:
+                continue
+    return pids
+
+
+def test_no_process_outlives_a_killed_launcher(tmp_path):
+    """SIGKILL of `stepstone run` mid-course: its three processes end on their own (SIGTERM from
+    the kernel: PR_SET_PDEATHSIG) instead of walking or waiting on, and none hangs at exit."""
+    robot = f"orphan{os.getpid()}"
+    launcher = subprocess.Popen(
+        [*CLI, "run", "--course", "stepping-stones", "--mode", "lockstep", "--no-log", "--robot", robot,
+         "--summary", str(tmp_path / "s.json")],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV)
+    try:
+        deadline = time.monotonic() + 120
+        for line in launcher.stdout:  # walking has started
+            if line.startswith("[motion] t=") or time.monotonic() > deadline:
+                break
+        assert len(_processes_with(f"--robot {robot}")) == 4  # launcher + camera, vision, motion
+        launcher.kill()
+        launcher.wait(10)
+        launcher.stdout.close()  # the children's output pipe has no reader any more
+        end = time.monotonic() + 30
+        while _processes_with(f"--robot {robot}") and time.monotonic() < end:
+            time.sleep(0.2)
+        left = _processes_with(f"--robot {robot}")
+    finally:
+        for pid in _processes_with(f"--robot {robot}"):
+            os.kill(pid, signal.SIGKILL)
+    assert left == [], f"processes left after the launcher was killed: {left}"
+
+
 def test_lockstep_runs_are_deterministic(tmp_path):
     """Same course and seed twice in lockstep => identical footstep sequences (issue 5)."""
     steps = []
