@@ -61,7 +61,16 @@ def process_commands(ns: argparse.Namespace, summary: str, log: str | None) -> d
     """The three command lines, wired to each other on free loopback ports."""
     ports = {name: free_tcp_port() for name in ("motion", "vision", "camera")}
     exe = [sys.executable, "-m", "shared.cli"]
-    common = ["--course", str(ns.course), "--seed", str(ns.seed), "--mode", ns.mode, "--robot", ns.robot]
+    common = [
+        "--course",
+        str(ns.course),
+        "--seed",
+        str(ns.seed),
+        "--mode",
+        ns.mode,
+        "--robot",
+        ns.robot,
+    ]
     if getattr(ns, "config", None):
         common += ["--config", ns.config]
     cmds: dict[str, list[str]] = {}
@@ -86,8 +95,11 @@ def process_commands(ns: argparse.Namespace, summary: str, log: str | None) -> d
         cmds["motion"] += ["--core", str(ns.motion_core)]
     if getattr(ns, "fifo", None) is not None:
         cmds["motion"] += ["--fifo", str(ns.fifo)]
-    for flag, attr in (("--log-rotate-mb", "log_rotate_mb"), ("--log-rotate-s", "log_rotate_s"),
-                       ("--log-keep", "log_keep")):
+    for flag, attr in (
+        ("--log-rotate-mb", "log_rotate_mb"),
+        ("--log-rotate-s", "log_rotate_s"),
+        ("--log-keep", "log_keep"),
+    ):
         if log and getattr(ns, attr, None) is not None:
             cmds["motion"] += [flag, str(getattr(ns, attr))]
     return cmds
@@ -100,8 +112,11 @@ def pin_preexec(core: int | None, tag: str = "run") -> Callable[[], None] | None
         return None
     allowed = os.sched_getaffinity(0)
     if core not in allowed:
-        print(f"[{tag}] warning: core {core} is not among the CPUs this process may use "
-              f"{sorted(allowed)}: not pinned", flush=True)
+        print(
+            f"[{tag}] warning: core {core} is not among the CPUs this process may use "
+            f"{sorted(allowed)}: not pinned",
+            flush=True,
+        )
         return None
 
     def pin() -> None:
@@ -142,7 +157,9 @@ def print_summary(s: dict) -> None:
     for k in ("mapping", "planning", "link", "replan"):
         e = lat.get(k, {})
         if e.get("n"):
-            print(f"  {k:9s} p50 {e['p50']:7.2f} ms  p99 {e['p99']:7.2f} ms  max {e['max']:7.2f} ms  (n={e['n']})")
+            print(
+                f"  {k:9s} p50 {e['p50']:7.2f} ms  p99 {e['p99']:7.2f} ms  max {e['max']:7.2f} ms  (n={e['n']})"
+            )
     if loop:
         pm, cm = loop.get("period_ms", {}), loop.get("compute_ms", {})
         print(
@@ -156,11 +173,15 @@ def print_summary(s: dict) -> None:
 def default_log_path(course: str, seed: int) -> str:
     """runs/<course>-seed<N>-<UTC time>.mcap: every run leaves its log unless --no-log."""
     name = Path(course).stem if course.endswith(".json") else course
-    return str(Path("runs") / f"{name}-seed{seed}-{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}.mcap")
+    return str(
+        Path("runs") / f"{name}-seed{seed}-{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}.mcap"
+    )
 
 
 def run_main(ns: argparse.Namespace) -> int:
-    load_course(ns.course, ns.seed)  # refuse a bad course before any process starts (CourseError -> 2)
+    load_course(
+        ns.course, ns.seed
+    )  # refuse a bad course before any process starts (CourseError -> 2)
     tmpdir = tempfile.mkdtemp(prefix="stepstone-run-")
     summary = ns.summary or os.path.join(tmpdir, "summary.json")
     if ns.summary:
@@ -177,11 +198,19 @@ def run_main(ns: argparse.Namespace) -> int:
     interrupted = False
     try:
         # camera and vision first: motion waits (bounded) for both to report ready before it walks
-        vision_pre, motion_pre = child_preexec(getattr(ns, "vision_core", None)), child_preexec(None)
+        vision_pre, motion_pre = (
+            child_preexec(getattr(ns, "vision_core", None)),
+            child_preexec(None),
+        )
         for name in ("camera", "vision", "motion"):
             procs[name] = subprocess.Popen(
-                cmds[name], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
-                start_new_session=True, preexec_fn=vision_pre if name != "motion" else motion_pre,
+                cmds[name],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+                env=env,
+                start_new_session=True,
+                preexec_fn=vision_pre if name != "motion" else motion_pre,
             )
             pumps.append(_pump(procs[name], name, ns.quiet and name != "motion"))
         while procs["motion"].poll() is None:

@@ -57,7 +57,9 @@ _DETAIL = re.compile(r"(\w+)=(-?[0-9.]+)")
 FLAT_SPEED_MPS = 0.6  # the built-in flat course's hints: 0.30 m per footstep, 0.5 s per step
 
 
-def soak_course(minutes: float, seed: int = 0, margin: float = 1.5, terrain: str = "stones") -> dict[str, Any]:
+def soak_course(
+    minutes: float, seed: int = 0, margin: float = 1.5, terrain: str = "stones"
+) -> dict[str, Any]:
     """A course (course JSON, INTERFACES.md §2) long enough for `minutes` of walking.
 
     `terrain` "flat": one slab 2 m wide (the built-in flat course, lengthened; 0.5 s steps).
@@ -67,10 +69,16 @@ def soak_course(minutes: float, seed: int = 0, margin: float = 1.5, terrain: str
     if terrain == "flat":
         length = max(4.0, minutes * 60.0 * FLAT_SPEED_MPS * margin)
         return {
-            "name": f"soak-flat-{minutes:g}min", "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
+            "name": f"soak-flat-{minutes:g}min",
+            "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
             "goal": {"x": length - 2.0, "y": 0.0},  # 1 m before the end of the slab
-            "blocks": [{"id": "ground", "center": [length / 2 - 1.0, 0.0, -0.05],
-                        "size": [length, 2.0, 0.1]}],
+            "blocks": [
+                {
+                    "id": "ground",
+                    "center": [length / 2 - 1.0, 0.0, -0.05],
+                    "size": [length, 2.0, 0.1],
+                }
+            ],
             "hints": {"stride_m": STONE_SPACING_M, "step_time_s": 0.5},
         }
     if terrain != "stones":
@@ -84,18 +92,26 @@ def soak_course(minutes: float, seed: int = 0, margin: float = 1.5, terrain: str
     for i in range(n):
         y = 0.125 if i % 2 == 0 else -0.125
         top = float(rng.uniform(-0.02, 0.02))
-        blocks.append({
-            "id": f"s{i + 1}",
-            "center": [x_first + STONE_SPACING_M * i + float(rng.uniform(-0.01, 0.01)),
-                       y + float(rng.uniform(-0.003, 0.003)), top - 0.05],
-            "size": [float(rng.uniform(0.30, 0.32)), 0.20, 0.1],
-            "yaw": float(rng.uniform(-0.03, 0.03)),
-        })
+        blocks.append(
+            {
+                "id": f"s{i + 1}",
+                "center": [
+                    x_first + STONE_SPACING_M * i + float(rng.uniform(-0.01, 0.01)),
+                    y + float(rng.uniform(-0.003, 0.003)),
+                    top - 0.05,
+                ],
+                "size": [float(rng.uniform(0.30, 0.32)), 0.20, 0.1],
+                "yaw": float(rng.uniform(-0.03, 0.03)),
+            }
+        )
     x_end = x_first + STONE_SPACING_M * (n - 1) + 0.22
     blocks.append({"id": "end", "center": [x_end + 0.45, 0.0, -0.05], "size": [0.9, 0.8, 0.1]})
     return {
-        "name": f"soak-{minutes:g}min", "floor_z": -0.6, "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
-        "goal": {"x": x_end + 0.2, "y": 0.0}, "blocks": blocks,
+        "name": f"soak-{minutes:g}min",
+        "floor_z": -0.6,
+        "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
+        "goal": {"x": x_end + 0.2, "y": 0.0},
+        "blocks": blocks,
         "hints": {"stride_m": STONE_SPACING_M, "step_time_s": 0.8},
     }
 
@@ -144,7 +160,9 @@ class MotionWatch:
         from shared.keys import Keys
 
         eps = tuple(f"tcp/127.0.0.1:{p}" for p in ports.values())
-        self.session = open_session(BusConfig(mode="peer", connect=eps, listen=("tcp/127.0.0.1:0",)))
+        self.session = open_session(
+            BusConfig(mode="peer", connect=eps, listen=("tcp/127.0.0.1:0",))
+        )
         self.board = StatusBoard(self.session, Keys.for_robot(robot))
 
     def counters(self) -> dict[str, float]:
@@ -163,9 +181,17 @@ def _window_mean(ts: np.ndarray, vs: np.ndarray, lo: float, hi: float) -> float 
     return float(vs[m].mean()) if m.any() else None
 
 
-def build_report(samples: list[dict[str, Any]], duration_s: float, *, summary: dict | None,
-                 log_first: Path, bound_bytes: int | None, max_growth_pct: float,
-                 exits: dict[str, int | None], course: dict[str, Any]) -> dict[str, Any]:
+def build_report(
+    samples: list[dict[str, Any]],
+    duration_s: float,
+    *,
+    summary: dict | None,
+    log_first: Path,
+    bound_bytes: int | None,
+    max_growth_pct: float,
+    exits: dict[str, int | None],
+    course: dict[str, Any],
+) -> dict[str, Any]:
     """The soak report from the samples (pure: numbers in, JSON-able dict out)."""
     ts = np.array([s["t_s"] for s in samples], dtype=float)
     window = min(60.0, duration_s / 3.0)
@@ -177,14 +203,24 @@ def build_report(samples: list[dict[str, Any]], duration_s: float, *, summary: d
         memory[name] = {
             "first_window_mb": None if first is None else round(first, 1),
             "last_window_mb": None if last is None else round(last, 1),
-            "growth_pct": None if not first or last is None else round(100.0 * (last - first) / first, 2),
+            "growth_pct": None
+            if not first or last is None
+            else round(100.0 * (last - first) / first, 2),
             "max_mb": None if not np.isfinite(vs).any() else round(float(np.nanmax(vs)), 1),
             "samples": int(np.isfinite(vs).sum()),
         }
     # overruns per minute from the motion's cumulative counters
     per_min = []
-    cum = [(s["t_s"], s["motion"].get("ticks"), s["motion"].get("overruns"), s["motion"].get("skipped"))
-           for s in samples if s["motion"].get("ticks") is not None]
+    cum = [
+        (
+            s["t_s"],
+            s["motion"].get("ticks"),
+            s["motion"].get("overruns"),
+            s["motion"].get("skipped"),
+        )
+        for s in samples
+        if s["motion"].get("ticks") is not None
+    ]
     n_min = int(math.ceil(duration_s / 60.0 - 1e-9))
     for k in range(n_min):
         lo, hi = 60.0 * k, min(60.0 * (k + 1), duration_s)
@@ -195,9 +231,16 @@ def build_report(samples: list[dict[str, Any]], duration_s: float, *, summary: d
         a = before[-1] if before else (lo, 0.0, 0.0, 0.0)
         b = inside[-1]
         ticks, over, skipped = b[1] - a[1], b[2] - a[2], b[3] - a[3]
-        per_min.append({"minute": k + 1, "seconds": round(b[0] - a[0], 1), "ticks": int(ticks),
-                        "overruns": int(over), "skipped_ticks": int(skipped),
-                        "overrun_rate": round(over / ticks, 5) if ticks else None})
+        per_min.append(
+            {
+                "minute": k + 1,
+                "seconds": round(b[0] - a[0], 1),
+                "ticks": int(ticks),
+                "overruns": int(over),
+                "skipped_ticks": int(skipped),
+                "overrun_rate": round(over / ticks, 5) if ticks else None,
+            }
+        )
     rates = [m["overrun_rate"] for m in per_min if m["overrun_rate"] is not None]
     half = len(rates) // 2
     files = log_files(log_first)
@@ -215,8 +258,11 @@ def build_report(samples: list[dict[str, Any]], duration_s: float, *, summary: d
     return {
         "duration_s": round(duration_s, 1),
         "window_s": round(window, 1),
-        "course": {"name": course["name"], "blocks": len(course["blocks"]),
-                   "goal_x_m": course["goal"]["x"]},
+        "course": {
+            "name": course["name"],
+            "blocks": len(course["blocks"]),
+            "goal_x_m": course["goal"]["x"],
+        },
         "memory": memory,
         "max_growth_pct": max_growth_pct,
         "overruns_per_minute": per_min,
@@ -227,20 +273,38 @@ def build_report(samples: list[dict[str, Any]], duration_s: float, *, summary: d
             "max_minute": round(max(rates), 5) if rates else None,
         },
         "log": {
-            "first_file": str(log_first), "files": [str(p) for p in files],
-            "bytes_on_disk_final": _bytes(files), "bytes_on_disk_max_sampled": log_bytes_max,
+            "first_file": str(log_first),
+            "files": [str(p) for p in files],
+            "bytes_on_disk_final": _bytes(files),
+            "bytes_on_disk_max_sampled": log_bytes_max,
             "bound_bytes": bound_bytes,
             "files_at_end_of_run": ((summary or {}).get("motion") or {}).get("log_files"),
         },
         "walk": {
-            "result": (summary or {}).get("result"), "steps": len(steps),
+            "result": (summary or {}).get("result"),
+            "steps": len(steps),
             "distance_m": (summary or {}).get("distance_m"),
             "mean_speed_mps": (summary or {}).get("mean_speed_mps"),
-            "loop": (summary or {}).get("loop"), "latency_ms": (summary or {}).get("latency_ms"),
-            "motion": {k: v for k, v in ((summary or {}).get("motion") or {}).items()
-                       if k in ("plans_received", "plans_refused", "plans_failed", "requests",
-                                "requests_unanswered", "stop_reason", "fall_reason", "skipped_ticks",
-                                "footsteps_rejected", "footsteps_decode_failures", "log_bytes")},
+            "loop": (summary or {}).get("loop"),
+            "latency_ms": (summary or {}).get("latency_ms"),
+            "motion": {
+                k: v
+                for k, v in ((summary or {}).get("motion") or {}).items()
+                if k
+                in (
+                    "plans_received",
+                    "plans_refused",
+                    "plans_failed",
+                    "requests",
+                    "requests_unanswered",
+                    "stop_reason",
+                    "fall_reason",
+                    "skipped_ticks",
+                    "footsteps_rejected",
+                    "footsteps_decode_failures",
+                    "log_bytes",
+                )
+            },
         },
         "exit_codes": exits,
         "samples": samples,
@@ -302,9 +366,19 @@ def main(ns: argparse.Namespace) -> int:
     summary_path = out / "summary.json"
     robot = ns.robot or f"soak{os.getpid()}"
     run_ns = argparse.Namespace(
-        course=str(course_path), seed=ns.seed, mode="realtime", robot=robot, config=config,
-        log_depth=0, timeout=duration_s * 3 + 60.0, viewer=False, motion_core=ns.motion_core,
-        fifo=ns.fifo, log_rotate_mb=ns.log_rotate_mb, log_rotate_s=None, log_keep=ns.log_keep,
+        course=str(course_path),
+        seed=ns.seed,
+        mode="realtime",
+        robot=robot,
+        config=config,
+        log_depth=0,
+        timeout=duration_s * 3 + 60.0,
+        viewer=False,
+        motion_core=ns.motion_core,
+        fifo=ns.fifo,
+        log_rotate_mb=ns.log_rotate_mb,
+        log_rotate_s=None,
+        log_keep=ns.log_keep,
     )
     cmds = process_commands(run_ns, str(summary_path), str(log_first))
     ports = {n: int(c[c.index("--listen") + 1].rsplit(":", 1)[1]) for n, c in cmds.items()}
@@ -322,13 +396,22 @@ def main(ns: argparse.Namespace) -> int:
         vision_pin = pin_preexec(ns.vision_core, "soak")
         for name in PROCESSES:
             procs[name] = subprocess.Popen(
-                cmds[name], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
-                start_new_session=True, preexec_fn=vision_pin if name != "motion" else None)
+                cmds[name],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+                env=env,
+                start_new_session=True,
+                preexec_fn=vision_pin if name != "motion" else None,
+            )
             pumps.append(_pump(procs[name], out / f"{name}.out", ns.quiet))
         watch = MotionWatch(ports, robot)
-        print(f"[soak] {duration_s / 60:.1f} min of realtime walking on {course['name']} "
-              f"({len(course['blocks'])} blocks); log {log_first} rotated at "
-              f"{ns.log_rotate_mb} MB, {ns.log_keep} files kept; report in {out}", flush=True)
+        print(
+            f"[soak] {duration_s / 60:.1f} min of realtime walking on {course['name']} "
+            f"({len(course['blocks'])} blocks); log {log_first} rotated at "
+            f"{ns.log_rotate_mb} MB, {ns.log_keep} files kept; report in {out}",
+            flush=True,
+        )
         t_walk = None
         deadline_start = time.monotonic() + 120.0
         while t_walk is None:  # the clock starts when the motion loop runs
@@ -347,17 +430,24 @@ def main(ns: argparse.Namespace) -> int:
             if now >= next_sample:
                 next_sample += ns.sample_s
                 alive = {n: p.poll() is None for n, p in procs.items()}
-                s = {"t_s": round(t, 2), "rss_kb": {n: rss_kb(p.pid) for n, p in procs.items()},
-                     "motion": watch.counters(), "alive": alive,
-                     "log_bytes": _bytes(log_files(log_first)),
-                     "log_files": len(log_files(log_first))}
+                s = {
+                    "t_s": round(t, 2),
+                    "rss_kb": {n: rss_kb(p.pid) for n, p in procs.items()},
+                    "motion": watch.counters(),
+                    "alive": alive,
+                    "log_bytes": _bytes(log_files(log_first)),
+                    "log_files": len(log_files(log_first)),
+                }
                 samples.append(s)
                 m, r = s["motion"], s["rss_kb"]
-                print(f"[soak] {t / 60:5.2f}/{ns.minutes:g} min  steps {int(m.get('steps', 0)):4d}  "
-                      f"x={m.get('x', 0):6.2f} m  overruns {int(m.get('overruns', 0))} / "
-                      f"{int(m.get('ticks', 0))} ticks  RSS MB "
-                      + " ".join(f"{n} {(r[n] or 0) / 1024:.0f}" for n in PROCESSES)
-                      + f"  log {s['log_bytes'] / 1e6:.1f} MB in {s['log_files']} files", flush=True)
+                print(
+                    f"[soak] {t / 60:5.2f}/{ns.minutes:g} min  steps {int(m.get('steps', 0)):4d}  "
+                    f"x={m.get('x', 0):6.2f} m  overruns {int(m.get('overruns', 0))} / "
+                    f"{int(m.get('ticks', 0))} ticks  RSS MB "
+                    + " ".join(f"{n} {(r[n] or 0) / 1024:.0f}" for n in PROCESSES)
+                    + f"  log {s['log_bytes'] / 1e6:.1f} MB in {s['log_files']} files",
+                    flush=True,
+                )
                 if not all(alive.values()):
                     print(f"[soak] a process exited: {alive}", flush=True)
                     break
@@ -381,18 +471,32 @@ def main(ns: argparse.Namespace) -> int:
         summary = json.loads(summary_path.read_text())
     except (OSError, json.JSONDecodeError):
         summary = None
-    report = build_report(samples, duration_s, summary=summary, log_first=log_first,
-                          bound_bytes=bound, max_growth_pct=ns.max_growth_pct, exits=exits,
-                          course=course)
+    report = build_report(
+        samples,
+        duration_s,
+        summary=summary,
+        log_first=log_first,
+        bound_bytes=bound,
+        max_growth_pct=ns.max_growth_pct,
+        exits=exits,
+        course=course,
+    )
     (out / "soak-report.json").write_text(json.dumps(report, indent=1))
-    mem = " ".join(f"{n} {v['first_window_mb']}->{v['last_window_mb']} MB ({v['growth_pct']:+.1f} %)"
-                   if v["growth_pct"] is not None else f"{n} -" for n, v in report["memory"].items())
+    mem = " ".join(
+        f"{n} {v['first_window_mb']}->{v['last_window_mb']} MB ({v['growth_pct']:+.1f} %)"
+        if v["growth_pct"] is not None
+        else f"{n} -"
+        for n, v in report["memory"].items()
+    )
     orate = report["overrun_rate"]
-    print(f"[soak] done: {report['duration_s'] / 60:.1f} min, {report['walk']['steps']} steps, "
-          f"result {report['walk']['result']}; memory {mem}; overrun rate/min mean {orate['mean']} "
-          f"(first half {orate['first_half_mean']}, second {orate['second_half_mean']}); log "
-          f"{report['log']['bytes_on_disk_final'] / 1e6:.1f} MB in {len(report['log']['files'])} files"
-          f" (bound {None if bound is None else round(bound / 1e6, 1)} MB); checks "
-          f"{'OK' if report['ok'] else report['checks']}", flush=True)
+    print(
+        f"[soak] done: {report['duration_s'] / 60:.1f} min, {report['walk']['steps']} steps, "
+        f"result {report['walk']['result']}; memory {mem}; overrun rate/min mean {orate['mean']} "
+        f"(first half {orate['first_half_mean']}, second {orate['second_half_mean']}); log "
+        f"{report['log']['bytes_on_disk_final'] / 1e6:.1f} MB in {len(report['log']['files'])} files"
+        f" (bound {None if bound is None else round(bound / 1e6, 1)} MB); checks "
+        f"{'OK' if report['ok'] else report['checks']}",
+        flush=True,
+    )
     print(f"[soak] report: {out / 'soak-report.json'}", flush=True)
     return EXIT_OK if report["ok"] else EXIT_FAILED

@@ -211,7 +211,9 @@ class Loop:
                 if deadline - now > spin:
                     time.sleep(deadline - now - spin)
                 while clock() < deadline:
-                    time.sleep(0)  # releases the GIL: a Zenoh callback waiting for it stamps at once
+                    time.sleep(
+                        0
+                    )  # releases the GIL: a Zenoh callback waiting for it stamps at once
                 deadline += dt
 
     def stopped(self) -> bool:

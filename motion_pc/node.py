@@ -86,8 +86,12 @@ class MotionNodeConfig:
     stop_timeout_s: float = 3.0  # [s] sim: standing this long without an accepted plan -> "stopped"
     standing_request_period_s: float = 0.25  # [s] sim: requests while standing without footsteps
     lockstep_latency_s: float = 0.05  # [s] sim: request -> plan applied, in lockstep
-    lockstep_reply_timeout_s: float = 20.0  # [s] wall: wait for the answer to a request, in lockstep
-    lockstep_lost_timeout_s: float = 1.0  # [s] wall: the same wait while the last one went unanswered
+    lockstep_reply_timeout_s: float = (
+        20.0  # [s] wall: wait for the answer to a request, in lockstep
+    )
+    lockstep_lost_timeout_s: float = (
+        1.0  # [s] wall: the same wait while the last one went unanswered
+    )
     double_support_ratio: float = 0.2  # double-support share of each step's duration
     retarget_deadband_m: float = 0.03  # [m] mid-swing target moves smaller than this are ignored
     retarget_deadband_rad: float = 0.08  # [rad] likewise for its yaw
@@ -116,8 +120,15 @@ class _Request:
 
 # rejection kinds of `MotionNode.screen_footsteps` (summary "footsteps_rejected" keys)
 REJECT_KINDS = (
-    "unknown_request", "echo_mismatch", "duplicate", "out_of_order", "stale", "already_answered",
-    "time_jump", "stale_frame", "no_frame",
+    "unknown_request",
+    "echo_mismatch",
+    "duplicate",
+    "out_of_order",
+    "stale",
+    "already_answered",
+    "time_jump",
+    "stale_frame",
+    "no_frame",
 )
 SIM_EPS_S = 1e-6  # [s] sim-time comparisons
 RTT_SLACK_NS = 1_000_000  # [ns] clock-rate / rounding slack of "held longer than the round trip"
@@ -126,7 +137,9 @@ RTT_SLACK_NS = 1_000_000  # [ns] clock-rate / rounding slack of "held longer tha
 class MotionNode:
     """The bus side of the motion process: requests out, footsteps in, world state out."""
 
-    def __init__(self, ns: argparse.Namespace, cfg: MotionNodeConfig, course: Course, session, keys, logger):
+    def __init__(
+        self, ns: argparse.Namespace, cfg: MotionNodeConfig, course: Course, session, keys, logger
+    ):
         self.ns, self.cfg, self.course = ns, cfg, course
         self.lockstep = ns.mode == "lockstep"
         self.session, self.keys, self.logger = session, keys, logger
@@ -137,15 +150,20 @@ class MotionNode:
         self.board = StatusBoard(session, keys)
         # the flight recorder also keeps what the vision side produced (map summaries, depth frames)
         self.maps_in = topic_mailbox(session, keys, "map_summary") if logger else None
-        self.depth_in = topic_mailbox(session, keys, "depth_frame") if logger and ns.log_depth else None
+        self.depth_in = (
+            topic_mailbox(session, keys, "depth_frame") if logger and ns.log_depth else None
+        )
         self._n_depth = 0
         left, right = start_poses(course)
         self.world = World(course)
         self.controller = Controller(cfg.controller, left, right)
         self.dt = self.controller.cfg.dt_s
         self.max_sim_s = ns.timeout if ns.timeout is not None else cfg.time_limit_s
-        self.loop = Loop(self.controller, self.world,
-                         LoopConfig(mode=ns.mode, max_ticks=int(self.max_sim_s / self.dt) + 10))
+        self.loop = Loop(
+            self.controller,
+            self.world,
+            LoopConfig(mode=ns.mode, max_ticks=int(self.max_sim_s / self.dt) + 10),
+        )
         t_step = course.step_time_s
         self.t_double = cfg.double_support_ratio * t_step
         self.t_single = t_step - self.t_double
@@ -153,7 +171,9 @@ class MotionNode:
         self.world_seq = 0
         self.req_seq = 0
         self.requests: dict[int, _Request] = {}
-        self.pending: list[tuple[float, FootstepArray, int]] = []  # lockstep: (apply at sim t, msg, rx ns)
+        self.pending: list[
+            tuple[float, FootstepArray, int]
+        ] = []  # lockstep: (apply at sim t, msg, rx ns)
         self.liftoffs = 0
         self.next_refresh_s = math.inf
         self.next_standing_request_s = 0.0
@@ -163,7 +183,12 @@ class MotionNode:
         self.stop_reason: str | None = None
         self.stop_requested = False
         self.vision_lost = False
-        self.latency: dict[str, list[float]] = {"mapping": [], "planning": [], "link": [], "replan": []}
+        self.latency: dict[str, list[float]] = {
+            "mapping": [],
+            "planning": [],
+            "link": [],
+            "replan": [],
+        }
         self.n_plans = self.n_refused = self.n_failed_plans = self.n_no_answer = 0
         self.midswing_replans = 0
         self._unanswered = False
@@ -173,7 +198,9 @@ class MotionNode:
         self._t_status = 0.0
         self._t_progress = time.monotonic()
         self._rows = np.zeros((16, 7))
-        self._log_every = max(1, round(1.0 / (cfg.log_state_hz * self.dt))) if cfg.log_state_hz > 0 else 0
+        self._log_every = (
+            max(1, round(1.0 / (cfg.log_state_hz * self.dt))) if cfg.log_state_hz > 0 else 0
+        )
         # screening of footstep arrays (see screen_footsteps)
         self.rejected = dict.fromkeys(REJECT_KINDS, 0)
         self._seen_keys: collections.deque = collections.deque(maxlen=512)
@@ -186,8 +213,17 @@ class MotionNode:
 
     # ------------------------------------------------------------------ messages out
     def _status(self, state: str, detail: str = "") -> None:
-        self.pub_status.put(Status(seq=0, stamp_ns=time.monotonic_ns(), sim_time_s=max(self.world.t_s, 0.0),
-                                   process="motion", state=state, pid=os.getpid(), detail=detail[:200]))
+        self.pub_status.put(
+            Status(
+                seq=0,
+                stamp_ns=time.monotonic_ns(),
+                sim_time_s=max(self.world.t_s, 0.0),
+                process="motion",
+                state=state,
+                pid=os.getpid(),
+                detail=detail[:200],
+            )
+        )
 
     def world_state_msg(self) -> WorldState:
         ws = self.world.world_state()
@@ -195,10 +231,16 @@ class MotionNode:
         self.world_seq += 1
 
         def pose(p4) -> Pose:
-            return Pose(pos=(p4[0], p4[1], p4[2]), quat=(math.cos(p4[3] / 2), 0.0, 0.0, math.sin(p4[3] / 2)))
+            return Pose(
+                pos=(p4[0], p4[1], p4[2]), quat=(math.cos(p4[3] / 2), 0.0, 0.0, math.sin(p4[3] / 2))
+            )
 
         blocks = tuple(
-            BlockPose(id=bid, pos=(b[0], b[1], b[2]), quat=(math.cos(b[3] / 2), 0.0, 0.0, math.sin(b[3] / 2)))
+            BlockPose(
+                id=bid,
+                pos=(b[0], b[1], b[2]),
+                quat=(math.cos(b[3] / 2), 0.0, 0.0, math.sin(b[3] / 2)),
+            )
             for bid, b in ws.blocks.items()
         )
         q = ws.torso_quat / np.linalg.norm(ws.torso_quat)
@@ -208,12 +250,20 @@ class MotionNode:
         if math.isfinite(c.gait.duration_s) and c.gait.duration_s > 0:
             prog = min(max(c.gait.elapsed_s / c.gait.duration_s, 0.0), 1.0)
         return WorldState(
-            seq=self.world_seq, stamp_ns=time.monotonic_ns(), sim_time_s=max(ws.t_s, 0.0),
+            seq=self.world_seq,
+            stamp_ns=time.monotonic_ns(),
+            sim_time_s=max(ws.t_s, 0.0),
             torso=Pose(pos=tuple(float(v) for v in ws.torso_pos), quat=tuple(float(v) for v in q)),
-            left_foot=pose(ws.feet["left"]), right_foot=pose(ws.feet["right"]),
-            left_contact=not (single and c.gait.swing_side == 0), right_contact=not (single and c.gait.swing_side == 1),
-            blocks=blocks, phase=phase, swing_side=robot.SIDES[c.gait.swing_side] if single else None,
-            phase_progress=prog, step_index=self.liftoffs, qpos=None,
+            left_foot=pose(ws.feet["left"]),
+            right_foot=pose(ws.feet["right"]),
+            left_contact=not (single and c.gait.swing_side == 0),
+            right_contact=not (single and c.gait.swing_side == 1),
+            blocks=blocks,
+            phase=phase,
+            swing_side=robot.SIDES[c.gait.swing_side] if single else None,
+            phase_progress=prog,
+            step_index=self.liftoffs,
+            qpos=None,
         )
 
     def request_msg(self, reason: str, frame_world_seq: int | None) -> PlanRequest:
@@ -223,7 +273,13 @@ class MotionNode:
             swing = c.gait.swing_side
             stance = 1 - swing
             t = sdb.peek(0)
-            target = Footstep(side=robot.SIDES[swing], x=float(t[1]), y=float(t[2]), z=float(t[3]), yaw=float(t[4]))
+            target = Footstep(
+                side=robot.SIDES[swing],
+                x=float(t[1]),
+                y=float(t[2]),
+                z=float(t[3]),
+                yaw=float(t[4]),
+            )
             sp = c.feet_ref[swing]
             swing_pos = (float(sp[0]), float(sp[1]), float(sp[2]))
             remaining = max(float(c.swing.remaining_s(c.gait.elapsed_s)), 0.0)
@@ -233,7 +289,10 @@ class MotionNode:
                 # standing, either foot may go: swing the rear one (after a mid-course stop the
                 # front foot is the stance; side by side at the start: left first)
                 h = self.course.start[2]
-                ahead = [sdb.stance_pose(k)[0] * math.cos(h) + sdb.stance_pose(k)[1] * math.sin(h) for k in (0, 1)]
+                ahead = [
+                    sdb.stance_pose(k)[0] * math.cos(h) + sdb.stance_pose(k)[1] * math.sin(h)
+                    for k in (0, 1)
+                ]
                 first = 1 if ahead[1] < ahead[0] - 0.05 else 0
             swing = first
             stance = 1 - swing
@@ -246,11 +305,24 @@ class MotionNode:
         for old in [k for k in self.requests if k < self.req_seq - 64]:
             del self.requests[old]
         return PlanRequest(
-            seq=self.req_seq, stamp_ns=stamp, sim_time_s=sim_t, reason=reason,
+            seq=self.req_seq,
+            stamp_ns=stamp,
+            sim_time_s=sim_t,
+            reason=reason,
             phase="single" if single else ("standing" if c.gait.phase == STANDING else "double"),
-            swing_side=robot.SIDES[swing] if single else None, step_index=self.liftoffs, target=target,
-            stance=Footstep(side=robot.SIDES[stance], x=float(sp[0]), y=float(sp[1]), z=float(sp[2]), yaw=float(sp[3])),
-            swing_pos=swing_pos, swing_remaining_s=remaining, goal=Goal(x=self.course.goal[0], y=self.course.goal[1]),
+            swing_side=robot.SIDES[swing] if single else None,
+            step_index=self.liftoffs,
+            target=target,
+            stance=Footstep(
+                side=robot.SIDES[stance],
+                x=float(sp[0]),
+                y=float(sp[1]),
+                z=float(sp[2]),
+                yaw=float(sp[3]),
+            ),
+            swing_pos=swing_pos,
+            swing_remaining_s=remaining,
+            goal=Goal(x=self.course.goal[0], y=self.course.goal[1]),
             frame_world_seq=frame_world_seq,
         )
 
@@ -271,7 +343,11 @@ class MotionNode:
     def _await_reply(self, seq: int) -> tuple[FootstepArray | None, int]:
         """Lockstep: block (bounded) until the answer to request `seq`. After one request went
         unanswered the wait is short, so a dead vision process costs seconds, not minutes."""
-        wait = self.cfg.lockstep_lost_timeout_s if self._unanswered else self.cfg.lockstep_reply_timeout_s
+        wait = (
+            self.cfg.lockstep_lost_timeout_s
+            if self._unanswered
+            else self.cfg.lockstep_reply_timeout_s
+        )
         deadline = time.monotonic() + wait
         while not self.stop_requested:
             self._check_decode_failures()
@@ -282,15 +358,19 @@ class MotionNode:
             left = deadline - time.monotonic()
             if left <= 0:
                 if not self._unanswered:
-                    print(f"[motion] t={self.world.t_s:6.2f} s no answer to plan request {seq} within {wait:.1f} s",
-                          flush=True)
+                    print(
+                        f"[motion] t={self.world.t_s:6.2f} s no answer to plan request {seq} within {wait:.1f} s",
+                        flush=True,
+                    )
                 self._unanswered = True
                 return None, 0
             self.steps_in.wait(min(left, 0.5))
         return None, 0
 
     # ------------------------------------------------------------------ footsteps in
-    def screen_footsteps(self, msg: FootstepArray, rx_ns: int, awaited: int | None = None) -> tuple[str, str] | None:
+    def screen_footsteps(
+        self, msg: FootstepArray, rx_ns: int, awaited: int | None = None
+    ) -> tuple[str, str] | None:
         """(kind, reason) if `msg` must not reach the SDB, None if it may (it decoded already).
 
         Checks, first match reported: the request it answers was sent by this process (the last 64
@@ -305,12 +385,19 @@ class MotionNode:
         """
         req = self.requests.get(msg.request_seq)
         if req is None:
-            return "unknown_request", (f"answers request {msg.request_seq}, which this process did not send "
-                                       f"(newest {self.req_seq}, 64 remembered)")
-        if msg.request_stamp_ns != req.stamp_ns or abs(msg.request_sim_time_s - req.sim_time_s) > SIM_EPS_S:
-            return "echo_mismatch", (f"echo of request {req.seq} does not match: stamp {msg.request_stamp_ns} ns "
-                                     f"(sent {req.stamp_ns}, {(msg.request_stamp_ns - req.stamp_ns) / 1e9:+.3g} s), "
-                                     f"sim time {msg.request_sim_time_s:.4f} s (sent {req.sim_time_s:.4f} s)")
+            return "unknown_request", (
+                f"answers request {msg.request_seq}, which this process did not send "
+                f"(newest {self.req_seq}, 64 remembered)"
+            )
+        if (
+            msg.request_stamp_ns != req.stamp_ns
+            or abs(msg.request_sim_time_s - req.sim_time_s) > SIM_EPS_S
+        ):
+            return "echo_mismatch", (
+                f"echo of request {req.seq} does not match: stamp {msg.request_stamp_ns} ns "
+                f"(sent {req.stamp_ns}, {(msg.request_stamp_ns - req.stamp_ns) / 1e9:+.3g} s), "
+                f"sim time {msg.request_sim_time_s:.4f} s (sent {req.sim_time_s:.4f} s)"
+            )
         key = (msg.seq, msg.request_seq, msg.stamp_ns)
         if key in self._seen_set:
             return "duplicate", f"duplicate of array seq {msg.seq} for request {msg.request_seq}"
@@ -322,36 +409,64 @@ class MotionNode:
         newest = max(self._newest_answered, awaited or 0)
         if req.seq < newest:
             state = "awaited" if awaited == newest else "answered"
-            if age_s > self.cfg.max_answer_age_s + SIM_EPS_S or (req.answered_by is None and awaited is not None):
-                return "stale", (f"answers request {req.seq} made {age_s:.3f} s ago (sim) while the newer "
-                                 f"request {newest} is {state}")
+            if age_s > self.cfg.max_answer_age_s + SIM_EPS_S or (
+                req.answered_by is None and awaited is not None
+            ):
+                return "stale", (
+                    f"answers request {req.seq} made {age_s:.3f} s ago (sim) while the newer "
+                    f"request {newest} is {state}"
+                )
             if req.seq < self._newest_answered:
-                return "out_of_order", (f"answers request {req.seq} after the answer to the newer request "
-                                        f"{self._newest_answered} was taken")
-        if req.answered_by is not None and not (
-            msg.frame_seq is not None and req.answered_frame is not None and msg.frame_seq > req.answered_frame[0]
+                return "out_of_order", (
+                    f"answers request {req.seq} after the answer to the newer request "
+                    f"{self._newest_answered} was taken"
+                )
+        if (
+            req.answered_by is not None
+            and not (
+                msg.frame_seq is not None
+                and req.answered_frame is not None
+                and msg.frame_seq > req.answered_frame[0]
+            )
         ):  # a second answer is taken only as a re-plan of the request on a newer map (vision does that)
-            return "already_answered", (f"request {req.seq} was already answered by array seq {req.answered_by} "
-                                        f"and this one is not from a newer map (frame {msg.frame_seq}, "
-                                        f"answer's {None if req.answered_frame is None else req.answered_frame[0]})")
+            return "already_answered", (
+                f"request {req.seq} was already answered by array seq {req.answered_by} "
+                f"and this one is not from a newer map (frame {msg.frame_seq}, "
+                f"answer's {None if req.answered_frame is None else req.answered_frame[0]})"
+            )
         if age_s > self.cfg.max_answer_age_s + SIM_EPS_S:
-            return "stale", f"answers request {req.seq} made {age_s:.3f} s ago (sim), over {self.cfg.max_answer_age_s} s"
+            return (
+                "stale",
+                f"answers request {req.seq} made {age_s:.3f} s ago (sim), over {self.cfg.max_answer_age_s} s",
+            )
         if msg.frame_seq is None and msg.status != "failed":
-            return "no_frame", "a plan with footsteps must name the depth frame its map came from (frame_seq is null)"
+            return (
+                "no_frame",
+                "a plan with footsteps must name the depth frame its map came from (frame_seq is null)",
+            )
         if msg.frame_seq is not None:
             if msg.sim_time_s > self.world.t_s + SIM_EPS_S:
-                return "time_jump", (f"map from sim time {msg.sim_time_s:.4f} s, ahead of the simulation "
-                                     f"({self.world.t_s:.4f} s)")
+                return "time_jump", (
+                    f"map from sim time {msg.sim_time_s:.4f} s, ahead of the simulation "
+                    f"({self.world.t_s:.4f} s)"
+                )
             if msg.sim_time_s < self._last_frame_sim_s - SIM_EPS_S:
-                return "time_jump", (f"frame sim time went backwards: {msg.sim_time_s:.4f} s after a plan "
-                                     f"from {self._last_frame_sim_s:.4f} s")
+                return "time_jump", (
+                    f"frame sim time went backwards: {msg.sim_time_s:.4f} s after a plan "
+                    f"from {self._last_frame_sim_s:.4f} s"
+                )
         rtt = rx_ns - req.stamp_ns
         if msg.request_to_publish_ns > rtt + RTT_SLACK_NS + rtt // 100:
-            return "time_jump", (f"vision says it held request {req.seq} for {msg.request_to_publish_ns / 1e6:.1f} ms, "
-                                 f"longer than the {rtt / 1e6:.1f} ms round trip")
+            return "time_jump", (
+                f"vision says it held request {req.seq} for {msg.request_to_publish_ns / 1e6:.1f} ms, "
+                f"longer than the {rtt / 1e6:.1f} ms round trip"
+            )
         max_age = self.cfg.lockstep_reply_timeout_s if self.lockstep else self.cfg.max_frame_age_s
         if msg.frame_age_ns is not None and msg.frame_age_ns > max_age * 1e9:
-            return "stale_frame", f"map from a depth frame {msg.frame_age_ns / 1e9:.3g} s old (limit {max_age} s)"
+            return (
+                "stale_frame",
+                f"map from a depth frame {msg.frame_age_ns / 1e9:.3g} s old (limit {max_age} s)",
+            )
         return None
 
     def take_footsteps(self, msg: FootstepArray, rx_ns: int, awaited: int | None = None) -> bool:
@@ -359,7 +474,10 @@ class MotionNode:
         Lockstep passes the `awaited` request seq: only its answer is taken."""
         verdict = self.screen_footsteps(msg, rx_ns, awaited)
         if verdict is None and awaited is not None and msg.request_seq != awaited:
-            verdict = "stale", f"answers request {msg.request_seq} while request {awaited} is awaited"
+            verdict = (
+                "stale",
+                f"answers request {msg.request_seq} while request {awaited} is awaited",
+            )
         if verdict is not None:
             self._reject(verdict[0], verdict[1], msg)
             return False
@@ -372,7 +490,9 @@ class MotionNode:
 
     def _reject(self, kind: str, reason: str, msg: FootstepArray) -> None:
         n = self.rejected[kind] = self.rejected[kind] + 1
-        text = f"footstep array seq {msg.seq} (request {msg.request_seq}) refused [{kind}]: {reason}"
+        text = (
+            f"footstep array seq {msg.seq} (request {msg.request_seq}) refused [{kind}]: {reason}"
+        )
         if n <= self.cfg.rejected_print_first or n % 50 == 0:
             print(f"[motion] t={self.world.t_s:6.2f} s {text} ({n} {kind} so far)", flush=True)
         if self.logger and (n <= self.cfg.rejected_events_max or n % 100 == 0):
@@ -411,11 +531,15 @@ class MotionNode:
             if msg.status == "failed":
                 self.n_failed_plans += 1
                 if self.n_failed_plans <= 5 or self.n_failed_plans % 50 == 0:
-                    print(f"[motion] t={self.world.t_s:6.2f} s plan for request {msg.request_seq} failed: {msg.reason}",
-                          flush=True)
+                    print(
+                        f"[motion] t={self.world.t_s:6.2f} s plan for request {msg.request_seq} failed: {msg.reason}",
+                        flush=True,
+                    )
             return
         single_now = c.gait.phase == SINGLE
-        first_plan = req.liftoffs if req.phase_single else req.liftoffs + 1  # lift-off number of footsteps[0]
+        first_plan = (
+            req.liftoffs if req.phase_single else req.liftoffs + 1
+        )  # lift-off number of footsteps[0]
         first_now = self.liftoffs if single_now else self.liftoffs + 1
         skip = first_now - first_plan
         steps = msg.footsteps[skip:] if skip >= 0 else ()
@@ -437,10 +561,16 @@ class MotionNode:
             cur = sdb.peek(i)
             # the swing under way ignores yaw-only changes (a late turn of the foot costs balance and
             # buys no safety: the planner found the held place valid to within the deadband)
-            yaw_ok = (i == 0 and single_now) or abs(rows[i, 4] - cur[4]) < self.cfg.retarget_deadband_rad
-            if (int(cur[0]) == int(rows[i, 0])
-                    and math.hypot(rows[i, 1] - cur[1], rows[i, 2] - cur[2]) < self.cfg.retarget_deadband_m
-                    and abs(rows[i, 3] - cur[3]) < self.cfg.retarget_deadband_m and yaw_ok):
+            yaw_ok = (i == 0 and single_now) or abs(
+                rows[i, 4] - cur[4]
+            ) < self.cfg.retarget_deadband_rad
+            if (
+                int(cur[0]) == int(rows[i, 0])
+                and math.hypot(rows[i, 1] - cur[1], rows[i, 2] - cur[2])
+                < self.cfg.retarget_deadband_m
+                and abs(rows[i, 3] - cur[3]) < self.cfg.retarget_deadband_m
+                and yaw_ok
+            ):
                 rows[i, 1:5] = cur[1:5]
                 same += 1 if same == i else 0
             else:
@@ -456,22 +586,44 @@ class MotionNode:
             # one it was snapped to (up to the deadband away): a chain that no longer fits the limits
             # is taken as vision planned it, or not at all
             if lg:
-                lg.log_sdb("planner", False, f"deadband snap refused ({res.reason}); plan as sent",
-                           False, rows.tolist(), False, self.world.t_s, plan_seq=msg.seq,
-                           request_seq=msg.request_seq)
+                lg.log_sdb(
+                    "planner",
+                    False,
+                    f"deadband snap refused ({res.reason}); plan as sent",
+                    False,
+                    rows.tolist(),
+                    False,
+                    self.world.t_s,
+                    plan_seq=msg.seq,
+                    request_seq=msg.request_seq,
+                )
             rows = planned
             res = c.write_footsteps(rows, source="planner", from_index=0)
         applied_ns = time.monotonic_ns()
         mid = bool(res.ok and single_now and res.index0_changed)
         if lg:
-            lg.log_sdb("planner", bool(res.ok), res.reason or "", bool(res.index0_changed), rows.tolist(), mid,
-                       self.world.t_s, previous_index0=None if prev0 is None else prev0.tolist(),
-                       plan_seq=msg.seq, request_seq=msg.request_seq)
+            lg.log_sdb(
+                "planner",
+                bool(res.ok),
+                res.reason or "",
+                bool(res.index0_changed),
+                rows.tolist(),
+                mid,
+                self.world.t_s,
+                previous_index0=None if prev0 is None else prev0.tolist(),
+                plan_seq=msg.seq,
+                request_seq=msg.request_seq,
+            )
         if not res.ok:
             self.n_refused += 1
-            if self.n_refused <= 5 or self.n_refused % 50 == 0:  # every refusal is in the log's /sdb
-                print(f"[motion] t={self.world.t_s:6.2f} s plan {msg.seq} refused ({self.n_refused} so far): "
-                      f"{res.reason}", flush=True)
+            if (
+                self.n_refused <= 5 or self.n_refused % 50 == 0
+            ):  # every refusal is in the log's /sdb
+                print(
+                    f"[motion] t={self.world.t_s:6.2f} s plan {msg.seq} refused ({self.n_refused} so far): "
+                    f"{res.reason}",
+                    flush=True,
+                )
             return
         self.last_plan_ok_s = self.world.t_s
         self._note_frame(msg)
@@ -490,9 +642,16 @@ class MotionNode:
                 lg.log_latency("replan", replan_ms)
         if lg:
             lg.log_footsteps_received(
-                msg.seq, msg.request_seq, [f.as_tuple() for f in msg.footsteps], list(msg.safety),
-                mapping_ms=(msg.mapping_ns or 0) / 1e6, planning_ms=msg.planning_ns / 1e6, link_ms=link_ms,
-                replan_ms=replan_ms, frame_age_ms=(msg.frame_age_ns or 0) / 1e6, status=msg.status,
+                msg.seq,
+                msg.request_seq,
+                [f.as_tuple() for f in msg.footsteps],
+                list(msg.safety),
+                mapping_ms=(msg.mapping_ns or 0) / 1e6,
+                planning_ms=msg.planning_ns / 1e6,
+                link_ms=link_ms,
+                replan_ms=replan_ms,
+                frame_age_ms=(msg.frame_age_ns or 0) / 1e6,
+                status=msg.status,
             )
 
     def _guarded(self, fn, msg: FootstepArray, rx_ns: int, *args):
@@ -503,12 +662,17 @@ class MotionNode:
             return fn(msg, rx_ns, *args)
         except Exception as e:  # noqa: BLE001 - one bad array must never stop the loop
             self.internal_errors += 1
-            text = (f"internal error handling footstep array seq {msg.seq} (request {msg.request_seq}): "
-                    f"{type(e).__name__}: {e}")
+            text = (
+                f"internal error handling footstep array seq {msg.seq} (request {msg.request_seq}): "
+                f"{type(e).__name__}: {e}"
+            )
             if self.internal_errors <= 5 or self.internal_errors % 50 == 0:
                 import traceback
 
-                print(f"[motion] t={self.world.t_s:6.2f} s {text}\n{traceback.format_exc(limit=4)}", flush=True)
+                print(
+                    f"[motion] t={self.world.t_s:6.2f} s {text}\n{traceback.format_exc(limit=4)}",
+                    flush=True,
+                )
             if self.logger:
                 self.logger.log_event("internal_error", text, level="error")
             return False
@@ -523,8 +687,15 @@ class MotionNode:
             return
         res = self.controller.write_footsteps(self._rows[:0], source="safety", from_index=0)
         if self.logger:
-            self.logger.log_sdb("safety", bool(res.ok), res.reason or why, bool(res.index0_changed), [], False,
-                                self.world.t_s)
+            self.logger.log_sdb(
+                "safety",
+                bool(res.ok),
+                res.reason or why,
+                bool(res.index0_changed),
+                [],
+                False,
+                self.world.t_s,
+            )
 
     # ------------------------------------------------------------------ loop hooks
     def pre_tick(self, lp: Loop) -> None:
@@ -565,10 +736,17 @@ class MotionNode:
                 self._truncate("goal reached")
             elif t - self.last_plan_ok_s > self.cfg.plan_timeout_s:
                 if not self.vision_lost:
-                    print(f"[motion] t={t:6.2f} s no fresh plan for {t - self.last_plan_ok_s:.2f} s: "
-                          "stopping in double support", flush=True)
+                    print(
+                        f"[motion] t={t:6.2f} s no fresh plan for {t - self.last_plan_ok_s:.2f} s: "
+                        "stopping in double support",
+                        flush=True,
+                    )
                     if self.logger:
-                        self.logger.log_event("vision_lost", "no fresh plan: stopping in double support", level="warning")
+                        self.logger.log_event(
+                            "vision_lost",
+                            "no fresh plan: stopping in double support",
+                            level="warning",
+                        )
                 self.vision_lost = True
                 self.halted = True
                 self._truncate("no fresh plan")
@@ -584,15 +762,31 @@ class MotionNode:
             st = lp.stats
             if st.n:
                 i = st.n - 1
-                lg.log_tick(t, float(st.period_ms[i]), float(st.compute_ms[i]), float(st.slack_ms[i]),
-                            bool(st.compute_ms[i] > 2.0), lp.ticks)
+                lg.log_tick(
+                    t,
+                    float(st.period_ms[i]),
+                    float(st.compute_ms[i]),
+                    float(st.slack_ms[i]),
+                    bool(st.compute_ms[i] > 2.0),
+                    lp.ticks,
+                )
             if self._log_every and lp.ticks % self._log_every == 0:
                 e = c.estimator
-                lg.log_state(t, com_ref=c.com_ref.tolist(), com=e.com.tolist(), zmp_ref=c.zref.zmp[0].tolist(),
-                             zmp=e.zmp.tolist(), cp_ref=c.preview.com.tolist(), cp=e.cp.tolist(),
-                             swing_ref=c.feet_ref[c.gait.swing_side, :3].tolist() if c.gait.phase == SINGLE else [0.0, 0.0, 0.0],
-                             phase=int(c.gait.phase), q=self.loop.obs.q.tolist() if hasattr(self.loop.obs, "q") else [],
-                             q_ref=c.q_cmd.tolist())
+                lg.log_state(
+                    t,
+                    com_ref=c.com_ref.tolist(),
+                    com=e.com.tolist(),
+                    zmp_ref=c.zref.zmp[0].tolist(),
+                    zmp=e.zmp.tolist(),
+                    cp_ref=c.preview.com.tolist(),
+                    cp=e.cp.tolist(),
+                    swing_ref=c.feet_ref[c.gait.swing_side, :3].tolist()
+                    if c.gait.phase == SINGLE
+                    else [0.0, 0.0, 0.0],
+                    phase=int(c.gait.phase),
+                    q=self.loop.obs.q.tolist() if hasattr(self.loop.obs, "q") else [],
+                    q_ref=c.q_cmd.tolist(),
+                )
             self.post_tick_steps()
         if lg and lp.ticks % 25 == 0:
             self._record_vision_side(lg)
@@ -600,25 +794,34 @@ class MotionNode:
         if now - self._t_status >= self.cfg.status_period_s:
             self._t_status = now
             st = lp.stats
-            self._status("running", f"ticks={lp.ticks} overruns={st.overruns} skipped={st.skipped} "
-                                    f"steps={len(lp.steps)} x={self._feet_mid()[0]:.2f} "
-                                    f"plans={self.n_plans} refused={self.n_refused} "
-                                    f"rejected={sum(self.rejected.values())} "
-                                    f"bad={self.steps_in.decode_failures}")
+            self._status(
+                "running",
+                f"ticks={lp.ticks} overruns={st.overruns} skipped={st.skipped} "
+                f"steps={len(lp.steps)} x={self._feet_mid()[0]:.2f} "
+                f"plans={self.n_plans} refused={self.n_refused} "
+                f"rejected={sum(self.rejected.values())} "
+                f"bad={self.steps_in.decode_failures}",
+            )
         if now - self._t_progress >= self.cfg.progress_period_s:
             self._t_progress = now
             mid = self._feet_mid()
-            print(f"[motion] t={t:6.2f} s  steps {len(lp.steps):3d}  x={mid[0]:5.2f} m  plans {self.n_plans} "
-                  f"(refused {self.n_refused}, failed {self.n_failed_plans})  mid-swing replans {self.midswing_replans}",
-                  flush=True)
+            print(
+                f"[motion] t={t:6.2f} s  steps {len(lp.steps):3d}  x={mid[0]:5.2f} m  plans {self.n_plans} "
+                f"(refused {self.n_refused}, failed {self.n_failed_plans})  mid-swing replans {self.midswing_replans}",
+                flush=True,
+            )
 
     def _record_vision_side(self, lg) -> None:
         """Newest map summary (and every `--log-depth`-th depth frame) into the log; 20 Hz at most."""
         if self.maps_in is not None:
             ms, _ = self.maps_in.take()
             if ms is not None:
-                lg.log_map_summary(ms.frame_seq, {k: v / 1e6 for k, v in ms.stage_ns.items()}, ms.regions,
-                                   ms.sim_time_s)
+                lg.log_map_summary(
+                    ms.frame_seq,
+                    {k: v / 1e6 for k, v in ms.stage_ns.items()},
+                    ms.regions,
+                    ms.sim_time_s,
+                )
                 if ms.grid_z is not None:
                     lg.log_grid(ms.grid_z, ms.grid_origin_xy, ms.grid_resolution_m, ms.sim_time_s)
         if self.depth_in is not None:
@@ -627,9 +830,14 @@ class MotionNode:
                 self._n_depth += 1
                 if self._n_depth % max(1, self.ns.log_depth) == 0:
                     k = fr.intrinsics
-                    lg.log_depth(np.asarray(fr.depth, np.float32) * 1e-3, frame_seq=fr.seq,
-                                 intrinsics=(k.fx, k.fy, k.cx, k.cy), camera_pos=fr.camera.pos,
-                                 camera_quat_wxyz=fr.camera.quat, sim_time_s=fr.sim_time_s)
+                    lg.log_depth(
+                        np.asarray(fr.depth, np.float32) * 1e-3,
+                        frame_seq=fr.seq,
+                        intrinsics=(k.fx, k.fy, k.cx, k.cy),
+                        camera_pos=fr.camera.pos,
+                        camera_quat_wxyz=fr.camera.quat,
+                        sim_time_s=fr.sim_time_s,
+                    )
 
     def post_tick_steps(self) -> None:
         """Log every newly landed step, and blocks that moved since the last look."""
@@ -639,7 +847,9 @@ class MotionNode:
         while self._logged_steps < len(steps):
             s = steps[self._logged_steps]
             rec = s.to_json()
-            rec["landing_error_m"] = round(math.hypot(s.landed[0] - s.target[0], s.landed[1] - s.target[1]), 4)
+            rec["landing_error_m"] = round(
+                math.hypot(s.landed[0] - s.target[0], s.landed[1] - s.target[1]), 4
+            )
             lg.log_step_landed(rec, s.t_s)
             self._logged_steps += 1
         for b in self.world.blocks_now():
@@ -669,14 +879,18 @@ class MotionNode:
         lp = self.loop
         lp.reset()
         for a in (lp.stats.period_ms, lp.stats.compute_ms, lp.stats.slack_ms):
-            a.fill(0.0)  # commit the preallocated tick records now: no page faults, no RSS creep later
+            a.fill(
+                0.0
+            )  # commit the preallocated tick records now: no page faults, no RSS creep later
         lp.pre_tick, lp.post_tick, lp.on_event = self.pre_tick, self.post_tick, self.on_event
         if self.logger:
             self.logger.log_course(self.course)
         mid0 = self._feet_mid()
         self._status("ready")
-        print(f"[motion] {self.course.name} (seed {self.ns.seed}), mode {self.ns.mode}, goal x={self.course.goal[0]:.2f} m",
-              flush=True)
+        print(
+            f"[motion] {self.course.name} (seed {self.ns.seed}), mode {self.ns.mode}, goal x={self.course.goal[0]:.2f} m",
+            flush=True,
+        )
         if self.logger:
             self.logger.log_event("start", f"{self.course.name} seed {self.ns.seed} {self.ns.mode}")
         result = lp.run(self.done, self.max_sim_s)
@@ -686,8 +900,14 @@ class MotionNode:
         if self.logger:
             if st.n:  # post_tick logs the tick before it; the last one is logged here
                 i = st.n - 1
-                self.logger.log_tick(self.world.t_s, float(st.period_ms[i]), float(st.compute_ms[i]),
-                                     float(st.slack_ms[i]), bool(st.compute_ms[i] > 2.0), lp.ticks)
+                self.logger.log_tick(
+                    self.world.t_s,
+                    float(st.period_ms[i]),
+                    float(st.compute_ms[i]),
+                    float(st.slack_ms[i]),
+                    bool(st.compute_ms[i] > 2.0),
+                    lp.ticks,
+                )
             self.post_tick_steps()
             if result == "fell":
                 self.logger.log_event("fall", self.world.fall_reason or "", level="error")
@@ -696,25 +916,39 @@ class MotionNode:
         mid1 = self._feet_mid()
         distance = forward_progress_m(mid0, mid1, self.course.start[2])
         return build_summary(
-            course=self.course.name, seed=self.ns.seed, mode=self.ns.mode, result=result, sim_time_s=self.world.t_s,
-            distance_m=distance, first_liftoff_s=lp.first_liftoff_s, last_touchdown_s=lp.last_touchdown_s,
+            course=self.course.name,
+            seed=self.ns.seed,
+            mode=self.ns.mode,
+            result=result,
+            sim_time_s=self.world.t_s,
+            distance_m=distance,
+            first_liftoff_s=lp.first_liftoff_s,
+            last_touchdown_s=lp.last_touchdown_s,
             steps=[s.to_json() for s in lp.steps],
             loop=loop_block(st.period_ms[: st.n], st.compute_ms[: st.n], st.overruns),
-            latency=latency_block(self.latency), log=self.ns.log,
-            extra={"motion": {
-                "plans_received": self.n_plans, "plans_refused": self.n_refused, "plans_failed": self.n_failed_plans,
-                "requests": self.req_seq, "requests_unanswered": self.n_no_answer,
-                "mid_swing_replans": self.midswing_replans, "stop_reason": self.stop_reason,
-                "fall_reason": self.world.fall_reason, "skipped_ticks": st.skipped,
-                "footsteps_decode_failures": self.steps_in.decode_failures,
-                "footsteps_last_decode_error": self.steps_in.last_error,
-                "footsteps_received": self.steps_in.received,
-                "footsteps_overwritten": self.steps_in.dropped,
-                "footsteps_rejected": dict(self.rejected),
-                "internal_errors": self.internal_errors,
-                "lockstep_latency_s": self.cfg.lockstep_latency_s if self.lockstep else None,
-                "realtime": self.realtime or None,
-            }},
+            latency=latency_block(self.latency),
+            log=self.ns.log,
+            extra={
+                "motion": {
+                    "plans_received": self.n_plans,
+                    "plans_refused": self.n_refused,
+                    "plans_failed": self.n_failed_plans,
+                    "requests": self.req_seq,
+                    "requests_unanswered": self.n_no_answer,
+                    "mid_swing_replans": self.midswing_replans,
+                    "stop_reason": self.stop_reason,
+                    "fall_reason": self.world.fall_reason,
+                    "skipped_ticks": st.skipped,
+                    "footsteps_decode_failures": self.steps_in.decode_failures,
+                    "footsteps_last_decode_error": self.steps_in.last_error,
+                    "footsteps_received": self.steps_in.received,
+                    "footsteps_overwritten": self.steps_in.dropped,
+                    "footsteps_rejected": dict(self.rejected),
+                    "internal_errors": self.internal_errors,
+                    "lockstep_latency_s": self.cfg.lockstep_latency_s if self.lockstep else None,
+                    "realtime": self.realtime or None,
+                }
+            },
         )
 
 
@@ -735,7 +969,9 @@ def apply_realtime_flags(ns: argparse.Namespace) -> dict:
         core = None
     lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
     if fifo is not None and not lo <= fifo <= hi:
-        warnings.append(f"--fifo {fifo}: SCHED_FIFO priorities are {lo}..{hi}; the loop stays SCHED_OTHER")
+        warnings.append(
+            f"--fifo {fifo}: SCHED_FIFO priorities are {lo}..{hi}; the loop stays SCHED_OTHER"
+        )
         fifo = None
     lock = False if getattr(ns, "no_mlock", False) else None
     try:
@@ -745,10 +981,16 @@ def apply_realtime_flags(ns: argparse.Namespace) -> dict:
     for w in warnings:
         print(f"[motion] warning: {w}", flush=True)
     state = current_realtime()
-    print(f"[motion] realtime: affinity {state['affinity']}, {state['policy']} priority {state['priority']}, "
-          f"{state['locked_kb']} kB locked", flush=True)
-    return {**state, "requested": {"core": getattr(ns, "core", None), "fifo": getattr(ns, "fifo", None)},
-            "warnings": warnings}
+    print(
+        f"[motion] realtime: affinity {state['affinity']}, {state['policy']} priority {state['priority']}, "
+        f"{state['locked_kb']} kB locked",
+        flush=True,
+    )
+    return {
+        **state,
+        "requested": {"core": getattr(ns, "core", None), "fifo": getattr(ns, "fifo", None)},
+        "warnings": warnings,
+    }
 
 
 def main(ns: argparse.Namespace) -> int:
@@ -769,12 +1011,21 @@ def main(ns: argparse.Namespace) -> int:
 
         rotate_mb = getattr(ns, "log_rotate_mb", None)
         logger = open_run_log(
-            ns.log, state_rate_hz=cfg.log_state_hz, depth_every=1 if ns.log_depth else 0,
+            ns.log,
+            state_rate_hz=cfg.log_state_hz,
+            depth_every=1 if ns.log_depth else 0,
             max_file_bytes=int(rotate_mb * 1e6) if rotate_mb else None,
-            max_file_s=getattr(ns, "log_rotate_s", None) or None, max_files=getattr(ns, "log_keep", None) or None,
+            max_file_s=getattr(ns, "log_rotate_s", None) or None,
+            max_files=getattr(ns, "log_keep", None) or None,
         )
-        logger.log_config({"motion": dataclasses.asdict(cfg),
-                           "course": course.to_json(), "seed": ns.seed, "mode": ns.mode})
+        logger.log_config(
+            {
+                "motion": dataclasses.asdict(cfg),
+                "course": course.to_json(),
+                "seed": ns.seed,
+                "mode": ns.mode,
+            }
+        )
     node = MotionNode(ns, cfg, course, session, keys, logger)
 
     def on_signal(signum, frame):  # noqa: ARG001 - signal handler signature
@@ -788,8 +1039,10 @@ def main(ns: argparse.Namespace) -> int:
     t0 = time.monotonic()
     ok = node.board.wait_for(["vision", "camera"], ["ready", "running"], ns.wait_peers)
     if not ok:
-        print(f"[motion] vision/camera not ready after {ns.wait_peers:.0f} s; walking starts only with plans",
-              flush=True)
+        print(
+            f"[motion] vision/camera not ready after {ns.wait_peers:.0f} s; walking starts only with plans",
+            flush=True,
+        )
     else:
         print(f"[motion] peers ready after {time.monotonic() - t0:.1f} s", flush=True)
     try:
@@ -803,9 +1056,12 @@ def main(ns: argparse.Namespace) -> int:
         summary["motion"]["log_bytes"] = st.get("bytes_on_disk")
     if ns.summary:
         write_summary(ns.summary, summary)
-    print(f"[motion] result: {summary['result']}"
-          + (f" ({summary['motion']['stop_reason']})" if summary["motion"]["stop_reason"] else "")
-          + (f" ({summary['motion']['fall_reason']})" if summary["result"] == "fell" else ""), flush=True)
+    print(
+        f"[motion] result: {summary['result']}"
+        + (f" ({summary['motion']['stop_reason']})" if summary["motion"]["stop_reason"] else "")
+        + (f" ({summary['motion']['fall_reason']})" if summary["result"] == "fell" else ""),
+        flush=True,
+    )
     node.world.close()
     session.close()
     return EXIT_OK if summary["result"] == "completed" else EXIT_FAILED

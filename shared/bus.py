@@ -120,7 +120,9 @@ class BusConfig:
                 # control DROP, back-to-back footstep arrays were then lost under load (2 of 12
                 # loaded runs; 0 of 12 with 16). A file keeps its own setting.
                 for prio in ("real_time", "interactive_high"):
-                    cfg.insert_json5(f"transport/link/tx/queue/size/{prio}", str(URGENT_TX_QUEUE_BATCHES))
+                    cfg.insert_json5(
+                        f"transport/link/tx/queue/size/{prio}", str(URGENT_TX_QUEUE_BATCHES)
+                    )
         except zenoh.ZError as e:
             raise BusError(f"zenoh config: {e}") from None
         return cfg

@@ -98,21 +98,50 @@ def build_parser() -> argparse.ArgumentParser:
         add_bus_args(sp)
 
     def realtime_args(sp: argparse.ArgumentParser) -> None:
-        g = sp.add_argument_group("real-time (deploy/realtime.py; a warning, never an error, where not permitted)")
-        g.add_argument("--core", type=int, default=None, metavar="N",
-                       help="pin every thread of the motion process to CPU N")
-        g.add_argument("--fifo", type=int, default=None, metavar="PRIO",
-                       help="run the 500 Hz loop's thread SCHED_FIFO at PRIO (1..99), memory locked")
+        g = sp.add_argument_group(
+            "real-time (deploy/realtime.py; a warning, never an error, where not permitted)"
+        )
+        g.add_argument(
+            "--core",
+            type=int,
+            default=None,
+            metavar="N",
+            help="pin every thread of the motion process to CPU N",
+        )
+        g.add_argument(
+            "--fifo",
+            type=int,
+            default=None,
+            metavar="PRIO",
+            help="run the 500 Hz loop's thread SCHED_FIFO at PRIO (1..99), memory locked",
+        )
         g.add_argument("--no-mlock", action="store_true", help="with --fifo: do not mlockall()")
 
     def log_rotation_args(sp: argparse.ArgumentParser) -> None:
-        g = sp.add_argument_group("log rotation (each file a complete MCAP: LOG, LOG-stem.0001.mcap, ...)")
-        g.add_argument("--log-rotate-mb", type=float, default=None, metavar="MB",
-                       help="start a new log file when the current one reaches MB megabytes")
-        g.add_argument("--log-rotate-s", type=float, default=None, metavar="S",
-                       help="start a new log file every S seconds (wall clock)")
-        g.add_argument("--log-keep", type=int, default=None, metavar="N",
-                       help="keep at most N log files: the first one and the newest N-1")
+        g = sp.add_argument_group(
+            "log rotation (each file a complete MCAP: LOG, LOG-stem.0001.mcap, ...)"
+        )
+        g.add_argument(
+            "--log-rotate-mb",
+            type=float,
+            default=None,
+            metavar="MB",
+            help="start a new log file when the current one reaches MB megabytes",
+        )
+        g.add_argument(
+            "--log-rotate-s",
+            type=float,
+            default=None,
+            metavar="S",
+            help="start a new log file every S seconds (wall clock)",
+        )
+        g.add_argument(
+            "--log-keep",
+            type=int,
+            default=None,
+            metavar="N",
+            help="keep at most N log files: the first one and the newest N-1",
+        )
 
     def run_args(sp: argparse.ArgumentParser, default_mode: str) -> None:
         sp.add_argument("--course", required=True, help="built-in course name or course JSON file")
@@ -124,20 +153,39 @@ def build_parser() -> argparse.ArgumentParser:
         "run", help="motion, vision and camera processes on this host, walking a course"
     )
     run_args(s, "realtime")
-    s.add_argument("--log", default=None, help="MCAP log path (default runs/<course>-seed<N>-<time>.mcap)")
+    s.add_argument(
+        "--log", default=None, help="MCAP log path (default runs/<course>-seed<N>-<time>.mcap)"
+    )
     s.add_argument("--no-log", action="store_true", help="write no MCAP log")
-    s.add_argument("--log-depth", type=int, default=0, metavar="N", help="log every N-th depth frame (replay)")
+    s.add_argument(
+        "--log-depth", type=int, default=0, metavar="N", help="log every N-th depth frame (replay)"
+    )
     s.add_argument("--summary", default=None, help="summary JSON path")
     s.add_argument("--timeout", type=float, default=None, help="sim-time limit [s]")
     s.add_argument("--viewer", action="store_true")
     s.add_argument("--robot", default="gazelle")
     s.add_argument("--quiet", action="store_true", help="only the motion process's progress")
-    s.add_argument("--motion-core", type=int, default=None, metavar="N",
-                   help="pin the motion process to CPU N (stepstone motion --core)")
-    s.add_argument("--vision-core", type=int, default=None, metavar="N",
-                   help="pin the vision and camera processes to CPU N")
-    s.add_argument("--fifo", type=int, default=None, metavar="PRIO",
-                   help="the motion loop SCHED_FIFO at PRIO (stepstone motion --fifo)")
+    s.add_argument(
+        "--motion-core",
+        type=int,
+        default=None,
+        metavar="N",
+        help="pin the motion process to CPU N (stepstone motion --core)",
+    )
+    s.add_argument(
+        "--vision-core",
+        type=int,
+        default=None,
+        metavar="N",
+        help="pin the vision and camera processes to CPU N",
+    )
+    s.add_argument(
+        "--fifo",
+        type=int,
+        default=None,
+        metavar="PRIO",
+        help="the motion loop SCHED_FIFO at PRIO (stepstone motion --fifo)",
+    )
     log_rotation_args(s)
     s.set_defaults(func=_lazy("deploy.launcher", "run_main"))
 
@@ -150,8 +198,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--wait-peers", type=float, default=30.0, help="wait this long for vision and camera [s]"
     )
-    s.add_argument("--log-depth", type=int, default=0, metavar="N",
-                   help="also log every N-th depth frame (for `stepstone replay`); 0 = none")
+    s.add_argument(
+        "--log-depth",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also log every N-th depth frame (for `stepstone replay`); 0 = none",
+    )
     log_rotation_args(s)
     realtime_args(s)
     bus_args(s)
@@ -170,8 +223,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("soak", help="long realtime walk: memory growth, overrun rate, log rotation")
     s.add_argument("--minutes", type=float, default=10.0, help="wall-clock walking time [min]")
-    s.add_argument("--terrain", choices=["stones", "flat"], default="stones",
-                   help="a long stepping-stone course, or a long flat slab")
+    s.add_argument(
+        "--terrain",
+        choices=["stones", "flat"],
+        default="stones",
+        help="a long stepping-stone course, or a long flat slab",
+    )
     s.add_argument("--out", default=None, help="folder for the report, logs and outputs")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--config", default=None, help="config TOML")
@@ -179,13 +236,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--sample-s", type=float, default=5.0, help="sampling period [s]")
     s.add_argument("--log-rotate-mb", type=float, default=10.0, metavar="MB")
     s.add_argument("--log-keep", type=int, default=4, metavar="N")
-    s.add_argument("--max-growth-pct", type=float, default=5.0,
-                   help="memory growth allowed, last window vs first [%%]")
+    s.add_argument(
+        "--max-growth-pct",
+        type=float,
+        default=5.0,
+        help="memory growth allowed, last window vs first [%%]",
+    )
     s.add_argument("--motion-core", type=int, default=None, metavar="N")
     s.add_argument("--vision-core", type=int, default=None, metavar="N")
     s.add_argument("--fifo", type=int, default=None, metavar="PRIO")
-    s.add_argument("--vio-drift", action="store_true",
-                   help="keep the simulated VIO's drift (default: off, see deploy/soak.py)")
+    s.add_argument(
+        "--vio-drift",
+        action="store_true",
+        help="keep the simulated VIO's drift (default: off, see deploy/soak.py)",
+    )
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=_lazy("deploy.soak"))
 
@@ -226,16 +290,22 @@ def main(argv: list[str] | None = None) -> int:
     from sim.course import CourseError
 
     try:
-        return _leave(int(ns.func(ns) or 0))
+        return int(ns.func(ns) or 0)
     except CourseError as e:
         print(f"stepstone: bad course: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("stepstone: interrupted", file=sys.stderr)
-        return _leave(EXIT_FAILED)
+        return EXIT_FAILED
     except BrokenPipeError:  # whoever read our output is gone (a launcher killed with SIGKILL)
         sys.stdout = sys.stderr = open(os.devnull, "w")  # noqa: SIM115 - until the process ends
-        return _leave(EXIT_FAILED)
+        return EXIT_FAILED
+
+
+def entry() -> None:
+    """The `stepstone` executable and `python -m shared.cli`: `main`, then leave the process even if
+    foreign threads linger (`_leave`). In-process callers (tests) call `main` and are not exited."""
+    sys.exit(_leave(main()))
 
 
 def _leave(code: int, grace_s: float = 2.0) -> int:
@@ -266,4 +336,4 @@ def _leave(code: int, grace_s: float = 2.0) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -240,7 +240,9 @@ class Recorder:
         if max_file_s is not None and not max_file_s > 0:
             raise ValueError(f"max_file_s must be > 0, got {max_file_s}")
         if max_files is not None and max_files < 2:
-            raise ValueError(f"max_files must be >= 2 (the first part and the newest), got {max_files}")
+            raise ValueError(
+                f"max_files must be >= 2 (the first part and the newest), got {max_files}"
+            )
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.compression = comp
@@ -378,7 +380,9 @@ class Recorder:
     def _rotation_due(self) -> bool:
         if self.max_file_bytes is not None and self._file.tell() >= self.max_file_bytes:
             return True
-        return self.max_file_s is not None and time.monotonic() - self._part_started >= self.max_file_s
+        return (
+            self.max_file_s is not None and time.monotonic() - self._part_started >= self.max_file_s
+        )
 
     def bytes_on_disk(self) -> int:
         """Total size of the parts on disk [bytes]."""

@@ -16,7 +16,9 @@ import numpy as np
 
 SOLE_LENGTH_M = 0.22  # sole size along the foot's x
 SOLE_WIDTH_M = 0.13  # sole size along the foot's y
-NOMINAL_STEP_WIDTH_M = 0.20  # lateral distance between the feet's centres when standing (hip spacing)
+NOMINAL_STEP_WIDTH_M = (
+    0.20  # lateral distance between the feet's centres when standing (hip spacing)
+)
 
 
 class CourseError(ValueError):
@@ -47,7 +49,9 @@ class Block:
         c = np.asarray(self.center[:2] if center_xy is None else center_xy, dtype=float)
         cy, sy = math.cos(self.yaw), math.sin(self.yaw)
         d = np.asarray(xy, dtype=float) - c
-        return np.stack([cy * d[..., 0] + sy * d[..., 1], -sy * d[..., 0] + cy * d[..., 1]], axis=-1)
+        return np.stack(
+            [cy * d[..., 0] + sy * d[..., 1], -sy * d[..., 0] + cy * d[..., 1]], axis=-1
+        )
 
     def contains_xy(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """Whether world points (N, 2) lie on the top, shrunk by `margin` [m]."""
@@ -58,7 +62,9 @@ class Block:
     def edge_distance_xy(self, xy: np.ndarray) -> np.ndarray:
         """Signed distance of world points to the top's outline (positive inside) [m]."""
         loc = self.to_local(xy)
-        return np.minimum(self.size[0] / 2 - np.abs(loc[..., 0]), self.size[1] / 2 - np.abs(loc[..., 1]))
+        return np.minimum(
+            self.size[0] / 2 - np.abs(loc[..., 0]), self.size[1] / 2 - np.abs(loc[..., 1])
+        )
 
     def corners_xy(self) -> np.ndarray:
         """(4, 2) world corners of the top, counter-clockwise."""
@@ -94,7 +100,9 @@ class Course:
     stride_m: float = 0.3
     step_time_s: float = 0.6
     step_width_m: float = NOMINAL_STEP_WIDTH_M
-    footholds: tuple[tuple[str, float, float, float, float], ...] = field(default=())  # side,x,y,z,yaw
+    footholds: tuple[tuple[str, float, float, float, float], ...] = field(
+        default=()
+    )  # side,x,y,z,yaw
 
     def block(self, block_id: str) -> Block:
         for b in self.blocks:
@@ -117,7 +125,13 @@ class Course:
             "start": {"x": self.start[0], "y": self.start[1], "yaw": self.start[2]},
             "goal": {"x": self.goal[0], "y": self.goal[1]},
             "blocks": [
-                {"id": b.id, "center": list(b.center), "size": list(b.size), "yaw": b.yaw, "movable": b.movable}
+                {
+                    "id": b.id,
+                    "center": list(b.center),
+                    "size": list(b.size),
+                    "yaw": b.yaw,
+                    "movable": b.movable,
+                }
                 for b in self.blocks
             ],
             "events": [],
@@ -125,10 +139,18 @@ class Course:
         if self.floor_z is not None:
             d["floor_z"] = self.floor_z
         for e in self.events:
-            trig: dict[str, Any] = {"swing_onto": e.swing_onto} if e.swing_onto else {"time": e.time_s}
+            trig: dict[str, Any] = (
+                {"swing_onto": e.swing_onto} if e.swing_onto else {"time": e.time_s}
+            )
             d["events"].append(
-                {"type": e.type, "block": e.block, "trigger": trig, "delay_s": e.delay_s,
-                 "delta": list(e.delta), "duration_s": e.duration_s}
+                {
+                    "type": e.type,
+                    "block": e.block,
+                    "trigger": trig,
+                    "delay_s": e.delay_s,
+                    "delta": list(e.delta),
+                    "duration_s": e.duration_s,
+                }
             )
         return d
 
@@ -170,13 +192,22 @@ def _keys(d: Any, where: str, allowed: set[str], required: set[str]) -> dict[str
 
 def parse_course(data: Any, *, allow_tilt: bool = False) -> Course:
     """Validate a course document (already parsed JSON) and build the `Course`."""
-    d = _keys(data, "", {"name", "floor_z", "start", "goal", "blocks", "events", "hints"}, {"name", "start", "goal", "blocks"})
+    d = _keys(
+        data,
+        "",
+        {"name", "floor_z", "start", "goal", "blocks", "events", "hints"},
+        {"name", "start", "goal", "blocks"},
+    )
     name = d["name"]
     if not isinstance(name, str) or not name.strip():
         raise CourseError("name", "expected a non-empty string")
     floor_z = None if d.get("floor_z") is None else _num(d["floor_z"], "floor_z")
     st = _keys(d["start"], "start", {"x", "y", "yaw"}, {"x", "y"})
-    start = (_num(st["x"], "start.x"), _num(st["y"], "start.y"), _num(st.get("yaw", 0.0), "start.yaw"))
+    start = (
+        _num(st["x"], "start.x"),
+        _num(st["y"], "start.y"),
+        _num(st.get("yaw", 0.0), "start.yaw"),
+    )
     gl = _keys(d["goal"], "goal", {"x", "y"}, {"x"})
     goal = (_num(gl["x"], "goal.x"), _num(gl.get("y", 0.0), "goal.y"))
     if not isinstance(d["blocks"], list) or not d["blocks"]:
@@ -185,7 +216,9 @@ def parse_course(data: Any, *, allow_tilt: bool = False) -> Course:
     ids: set[str] = set()
     for i, bd in enumerate(d["blocks"]):
         w = f"blocks[{i}]"
-        bd = _keys(bd, w, {"id", "center", "size", "yaw", "movable", "tilt"}, {"id", "center", "size"})
+        bd = _keys(
+            bd, w, {"id", "center", "size", "yaw", "movable", "tilt"}, {"id", "center", "size"}
+        )
         bid = bd["id"]
         if not isinstance(bid, str) or not bid:
             raise CourseError(f"{w}.id", "expected a non-empty string")
@@ -212,9 +245,16 @@ def parse_course(data: Any, *, allow_tilt: bool = False) -> Course:
         raise CourseError("events", "expected an array")
     for i, ed in enumerate(evs):
         w = f"events[{i}]"
-        ed = _keys(ed, w, {"type", "block", "trigger", "delay_s", "delta", "duration_s"}, {"type", "block", "trigger", "delta"})
+        ed = _keys(
+            ed,
+            w,
+            {"type", "block", "trigger", "delay_s", "delta", "duration_s"},
+            {"type", "block", "trigger", "delta"},
+        )
         if ed["type"] != "shift_block":
-            raise CourseError(f"{w}.type", f"unknown event type {json.dumps(ed['type'])} (known: shift_block)")
+            raise CourseError(
+                f"{w}.type", f"unknown event type {json.dumps(ed['type'])} (known: shift_block)"
+            )
         if ed["block"] not in ids:
             raise CourseError(f"{w}.block", f"no block with id {json.dumps(ed['block'])}")
         if not next(b for b in blocks if b.id == ed["block"]).movable:
@@ -225,24 +265,36 @@ def parse_course(data: Any, *, allow_tilt: bool = False) -> Course:
         swing_onto = tr.get("swing_onto")
         time_s = None
         if swing_onto is not None and swing_onto not in ids:
-            raise CourseError(f"{w}.trigger.swing_onto", f"no block with id {json.dumps(swing_onto)}")
+            raise CourseError(
+                f"{w}.trigger.swing_onto", f"no block with id {json.dumps(swing_onto)}"
+            )
         if "time" in tr:
             time_s = _num(tr["time"], f"{w}.trigger.time", nonneg=True)
         events.append(
             Event(
-                "shift_block", ed["block"], _vec(ed["delta"], 3, f"{w}.delta"),  # type: ignore[arg-type]
+                "shift_block",
+                ed["block"],
+                _vec(ed["delta"], 3, f"{w}.delta"),  # type: ignore[arg-type]
                 _num(ed.get("delay_s", 0.0), f"{w}.delay_s", nonneg=True),
                 _num(ed.get("duration_s", 0.1), f"{w}.duration_s", positive=True),
-                swing_onto, time_s,
+                swing_onto,
+                time_s,
             )
         )
     hints = d.get("hints", {})
     hints = _keys(hints, "hints", {"stride_m", "step_time_s", "step_width_m"}, set())
     course = Course(
-        name=name.strip(), blocks=tuple(blocks), start=start, goal=goal, floor_z=floor_z, events=tuple(events),
+        name=name.strip(),
+        blocks=tuple(blocks),
+        start=start,
+        goal=goal,
+        floor_z=floor_z,
+        events=tuple(events),
         stride_m=_num(hints.get("stride_m", 0.3), "hints.stride_m", positive=True),
         step_time_s=_num(hints.get("step_time_s", 0.6), "hints.step_time_s", positive=True),
-        step_width_m=_num(hints.get("step_width_m", NOMINAL_STEP_WIDTH_M), "hints.step_width_m", positive=True),
+        step_width_m=_num(
+            hints.get("step_width_m", NOMINAL_STEP_WIDTH_M), "hints.step_width_m", positive=True
+        ),
     )
     _check_start(course)
     return course
@@ -256,7 +308,9 @@ def _check_start(course: Course) -> None:
         cy = y + sgn * course.step_width_m / 2 * math.cos(yaw)
         pts = sole_corners(cx, cy, yaw)
         if not any(b.contains_xy(pts).all() for b in course.blocks):
-            raise CourseError("start", f"the {side} sole at ({cx:.2f}, {cy:.2f}) does not fit on any block")
+            raise CourseError(
+                "start", f"the {side} sole at ({cx:.2f}, {cy:.2f}) does not fit on any block"
+            )
     # both soles on the same block
     cxl = x - course.step_width_m / 2 * math.sin(yaw)
     cyl = y + course.step_width_m / 2 * math.cos(yaw)
@@ -267,7 +321,9 @@ def _check_start(course: Course) -> None:
         raise CourseError("start", "both soles must fit on one block")
 
 
-def sole_corners(x: float, y: float, yaw: float, length: float = SOLE_LENGTH_M, width: float = SOLE_WIDTH_M) -> np.ndarray:
+def sole_corners(
+    x: float, y: float, yaw: float, length: float = SOLE_LENGTH_M, width: float = SOLE_WIDTH_M
+) -> np.ndarray:
     """(4, 2) world corners of a sole centred at (x, y) with heading `yaw`."""
     hx, hy = length / 2, width / 2
     loc = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
@@ -284,7 +340,10 @@ def load_course(name_or_path: str | Path, seed: int = 0) -> Course:
         return courses.BUILTIN[s](seed)
     p = Path(s)
     if not p.exists():
-        raise CourseError("course", f"{s!r} is neither a built-in course ({', '.join(courses.BUILTIN)}) nor a file")
+        raise CourseError(
+            "course",
+            f"{s!r} is neither a built-in course ({', '.join(courses.BUILTIN)}) nor a file",
+        )
     try:
         data = json.loads(p.read_text())
     except (OSError, UnicodeDecodeError) as e:

@@ -7,14 +7,20 @@ import math
 from sim.course import Course
 
 
-def block_quat(yaw: float, tilt: tuple[float, float] = (0.0, 0.0)) -> tuple[float, float, float, float]:
+def block_quat(
+    yaw: float, tilt: tuple[float, float] = (0.0, 0.0)
+) -> tuple[float, float, float, float]:
     """(w, x, y, z) of a block's orientation: R = Rz(yaw) Ry(pitch) Rx(roll), tilt = (roll, pitch)."""
     roll, pitch = tilt
     cz, sz = math.cos(yaw / 2), math.sin(yaw / 2)
     cy, sy = math.cos(pitch / 2), math.sin(pitch / 2)
     cx, sx = math.cos(roll / 2), math.sin(roll / 2)
-    return (cz * cy * cx + sz * sy * sx, cz * cy * sx - sz * sy * cx,
-            cz * sy * cx + sz * cy * sx, sz * cy * cx - cz * sy * sx)
+    return (
+        cz * cy * cx + sz * sy * sx,
+        cz * cy * sx - sz * sy * cx,
+        cz * sy * cx + sz * cy * sx,
+        sz * cy * cx - cz * sy * sx,
+    )
 
 
 def _quat(yaw: float, tilt: tuple[float, float] = (0.0, 0.0)) -> str:
@@ -25,7 +31,9 @@ def block_body_name(block_id: str) -> str:
     return f"block_{block_id}"
 
 
-def blocks_mjcf(course: Course, *, rgba_static: str = "0.55 0.55 0.6 1", rgba_movable: str = "0.8 0.5 0.3 1") -> str:
+def blocks_mjcf(
+    course: Course, *, rgba_static: str = "0.55 0.55 0.6 1", rgba_movable: str = "0.8 0.5 0.3 1"
+) -> str:
     """Worldbody XML for the course's blocks and pit floor.
 
     Static blocks are geoms of the world body; movable blocks are mocap bodies (moved by events).

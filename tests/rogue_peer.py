@@ -96,13 +96,23 @@ def answer(req: PlanRequest, seq: int, steps: list[Footstep], **over: Any) -> Fo
     """A well-formed answer to `req` (perfect echo, a plausible depth frame: taken the moment
     the request was made, 1 ms old), fields overridden by `over`."""
     fields: dict[str, Any] = {
-        "seq": seq, "stamp_ns": time.monotonic_ns(), "sim_time_s": req.sim_time_s,
-        "request_seq": req.seq, "request_stamp_ns": req.stamp_ns,
-        "request_sim_time_s": req.sim_time_s, "frame_seq": 1, "request_to_publish_ns": 0,
-        "planning_ns": 0, "mapping_ns": 1_000_000, "capture_to_map_ns": 1_000_000,
+        "seq": seq,
+        "stamp_ns": time.monotonic_ns(),
+        "sim_time_s": req.sim_time_s,
+        "request_seq": req.seq,
+        "request_stamp_ns": req.stamp_ns,
+        "request_sim_time_s": req.sim_time_s,
+        "frame_seq": 1,
+        "request_to_publish_ns": 0,
+        "planning_ns": 0,
+        "mapping_ns": 1_000_000,
+        "capture_to_map_ns": 1_000_000,
         "frame_age_ns": 1_000_000,
-        "footsteps": tuple(steps), "safety": tuple(1.0 for _ in steps), "score": 2.0,
-        "samples": 1, "status": "ok",
+        "footsteps": tuple(steps),
+        "safety": tuple(1.0 for _ in steps),
+        "score": 2.0,
+        "samples": 1,
+        "status": "ok",
     }
     fields.update(over)
     return FootstepArray(**fields)
@@ -127,7 +137,9 @@ def sdb_fault(req: PlanRequest, kind: str) -> list[Footstep] | None:
     out = 1.0 if nxt == "left" else -1.0  # the next foot's outward direction (+y for left)
 
     def at(dx: float, dy: float, side: str) -> Footstep:
-        return Footstep(side=side, x=t.x + c * dx - s * dy, y=t.y + s * dx + c * dy, z=t.z, yaw=t.yaw)
+        return Footstep(
+            side=side, x=t.x + c * dx - s * dy, y=t.y + s * dx + c * dy, z=t.z, yaw=t.yaw
+        )
 
     second = {
         "out_of_reach": at(0.47, 0.12 * out, nxt),  # beyond reach_dx_max (0.45 m), within 0.5 m
@@ -154,11 +166,14 @@ class Peer:
         self.sent_bytes = 0
         self.seq = MARKER
         self.pub = self.session.declare_publisher(
-            self.keys.footsteps, priority=zenoh.Priority.INTERACTIVE_HIGH, express=True,
+            self.keys.footsteps,
+            priority=zenoh.Priority.INTERACTIVE_HIGH,
+            express=True,
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
         self.bulk = self.session.declare_publisher(
-            self.keys.footsteps, priority=zenoh.Priority.DATA_LOW,
+            self.keys.footsteps,
+            priority=zenoh.Priority.DATA_LOW,
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
         self._subs = [
@@ -258,11 +273,15 @@ class Peer:
             now = time.monotonic()
             while now >= next_flood:  # guessed answers to requests it never saw
                 guess = guess % 400 + 1
-                msg = base.__class__(**{
-                    **{f: getattr(base, f) for f in base.__dataclass_fields__},
-                    "seq": self.next_seq(), "stamp_ns": time.monotonic_ns(), "request_seq": guess,
-                    "request_stamp_ns": time.monotonic_ns() - 5_000_000,
-                })
+                msg = base.__class__(
+                    **{
+                        **{f: getattr(base, f) for f in base.__dataclass_fields__},
+                        "seq": self.next_seq(),
+                        "stamp_ns": time.monotonic_ns(),
+                        "request_seq": guess,
+                        "request_stamp_ns": time.monotonic_ns() - 5_000_000,
+                    }
+                )
                 self.put("guess", msg.encode())
                 next_flood += period
             self.check_linked()
@@ -315,7 +334,9 @@ class Peer:
         if kind == "duplicate":
             self.put(kind, raw)  # the very same payload a second time
         elif kind == "second_answer":
-            self.put(kind, _replace(msg, seq=self.next_seq(), stamp_ns=time.monotonic_ns()).encode())
+            self.put(
+                kind, _replace(msg, seq=self.next_seq(), stamp_ns=time.monotonic_ns()).encode()
+            )
         elif kind == "out_of_order" and older is not None:
             self.put(kind, _replace(older[1], seq=self.next_seq()).encode())
 
@@ -362,8 +383,12 @@ class Peer:
         elif kind == "stale_frame":
             self.put(kind, _replace(base, frame_age_ns=10**12).encode())
         elif kind == "no_frame":
-            self.put(kind, _replace(base, frame_seq=None, frame_age_ns=None, mapping_ns=None,
-                                    capture_to_map_ns=None).encode())
+            self.put(
+                kind,
+                _replace(
+                    base, frame_seq=None, frame_age_ns=None, mapping_ns=None, capture_to_map_ns=None
+                ).encode(),
+            )
         elif kind == "stale":
             with self.lock:
                 old = self.requests.get(req.seq - STALE_BACK)
@@ -389,9 +414,16 @@ class Peer:
 
     def report(self) -> dict[str, Any]:
         self.check_linked()
-        return {"mode": self.ns.mode, "sent": dict(self.sent), "sent_total": sum(self.sent.values()),
-                "sent_bytes": self.sent_bytes, "requests_seen": self.seen_requests,
-                "vision_answers_seen": self.seen_answers, "linked": self.linked, "marker": MARKER}
+        return {
+            "mode": self.ns.mode,
+            "sent": dict(self.sent),
+            "sent_total": sum(self.sent.values()),
+            "sent_bytes": self.sent_bytes,
+            "requests_seen": self.seen_requests,
+            "vision_answers_seen": self.seen_answers,
+            "linked": self.linked,
+            "marker": MARKER,
+        }
 
 
 _DELETE = object()
@@ -403,9 +435,21 @@ def _replace(msg: FootstepArray, **over: Any) -> FootstepArray:
 
 def _dummy_request() -> PlanRequest:
     st = Footstep(side="right", x=0.0, y=-0.1, z=0.0, yaw=0.0)
-    return PlanRequest(seq=1, stamp_ns=1, sim_time_s=0.0, reason="startup", phase="standing",
-                       swing_side=None, step_index=0, target=None, stance=st, swing_pos=None,
-                       swing_remaining_s=0.0, goal=None, frame_world_seq=None)
+    return PlanRequest(
+        seq=1,
+        stamp_ns=1,
+        sim_time_s=0.0,
+        reason="startup",
+        phase="standing",
+        swing_side=None,
+        step_index=0,
+        target=None,
+        stance=st,
+        swing_pos=None,
+        swing_remaining_s=0.0,
+        goal=None,
+        frame_world_seq=None,
+    )
 
 
 def _dummy_steps() -> list[Footstep]:
@@ -416,7 +460,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mode", choices=["rogue", "faults", "stranger"], default="rogue")
     ap.add_argument("--max-s", type=float, default=120.0)
-    ap.add_argument("--rate", type=float, default=200.0, help="stranger: guessed answers per second")
+    ap.add_argument(
+        "--rate", type=float, default=200.0, help="stranger: guessed answers per second"
+    )
     add_bus_args(ap)
     ns = ap.parse_args()
     peer = Peer(ns)

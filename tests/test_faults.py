@@ -68,19 +68,45 @@ def faulted_run(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPat
     procs: dict[str, subprocess.Popen] = {}
     try:
         for name in ("camera", "vision"):
-            procs[name] = subprocess.Popen([*CLI, name, *common, *_mesh(ports, name)], env=ENV,
-                                           stdout=outs[name].open("w"), stderr=subprocess.STDOUT)
-        peer = [sys.executable, str(ROOT / "tests" / "rogue_peer.py"), "--mode", "faults",
-                "--robot", robot, "--max-s", "300"]
+            procs[name] = subprocess.Popen(
+                [*CLI, name, *common, *_mesh(ports, name)],
+                env=ENV,
+                stdout=outs[name].open("w"),
+                stderr=subprocess.STDOUT,
+            )
+        peer = [
+            sys.executable,
+            str(ROOT / "tests" / "rogue_peer.py"),
+            "--mode",
+            "faults",
+            "--robot",
+            robot,
+            "--max-s",
+            "300",
+        ]
         for p in ports.values():
             peer += ["--connect", f"tcp/127.0.0.1:{p}"]
-        procs["peer"] = subprocess.Popen(peer, env=ENV, stdout=outs["peer"].open("w"),
-                                         stderr=subprocess.STDOUT)
+        procs["peer"] = subprocess.Popen(
+            peer, env=ENV, stdout=outs["peer"].open("w"), stderr=subprocess.STDOUT
+        )
         time.sleep(1.0)
         procs["motion"] = subprocess.Popen(
-            [*CLI, "motion", *common, *_mesh(ports, "motion"), "--summary", str(summary),
-             "--log", str(mcap), "--timeout", "40"],
-            env=ENV, stdout=outs["motion"].open("w"), stderr=subprocess.STDOUT)
+            [
+                *CLI,
+                "motion",
+                *common,
+                *_mesh(ports, "motion"),
+                "--summary",
+                str(summary),
+                "--log",
+                str(mcap),
+                "--timeout",
+                "40",
+            ],
+            env=ENV,
+            stdout=outs["motion"].open("w"),
+            stderr=subprocess.STDOUT,
+        )
         rc = procs["motion"].wait(300)
     finally:
         for name in ("peer", "motion", "vision", "camera"):
@@ -88,8 +114,13 @@ def faulted_run(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPat
                 _stop(procs[name])
     lines = [ln for ln in outs["peer"].read_text().splitlines() if ln.startswith("{")]
     assert lines, outs["peer"].read_text()[-2000:]
-    return {"rc": rc, "summary": json.loads(summary.read_text()), "peer": json.loads(lines[-1]),
-            "stdout": outs["motion"].read_text(), "log": list(read_log(mcap))}
+    return {
+        "rc": rc,
+        "summary": json.loads(summary.read_text()),
+        "peer": json.loads(lines[-1]),
+        "stdout": outs["motion"].read_text(),
+        "log": list(read_log(mcap)),
+    }
 
 
 def test_every_fault_was_injected_and_the_course_completed_without_a_fall(faulted_run) -> None:
@@ -112,8 +143,11 @@ def test_undecodable_payloads_are_counted_and_logged_with_their_reason(faulted_r
     injected = sum(peer["sent"][k] for k in decode)
     # the subscriber counts every payload it could not decode (none of vision's are among them)
     assert doc["motion"]["footsteps_decode_failures"] == injected, (doc["motion"], peer["sent"])
-    events = [msg.data["message"] for msg in faulted_run["log"]
-              if msg.topic == "/events" and msg.data.get("name") == "bad_input"]
+    events = [
+        msg.data["message"]
+        for msg in faulted_run["log"]
+        if msg.topic == "/events" and msg.data.get("name") == "bad_input"
+    ]
     for kind, text in decode.items():
         assert any(text in e for e in events), (kind, text, events[:5])
     assert "undecodable footstep payload" in faulted_run["stdout"]
@@ -122,8 +156,11 @@ def test_undecodable_payloads_are_counted_and_logged_with_their_reason(faulted_r
 def test_refused_answers_name_their_reason_before_the_sdb(faulted_run) -> None:
     doc, peer = faulted_run["summary"], faulted_run["peer"]
     rejected = doc["motion"]["footsteps_rejected"]
-    events = [msg.data["message"] for msg in faulted_run["log"]
-              if msg.topic == "/events" and msg.data.get("name") == "footsteps_rejected"]
+    events = [
+        msg.data["message"]
+        for msg in faulted_run["log"]
+        if msg.topic == "/events" and msg.data.get("name") == "footsteps_rejected"
+    ]
     screen = {k: v.split(":", 1)[1] for k, (_, v) in FAULTS.items() if v.startswith("screen:")}
     for kind, expect in screen.items():
         assert rejected[expect] >= 1, (kind, rejected)
@@ -140,13 +177,18 @@ def test_refused_answers_name_their_reason_before_the_sdb(faulted_run) -> None:
 def test_sdb_refuses_bad_footsteps_and_nothing_the_peer_built_is_applied(faulted_run) -> None:
     sdb = [msg.data for msg in faulted_run["log"] if msg.topic == "/sdb"]
     # (a "deadband snap refused" record is an intermediate try; the write after it is the verdict)
-    planner = [w for w in sdb if w["source"] == "planner" and not w["reason"].startswith("deadband")]
+    planner = [
+        w for w in sdb if w["source"] == "planner" and not w["reason"].startswith("deadband")
+    ]
     assert planner and all(w["plan_seq"] is not None for w in planner)
     assert all(w["plan_seq"] < MARKER for w in planner if w["ok"]), "a peer's array was applied"
     refused = [w for w in planner if not w["ok"] and w["plan_seq"] >= MARKER]
     for kind, (_, v) in FAULTS.items():
         if v.startswith("sdb:"):
-            assert any(v[4:] in w["reason"] for w in refused), (kind, [w["reason"] for w in refused])
+            assert any(v[4:] in w["reason"] for w in refused), (
+                kind,
+                [w["reason"] for w in refused],
+            )
     assert all(w["ok"] for w in planner if w["plan_seq"] < MARKER)  # vision's own never refused
     received = [msg.data for msg in faulted_run["log"] if msg.topic == "/footsteps/received"]
     assert received and all(r["seq"] < MARKER for r in received)

@@ -32,9 +32,20 @@ def run_cli(args: list[str], timeout: float = 240) -> subprocess.CompletedProces
 
 def test_bad_course_is_refused_before_any_process_starts(tmp_path):
     bad = tmp_path / "bad.json"
-    bad.write_text(json.dumps({"name": "x", "start": {"x": 0, "y": 0}, "goal": {"x": 1},
-                               "blocks": [{"id": "a", "center": [0, 0, 0], "size": [1, 1, -1]}]}))
-    p = run_cli(["run", "--course", str(bad), "--mode", "lockstep", "--summary", str(tmp_path / "s.json")], 60)
+    bad.write_text(
+        json.dumps(
+            {
+                "name": "x",
+                "start": {"x": 0, "y": 0},
+                "goal": {"x": 1},
+                "blocks": [{"id": "a", "center": [0, 0, 0], "size": [1, 1, -1]}],
+            }
+        )
+    )
+    p = run_cli(
+        ["run", "--course", str(bad), "--mode", "lockstep", "--summary", str(tmp_path / "s.json")],
+        60,
+    )
     assert p.returncode == 2
     assert "blocks[0].size[2]" in p.stderr
     assert not (tmp_path / "s.json").exists()
@@ -45,7 +56,9 @@ def _processes_with(marker: str) -> list[int]:
     for d in Path("/proc").iterdir():
         if d.name.isdigit():
             try:
-                if marker in (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace"):
+                if marker in (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(
+                    errors="replace"
+                ):
                     pids.append(int(d.name))
             except OSError:
                 continue
@@ -57,9 +70,24 @@ def test_no_process_outlives_a_killed_launcher(tmp_path):
     the kernel: PR_SET_PDEATHSIG) instead of walking or waiting on, and none hangs at exit."""
     robot = f"orphan{os.getpid()}"
     launcher = subprocess.Popen(
-        [*CLI, "run", "--course", "stepping-stones", "--mode", "lockstep", "--no-log", "--robot", robot,
-         "--summary", str(tmp_path / "s.json")],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV)
+        [
+            *CLI,
+            "run",
+            "--course",
+            "stepping-stones",
+            "--mode",
+            "lockstep",
+            "--no-log",
+            "--robot",
+            robot,
+            "--summary",
+            str(tmp_path / "s.json"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=ENV,
+    )
     try:
         deadline = time.monotonic() + 120
         for line in launcher.stdout:  # walking has started
@@ -84,8 +112,22 @@ def test_lockstep_runs_are_deterministic(tmp_path):
     steps = []
     for k in range(2):
         s = tmp_path / f"s{k}.json"
-        p = run_cli(["run", "--course", "stepping-stones", "--seed", "1", "--mode", "lockstep", "--timeout", "3.5",
-                     "--summary", str(s), "--quiet"])
+        p = run_cli(
+            [
+                "run",
+                "--course",
+                "stepping-stones",
+                "--seed",
+                "1",
+                "--mode",
+                "lockstep",
+                "--timeout",
+                "3.5",
+                "--summary",
+                str(s),
+                "--quiet",
+            ]
+        )
         assert p.returncode in (0, 1), p.stdout + p.stderr
         doc = json.loads(s.read_text())
         assert doc["mode"] == "lockstep" and doc["latency_ms"]["planning"]["n"] > 0
@@ -95,8 +137,13 @@ def test_lockstep_runs_are_deterministic(tmp_path):
 
 
 def _start(name: str, args: list[str], log: Path) -> subprocess.Popen:
-    return subprocess.Popen([*CLI, name, *args], stdout=log.open("w"), stderr=subprocess.STDOUT, env=ENV,
-                            start_new_session=True)
+    return subprocess.Popen(
+        [*CLI, name, *args],
+        stdout=log.open("w"),
+        stderr=subprocess.STDOUT,
+        env=ENV,
+        start_new_session=True,
+    )
 
 
 def _mesh(ports: dict[str, int], me: str) -> list[str]:
@@ -113,20 +160,43 @@ def test_vision_killed_mid_course_motion_stops_safely(tmp_path):
     (no fall), ends `stopped`, and still writes its summary and a readable MCAP log (issue 5)."""
     ports = {n: free_tcp_port() for n in ("motion", "vision", "camera")}
     cfg = tmp_path / "c.toml"
-    cfg.write_text("[motion]\nlockstep_lost_timeout_s = 0.5\nlockstep_reply_timeout_s = 3.0\nstop_timeout_s = 1.5\n")
+    cfg.write_text(
+        "[motion]\nlockstep_lost_timeout_s = 0.5\nlockstep_reply_timeout_s = 3.0\nstop_timeout_s = 1.5\n"
+    )
 
     def bus(me: str) -> list[str]:
         return _mesh(ports, me)
 
-    common = ["--course", "stepping-stones", "--seed", "2", "--mode", "lockstep", "--config", str(cfg)]
+    common = [
+        "--course",
+        "stepping-stones",
+        "--seed",
+        "2",
+        "--mode",
+        "lockstep",
+        "--config",
+        str(cfg),
+    ]
     summary, mcap = tmp_path / "summary.json", tmp_path / "run.mcap"
     logs = {n: tmp_path / f"{n}.out" for n in ports}
     procs = {}
     try:
         procs["camera"] = _start("camera", [*common, *bus("camera")], logs["camera"])
         procs["vision"] = _start("vision", [*common, *bus("vision")], logs["vision"])
-        procs["motion"] = _start("motion", [*common, *bus("motion"), "--summary", str(summary), "--log", str(mcap),
-                                            "--timeout", "40"], logs["motion"])
+        procs["motion"] = _start(
+            "motion",
+            [
+                *common,
+                *bus("motion"),
+                "--summary",
+                str(summary),
+                "--log",
+                str(mcap),
+                "--timeout",
+                "40",
+            ],
+            logs["motion"],
+        )
         deadline = time.monotonic() + 150
         killed_at_steps = None
         while time.monotonic() < deadline and procs["motion"].poll() is None:
@@ -156,8 +226,22 @@ def test_vision_killed_mid_course_motion_stops_safely(tmp_path):
 
 def _walk(tmp_path, course: str, seed: int) -> dict:
     s = tmp_path / f"{course}-{seed}.json"
-    p = run_cli(["run", "--course", course, "--seed", str(seed), "--mode", "lockstep", "--summary", str(s),
-                 "--no-log", "--quiet"], 400)
+    p = run_cli(
+        [
+            "run",
+            "--course",
+            course,
+            "--seed",
+            str(seed),
+            "--mode",
+            "lockstep",
+            "--summary",
+            str(s),
+            "--no-log",
+            "--quiet",
+        ],
+        400,
+    )
     doc = json.loads(s.read_text())
     assert p.returncode == (0 if doc["result"] == "completed" else 1), p.stdout[-2000:]
     return doc
@@ -167,7 +251,9 @@ def test_stepping_stones_completes_with_every_sole_on_a_stone(tmp_path):
     """Paper VII-A in the closed loop: 3 m of stones, 0.3 m apart per footstep, >= 0.3 m/s."""
     doc = _walk(tmp_path, "stepping-stones", 0)
     assert doc["result"] == "completed", doc.get("motion")
-    assert all(st["block"] is not None and st["edge_margin_m"] > 0 for st in doc["steps"]), doc["steps"]
+    assert all(st["block"] is not None and st["edge_margin_m"] > 0 for st in doc["steps"]), doc[
+        "steps"
+    ]
     assert doc["mean_speed_mps"] >= 0.3
     assert doc["latency_ms"]["replan"]["n"] > 0 and doc["latency_ms"]["mapping"]["n"] > 0
 
@@ -186,20 +272,34 @@ def test_restarted_vision_lets_walking_resume(tmp_path):
     endpoint brings plans back and the walk resumes and completes (issue 5)."""
     ports = {n: free_tcp_port() for n in ("motion", "vision", "camera")}
     cfg = tmp_path / "c.toml"
-    cfg.write_text("[motion]\nlockstep_lost_timeout_s = 0.5\nlockstep_reply_timeout_s = 3.0\nstop_timeout_s = 30.0\n")
+    cfg.write_text(
+        "[motion]\nlockstep_lost_timeout_s = 0.5\nlockstep_reply_timeout_s = 3.0\nstop_timeout_s = 30.0\n"
+    )
 
     def bus(me: str) -> list[str]:
         return _mesh(ports, me)
 
-    common = ["--course", "stepping-stones", "--seed", "3", "--mode", "lockstep", "--config", str(cfg)]
+    common = [
+        "--course",
+        "stepping-stones",
+        "--seed",
+        "3",
+        "--mode",
+        "lockstep",
+        "--config",
+        str(cfg),
+    ]
     summary = tmp_path / "summary.json"
     logs = {n: tmp_path / f"{n}.out" for n in ("motion", "vision", "vision2", "camera")}
     procs = {}
     try:
         procs["camera"] = _start("camera", [*common, *bus("camera")], logs["camera"])
         procs["vision"] = _start("vision", [*common, *bus("vision")], logs["vision"])
-        procs["motion"] = _start("motion", [*common, *bus("motion"), "--summary", str(summary), "--timeout", "60"],
-                                 logs["motion"])
+        procs["motion"] = _start(
+            "motion",
+            [*common, *bus("motion"), "--summary", str(summary), "--timeout", "60"],
+            logs["motion"],
+        )
         deadline = time.monotonic() + 200
         state = "walking"
         while time.monotonic() < deadline and procs["motion"].poll() is None:
@@ -241,10 +341,15 @@ def test_rogue_footsteps_and_garbage_never_become_falls(tmp_path):
         rogue = [sys.executable, str(Path(__file__).with_name("rogue_peer.py"))]
         for p in ports.values():
             rogue += ["--connect", f"tcp/127.0.0.1:{p}"]
-        procs["rogue"] = subprocess.Popen(rogue, stdout=logs["rogue"].open("w"), stderr=subprocess.STDOUT, env=ENV)
+        procs["rogue"] = subprocess.Popen(
+            rogue, stdout=logs["rogue"].open("w"), stderr=subprocess.STDOUT, env=ENV
+        )
         time.sleep(1.0)
-        procs["motion"] = _start("motion", [*common, *_mesh(ports, "motion"), "--summary", str(summary),
-                                            "--timeout", "40"], logs["motion"])
+        procs["motion"] = _start(
+            "motion",
+            [*common, *_mesh(ports, "motion"), "--summary", str(summary), "--timeout", "40"],
+            logs["motion"],
+        )
         rc = procs["motion"].wait(240)
     finally:
         for p in procs.values():

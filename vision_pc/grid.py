@@ -28,7 +28,9 @@ class Region:
     offset: float
     height_m: float  # mean surface height of its cells
     n_cells: int
-    outline_xy: np.ndarray = field(repr=False)  # (K, 2) world-frame polygon (convex hull of its cells)
+    outline_xy: np.ndarray = field(
+        repr=False
+    )  # (K, 2) world-frame polygon (convex hull of its cells)
 
 
 @dataclass
@@ -48,26 +50,61 @@ class SteppableMap:
 
     # ---- construction -------------------------------------------------------------------------
     @classmethod
-    def empty(cls, reason: str, resolution_m: float = 0.01, pose_world=(0.0, 0.0, 0.0), frame_seq: int = -1,
-              stamp_ns: int = 0) -> SteppableMap:
+    def empty(
+        cls,
+        reason: str,
+        resolution_m: float = 0.01,
+        pose_world=(0.0, 0.0, 0.0),
+        frame_seq: int = -1,
+        stamp_ns: int = 0,
+    ) -> SteppableMap:
         z = np.zeros((0, 0))
-        return cls(resolution_m, tuple(pose_world), 0.0, 0.0, z.astype(np.int16), z.astype(np.float32),
-                   z.astype(np.float32), (), frame_seq, stamp_ns, reason)
+        return cls(
+            resolution_m,
+            tuple(pose_world),
+            0.0,
+            0.0,
+            z.astype(np.int16),
+            z.astype(np.float32),
+            z.astype(np.float32),
+            (),
+            frame_seq,
+            stamp_ns,
+            reason,
+        )
 
     @classmethod
-    def from_labels(cls, region: np.ndarray, height: np.ndarray, resolution_m: float,
-                    pose_world: Sequence[float], x_min_m: float, y_min_m: float,
-                    normals: dict[int, tuple[float, float, float]] | None = None, **kw) -> SteppableMap:
+    def from_labels(
+        cls,
+        region: np.ndarray,
+        height: np.ndarray,
+        resolution_m: float,
+        pose_world: Sequence[float],
+        x_min_m: float,
+        y_min_m: float,
+        normals: dict[int, tuple[float, float, float]] | None = None,
+        **kw,
+    ) -> SteppableMap:
         """Build a map from a label grid and a height grid: computes edge distance and regions."""
         region = np.ascontiguousarray(region, dtype=np.int16)
         height = np.where(region >= 0, height, np.nan).astype(np.float32)
-        m = cls(resolution_m, tuple(float(v) for v in pose_world), x_min_m, y_min_m, region, height,
-                np.zeros(region.shape, np.float32), **kw)
+        m = cls(
+            resolution_m,
+            tuple(float(v) for v in pose_world),
+            x_min_m,
+            y_min_m,
+            region,
+            height,
+            np.zeros(region.shape, np.float32),
+            **kw,
+        )
         m.edge_distance = edge_distance_grid(region, resolution_m)
         m.regions = m._describe_regions(normals or {})
         return m
 
-    def _describe_regions(self, normals: dict[int, tuple[float, float, float]]) -> tuple[Region, ...]:
+    def _describe_regions(
+        self, normals: dict[int, tuple[float, float, float]]
+    ) -> tuple[Region, ...]:
         from scipy.spatial import ConvexHull, QhullError
 
         reg = self.region
@@ -88,7 +125,9 @@ class SteppableMap:
         centre = self.cells_to_world(mi, mj)
         p = np.pad(reg, 1, constant_values=-1)
         c = p[1:-1, 1:-1]
-        boundary = (c >= 0) & ((p[:-2, 1:-1] != c) | (p[2:, 1:-1] != c) | (p[1:-1, :-2] != c) | (p[1:-1, 2:] != c))
+        boundary = (c >= 0) & (
+            (p[:-2, 1:-1] != c) | (p[2:, 1:-1] != c) | (p[1:-1, :-2] != c) | (p[1:-1, 2:] != c)
+        )
         bi, bj = np.nonzero(boundary)
         br = reg[bi, bj]
         order = np.argsort(br, kind="stable")
@@ -98,7 +137,7 @@ class SteppableMap:
         h = self.resolution_m / 2
         out = []
         for rid in np.flatnonzero(cnt):
-            xy = bxy[starts[rid]:starts[rid + 1]]
+            xy = bxy[starts[rid] : starts[rid + 1]]
             outline = xy
             if len(xy) >= 3:
                 # outline of the cell squares, not of the centres
@@ -133,7 +172,9 @@ class SteppableMap:
     def map_to_world(self, xy: np.ndarray) -> np.ndarray:
         x0, y0, yaw = self.pose_world
         c, s = math.cos(yaw), math.sin(yaw)
-        return np.stack([x0 + c * xy[..., 0] - s * xy[..., 1], y0 + s * xy[..., 0] + c * xy[..., 1]], axis=-1)
+        return np.stack(
+            [x0 + c * xy[..., 0] - s * xy[..., 1], y0 + s * xy[..., 0] + c * xy[..., 1]], axis=-1
+        )
 
     def cells_to_world(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         r = self.resolution_m
@@ -155,7 +196,11 @@ class SteppableMap:
         """For world points (..., 2): region id (-1 off-map/not steppable), height, edge distance."""
         if self.region.size == 0:
             shp = np.shape(xy)[:-1]
-            return np.full(shp, -1, np.int16), np.full(shp, np.nan, np.float32), np.zeros(shp, np.float32)
+            return (
+                np.full(shp, -1, np.int16),
+                np.full(shp, np.nan, np.float32),
+                np.zeros(shp, np.float32),
+            )
         i, j, inside = self.cell_index(xy)
         rid = np.where(inside, self.region[i, j], -1).astype(np.int16)
         h = np.where(inside, self.height[i, j], np.nan)
@@ -179,14 +224,25 @@ def edge_distance_grid(region: np.ndarray, resolution_m: float) -> np.ndarray:
         return np.zeros(region.shape, np.float32)
     p = np.pad(region, 1, constant_values=-1)
     c = p[1:-1, 1:-1]
-    interior = (c >= 0) & (p[:-2, 1:-1] == c) & (p[2:, 1:-1] == c) & (p[1:-1, :-2] == c) & (p[1:-1, 2:] == c)
+    interior = (
+        (c >= 0)
+        & (p[:-2, 1:-1] == c)
+        & (p[2:, 1:-1] == c)
+        & (p[1:-1, :-2] == c)
+        & (p[1:-1, 2:] == c)
+    )
     d = ndimage.distance_transform_edt(interior)
     return np.where(region >= 0, (d + 0.5) * resolution_m, 0.0).astype(np.float32)
 
 
-def ground_truth_map(blocks: Sequence, pose_world: Sequence[float] = (0.0, 0.0, 0.0),
-                     x_range_m: tuple[float, float] = (0.0, 2.0), y_range_m: tuple[float, float] = (-0.5, 0.5),
-                     resolution_m: float = 0.01, min_area_m2: float = 0.0) -> SteppableMap:
+def ground_truth_map(
+    blocks: Sequence,
+    pose_world: Sequence[float] = (0.0, 0.0, 0.0),
+    x_range_m: tuple[float, float] = (0.0, 2.0),
+    y_range_m: tuple[float, float] = (-0.5, 0.5),
+    resolution_m: float = 0.01,
+    min_area_m2: float = 0.0,
+) -> SteppableMap:
     """Rasterise block tops (sim.course.Block-like: center, size, yaw, top_z) into a map.
 
     The reference the mapping tests compare against, and the synthetic map the planner tests use.
@@ -194,9 +250,15 @@ def ground_truth_map(blocks: Sequence, pose_world: Sequence[float] = (0.0, 0.0, 
     """
     nx = round((x_range_m[1] - x_range_m[0]) / resolution_m)
     ny = round((y_range_m[1] - y_range_m[0]) / resolution_m)
-    m = SteppableMap(resolution_m, tuple(float(v) for v in pose_world), x_range_m[0], y_range_m[0],
-                     np.full((ny, nx), -1, np.int16), np.full((ny, nx), np.nan, np.float32),
-                     np.zeros((ny, nx), np.float32))
+    m = SteppableMap(
+        resolution_m,
+        tuple(float(v) for v in pose_world),
+        x_range_m[0],
+        y_range_m[0],
+        np.full((ny, nx), -1, np.int16),
+        np.full((ny, nx), np.nan, np.float32),
+        np.zeros((ny, nx), np.float32),
+    )
     ii, jj = np.meshgrid(np.arange(ny), np.arange(nx), indexing="ij")
     xy = m.cells_to_world(ii, jj)
     best = np.full((ny, nx), -np.inf)

@@ -118,7 +118,9 @@ class PlannerConfig:
     batch_size: int = 192  # draws per round
     time_budget_ms: float = 0.0  # > 0: also stop after this long (realtime cap; not deterministic)
     depth_bias: float = 3.0  # RandomSupportFootstep weight per node:
-    support_pref_power: float = 2.0  # depth_bias**depth * (support_pref_floor + pref)**support_pref_power
+    support_pref_power: float = (
+        2.0  # depth_bias**depth * (support_pref_floor + pref)**support_pref_power
+    )
     support_pref_floor: float = 0.1
     # forward-driven bias: the nominal step
     stride_m: float = 0.30  # nominal forward advance per footstep
@@ -132,18 +134,24 @@ class PlannerConfig:
     p_uniform: float = 0.15  # uniform over the reachable box
     region_sigma_m: float = 0.004  # position noise of region-guided proposals
     region_sigma_yaw_rad: float = 0.02  # yaw noise of region-guided proposals
-    region_margin_m: float = 0.03  # sole half-extents grown by this when fitting into a region's box
+    region_margin_m: float = (
+        0.03  # sole half-extents grown by this when fitting into a region's box
+    )
     region_blend_max_slack_m: float = 0.15  # blend toward the box centre only along tighter axes
     region_choice_sigma_m: float = 0.12  # regions are chosen by distance from the nominal point
     # objective
-    progress_weight: float = 1.0  # per footstep, times min(1, advance toward the goal / progress_step_m)
+    progress_weight: float = (
+        1.0  # per footstep, times min(1, advance toward the goal / progress_step_m)
+    )
     progress_step_m: float = 0.18  # advance per footstep that earns the full progress term
     goal_tolerance_m: float = 0.05  # closer than this to the goal, every footstep earns it
     preference_weight: float = 0.3  # per footstep, times the preference for the nominal step
     # mid-swing hysteresis
     keep_bonus: float = 0.5  # added to the objective of paths that keep the current target
     keep_min_safety: float = 0.6  # ... if the current target's own safety score is at least this
-    keep_support_boost: float = 8.0  # its RandomSupportFootstep weight is this many times a sibling's
+    keep_support_boost: float = (
+        8.0  # its RandomSupportFootstep weight is this many times a sibling's
+    )
 
     def __post_init__(self) -> None:
         if not 1 <= self.min_footsteps <= self.max_footsteps <= 16:
@@ -174,7 +182,9 @@ class SwingState:
 class PlanRequest:
     """What the Motion PC asks for: plan from the stance foot (and the current swing, if any)."""
 
-    stance_side: str  # "left" / "right": the foot on the ground that the first footstep is relative to
+    stance_side: (
+        str  # "left" / "right": the foot on the ground that the first footstep is relative to
+    )
     stance_pose: tuple[float, float, float, float]  # x, y, z, yaw [m, rad] world
     swing: SwingState | None = None  # None in double support
     goal: tuple[float, ...] | None = None  # (x, y) or (x, y, yaw); None: walk ahead
@@ -214,7 +224,9 @@ class Plan:
 
     def as_array(self) -> np.ndarray:
         """(M, 5) rows side (+1 left, -1 right), x, y, z, yaw."""
-        return np.array([[SIDE_SIGN[f.side], f.x, f.y, f.z, f.yaw] for f in self.footsteps], float).reshape(-1, 5)
+        return np.array(
+            [[SIDE_SIGN[f.side], f.x, f.y, f.z, f.yaw] for f in self.footsteps], float
+        ).reshape(-1, 5)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -242,10 +254,16 @@ def check_request(req: PlanRequest) -> str | None:
     sw = req.swing
     if sw is not None:
         if sw.side not in SIDE_SIGN or sw.side == req.stance_side:
-            return f"swing side {sw.side!r} must be the other foot than the stance {req.stance_side!r}"
+            return (
+                f"swing side {sw.side!r} must be the other foot than the stance {req.stance_side!r}"
+            )
         if not _finite(sw.xy, 2) or not _finite(sw.target, 4):
             return "swing xy / target are not finite"
-        if not (isinstance(sw.remaining_s, int | float) and math.isfinite(sw.remaining_s) and sw.remaining_s >= 0):
+        if not (
+            isinstance(sw.remaining_s, int | float)
+            and math.isfinite(sw.remaining_s)
+            and sw.remaining_s >= 0
+        ):
             return f"swing remaining_s {sw.remaining_s!r} is not a finite time >= 0"
     try:
         int(req.seed)
@@ -264,7 +282,11 @@ def region_boxes(grid: SteppableMap, min_area_m2: float) -> np.ndarray:
     along an outline edge), all regions at once. theta is in [-pi/4, pi/4). Regions smaller than
     `min_area_m2` are left out.
     """
-    regs = [r for r in grid.regions if r.n_cells * grid.resolution_m**2 >= min_area_m2 and len(r.outline_xy) >= 3]
+    regs = [
+        r
+        for r in grid.regions
+        if r.n_cells * grid.resolution_m**2 >= min_area_m2 and len(r.outline_xy) >= 3
+    ]
     if not regs:
         return _NO_BOXES
     outs = [r.outline_xy for r in regs]
@@ -296,8 +318,17 @@ def region_boxes(grid: SteppableMap, min_area_m2: float) -> np.ndarray:
     th = ang[best]
     uc, vc = (umin[best] + umax[best]) / 2, (vmin[best] + vmax[best]) / 2
     ct, st = np.cos(th), np.sin(th)
-    return np.stack([ct * uc - st * vc, st * uc + ct * vc, th, (umax[best] - umin[best]) / 2,
-                     (vmax[best] - vmin[best]) / 2, np.array([r.id for r in regs], float)], -1)
+    return np.stack(
+        [
+            ct * uc - st * vc,
+            st * uc + ct * vc,
+            th,
+            (umax[best] - umin[best]) / 2,
+            (vmax[best] - vmin[best]) / 2,
+            np.array([r.id for r in regs], float),
+        ],
+        -1,
+    )
 
 
 @dataclass
@@ -310,13 +341,17 @@ class PreparedMap:
     box_row: np.ndarray  # region id + 1 -> row of `boxes`, -1 for none
     proposal: np.ndarray  # (9, R): cx, cy, theta, cos, sin, the sole's room along the box's u, v
     #                      when its long axis is along u, then when it is along v
-    label: np.ndarray  # padded flat grid: region id where a sole centre may be (edge prefilter), else -1
+    label: (
+        np.ndarray
+    )  # padded flat grid: region id where a sole centre may be (edge prefilter), else -1
     region: np.ndarray  # padded flat grids of the evaluator (FootprintEvaluator.tables)
     deep: np.ndarray
     grade: np.ndarray
     height: np.ndarray
     geo: np.ndarray  # the world -> padded cell transform and grid size (FootprintEvaluator.tables)
-    lu: np.ndarray  # footprint points (cover points, then ring test points) in cell units, sole frame
+    lu: (
+        np.ndarray
+    )  # footprint points (cover points, then ring test points) in cell units, sole frame
     lv: np.ndarray
     n_cover: int
     w_ring: np.ndarray  # Eq. 2 weights of the ring test points
@@ -331,10 +366,21 @@ def prepare_map(grid: SteppableMap, cfg: PlannerConfig | None = None) -> Prepare
     for it; `plan_footsteps` calls it anyway.
     """
     cfg = cfg or PlannerConfig()
-    key = (cfg.safety, cfg.reach.sole_length_m, cfg.reach.sole_width_m, cfg.p_region > 0, cfg.region_margin_m)
+    key = (
+        cfg.safety,
+        cfg.reach.sole_length_m,
+        cfg.reach.sole_width_m,
+        cfg.p_region > 0,
+        cfg.region_margin_m,
+    )
     store = getattr(grid, "__dict__", None)
     cached = store.get("_planner_prepared") if store is not None else None
-    if cached is not None and cached[0] == key and cached[1] is grid.regions and cached[2] is grid.region:
+    if (
+        cached is not None
+        and cached[0] == key
+        and cached[1] is grid.regions
+        and cached[2] is grid.region
+    ):
         return cached[3]
     t0 = time.perf_counter()
     layout = _layout_for(cfg.safety)
@@ -346,18 +392,39 @@ def prepare_map(grid: SteppableMap, cfg: PlannerConfig | None = None) -> Prepare
     reg, deep, grade, height, geo = ev.tables()
     lx, ly, _, n_cover, w_ring, w_centre = layout
     rc = cfg.reach
-    boxes = region_boxes(grid, rc.sole_length_m * rc.sole_width_m) if cfg.p_region > 0 else _NO_BOXES
-    max_id = max([r.id for r in grid.regions] + [int(grid.region.max()) if grid.region.size else -1])
+    boxes = (
+        region_boxes(grid, rc.sole_length_m * rc.sole_width_m) if cfg.p_region > 0 else _NO_BOXES
+    )
+    max_id = max(
+        [r.id for r in grid.regions] + [int(grid.region.max()) if grid.region.size else -1]
+    )
     box_row = np.full(max(max_id, 0) + 2, -1, np.intp)  # every region id of the map + 1 is an index
     if len(boxes):
         box_row[boxes[:, 5].astype(np.intp) + 1] = np.arange(len(boxes))
     l2, w2 = rc.sole_length_m / 2 + cfg.region_margin_m, rc.sole_width_m / 2 + cfg.region_margin_m
     bx, by, th, hu, hv = boxes[:, :5].T
     room = np.maximum(np.stack([hu - l2, hv - w2, hu - w2, hv - l2]), 0.0)
-    proposal = np.ascontiguousarray(np.concatenate([np.stack([bx, by, th, np.cos(th), np.sin(th)]), room]))
+    proposal = np.ascontiguousarray(
+        np.concatenate([np.stack([bx, by, th, np.cos(th), np.sin(th)]), room])
+    )
     inv_res = geo[_G_INV_RES]
-    pm = PreparedMap(ev, boxes, box_row, proposal, label, reg, deep, grade, height, geo, lx * inv_res,
-                     ly * inv_res, int(n_cover), w_ring, float(w_centre))
+    pm = PreparedMap(
+        ev,
+        boxes,
+        box_row,
+        proposal,
+        label,
+        reg,
+        deep,
+        grade,
+        height,
+        geo,
+        lx * inv_res,
+        ly * inv_res,
+        int(n_cover),
+        w_ring,
+        float(w_centre),
+    )
     pm.prepare_ms = (time.perf_counter() - t0) * 1e3
     if store is not None:
         store["_planner_prepared"] = (key, grid.regions, grid.region, pm)
@@ -384,16 +451,56 @@ _NCOL = 16
 # int node table columns: depth, parent, the depth-1 ancestor (first footstep), map region
 _DEPTH, _PARENT, _FIRST, _REGION = range(4)
 # the kernels' parameter vector: config constants (set once per planner) ...
-(_Q_TURN, _Q_STRIDE, _Q_STEP_WIDTH, _Q_GOAL_TOL, _Q_PROGRESS_STEP, _Q_INV_SDX, _Q_INV_SLAT, _Q_INV_SYAW,
- _Q_PROGRESS_W, _Q_PREF_W, _Q_SUP_FLOOR, _Q_SUP_POWER, _Q_DX_MIN, _Q_DX_MAX, _Q_LAT_MIN, _Q_LAT_MAX,
- _Q_YAW_MAX, _Q_DZ_MAX, _Q_D2_MAX, _Q_CLEAR, _Q_YAW_LIM, _Q_SIG_DX, _Q_SIG_LAT, _Q_SIG_YAW,
- _Q_SIG_CHOICE, _Q_SIG_POS, _Q_YAW_PER_POS, _Q_BLEND_MAX, _Q_HL, _Q_HW,
- # ... and per plan
- _Q_AHEAD, _Q_ROOT_YAW, _Q_GOAL_X, _Q_GOAL_Y, _Q_GOAL_YAW, _Q_HEAD_X, _Q_HEAD_Y,
- _Q_SWING_LIMIT, _Q_SWING_X, _Q_SWING_Y, _Q_SWING_R2, _Q_N_REGION) = range(42)
+(
+    _Q_TURN,
+    _Q_STRIDE,
+    _Q_STEP_WIDTH,
+    _Q_GOAL_TOL,
+    _Q_PROGRESS_STEP,
+    _Q_INV_SDX,
+    _Q_INV_SLAT,
+    _Q_INV_SYAW,
+    _Q_PROGRESS_W,
+    _Q_PREF_W,
+    _Q_SUP_FLOOR,
+    _Q_SUP_POWER,
+    _Q_DX_MIN,
+    _Q_DX_MAX,
+    _Q_LAT_MIN,
+    _Q_LAT_MAX,
+    _Q_YAW_MAX,
+    _Q_DZ_MAX,
+    _Q_D2_MAX,
+    _Q_CLEAR,
+    _Q_YAW_LIM,
+    _Q_SIG_DX,
+    _Q_SIG_LAT,
+    _Q_SIG_YAW,
+    _Q_SIG_CHOICE,
+    _Q_SIG_POS,
+    _Q_YAW_PER_POS,
+    _Q_BLEND_MAX,
+    _Q_HL,
+    _Q_HW,
+    # ... and per plan
+    _Q_AHEAD,
+    _Q_ROOT_YAW,
+    _Q_GOAL_X,
+    _Q_GOAL_Y,
+    _Q_GOAL_YAW,
+    _Q_HEAD_X,
+    _Q_HEAD_Y,
+    _Q_SWING_LIMIT,
+    _Q_SWING_X,
+    _Q_SWING_Y,
+    _Q_SWING_R2,
+    _Q_N_REGION,
+) = range(42)
 _NQ = 42
 # FootprintEvaluator.tables()'s geometry vector
-_G_A00, _G_A01, _G_A10, _G_A11, _G_B0, _G_B1, _G_W, _G_UMAX, _G_VMAX, _G_MAP_YAW, _G_INV_RES = range(11)
+_G_A00, _G_A01, _G_A10, _G_A11, _G_B0, _G_B1, _G_W, _G_UMAX, _G_VMAX, _G_MAP_YAW, _G_INV_RES = (
+    range(11)
+)
 _NORMALS = np.random.default_rng(0x5EED).standard_normal(1 << 16)  # normal variates by table lookup
 
 # cache: compiled once into vision_pc/__pycache__; error_model "numpy": float division as IEEE (no
@@ -452,15 +559,18 @@ def _footprint(x, y, yaw, rid0, geo, reg, deep, grade, lu, lv, n_cover, w_ring, 
 
 
 @_jit
-def _footprints_kernel(x, y, yaw, geo, reg, deep, grade, height, lu, lv, n_cover, w_ring, w_centre,
-                       ok, rid, z, score):
+def _footprints_kernel(
+    x, y, yaw, geo, reg, deep, grade, height, lu, lv, n_cover, w_ring, w_centre, ok, rid, z, score
+):
     for i in range(len(x)):
         k = _cell(geo, x[i], y[i])
         r = reg[k]
         h = height[k]
         good, sc = False, 0.0
         if r >= 0 and h == h:
-            good, sc = _footprint(x[i], y[i], yaw[i], r, geo, reg, deep, grade, lu, lv, n_cover, w_ring, w_centre)
+            good, sc = _footprint(
+                x[i], y[i], yaw[i], r, geo, reg, deep, grade, lu, lv, n_cover, w_ring, w_centre
+            )
         ok[i], score[i] = good, sc
         rid[i] = r if good else -1
         z[i] = h if good else np.nan
@@ -483,7 +593,10 @@ def _prepare_node(T, j, q):
         ey = q[_Q_GOAL_Y] - (y - c * hw)
         dist = math.sqrt(ex * ex + ey * ey)
         inv = 1.0 / max(dist, 1e-9)
-        T[j, _GX], T[j, _GY] = ex * inv, ey * inv  # direction in which the children's progress counts
+        T[j, _GX], T[j, _GY] = (
+            ex * inv,
+            ey * inv,
+        )  # direction in which the children's progress counts
         T[j, _NEED] = 0.0 if dist < q[_Q_GOAL_TOL] else min(dist, q[_Q_PROGRESS_STEP])
         gyaw = q[_Q_GOAL_YAW]
         if gyaw == gyaw and dist < stride:
@@ -527,8 +640,32 @@ def _insert_node(T, I, pw, q, j, sup, x, y, z, yaw, dx, dy, dyaw, safe, region):
 
 
 @_jit
-def _round(T, I, n, U, B, q, pw, uniform, normals, cw, stats, geo, box_row, bt, label, reg, deep, grade,
-           height, lu, lv, n_cover, w_ring, w_centre):
+def _round(
+    T,
+    I,
+    n,
+    U,
+    B,
+    q,
+    pw,
+    uniform,
+    normals,
+    cw,
+    stats,
+    geo,
+    box_row,
+    bt,
+    label,
+    reg,
+    deep,
+    grade,
+    height,
+    lu,
+    lv,
+    n_cover,
+    w_ring,
+    w_centre,
+):
     """One round of Algorithm 1: B candidates from the tree's n nodes; the new node count (-1: no
     node may be extended). Every candidate's support is drawn from the tree as it was at the start
     of the round, so going through them one by one builds the tree a batched round would."""
@@ -576,7 +713,9 @@ def _round(T, I, n, U, B, q, pw, uniform, normals, cw, stats, geo, box_row, bt, 
             row = box_row[reg[_cell(geo, px + sig * g3, py + sig * g4)] + 1]
             if row >= 0:
                 bx, by, bth, cb, sb = bt[0, row], bt[1, row], bt[2, row], bt[3, row], bt[4, row]
-                k = math.floor((pyaw - bth) * (1 / _HALF_PI) + 0.5)  # the box edge closest to the nominal yaw
+                k = math.floor(
+                    (pyaw - bth) * (1 / _HALF_PI) + 0.5
+                )  # the box edge closest to the nominal yaw
                 if int(k) & 1:  # the sole's long axis along the box's v
                     ru, rv = bt[7, row], bt[8, row]
                 else:
@@ -597,7 +736,10 @@ def _round(T, I, n, U, B, q, pw, uniform, normals, cw, stats, geo, box_row, bt, 
                 al = bth + k * _HALF_PI
                 mu = max(2.0 * u6 - 1.0, 0.0)
                 lim = q[_Q_YAW_LIM]
-                dyaw = _clamp(al + mu * mu * (pyaw - al) - syaw, -lim, lim) + (noise * q[_Q_YAW_PER_POS]) * g2
+                dyaw = (
+                    _clamp(al + mu * mu * (pyaw - al) - syaw, -lim, lim)
+                    + (noise * q[_Q_YAW_PER_POS]) * g2
+                )
                 x = bx + cb * qu - sb * qv
                 y = by + sb * qu + cb * qv
                 ex, ey = x - sx, y - sy
@@ -607,7 +749,13 @@ def _round(T, I, n, U, B, q, pw, uniform, normals, cw, stats, geo, box_row, bt, 
         # separation is taken on the support sole's axes only: a lower bound of the
         # separating-axis gap, so the test is slightly conservative
         lat = sn * dy
-        if not (dx >= dx_min and dx <= dx_max and lat >= lat_min and lat <= lat_max and abs(dyaw) <= yaw_max):
+        if not (
+            dx >= dx_min
+            and dx <= dx_max
+            and lat >= lat_min
+            and lat <= lat_max
+            and abs(dyaw) <= yaw_max
+        ):
             continue
         ca, sa = abs(math.cos(dyaw)), abs(math.sin(dyaw))
         if max(abs(dx) - (hl + hl * ca + hw * sa), abs(dy) - (hw + hl * sa + hw * ca)) < clear:
@@ -628,7 +776,9 @@ def _round(T, I, n, U, B, q, pw, uniform, normals, cw, stats, geo, box_row, bt, 
             continue
         stats[2] += 1
         yaw = syaw + dyaw
-        ok, score = _footprint(x, y, yaw, rid, geo, reg, deep, grade, lu, lv, n_cover, w_ring, w_centre)
+        ok, score = _footprint(
+            x, y, yaw, rid, geo, reg, deep, grade, lu, lv, n_cover, w_ring, w_centre
+        )
         if not ok:
             continue
         stats[3] += 1
@@ -645,8 +795,25 @@ def footprints(pm: PreparedMap, x, y, yaw) -> tuple[np.ndarray, np.ndarray, np.n
     x, y, yaw = (np.ascontiguousarray(v, dtype=np.float64).reshape(-1) for v in (x, y, yaw))
     k = len(x)
     ok, rid, z, score = np.zeros(k, np.bool_), np.zeros(k, np.int64), np.zeros(k), np.zeros(k)
-    _footprints_kernel(x, y, yaw, pm.geo, pm.region, pm.deep, pm.grade, pm.height, pm.lu, pm.lv, pm.n_cover,
-                       pm.w_ring, pm.w_centre, ok, rid, z, score)
+    _footprints_kernel(
+        x,
+        y,
+        yaw,
+        pm.geo,
+        pm.region,
+        pm.deep,
+        pm.grade,
+        pm.height,
+        pm.lu,
+        pm.lv,
+        pm.n_cover,
+        pm.w_ring,
+        pm.w_centre,
+        ok,
+        rid,
+        z,
+        score,
+    )
     return ok, rid, z, score
 
 
@@ -670,37 +837,60 @@ class FootstepPlanner:
         self._pow = cfg.depth_bias ** np.arange(cfg.max_footsteps + 1, dtype=float)
         self._pow[cfg.max_footsteps] = 0.0  # full-length paths are not extended
         b0 = cfg.batch_size
-        self._n_region = round(cfg.p_region * b0)  # candidates [0, n_region) of a round: region-guided
-        n_uni = round(cfg.p_uniform * b0)  # [n_region, n_region + n_uni): uniform; the rest: nominal
+        self._n_region = round(
+            cfg.p_region * b0
+        )  # candidates [0, n_region) of a round: region-guided
+        n_uni = round(
+            cfg.p_uniform * b0
+        )  # [n_region, n_region + n_uni): uniform; the rest: nominal
         self._uniform = np.zeros(b0, np.bool_)
-        self._uniform[self._n_region:self._n_region + n_uni] = True
+        self._uniform[self._n_region : self._n_region + n_uni] = True
         rc = cfg.reach
         q = self._q = np.zeros(_NQ)
         q[_Q_TURN] = cfg.turn_fraction * rc.dyaw_max_rad
-        q[_Q_STRIDE], q[_Q_STEP_WIDTH], q[_Q_GOAL_TOL] = cfg.stride_m, cfg.step_width_m, cfg.goal_tolerance_m
+        q[_Q_STRIDE], q[_Q_STEP_WIDTH], q[_Q_GOAL_TOL] = (
+            cfg.stride_m,
+            cfg.step_width_m,
+            cfg.goal_tolerance_m,
+        )
         q[_Q_PROGRESS_STEP] = cfg.progress_step_m
         q[_Q_INV_SDX], q[_Q_INV_SLAT] = 1 / cfg.sigma_dx_m, 1 / cfg.sigma_lateral_m
         q[_Q_INV_SYAW] = 1 / cfg.sigma_dyaw_rad
         q[_Q_PROGRESS_W], q[_Q_PREF_W] = cfg.progress_weight, cfg.preference_weight
         q[_Q_SUP_FLOOR], q[_Q_SUP_POWER] = cfg.support_pref_floor, cfg.support_pref_power
-        q[_Q_DX_MIN], q[_Q_DX_MAX], q[_Q_LAT_MIN], q[_Q_LAT_MAX] = (rc.dx_min_m, rc.dx_max_m, rc.lateral_min_m,
-                                                                   rc.lateral_max_m)
-        q[_Q_YAW_MAX], q[_Q_DZ_MAX], q[_Q_D2_MAX] = rc.dyaw_max_rad, rc.dz_max_m, rc.distance_max_m**2
+        q[_Q_DX_MIN], q[_Q_DX_MAX], q[_Q_LAT_MIN], q[_Q_LAT_MAX] = (
+            rc.dx_min_m,
+            rc.dx_max_m,
+            rc.lateral_min_m,
+            rc.lateral_max_m,
+        )
+        q[_Q_YAW_MAX], q[_Q_DZ_MAX], q[_Q_D2_MAX] = (
+            rc.dyaw_max_rad,
+            rc.dz_max_m,
+            rc.distance_max_m**2,
+        )
         q[_Q_CLEAR], q[_Q_YAW_LIM] = rc.sole_clearance_m, 0.95 * rc.dyaw_max_rad
-        q[_Q_SIG_DX], q[_Q_SIG_LAT], q[_Q_SIG_YAW] = cfg.sigma_dx_m, cfg.sigma_lateral_m, cfg.sigma_dyaw_rad
+        q[_Q_SIG_DX], q[_Q_SIG_LAT], q[_Q_SIG_YAW] = (
+            cfg.sigma_dx_m,
+            cfg.sigma_lateral_m,
+            cfg.sigma_dyaw_rad,
+        )
         q[_Q_SIG_CHOICE], q[_Q_SIG_POS] = cfg.region_choice_sigma_m, cfg.region_sigma_m
         q[_Q_YAW_PER_POS] = cfg.region_sigma_yaw_rad / cfg.region_sigma_m
         q[_Q_BLEND_MAX] = cfg.region_blend_max_slack_m
         q[_Q_HL], q[_Q_HW] = rc.sole_length_m / 2, rc.sole_width_m / 2
-        self.collect_stats = False  # put the candidates' count per stage into `last_stats` (debugging)
+        self.collect_stats = (
+            False  # put the candidates' count per stage into `last_stats` (debugging)
+        )
         self.last_stats: dict[str, int] = {}
 
     # ---- helpers --------------------------------------------------------------------------
     def _fail(self, reason: str, t0: float, samples: int = 0, nodes: int = 0) -> Plan:
         return Plan((), (), samples, (time.perf_counter() - t0) * 1e3, reason, nodes)
 
-    def _test_root_child(self, pm: PreparedMap, x: float, y: float, yaw: float
-                         ) -> tuple[bool, float, float, int, tuple[float, float, float], float]:
+    def _test_root_child(
+        self, pm: PreparedMap, x: float, y: float, yaw: float
+    ) -> tuple[bool, float, float, int, tuple[float, float, float], float]:
         """ValidityTest + reachability of one pose from the root: ok, z, safety, region, step, yaw."""
         r = self._t[0]
         dx, dy, dyaw = (float(v) for v in relative_step(r[_X], r[_Y], r[_YAW], x, y, yaw))
@@ -736,7 +926,9 @@ class FootstepPlanner:
         deadline = t0 + cfg.time_budget_ms * 1e-3 if cfg.time_budget_ms > 0 else math.inf
 
         sx0, sy0, sz0, syaw0 = (float(v) for v in req.stance_pose)
-        q[_Q_AHEAD] = req.goal is None  # then progress counts along the stance heading, a full step a footstep
+        q[_Q_AHEAD] = (
+            req.goal is None
+        )  # then progress counts along the stance heading, a full step a footstep
         q[_Q_ROOT_YAW], q[_Q_HEAD_X], q[_Q_HEAD_Y] = syaw0, math.cos(syaw0), math.sin(syaw0)
         if req.goal is not None:
             g = [float(v) for v in req.goal]
@@ -762,13 +954,20 @@ class FootstepPlanner:
                 ok, z, score, rid = True, float(sw.target[2]), cfg.keep_min_safety, -1
             locked = sw.remaining_s < rc.retarget_lock_s
             if locked and not ok:
-                return self._fail(f"{FAIL_LOCKED_TARGET}: the landing target ({tx:.3f}, {ty:.3f}) is not valid "
-                                  f"on this map and only {sw.remaining_s:.3f} s remain", t0, drawn, n)
+                return self._fail(
+                    f"{FAIL_LOCKED_TARGET}: the landing target ({tx:.3f}, {ty:.3f}) is not valid "
+                    f"on this map and only {sw.remaining_s:.3f} s remain",
+                    t0,
+                    drawn,
+                    n,
+                )
             if ok:
                 keep = n
                 _insert_node(T, I, self._pow, q, n, 0, tx, ty, z, tyaw, dx, dy, dyaw, score, rid)
                 n += 1
-                T[keep, _WSUP] *= cfg.keep_support_boost  # grow its subtree first: it must reach full length
+                T[keep, _WSUP] *= (
+                    cfg.keep_support_boost
+                )  # grow its subtree first: it must reach full length
             if locked:
                 T[0, _WSUP] = 0.0  # the first footstep cannot change: the root has no other child
             q[_Q_SWING_LIMIT] = T[0, _WSUP] > 0
@@ -786,19 +985,52 @@ class FootstepPlanner:
             B = min(b0, cfg.sample_budget - drawn)
             U = rng.random((12, b0))  # fixed-size draws: a larger budget extends the same tree
             drawn += B
-            n_new = _round(T, I, n, U, B, q, self._pow, self._uniform, _NORMALS, self._cw, stats, pm.geo,
-                           pm.box_row, pm.proposal, pm.label, pm.region, pm.deep, pm.grade, pm.height, pm.lu,
-                           pm.lv, pm.n_cover, pm.w_ring, pm.w_centre)
+            n_new = _round(
+                T,
+                I,
+                n,
+                U,
+                B,
+                q,
+                self._pow,
+                self._uniform,
+                _NORMALS,
+                self._cw,
+                stats,
+                pm.geo,
+                pm.box_row,
+                pm.proposal,
+                pm.label,
+                pm.region,
+                pm.deep,
+                pm.grade,
+                pm.height,
+                pm.lu,
+                pm.lv,
+                pm.n_cover,
+                pm.w_ring,
+                pm.w_centre,
+            )
             if n_new < 0:
                 break
             n = n_new
         if self.collect_stats:
-            self.last_stats = dict(zip(("drawn", "reachable", "prefilter", "valid", "valid_region"),
-                                       stats.tolist(), strict=True))
+            self.last_stats = dict(
+                zip(
+                    ("drawn", "reachable", "prefilter", "valid", "valid_region"),
+                    stats.tolist(),
+                    strict=True,
+                )
+            )
 
         # FootstepPathCandidates(T) + BestFootstepPath: more footsteps first, then the objective
         if n == 1:
-            return self._fail(f"{FAIL_NO_VALID_SAMPLE}: none of {drawn} samples was a valid footstep", t0, drawn, n)
+            return self._fail(
+                f"{FAIL_NO_VALID_SAMPLE}: none of {drawn} samples was a valid footstep",
+                t0,
+                drawn,
+                n,
+            )
         depth = I[:n, _DEPTH]
         key = depth * 1e3 + T[:n, _CUM]
         if keep > 0 and T[keep, _SAFE] >= cfg.keep_min_safety:
@@ -808,23 +1040,41 @@ class FootstepPlanner:
         nd = int(depth[best])
         if nd < cfg.min_footsteps:
             code = FAIL_TIME if timed_out else FAIL_BUDGET
-            return self._fail(f"{code}: the best path has {nd} footstep(s) after {drawn} samples "
-                              f"(need {cfg.min_footsteps})", t0, drawn, n)
+            return self._fail(
+                f"{code}: the best path has {nd} footstep(s) after {drawn} samples "
+                f"(need {cfg.min_footsteps})",
+                t0,
+                drawn,
+                n,
+            )
         path = [best]
         while I[path[-1], _PARENT] > 0:
             path.append(int(I[path[-1], _PARENT]))
         path.reverse()
         P = T[path].tolist()
-        steps = tuple(Footstep(SIDE_NAME[int(r[_SIDE])], r[_X], r[_Y], r[_Z], float(_wrap(r[_YAW]))) for r in P)
-        return Plan(steps, tuple(r[_SAFE] for r in P), drawn, (time.perf_counter() - t0) * 1e3,
-                    None, n, float(T[best, _CUM]), keep > 0 and path[0] == keep,
-                    tuple(int(I[j, _REGION]) for j in path))
+        steps = tuple(
+            Footstep(SIDE_NAME[int(r[_SIDE])], r[_X], r[_Y], r[_Z], float(_wrap(r[_YAW])))
+            for r in P
+        )
+        return Plan(
+            steps,
+            tuple(r[_SAFE] for r in P),
+            drawn,
+            (time.perf_counter() - t0) * 1e3,
+            None,
+            n,
+            float(T[best, _CUM]),
+            keep > 0 and path[0] == keep,
+            tuple(int(I[j, _REGION]) for j in path),
+        )
 
 
 _PLANNERS: dict[PlannerConfig, FootstepPlanner] = {}
 
 
-def plan_footsteps(grid: SteppableMap, request: PlanRequest, cfg: PlannerConfig | None = None) -> Plan:
+def plan_footsteps(
+    grid: SteppableMap, request: PlanRequest, cfg: PlannerConfig | None = None
+) -> Plan:
     """Plan footsteps on `grid` for `request` (paper Alg. 1); a failed `Plan` on bad input, never raises."""
     cfg = cfg or PlannerConfig()
     planner = _PLANNERS.get(cfg)
@@ -844,15 +1094,22 @@ def warm_up() -> float:
     small synthetic map, which runs every kernel with the argument types a real plan passes.
     """
     t0 = time.perf_counter()
-    grid = ground_truth_map([Block("floor", (0.3, 0.0, -0.05), (1.6, 0.8, 0.1))], (0.0, 0.0, 0.0), (-0.5, 1.1),
-                            (-0.5, 0.5), 0.01)
+    grid = ground_truth_map(
+        [Block("floor", (0.3, 0.0, -0.05), (1.6, 0.8, 0.1))],
+        (0.0, 0.0, 0.0),
+        (-0.5, 1.1),
+        (-0.5, 0.5),
+        0.01,
+    )
     planner = FootstepPlanner()
     first = planner.plan(grid, PlanRequest("right", (0.0, -0.1, 0.0, 0.0), seed=0))
     if not first.found:
         raise RuntimeError(f"planner warm-up plan failed: {first.reason}")
     f = first.footsteps[0]  # then re-plan mid-swing toward it (the swing target's kernels)
     swing = SwingState("left", (-0.1, 0.1), (f.x, f.y, f.z, f.yaw), 0.3)
-    again = planner.plan(grid, PlanRequest("right", (0.0, -0.1, 0.0, 0.0), swing=swing, goal=(1.0, 0.0), seed=1))
+    again = planner.plan(
+        grid, PlanRequest("right", (0.0, -0.1, 0.0, 0.0), swing=swing, goal=(1.0, 0.0), seed=1)
+    )
     if not again.found:
         raise RuntimeError(f"planner warm-up plan failed: {again.reason}")
     return time.perf_counter() - t0

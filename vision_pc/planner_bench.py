@@ -41,11 +41,18 @@ def obb_gap(a: Block, b: Block) -> float:
     return best
 
 
-def random_stones(seed: int, n_stones: int = 6, spacing_m: tuple[float, float] = (0.20, 0.30),
-                  offset_m: tuple[float, float] = (0.10, 0.15), yaw_max_rad: float = 0.30,
-                  top_max_m: float = 0.05, size_x_m: tuple[float, float] = (0.26, 0.36),
-                  size_y_m: tuple[float, float] = (0.20, 0.28), min_gap_m: float = 0.015,
-                  allow_shrink: bool = True) -> list[Block]:
+def random_stones(
+    seed: int,
+    n_stones: int = 6,
+    spacing_m: tuple[float, float] = (0.20, 0.30),
+    offset_m: tuple[float, float] = (0.10, 0.15),
+    yaw_max_rad: float = 0.30,
+    top_max_m: float = 0.05,
+    size_x_m: tuple[float, float] = (0.26, 0.36),
+    size_y_m: tuple[float, float] = (0.20, 0.28),
+    min_gap_m: float = 0.015,
+    allow_shrink: bool = True,
+) -> list[Block]:
     """A start platform (top z = 0, ending at x = 0.13) and `n_stones` stones, left first.
 
     Stone i is `spacing_m` ahead of stone i-1 (the stance foot at x = 0 for the first), `offset_m`
@@ -76,17 +83,27 @@ def random_stones(seed: int, n_stones: int = 6, spacing_m: tuple[float, float] =
 
 
 def random_stones_map(seed: int, **kw) -> SteppableMap:
-    return ground_truth_map(random_stones(seed, **kw), (0.0, 0.0, 0.0), MAP_X_RANGE_M, MAP_Y_RANGE_M,
-                            RESOLUTION_M)
+    return ground_truth_map(
+        random_stones(seed, **kw), (0.0, 0.0, 0.0), MAP_X_RANGE_M, MAP_Y_RANGE_M, RESOLUTION_M
+    )
 
 
 BENCH_STONES = {"size_x_m": (0.27, 0.36), "size_y_m": (0.21, 0.28)}
 
 
-def stone_poses(grid: SteppableMap, block: Block, scfg: SafetyConfig, step_m: float = 0.01,
-                yaw_step_rad: float = 0.05, yaw_max_rad: float = 0.75) -> tuple[np.ndarray, ...]:
+def stone_poses(
+    grid: SteppableMap,
+    block: Block,
+    scfg: SafetyConfig,
+    step_m: float = 0.01,
+    yaw_step_rad: float = 0.05,
+    yaw_max_rad: float = 0.75,
+) -> tuple[np.ndarray, ...]:
     """Every valid pose (x, y, z, yaw) of a dense grid over a stone: 1 cm positions, 0.05 rad yaws."""
-    hx, hy = block.size[0] / 2 - 0.06, block.size[1] / 2 - 0.06  # no sole centre nearer the edge fits
+    hx, hy = (
+        block.size[0] / 2 - 0.06,
+        block.size[1] / 2 - 0.06,
+    )  # no sole centre nearer the edge fits
     us, vs = np.arange(-hx, hx + 1e-9, step_m), np.arange(-hy, hy + 1e-9, step_m)
     u, v = (a.ravel() for a in np.meshgrid(us, vs, indexing="ij"))
     c, s = math.cos(block.yaw), math.sin(block.yaw)
@@ -97,8 +114,14 @@ def stone_poses(grid: SteppableMap, block: Block, scfg: SafetyConfig, step_m: fl
     return x[ok], y[ok], z[ok], w[ok]
 
 
-def reference_path(grid: SteppableMap, blocks: list[Block], stance: tuple, depth: int, rc: ReachabilityConfig,
-                   scfg: SafetyConfig) -> list[tuple[float, float, float, float]] | None:
+def reference_path(
+    grid: SteppableMap,
+    blocks: list[Block],
+    stance: tuple,
+    depth: int,
+    rc: ReachabilityConfig,
+    scfg: SafetyConfig,
+) -> list[tuple[float, float, float, float]] | None:
     """Exhaustive search: `depth` footsteps from `stance` = (side, pose), footstep m on stone m."""
     cands = [stone_poses(grid, blocks[i], scfg) for i in range(1, depth + 1)]
     dead: list[set[int]] = [set() for _ in range(depth)]
@@ -119,8 +142,9 @@ def reference_path(grid: SteppableMap, blocks: list[Block], stance: tuple, depth
     return dfs(0, stance[1], SIDE_SIGN[stance[0]])
 
 
-def bench_planner(n: int = 1000, seed: int = 0, n_maps: int = 50, cfg: PlannerConfig | None = None
-                  ) -> dict[str, object]:
+def bench_planner(
+    n: int = 1000, seed: int = 0, n_maps: int = 50, cfg: PlannerConfig | None = None
+) -> dict[str, object]:
     """Time `n` plans on `n_maps` seeded stepping-stone maps (a new request seed for every plan).
 
     `p50_ms`/`p99_ms` time `plan_footsteps` on maps already prepared for the planner
@@ -132,13 +156,18 @@ def bench_planner(n: int = 1000, seed: int = 0, n_maps: int = 50, cfg: PlannerCo
     """
     cfg = cfg or PlannerConfig()
     blocks = [random_stones(seed * 1000 + k, **BENCH_STONES) for k in range(n_maps)]
-    maps = [ground_truth_map(b, (0.0, 0.0, 0.0), MAP_X_RANGE_M, MAP_Y_RANGE_M, RESOLUTION_M) for b in blocks]
+    maps = [
+        ground_truth_map(b, (0.0, 0.0, 0.0), MAP_X_RANGE_M, MAP_Y_RANGE_M, RESOLUTION_M)
+        for b in blocks
+    ]
     side, pose = STANCE
     for m in maps[:3]:  # warm-up (imports, caches)
         plan_footsteps(m, PlanRequest(side, pose, seed=0), cfg)
     ref_cfg = SafetyConfig(inflation_m=cfg.safety.inflation_m + 0.0025)
-    feasible = [reference_path(m, b, STANCE, 4, cfg.reach, ref_cfg) is not None
-                for m, b in zip(maps, blocks, strict=True)]
+    feasible = [
+        reference_path(m, b, STANCE, 4, cfg.reach, ref_cfg) is not None
+        for m, b in zip(maps, blocks, strict=True)
+    ]
     times, cold, prep, found, found_feasible = [], [], [], 0, 0
     for i in range(n):
         m = maps[i % n_maps]
@@ -155,15 +184,29 @@ def bench_planner(n: int = 1000, seed: int = 0, n_maps: int = 50, cfg: PlannerCo
         found += ok
         found_feasible += ok and feasible[i % n_maps]
     return bench_entry(
-        times, footsteps=cfg.max_footsteps,
+        times,
+        footsteps=cfg.max_footsteps,
         found_rate=round(found_feasible / max(sum(feasible[i % n_maps] for i in range(n)), 1), 4),
         found_rate_all_maps=round(found / max(n, 1), 4),
         prepare_p50_ms=bench_entry(prep)["p50_ms"],
-        with_prepare_p50_ms=bench_entry(cold)["p50_ms"], with_prepare_p99_ms=bench_entry(cold)["p99_ms"],
-        map={"kind": "random-stepping-stones", "size_m": [round(MAP_X_RANGE_M[1] - MAP_X_RANGE_M[0], 3),
-                                                          round(MAP_Y_RANGE_M[1] - MAP_Y_RANGE_M[0], 3)],
-             "resolution_m": RESOLUTION_M, "maps": n_maps, "maps_feasible": int(sum(feasible)), "stones": 6,
-             "seed": seed,
-             "stone_size_m": [list(BENCH_STONES["size_x_m"]), list(BENCH_STONES["size_y_m"])],
-             "stone_yaw_max_rad": 0.3, "stone_top_max_m": 0.05, "stone_spacing_m": [0.20, 0.30]},
-        sample_budget=cfg.sample_budget, batch_size=cfg.batch_size)
+        with_prepare_p50_ms=bench_entry(cold)["p50_ms"],
+        with_prepare_p99_ms=bench_entry(cold)["p99_ms"],
+        map={
+            "kind": "random-stepping-stones",
+            "size_m": [
+                round(MAP_X_RANGE_M[1] - MAP_X_RANGE_M[0], 3),
+                round(MAP_Y_RANGE_M[1] - MAP_Y_RANGE_M[0], 3),
+            ],
+            "resolution_m": RESOLUTION_M,
+            "maps": n_maps,
+            "maps_feasible": int(sum(feasible)),
+            "stones": 6,
+            "seed": seed,
+            "stone_size_m": [list(BENCH_STONES["size_x_m"]), list(BENCH_STONES["size_y_m"])],
+            "stone_yaw_max_rad": 0.3,
+            "stone_top_max_m": 0.05,
+            "stone_spacing_m": [0.20, 0.30],
+        },
+        sample_budget=cfg.sample_budget,
+        batch_size=cfg.batch_size,
+    )

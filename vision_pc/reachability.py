@@ -68,17 +68,30 @@ class ReachabilityConfig:
     def __post_init__(self) -> None:
         bad = self.violations_of(StepLimits())
         if bad:
-            raise ValueError("reachable region exceeds the controller's StepLimits: " + "; ".join(bad))
+            raise ValueError(
+                "reachable region exceeds the controller's StepLimits: " + "; ".join(bad)
+            )
 
     def violations_of(self, lim: StepLimits) -> list[str]:
         """Where this region is not inside `lim` (empty when it is)."""
         out = []
-        if self.dx_min_m < lim.dx_min_m or self.dx_max_m > lim.dx_max_m or self.dx_min_m >= self.dx_max_m:
-            out.append(f"dx [{self.dx_min_m}, {self.dx_max_m}] not inside [{lim.dx_min_m}, {lim.dx_max_m}]")
-        if (self.lateral_min_m < lim.lateral_min_m or self.lateral_max_m > lim.lateral_max_m
-                or self.lateral_min_m >= self.lateral_max_m):
-            out.append(f"lateral [{self.lateral_min_m}, {self.lateral_max_m}] not inside "
-                       f"[{lim.lateral_min_m}, {lim.lateral_max_m}]")
+        if (
+            self.dx_min_m < lim.dx_min_m
+            or self.dx_max_m > lim.dx_max_m
+            or self.dx_min_m >= self.dx_max_m
+        ):
+            out.append(
+                f"dx [{self.dx_min_m}, {self.dx_max_m}] not inside [{lim.dx_min_m}, {lim.dx_max_m}]"
+            )
+        if (
+            self.lateral_min_m < lim.lateral_min_m
+            or self.lateral_max_m > lim.lateral_max_m
+            or self.lateral_min_m >= self.lateral_max_m
+        ):
+            out.append(
+                f"lateral [{self.lateral_min_m}, {self.lateral_max_m}] not inside "
+                f"[{lim.lateral_min_m}, {lim.lateral_max_m}]"
+            )
         for name in ("dyaw_max_rad", "dz_max_m", "distance_max_m", "retarget_speed_max_mps"):
             if not 0 < getattr(self, name) <= getattr(lim, name):
                 out.append(f"{name}={getattr(self, name)} not in (0, {getattr(lim, name)}]")
@@ -113,7 +126,9 @@ def step_to_world(sup_x, sup_y, sup_yaw, dx, dy, dyaw) -> tuple[np.ndarray, np.n
     return sup_x + c * dx - s * dy, sup_y + s * dx + c * dy, wrap_angle(np.add(sup_yaw, dyaw))
 
 
-def sole_separation(dx, dy, dyaw, length: float = SOLE_LENGTH_M, width: float = SOLE_WIDTH_M) -> np.ndarray:
+def sole_separation(
+    dx, dy, dyaw, length: float = SOLE_LENGTH_M, width: float = SOLE_WIDTH_M
+) -> np.ndarray:
     """Separating-axis gap [m] between the support sole (at the origin) and a sole at (dx, dy, dyaw).
 
     The largest gap of the projections on the four edge normals: > 0 means disjoint, and the true
@@ -153,7 +168,9 @@ def reachable(dx, dy, dyaw, dz, side_new, cfg: ReachabilityConfig | StepLimits) 
 # Scalar checks (what the Step Data Buffer checks; used by tests and for diagnostics)
 
 
-def step_violations(prev: tuple, new: tuple, lim: StepLimits | ReachabilityConfig | None = None) -> list[str]:
+def step_violations(
+    prev: tuple, new: tuple, lim: StepLimits | ReachabilityConfig | None = None
+) -> list[str]:
     """Why footstep `new` = (side, x, y, z, yaw) is not allowed after `prev` (empty list: allowed)."""
     lim = lim or StepLimits()
     out = []
@@ -184,12 +201,18 @@ def step_violations(prev: tuple, new: tuple, lim: StepLimits | ReachabilityConfi
     return out
 
 
-def retarget_violations(swing_xy: tuple[float, float], old_target_xy: tuple[float, float],
-                        new_target_xy: tuple[float, float], remaining_s: float,
-                        lim: StepLimits | ReachabilityConfig | None = None) -> list[str]:
+def retarget_violations(
+    swing_xy: tuple[float, float],
+    old_target_xy: tuple[float, float],
+    new_target_xy: tuple[float, float],
+    remaining_s: float,
+    lim: StepLimits | ReachabilityConfig | None = None,
+) -> list[str]:
     """Why moving the current swing's landing target from `old` to `new` is not allowed mid-swing."""
     lim = lim or StepLimits()
-    moved = math.hypot(new_target_xy[0] - old_target_xy[0], new_target_xy[1] - old_target_xy[1]) > 1e-9
+    moved = (
+        math.hypot(new_target_xy[0] - old_target_xy[0], new_target_xy[1] - old_target_xy[1]) > 1e-9
+    )
     if not moved:
         return []
     if remaining_s < lim.retarget_lock_s:

@@ -50,17 +50,28 @@ class SafetyConfig:
     ring_points_long: int = 3  # points per long side of a ring, corners excluded
     ring_points_short: int = 1  # points per short side of a ring, corners excluded
     rbf_sigma_m: float = 0.12  # RBF width of the test-point weights (distance from the sole centre)
-    grade_distance_m: float = 0.04  # a point's indicator grows (concavely) with its edge distance up
+    grade_distance_m: float = (
+        0.04  # a point's indicator grows (concavely) with its edge distance up
+    )
     #                                 to this; 0 gives the paper's plain 0/1 indicator
 
     def __post_init__(self) -> None:
         if self.cover_nx < 1 or self.cover_ny < 1:
             raise ValueError("cover_nx and cover_ny must be >= 1")
-        if self.inflation_m < 0 or self.edge_slack_cells < 0 or self.rbf_sigma_m <= 0 or self.grade_distance_m < 0:
-            raise ValueError("inflation_m, edge_slack_cells, grade_distance_m must be >= 0 and rbf_sigma_m > 0")
+        if (
+            self.inflation_m < 0
+            or self.edge_slack_cells < 0
+            or self.rbf_sigma_m <= 0
+            or self.grade_distance_m < 0
+        ):
+            raise ValueError(
+                "inflation_m, edge_slack_cells, grade_distance_m must be >= 0 and rbf_sigma_m > 0"
+            )
         if self.grade_distance_m > self.sole_width_m / 2:
-            raise ValueError("grade_distance_m must be <= half the sole width (the centre of a valid sole "
-                             "is then always fully graded)")
+            raise ValueError(
+                "grade_distance_m must be <= half the sole width (the centre of a valid sole "
+                "is then always fully graded)"
+            )
         if any(m <= 0 for m in self.ring_margins_m):
             raise ValueError("ring_margins_m must be > 0")
 
@@ -103,8 +114,9 @@ def sole_points(x, y, yaw, local: np.ndarray) -> np.ndarray:
 # Plain reference implementations (one pose or a batch of poses; use SteppableMap.query)
 
 
-def validity_test(grid: SteppableMap, x, y, yaw, cfg: SafetyConfig | None = None
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def validity_test(
+    grid: SteppableMap, x, y, yaw, cfg: SafetyConfig | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """ValidityTest(q, G) for poses (N,): (valid, region id or -1, z of the sole centre or NaN)."""
     cfg = cfg or SafetyConfig()
     pts, radius = cover_layout(cfg)
@@ -123,7 +135,9 @@ def indicator_grade(edge_distance_m: np.ndarray, cfg: SafetyConfig) -> np.ndarra
     return 1.0 - r * r
 
 
-def safety_score(grid: SteppableMap, x, y, yaw, region, cfg: SafetyConfig | None = None) -> np.ndarray:
+def safety_score(
+    grid: SteppableMap, x, y, yaw, region, cfg: SafetyConfig | None = None
+) -> np.ndarray:
     """Eq. 2 for single footsteps (N,): RBF-weighted (graded) count of test points on `region`, in [0, 1]."""
     cfg = cfg or SafetyConfig()
     pts, w = safety_point_layout(cfg)
@@ -155,7 +169,14 @@ def evaluator_layout(cfg: SafetyConfig) -> tuple:
     cover, radius = cover_layout(cfg)
     tp, w = safety_point_layout(cfg)
     local = np.concatenate([cover, tp[1:]])  # ring points only: the centre is inside the footprint
-    return local[:, 0].copy(), local[:, 1].copy(), radius, len(cover), w[1:].astype(np.float64), float(w[0])
+    return (
+        local[:, 0].copy(),
+        local[:, 1].copy(),
+        radius,
+        len(cover),
+        w[1:].astype(np.float64),
+        float(w[0]),
+    )
 
 
 class FootprintEvaluator:
@@ -173,7 +194,9 @@ class FootprintEvaluator:
         x0, y0, myaw = grid.pose_world
         self.map_yaw = float(myaw)
         c, s = math.cos(myaw), math.sin(myaw)
-        lx, ly, self.need_edge_m, self.n_cover, self._w_ring, self._w_centre = layout or evaluator_layout(cfg)
+        lx, ly, self.need_edge_m, self.n_cover, self._w_ring, self._w_centre = (
+            layout or evaluator_layout(cfg)
+        )
         self._ones_cover = np.ones(self.n_cover)
         self.need_edge_m += cfg.edge_slack_cells * res
         # a border wide enough that every footprint point of a sole centred on the map is inside
@@ -181,7 +204,10 @@ class FootprintEvaluator:
         pad = int(math.ceil(float(np.hypot(lx, ly).max()) / res)) + 2
         # world (x, y) -> padded cell coordinates (u, v) = A @ (x, y) + b
         self._a = (c / res, s / res, -s / res, c / res)
-        self._b = ((-c * x0 - s * y0 - grid.x_min_m) / res + pad, (s * x0 - c * y0 - grid.y_min_m) / res + pad)
+        self._b = (
+            (-c * x0 - s * y0 - grid.x_min_m) / res + pad,
+            (s * x0 - c * y0 - grid.y_min_m) / res + pad,
+        )
         self._cmin, self._cumax, self._cvmax = float(pad), nx + pad - 1e-6, ny + pad - 1e-6
         self._w = nx + 2 * pad
         self._umax, self._vmax = nx + 2 * pad - 1.0, ny + 2 * pad - 1.0
@@ -190,7 +216,9 @@ class FootprintEvaluator:
         self._h = _padded(grid.height, pad, np.nan, np.float32)
         # the region id where the edge distance clears a cover disc, -2 elsewhere: one lookup per
         # cover point tests both "same region" and "far enough from the edge"
-        self._deep = np.where(self._ed >= self.need_edge_m, self._reg, np.int16(-2)).astype(np.int16)
+        self._deep = np.where(self._ed >= self.need_edge_m, self._reg, np.int16(-2)).astype(
+            np.int16
+        )
         self._centre_edge_m = -1.0
         self._centre_lab = self._reg
         self._grade = indicator_grade(self._ed, cfg)
@@ -203,7 +231,9 @@ class FootprintEvaluator:
 
     def _flat(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Map-frame cell coordinates -> flat indices into the padded grids."""
-        j = np.minimum(np.maximum(u, 0.0), self._umax).astype(np.intp)  # truncation == floor for u >= 0
+        j = np.minimum(np.maximum(u, 0.0), self._umax).astype(
+            np.intp
+        )  # truncation == floor for u >= 0
         i = np.minimum(np.maximum(v, 0.0), self._vmax).astype(np.intp)
         i *= self._w
         i += j
@@ -229,7 +259,9 @@ class FootprintEvaluator:
         """Padded flat grid: the region id where the edge distance is at least `min_edge_m`, else -1."""
         if min_edge_m != self._centre_edge_m:
             self._centre_edge_m = min_edge_m
-            self._centre_lab = np.where(self._ed >= min_edge_m, self._reg, np.int16(-1)).astype(np.int16)
+            self._centre_lab = np.where(self._ed >= min_edge_m, self._reg, np.int16(-1)).astype(
+                np.int16
+            )
         return self._centre_lab
 
     def tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -242,22 +274,27 @@ class FootprintEvaluator:
         geo = np.array([*a, *b, self._w, self._umax, self._vmax, self.map_yaw, 1.0 / self.res])
         return self._reg, self._deep, self._grade, self._h, geo
 
-    def centre_region(self, x: np.ndarray, y: np.ndarray, min_edge_m: float) -> tuple[np.ndarray, np.ndarray]:
+    def centre_region(
+        self, x: np.ndarray, y: np.ndarray, min_edge_m: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Region id at points whose edge distance is at least `min_edge_m` (-1 elsewhere), and height."""
         self.centre_label(min_edge_m)
         u, v = self.to_cells(x, y)
         k = self._flat(u, v)
         return self._centre_lab[k], self._h[k]
 
-    def footprints(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, rid0: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:
+    def footprints(
+        self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, rid0: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """ValidityTest (given the centre's region `rid0`) and Eq. 2 score for poses (N,).
 
         Poses whose centre is not on a steppable cell (`rid0` < 0) come out invalid with a score of 0.
         """
         x, y = np.asarray(x, float), np.asarray(y, float)
         rid0 = np.asarray(rid0)
-        if (rid0 < 0).any():  # their points may lie beyond the padding: move those centres onto the map
+        if (
+            rid0 < 0
+        ).any():  # their points may lie beyond the padding: move those centres onto the map
             u, v = self.to_cells(x, y)
             u = np.minimum(np.maximum(u, self._cmin), self._cumax)
             v = np.minimum(np.maximum(v, self._cmin), self._cvmax)

@@ -457,8 +457,16 @@ def segment_planes(
                 continue
             # a piece split off by noise that lies on a plane this component already gave is that
             # plane (measured: noisy 30 cm stones came out as two interleaved coplanar regions)
-            same = next((q for q in mine if math.hypot(pa - planes[q].a, pb - planes[q].b) <= tan_same
-                         and abs(planes[q].a * xm + planes[q].b * ym + planes[q].c - zm) <= cfg.plane_tol_m), None)
+            same = next(
+                (
+                    q
+                    for q in mine
+                    if math.hypot(pa - planes[q].a, pb - planes[q].b) <= tan_same
+                    and abs(planes[q].a * xm + planes[q].b * ym + planes[q].c - zm)
+                    <= cfg.plane_tol_m
+                ),
+                None,
+            )
             if same is not None:
                 out[psl][pm & (out[psl] < 0)] = same
                 continue
@@ -523,7 +531,9 @@ def _merge_coplanar_neighbours(
     lut = np.array([new_id[root(i)] for i in range(len(planes))], np.int32)
     out = np.where(out >= 0, lut[np.maximum(out, 0)], -1).astype(out.dtype)
     cells = np.bincount(out[out >= 0].ravel(), minlength=len(roots))
-    merged = [dataclasses.replace(planes[r], id=new_id[r], n_cells=int(cells[new_id[r]])) for r in roots]
+    merged = [
+        dataclasses.replace(planes[r], id=new_id[r], n_cells=int(cells[new_id[r]])) for r in roots
+    ]
     return merged, out
 
 

@@ -31,7 +31,9 @@ STONE_Y_M = 0.125  # [m] lateral offset of the stepping stones' centres
 MIN_GAP_M = 0.03  # [m] plan-view gap between stones (the map separates >= 2-3 cm)
 
 
-def _slab(bid: str, x0: float, x1: float, y: float, width: float, top: float = 0.0, depth: float = 0.1) -> Block:
+def _slab(
+    bid: str, x0: float, x1: float, y: float, width: float, top: float = 0.0, depth: float = 0.1
+) -> Block:
     return Block(bid, ((x0 + x1) / 2, y, top - depth / 2), (x1 - x0, width, depth))
 
 
@@ -47,7 +49,9 @@ def _obb_gap(a: Block, b: Block) -> float:
     return best
 
 
-def _stones(seed: int, name: str, n: int = 11, spacing: float = 0.30) -> tuple[list[Block], list[tuple]]:
+def _stones(
+    seed: int, name: str, n: int = 11, spacing: float = 0.30
+) -> tuple[list[Block], list[tuple]]:
     """Stones alternating left/right, one per footstep, `spacing` forward per footstep.
 
     Each stone is longer than the sole (0.28–0.34 m vs 0.22 m) and wider (0.19–0.21 m vs 0.13 m):
@@ -88,16 +92,25 @@ def _stones(seed: int, name: str, n: int = 11, spacing: float = 0.30) -> tuple[l
 def flat(seed: int = 0) -> Course:
     del seed  # nothing to randomise
     return Course(
-        name="flat", blocks=(_slab("ground", -1.0, 10.0, 0.0, 2.0),), start=(0.0, 0.0, 0.0), goal=(3.0, 0.0),
-        stride_m=0.3, step_time_s=0.5,
+        name="flat",
+        blocks=(_slab("ground", -1.0, 10.0, 0.0, 2.0),),
+        start=(0.0, 0.0, 0.0),
+        goal=(3.0, 0.0),
+        stride_m=0.3,
+        step_time_s=0.5,
     )
 
 
 def stepping_stones(seed: int = 0) -> Course:
     blocks, footholds = _stones(seed, "stepping-stones")
     return Course(
-        name="stepping-stones", blocks=tuple(blocks), start=(0.0, 0.0, 0.0),
-        goal=(footholds[-1][1] - 0.05, 0.0), floor_z=PIT_FLOOR_Z, stride_m=0.3, step_time_s=0.8,
+        name="stepping-stones",
+        blocks=tuple(blocks),
+        start=(0.0, 0.0, 0.0),
+        goal=(footholds[-1][1] - 0.05, 0.0),
+        floor_z=PIT_FLOOR_Z,
+        stride_m=0.3,
+        step_time_s=0.8,
         footholds=tuple(footholds),
     )
 
@@ -109,10 +122,24 @@ def _moving(seed: int, shift_m: float, name: str) -> Course:
     sign = 1.0 if rng.random() < 0.5 else -1.0
     b = blocks[k]
     blocks[k] = Block(b.id, b.center, b.size, b.yaw, movable=True)
-    ev = Event("shift_block", b.id, (0.0, sign * shift_m, 0.0), delay_s=0.1, duration_s=0.1, swing_onto=b.id)
+    ev = Event(
+        "shift_block",
+        b.id,
+        (0.0, sign * shift_m, 0.0),
+        delay_s=0.1,
+        duration_s=0.1,
+        swing_onto=b.id,
+    )
     return Course(
-        name=name, blocks=tuple(blocks), start=(0.0, 0.0, 0.0), goal=(footholds[-1][1] - 0.05, 0.0),
-        floor_z=PIT_FLOOR_Z, events=(ev,), stride_m=0.3, step_time_s=0.8, footholds=tuple(footholds),
+        name=name,
+        blocks=tuple(blocks),
+        start=(0.0, 0.0, 0.0),
+        goal=(footholds[-1][1] - 0.05, 0.0),
+        floor_z=PIT_FLOOR_Z,
+        events=(ev,),
+        stride_m=0.3,
+        step_time_s=0.8,
+        footholds=tuple(footholds),
     )
 
 
@@ -150,8 +177,14 @@ def narrow_path(seed: int = 0) -> Course:
     footholds.append((nxt, xf, 0.10 if nxt == "left" else -0.10, 0.0, 0.0))
     footholds.append((other, xf, 0.10 if other == "left" else -0.10, 0.0, 0.0))
     return Course(
-        name="narrow-path", blocks=(start, beam, end), start=(0.0, 0.0, 0.0), goal=(xf - 0.05, 0.0),
-        floor_z=PIT_FLOOR_Z, stride_m=0.25, step_time_s=0.8, footholds=tuple(footholds),
+        name="narrow-path",
+        blocks=(start, beam, end),
+        start=(0.0, 0.0, 0.0),
+        goal=(xf - 0.05, 0.0),
+        floor_z=PIT_FLOOR_Z,
+        stride_m=0.25,
+        step_time_s=0.8,
+        footholds=tuple(footholds),
     )
 
 
@@ -172,8 +205,13 @@ def stairs(seed: int = 0) -> Course:
     footholds.append((nxt, x0 + 0.2, 0.10 if nxt == "left" else -0.10, top, 0.0))
     footholds.append((other, x0 + 0.2, 0.10 if other == "left" else -0.10, top, 0.0))
     return Course(
-        name="stairs", blocks=tuple(blocks), start=(0.0, 0.0, 0.0), goal=(x0 + 0.15, 0.0),
-        stride_m=0.3, step_time_s=0.8, footholds=tuple(footholds),
+        name="stairs",
+        blocks=tuple(blocks),
+        start=(0.0, 0.0, 0.0),
+        goal=(x0 + 0.15, 0.0),
+        stride_m=0.3,
+        step_time_s=0.8,
+        footholds=tuple(footholds),
     )
 
 
@@ -187,7 +225,9 @@ BUILTIN: dict[str, Callable[[int], Course]] = {
 }
 
 
-def footholds_from_geometry(course: Course, stride_m: float | None = None, margin_m: float = 0.03) -> list[tuple]:
+def footholds_from_geometry(
+    course: Course, stride_m: float | None = None, margin_m: float = 0.03
+) -> list[tuple]:
     """A foothold list for any course: the built-in list, or a greedy walk over the block tops.
 
     From the start stance, each next footstep (alternating, left first) goes to the block top point
@@ -201,7 +241,10 @@ def footholds_from_geometry(course: Course, stride_m: float | None = None, margi
     half_w = course.step_width_m / 2
     ux, uy = math.cos(yaw0), math.sin(yaw0)
     out: list[tuple] = []
-    pos = {"left": (x0 - half_w * uy, y0 + half_w * ux), "right": (x0 + half_w * uy, y0 - half_w * ux)}
+    pos = {
+        "left": (x0 - half_w * uy, y0 + half_w * ux),
+        "right": (x0 + half_w * uy, y0 - half_w * ux),
+    }
     side = "left"
     reach = SOLE_LENGTH_M / 2 + margin_m
     for _ in range(200):
@@ -226,7 +269,9 @@ def footholds_from_geometry(course: Course, stride_m: float | None = None, margi
             break
         out.append((side, float(best[1]), float(best[2]), float(best[3]), float(best[4])))
         pos[side] = (best[1], best[2])
-        mid_along = ((pos["left"][0] + pos["right"][0]) / 2 - x0) * ux + ((pos["left"][1] + pos["right"][1]) / 2 - y0) * uy
+        mid_along = ((pos["left"][0] + pos["right"][0]) / 2 - x0) * ux + (
+            (pos["left"][1] + pos["right"][1]) / 2 - y0
+        ) * uy
         if mid_along > (course.goal[0] - x0) + 0.05 and len(out) >= 2:
             break
         side = "right" if side == "left" else "left"

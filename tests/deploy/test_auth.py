@@ -281,8 +281,14 @@ def test_committed_files_load_hold_no_secrets_and_share_one_acl() -> None:
     assert set(deny_lists) == {"auth-vision-connect.json5", "auth-camera.json5"}
     for name, acl in deny_lists.items():
         (rule,) = acl["rules"]
-        assert rule["permission"] == "deny" and rule["flows"] == ["ingress"] and "put" in rule["messages"]
-        assert zenoh.KeyExpr("stepstone/*/vision/**") in [zenoh.KeyExpr(k) for k in rule["key_exprs"]]
+        assert (
+            rule["permission"] == "deny"
+            and rule["flows"] == ["ingress"]
+            and "put" in rule["messages"]
+        )
+        assert zenoh.KeyExpr("stepstone/*/vision/**") in [
+            zenoh.KeyExpr(k) for k in rule["key_exprs"]
+        ]
         assert "stepstone/*/control" in rule["key_exprs"]
         (subject,) = acl["subjects"]
         assert set(subject["usernames"]) == set(USERS), name

@@ -41,15 +41,41 @@ def _unprivileged() -> None:
     resource.setrlimit(resource.RLIMIT_MEMLOCK, (64 * 1024, 64 * 1024))
 
 
-def _motion(tmp_path: Path, *args: str, preexec=None, wait_peers: float = 0.5,
-            timeout_s: float = 1.0) -> tuple[subprocess.Popen, Path]:
+def _motion(
+    tmp_path: Path, *args: str, preexec=None, wait_peers: float = 0.5, timeout_s: float = 1.0
+) -> tuple[subprocess.Popen, Path]:
     summary = tmp_path / f"summary-{time.monotonic_ns()}.json"
-    cmd = [sys.executable, "-m", "shared.cli", "motion", "--course", "flat", "--mode", "realtime",
-           "--wait-peers", str(wait_peers), "--timeout", str(timeout_s), "--summary", str(summary),
-           "--listen", "tcp/127.0.0.1:0", "--robot", f"rt{os.getpid()}", *args]
+    cmd = [
+        sys.executable,
+        "-m",
+        "shared.cli",
+        "motion",
+        "--course",
+        "flat",
+        "--mode",
+        "realtime",
+        "--wait-peers",
+        str(wait_peers),
+        "--timeout",
+        str(timeout_s),
+        "--summary",
+        str(summary),
+        "--listen",
+        "tcp/127.0.0.1:0",
+        "--robot",
+        f"rt{os.getpid()}",
+        *args,
+    ]
     env = dict(os.environ, PYTHONUNBUFFERED="1", MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
-                         env=env, preexec_fn=preexec)
+    p = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        preexec_fn=preexec,
+    )
     return p, summary
 
 
@@ -77,8 +103,11 @@ def _thread_cpus(pid: int) -> dict[int, set[int]]:
             text = Path(f"/proc/{pid}/task/{tid}/status").read_text()
         except OSError:
             continue  # the thread ended meanwhile
-        spec = next(ln.split(":", 1)[1].strip() for ln in text.splitlines()
-                    if ln.startswith("Cpus_allowed_list:"))
+        spec = next(
+            ln.split(":", 1)[1].strip()
+            for ln in text.splitlines()
+            if ln.startswith("Cpus_allowed_list:")
+        )
         cpus: set[int] = set()
         for part in spec.split(","):
             lo, _, hi = part.partition("-")
@@ -158,8 +187,10 @@ def test_fifo_as_root_makes_the_loop_thread_fifo_and_only_it(tmp_path: Path) -> 
     lines: list[str] = []
     try:
         assert _read_until(p, "mode realtime", lines), "".join(lines)
-        policies = {int(t): os.sched_getscheduler(int(t)) & ~os.SCHED_RESET_ON_FORK
-                    for t in os.listdir(f"/proc/{p.pid}/task")}
+        policies = {
+            int(t): os.sched_getscheduler(int(t)) & ~os.SCHED_RESET_ON_FORK
+            for t in os.listdir(f"/proc/{p.pid}/task")
+        }
         p.send_signal(signal.SIGTERM)
         out = _finish(p, lines)
     finally:
@@ -180,8 +211,22 @@ def test_run_passes_the_core_fifo_and_rotation_flags_through(capsys) -> None:
     from shared.cli import build_parser
 
     ns = build_parser().parse_args(
-        ["run", "--course", "flat", "--motion-core", "1", "--vision-core", "0", "--fifo", "80",
-         "--log-rotate-mb", "5", "--log-keep", "3"])
+        [
+            "run",
+            "--course",
+            "flat",
+            "--motion-core",
+            "1",
+            "--vision-core",
+            "0",
+            "--fifo",
+            "80",
+            "--log-rotate-mb",
+            "5",
+            "--log-keep",
+            "3",
+        ]
+    )
     assert isinstance(ns, argparse.Namespace)
     cmds = process_commands(ns, "/tmp/s.json", "/tmp/l.mcap")
     m = cmds["motion"]
@@ -192,6 +237,7 @@ def test_run_passes_the_core_fifo_and_rotation_flags_through(capsys) -> None:
     assert callable(pin_preexec(CORE))
     assert pin_preexec(None) is None
     assert pin_preexec(10_000) is None and "warning: core 10000" in capsys.readouterr().out
-    motion = build_parser().parse_args(["motion", "--course", "flat", "--core", "0", "--fifo", "5",
-                                        "--no-mlock"])
+    motion = build_parser().parse_args(
+        ["motion", "--course", "flat", "--core", "0", "--fifo", "5", "--no-mlock"]
+    )
     assert (motion.core, motion.fifo, motion.no_mlock) == (0, 5, True)

@@ -23,7 +23,11 @@ def test_walk_across_an_impaired_link_completes_or_stops_safely(tmp_path):
     if not ok:
         pytest.skip(f"network namespaces unavailable: {why}")
     imp = Impairment(delay_ms=20.0, jitter_ms=5.0, loss_pct=5.0, seed=3)
-    eps = {"motion": "tcp/10.77.0.1:7447", "vision": "tcp/10.77.0.2:7448", "camera": "tcp/10.77.0.2:7449"}
+    eps = {
+        "motion": "tcp/10.77.0.1:7447",
+        "vision": "tcp/10.77.0.2:7448",
+        "camera": "tcp/10.77.0.2:7449",
+    }
     side = {"motion": "a", "vision": "b", "camera": "b"}
     common = ["--course", "stepping-stones", "--seed", "1", "--mode", "lockstep"]
     summary = tmp_path / "summary.json"
@@ -37,8 +41,13 @@ def test_walk_across_an_impaired_link_completes_or_stops_safely(tmp_path):
                     bus += ["--connect", ep]
             extra = ["--summary", str(summary), "--timeout", "40"] if name == "motion" else []
             out = (tmp_path / f"{name}.out").open("w")
-            procs[name] = net.popen(side[name], [*cli, name, *common, *bus, *extra], stdout=out,
-                                    stderr=subprocess.STDOUT, env=ENV)
+            procs[name] = net.popen(
+                side[name],
+                [*cli, name, *common, *bus, *extra],
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                env=ENV,
+            )
         try:
             rc = procs["motion"].wait(400)
         except subprocess.TimeoutExpired:

@@ -24,8 +24,9 @@ from shared.bus import free_tcp_port
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[2]
-ENV = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), PYTHONUNBUFFERED="1",
-           RUST_LOG="error")
+ENV = dict(
+    os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), PYTHONUNBUFFERED="1", RUST_LOG="error"
+)
 
 
 def readme_blocks() -> list[list[str]]:
@@ -35,7 +36,11 @@ def readme_blocks() -> list[list[str]]:
     blocks = []
     for body in re.findall(r"```sh\n(.*?)```", section, re.S):
         joined = body.replace("\\\n", " ")
-        cmds = [ln.strip() for ln in joined.splitlines() if ln.strip() and not ln.strip().startswith("#")]
+        cmds = [
+            ln.strip()
+            for ln in joined.splitlines()
+            if ln.strip() and not ln.strip().startswith("#")
+        ]
         blocks.append(cmds)
     return blocks
 
@@ -54,9 +59,11 @@ def _run_block(cmds: list[str], tmp: Path) -> tuple[int, str]:
     zdir = tmp / "zenoh"
 
     def sub(c: str) -> str:
-        return (c.replace("192.0.2.10:7447", f"127.0.0.1:{pm}")
-                .replace("127.0.0.1:7448", f"127.0.0.1:{pv}")
-                .replace("/etc/stepstone/zenoh", str(zdir)))
+        return (
+            c.replace("192.0.2.10:7447", f"127.0.0.1:{pm}")
+            .replace("127.0.0.1:7448", f"127.0.0.1:{pv}")
+            .replace("/etc/stepstone/zenoh", str(zdir))
+        )
 
     procs: dict[str, subprocess.Popen] = {}
     outs: dict[str, Path] = {}
@@ -64,8 +71,9 @@ def _run_block(cmds: list[str], tmp: Path) -> tuple[int, str]:
         for c in cmds:
             argv = shlex.split(sub(c))
             if argv[0] == "deploy/make_credentials.sh":
-                r = subprocess.run(["bash", *argv], cwd=ROOT, capture_output=True, text=True,
-                                   timeout=60)
+                r = subprocess.run(
+                    ["bash", *argv], cwd=ROOT, capture_output=True, text=True, timeout=60
+                )
                 assert r.returncode == 0, r.stderr
                 for f in zdir.glob("*.json5"):  # the rendered files name the vision port too
                     f.write_text(f.read_text().replace("127.0.0.1:7448", f"127.0.0.1:{pv}"))
@@ -73,9 +81,13 @@ def _run_block(cmds: list[str], tmp: Path) -> tuple[int, str]:
             assert argv[0] == "stepstone", c
             name = argv[1]
             outs[name] = tmp / f"{name}.out"
-            procs[name] = subprocess.Popen([sys.executable, "-m", "shared.cli", *argv[1:]], cwd=ROOT,
-                                           env=ENV, stdout=outs[name].open("w"),
-                                           stderr=subprocess.STDOUT)
+            procs[name] = subprocess.Popen(
+                [sys.executable, "-m", "shared.cli", *argv[1:]],
+                cwd=ROOT,
+                env=ENV,
+                stdout=outs[name].open("w"),
+                stderr=subprocess.STDOUT,
+            )
             time.sleep(0.5)
         rc = procs["motion"].wait(240)
     finally:

@@ -27,10 +27,14 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _sample(t: float, rss_mb: dict[str, float], ticks: int, overruns: int) -> dict:
-    return {"t_s": t, "rss_kb": {k: int(v * 1024) for k, v in rss_mb.items()},
-            "motion": {"ticks": float(ticks), "overruns": float(overruns), "skipped": 0.0},
-            "alive": {"camera": True, "vision": True, "motion": True}, "log_bytes": 1000,
-            "log_files": 1}
+    return {
+        "t_s": t,
+        "rss_kb": {k: int(v * 1024) for k, v in rss_mb.items()},
+        "motion": {"ticks": float(ticks), "overruns": float(overruns), "skipped": 0.0},
+        "alive": {"camera": True, "vision": True, "motion": True},
+        "log_bytes": 1000,
+        "log_files": 1,
+    }
 
 
 def test_report_compares_the_first_and_last_minute_and_rates_each_minute(tmp_path: Path) -> None:
@@ -40,12 +44,25 @@ def test_report_compares_the_first_and_last_minute_and_rates_each_minute(tmp_pat
     for k in range(19):
         t = 10.0 * k
         over = sum(30 * (m + 1) * min(max(t - 60 * m, 0), 60) / 60 for m in range(3))
-        samples.append(_sample(t, {"camera": 150, "vision": 200, "motion": 100 + t / 18},
-                               int(500 * t), int(round(over))))
+        samples.append(
+            _sample(
+                t,
+                {"camera": 150, "vision": 200, "motion": 100 + t / 18},
+                int(500 * t),
+                int(round(over)),
+            )
+        )
     log = tmp_path / "x.mcap"
-    rep = build_report(samples, 180.0, summary={"result": "stopped", "steps": [{"index": 0}]},
-                       log_first=log, bound_bytes=2000, max_growth_pct=5.0, exits={},
-                       course={"name": "c", "blocks": [1, 2, 3], "goal": {"x": 1.0}})
+    rep = build_report(
+        samples,
+        180.0,
+        summary={"result": "stopped", "steps": [{"index": 0}]},
+        log_first=log,
+        bound_bytes=2000,
+        max_growth_pct=5.0,
+        exits={},
+        course={"name": "c", "blocks": [1, 2, 3], "goal": {"x": 1.0}},
+    )
     mot = rep["memory"]["motion"]
     assert mot["first_window_mb"] == pytest.approx(100 + 30 / 18, abs=0.1)  # mean of t = 0..60
     assert mot["last_window_mb"] == pytest.approx(100 + 150 / 18, abs=0.1)  # mean of t = 120..180
@@ -82,9 +99,29 @@ def test_short_soak_rotates_a_bounded_log_and_samples_every_process(tmp_path: Pa
     out = tmp_path / "soak"
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), PYTHONUNBUFFERED="1")
     p = subprocess.run(
-        [sys.executable, "-m", "shared.cli", "soak", "--minutes", "0.4", "--sample-s", "1",
-         "--log-rotate-mb", "0.25", "--log-keep", "3", "--out", str(out), "--quiet"],
-        capture_output=True, text=True, timeout=300, cwd=ROOT, env=env)
+        [
+            sys.executable,
+            "-m",
+            "shared.cli",
+            "soak",
+            "--minutes",
+            "0.4",
+            "--sample-s",
+            "1",
+            "--log-rotate-mb",
+            "0.25",
+            "--log-keep",
+            "3",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+        env=env,
+    )
     assert p.returncode in (0, 1), p.stdout[-3000:] + p.stderr[-3000:]
     rep = json.loads((out / "soak-report.json").read_text())
     assert "[soak] done" in p.stdout

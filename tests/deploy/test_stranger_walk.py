@@ -42,8 +42,9 @@ pytestmark = [
 ]
 ROOT = Path(__file__).resolve().parents[2]
 MARKER = 10**9
-ENV = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), PYTHONUNBUFFERED="1",
-           RUST_LOG="error")
+ENV = dict(
+    os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), PYTHONUNBUFFERED="1", RUST_LOG="error"
+)
 CLI = [sys.executable, "-m", "shared.cli"]
 
 
@@ -71,12 +72,18 @@ def _stop(p: subprocess.Popen) -> None:
 def guarded_walk(tmp_path_factory: pytest.TempPathFactory) -> dict:
     tmp = tmp_path_factory.mktemp("stranger")
     creds = tmp / "zenoh"
-    r = subprocess.run(["bash", str(ROOT / "deploy" / "make_credentials.sh"), str(creds)],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        ["bash", str(ROOT / "deploy" / "make_credentials.sh"), str(creds)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 0, r.stderr
     pw = dict(ln.split(":", 1) for ln in (creds / "users.txt").read_text().splitlines())
     wrong = tmp / "wrong-password.json5"
-    wrong.write_text((creds / "auth-vision-connect.json5").read_text().replace(pw["vision"], "0" * 32))
+    wrong.write_text(
+        (creds / "auth-vision-connect.json5").read_text().replace(pw["vision"], "0" * 32)
+    )
     pm, pv = free_tcp_port(), free_tcp_port()
     motion_ep, vision_ep = f"tcp/127.0.0.1:{pm}", f"tcp/127.0.0.1:{pv}"
     robot = f"guarded{os.getpid()}"
@@ -87,33 +94,108 @@ def guarded_walk(tmp_path_factory: pytest.TempPathFactory) -> dict:
 
     def start(name: str, cmd: list[str]) -> None:
         outs[name] = tmp / f"{name}.out"
-        procs[name] = subprocess.Popen(cmd, env=ENV, cwd=ROOT, stdout=outs[name].open("w"),
-                                       stderr=subprocess.STDOUT)
+        procs[name] = subprocess.Popen(
+            cmd, env=ENV, cwd=ROOT, stdout=outs[name].open("w"), stderr=subprocess.STDOUT
+        )
 
-    peer = [sys.executable, str(ROOT / "tests" / "rogue_peer.py"), "--mode", "stranger",
-            "--robot", robot, "--max-s", "300", "--rate", "200"]
+    peer = [
+        sys.executable,
+        str(ROOT / "tests" / "rogue_peer.py"),
+        "--mode",
+        "stranger",
+        "--robot",
+        robot,
+        "--max-s",
+        "300",
+        "--rate",
+        "200",
+    ]
     try:
-        start("motion", [*CLI, "motion", *common, "--zenoh-config", str(creds / "acl-motion-listen.json5"),
-                         "--listen", motion_ep, "--summary", str(summary), "--log", str(mcap),
-                         "--timeout", "40"])
+        start(
+            "motion",
+            [
+                *CLI,
+                "motion",
+                *common,
+                "--zenoh-config",
+                str(creds / "acl-motion-listen.json5"),
+                "--listen",
+                motion_ep,
+                "--summary",
+                str(summary),
+                "--log",
+                str(mcap),
+                "--timeout",
+                "40",
+            ],
+        )
         assert _wait_port(pm), outs["motion"].read_text()
-        start("vision", [*CLI, "vision", *common, "--zenoh-config", str(creds / "auth-vision-connect.json5"),
-                         "--connect", motion_ep, "--listen", vision_ep])
-        start("camera", [*CLI, "camera", *common, "--zenoh-config", str(creds / "auth-camera.json5"),
-                         "--connect", motion_ep, "--connect", vision_ep])
+        start(
+            "vision",
+            [
+                *CLI,
+                "vision",
+                *common,
+                "--zenoh-config",
+                str(creds / "auth-vision-connect.json5"),
+                "--connect",
+                motion_ep,
+                "--listen",
+                vision_ep,
+            ],
+        )
+        start(
+            "camera",
+            [
+                *CLI,
+                "camera",
+                *common,
+                "--zenoh-config",
+                str(creds / "auth-camera.json5"),
+                "--connect",
+                motion_ep,
+                "--connect",
+                vision_ep,
+            ],
+        )
         assert _wait_port(pv), outs["vision"].read_text()
-        start("nocreds", [*peer, "--connect", motion_ep, "--connect", vision_ep,
-                          "--listen", "tcp/127.0.0.1:0"])
-        start("wrongpw", [*peer, "--zenoh-config", str(wrong), "--connect", motion_ep,
-                          "--connect", vision_ep, "--listen", "tcp/127.0.0.1:0"])
-        start("observer", [*peer, "--zenoh-config", str(creds / "auth-observer.json5"),
-                           "--connect", motion_ep])
-        start("observer_via_vision", [*peer, "--zenoh-config", str(creds / "auth-observer.json5"),
-                                      "--connect", vision_ep])
+        start(
+            "nocreds",
+            [*peer, "--connect", motion_ep, "--connect", vision_ep, "--listen", "tcp/127.0.0.1:0"],
+        )
+        start(
+            "wrongpw",
+            [
+                *peer,
+                "--zenoh-config",
+                str(wrong),
+                "--connect",
+                motion_ep,
+                "--connect",
+                vision_ep,
+                "--listen",
+                "tcp/127.0.0.1:0",
+            ],
+        )
+        start(
+            "observer",
+            [*peer, "--zenoh-config", str(creds / "auth-observer.json5"), "--connect", motion_ep],
+        )
+        start(
+            "observer_via_vision",
+            [*peer, "--zenoh-config", str(creds / "auth-observer.json5"), "--connect", vision_ep],
+        )
         rc = procs["motion"].wait(300)
     finally:
-        for name in ("nocreds", "wrongpw", "observer", "observer_via_vision", "motion", "vision",
-                     "camera"):
+        for name in (
+            "nocreds",
+            "wrongpw",
+            "observer",
+            "observer_via_vision",
+            "motion",
+            "vision",
+            "camera",
+        ):
             if name in procs:
                 _stop(procs[name])
     strangers = {}
@@ -121,8 +203,13 @@ def guarded_walk(tmp_path_factory: pytest.TempPathFactory) -> dict:
         lines = [ln for ln in outs[name].read_text().splitlines() if ln.startswith("{")]
         assert lines, (name, outs[name].read_text()[-2000:])
         strangers[name] = json.loads(lines[-1])
-    return {"rc": rc, "summary": json.loads(summary.read_text()), "strangers": strangers,
-            "log": list(read_log(mcap)), "stdout": outs["motion"].read_text()}
+    return {
+        "rc": rc,
+        "summary": json.loads(summary.read_text()),
+        "strangers": strangers,
+        "log": list(read_log(mcap)),
+        "stdout": outs["motion"].read_text(),
+    }
 
 
 def test_strangers_tried_hard(guarded_walk) -> None:
@@ -154,6 +241,9 @@ def test_the_course_is_completed_on_vision_s_footsteps_only(guarded_walk) -> Non
     assert all(w["request_seq"] <= m["requests"] for w in sdb)
     received = [x.data for x in log if x.topic == "/footsteps/received"]
     assert received and all(r["seq"] < MARKER for r in received)
-    assert not [x for x in log if x.topic == "/events"
-                and x.data.get("name") in ("footsteps_rejected", "bad_input")]
+    assert not [
+        x
+        for x in log
+        if x.topic == "/events" and x.data.get("name") in ("footsteps_rejected", "bad_input")
+    ]
     assert str(MARKER)[:4] not in guarded_walk["stdout"]

@@ -293,9 +293,15 @@ def test_deploy_configs_parse(name: str, mode: str) -> None:
 
 def test_every_shipped_config_is_tested() -> None:
     """Each shipped config is exercised here (plain ones) or by tests/deploy (auth, ACL, TLS)."""
-    deploy_tests = " ".join(p.read_text() for p in (Path(__file__).parents[1] / "deploy").glob("test_*.py"))
+    deploy_tests = " ".join(
+        p.read_text() for p in (Path(__file__).parents[1] / "deploy").glob("test_*.py")
+    )
     untested = {p.name for p in ZENOH_DIR.glob("*.json5")} - set(CONFIGS)
-    untested = {n for n in untested if n not in deploy_tests and n.removesuffix(".json5") not in deploy_tests}
+    untested = {
+        n
+        for n in untested
+        if n not in deploy_tests and n.removesuffix(".json5") not in deploy_tests
+    }
     assert not untested, f"configs no test loads: {sorted(untested)}"
 
 

@@ -75,9 +75,7 @@ def write_fake_walk(
     `pause_every` > 0 sleeps 2 ms every that many ticks (lets the writer flush, and rotate, mid-run);
     `recorder_kw` go to the `Recorder`."""
     rng = np.random.default_rng(seed)
-    lg = open_run_log(
-        path, t0_ns=1_700_000_000_000_000_000, depth_every=depth_every, **recorder_kw
-    )
+    lg = open_run_log(path, t0_ns=1_700_000_000_000_000_000, depth_every=depth_every, **recorder_kw)
     blocks = fake_course()
     lg.log_config({"course": "fake", "controller": {"step_time_s": STEP_T_S, "gains": [1.0, 2.0]}})
     lg.log_course(blocks, sim_time_s=0.0)
@@ -712,9 +710,7 @@ def test_typescript_mcap_reader_agrees(walk: tuple[Path, dict]) -> None:
 
 def _rotated_walk(tmp_path: Path, **kw: object) -> tuple[Path, dict]:
     path = tmp_path / "rot.mcap"
-    truth = write_fake_walk(
-        path, pause_every=40, chunk_size=8 * 1024, flush_interval_s=0.002, **kw
-    )
+    truth = write_fake_walk(path, pause_every=40, chunk_size=8 * 1024, flush_interval_s=0.002, **kw)
     return path, truth
 
 
@@ -750,6 +746,7 @@ def test_rotated_set_reads_back_as_one_log(tmp_path: Path) -> None:
     path, truth = _rotated_walk(tmp_path, max_file_bytes=40_000)
     plain = tmp_path / "plain.mcap"
     write_fake_walk(plain)
+
     def rows(p: Path) -> list[tuple]:
         out = []
         for m in read_log(p):
@@ -795,8 +792,17 @@ def test_landed_soles_in_the_scene_are_bounded(tmp_path: Path) -> None:
     lg = open_run_log(tmp_path / "many.mcap")
     n = LANDED_CUBES_MAX + 40
     for k in range(n):
-        lg.log_step_landed({"index": k, "foot": "left", "block": "b", "target": [k, 0, 0, 0],
-                            "landed": [k, 0, 0, 0], "edge_margin_m": 0.05}, sim_time_s=k * 0.5)
+        lg.log_step_landed(
+            {
+                "index": k,
+                "foot": "left",
+                "block": "b",
+                "target": [k, 0, 0, 0],
+                "landed": [k, 0, 0, 0],
+                "edge_margin_m": 0.05,
+            },
+            sim_time_s=k * 0.5,
+        )
     lg.close()
     scenes = [m.data for m in read_log(tmp_path / "many.mcap", topics=["/scene"])]
     last = [e for e in scenes[-1]["entities"] if e["id"] == "landed"][0]["cubes"]

@@ -23,8 +23,14 @@ EXAMPLE = {
         {"id": "end", "center": [3.8, 0.0, -0.05], "size": [0.8, 0.8, 0.1]},
     ],
     "events": [
-        {"type": "shift_block", "block": "s2", "trigger": {"swing_onto": "s2"},
-         "delay_s": 0.1, "delta": [0.0, 0.08, 0.0], "duration_s": 0.1}
+        {
+            "type": "shift_block",
+            "block": "s2",
+            "trigger": {"swing_onto": "s2"},
+            "delay_s": 0.1,
+            "delta": [0.0, 0.08, 0.0],
+            "duration_s": 0.1,
+        }
     ],
 }
 
@@ -106,7 +112,12 @@ def test_stepping_stones_ranges(seed):
     stones = [b for b in c.blocks if b.id[0] == "s" and b.id[1:].isdigit()]
     assert len(stones) == 11
     for s in stones:
-        assert 0.28 <= s.size[0] <= 0.34 and 0.19 <= s.size[1] <= 0.21 and abs(s.yaw) <= 0.10 and abs(s.top_z) <= 0.03
+        assert (
+            0.28 <= s.size[0] <= 0.34
+            and 0.19 <= s.size[1] <= 0.21
+            and abs(s.yaw) <= 0.10
+            and abs(s.top_z) <= 0.03
+        )
     for i, s in enumerate(c.blocks):
         for o in c.blocks[i + 1 :]:
             assert _obb_gap(s, o) >= 0.03 - 1e-9
@@ -123,8 +134,13 @@ def test_footholds_are_on_their_blocks(name):
     assert all(a != b for a, b in zip(sides, sides[1:], strict=False))
     for side, x, y, z, yaw in fh:
         ca, sa = math.cos(yaw), math.sin(yaw)
-        corners = np.array([[x + ca * dx - sa * dy, y + sa * dx + ca * dy]
-                            for dx in (-SOLE_LENGTH_M / 2, SOLE_LENGTH_M / 2) for dy in (-SOLE_WIDTH_M / 2, SOLE_WIDTH_M / 2)])
+        corners = np.array(
+            [
+                [x + ca * dx - sa * dy, y + sa * dx + ca * dy]
+                for dx in (-SOLE_LENGTH_M / 2, SOLE_LENGTH_M / 2)
+                for dy in (-SOLE_WIDTH_M / 2, SOLE_WIDTH_M / 2)
+            ]
+        )
         b = c.block_under(x, y)
         assert b is not None and b.contains_xy(corners).all(), (side, x, y)
         assert z == pytest.approx(b.top_z)
@@ -132,12 +148,19 @@ def test_footholds_are_on_their_blocks(name):
 
 
 def test_geometric_footholds_for_a_file_course():
-    c = parse_course(copy.deepcopy(EXAMPLE) | {"events": [], "blocks": [
-        {"id": "start", "center": [0.0, 0.0, -0.05], "size": [0.8, 0.8, 0.1]},
-        {"id": "a", "center": [0.7, 0.1, -0.05], "size": [0.3, 0.3, 0.1]},
-        {"id": "b", "center": [1.0, -0.1, -0.05], "size": [0.3, 0.3, 0.1]},
-        {"id": "end", "center": [1.7, 0.0, -0.05], "size": [0.8, 0.8, 0.1]},
-    ], "goal": {"x": 1.6}})
+    c = parse_course(
+        copy.deepcopy(EXAMPLE)
+        | {
+            "events": [],
+            "blocks": [
+                {"id": "start", "center": [0.0, 0.0, -0.05], "size": [0.8, 0.8, 0.1]},
+                {"id": "a", "center": [0.7, 0.1, -0.05], "size": [0.3, 0.3, 0.1]},
+                {"id": "b", "center": [1.0, -0.1, -0.05], "size": [0.3, 0.3, 0.1]},
+                {"id": "end", "center": [1.7, 0.0, -0.05], "size": [0.8, 0.8, 0.1]},
+            ],
+            "goal": {"x": 1.6},
+        }
+    )
     fh = footholds_from_geometry(c)
     blocks = [c.block_under(f[1], f[2]).id for f in fh]
     assert "a" in blocks and "b" in blocks and blocks[-1] == "end"

@@ -10,7 +10,10 @@ from vision_pc.grid import SteppableMap, edge_distance_grid, ground_truth_map
 
 
 def test_ground_truth_raster_and_queries():
-    blocks = [Block("a", (0.5, 0.0, -0.05), (0.4, 0.2, 0.1)), Block("b", (1.2, 0.1, 0.0), (0.3, 0.3, 0.1))]
+    blocks = [
+        Block("a", (0.5, 0.0, -0.05), (0.4, 0.2, 0.1)),
+        Block("b", (1.2, 0.1, 0.0), (0.3, 0.3, 0.1)),
+    ]
     m = ground_truth_map(blocks, (0.0, 0.0, 0.0), (0.0, 2.0), (-0.5, 0.5), 0.01)
     rid, h, d = m.query(np.array([[0.5, 0.0], [1.2, 0.1], [0.9, 0.0], [5.0, 0.0]]))
     assert list(rid) == [0, 1, -1, -1]
@@ -34,7 +37,9 @@ def test_edge_distance_grid_square():
     r = np.full((11, 11), -1, np.int16)
     r[1:10, 1:10] = 3
     d = edge_distance_grid(r, 0.01)
-    assert d[5, 5] == pytest.approx(0.045, abs=1e-6)  # centre of a 9-cell square: 4.5 cells to the outline
+    assert d[5, 5] == pytest.approx(
+        0.045, abs=1e-6
+    )  # centre of a 9-cell square: 4.5 cells to the outline
     assert d[1, 5] == pytest.approx(0.005) and d[0, 0] == 0.0
 
 

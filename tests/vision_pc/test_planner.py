@@ -79,9 +79,14 @@ def check_plan(grid, request, plan, cfg=CFG):
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.integers(0, 10_000), st.integers(0, 2**31 - 1), st.floats(-0.4, 0.4),
-       st.sampled_from(["left", "right"]), st.sampled_from([None, (1.5, 0.0), (0.6, 0.8, 1.0)]),
-       st.sampled_from([(0.0, 0.0, 0.0), (0.05, -0.1, 0.3)]))
+@given(
+    st.integers(0, 10_000),
+    st.integers(0, 2**31 - 1),
+    st.floats(-0.4, 0.4),
+    st.sampled_from(["left", "right"]),
+    st.sampled_from([None, (1.5, 0.0), (0.6, 0.8, 1.0)]),
+    st.sampled_from([(0.0, 0.0, 0.0), (0.05, -0.1, 0.3)]),
+)
 def test_every_footstep_is_valid_and_reachable(map_seed, seed, yaw, side, goal, map_pose):
     _, grid = stones_map(map_seed, map_pose)
     y = -0.1 if side == "right" else 0.1
@@ -132,7 +137,9 @@ def test_more_samples_never_make_the_best_path_worse():
         for weights in ({}, eq1):
             keys = []
             for k, budget in enumerate(budgets):
-                plan = plan_footsteps(grid, req(map_seed), PlannerConfig(sample_budget=budget, **weights))
+                plan = plan_footsteps(
+                    grid, req(map_seed), PlannerConfig(sample_budget=budget, **weights)
+                )
                 keys.append((len(plan.footsteps), plan.objective))
                 if weights:
                     assert plan.objective == pytest.approx(sum(plan.safety))
@@ -154,7 +161,9 @@ def test_compiled_footprint_test_equals_the_plain_implementation(pose):
     ok_ref, rid_ref, z_ref = validity_test(grid, x, y, yaw)
     assert (ok == ok_ref).all() and ok.sum() > 300
     assert (rid == rid_ref).all() and np.array_equal(z, z_ref, equal_nan=True)
-    np.testing.assert_allclose(score[ok], safety_score(grid, x[ok], y[ok], yaw[ok], rid_ref[ok]), atol=1e-12)
+    np.testing.assert_allclose(
+        score[ok], safety_score(grid, x[ok], y[ok], yaw[ok], rid_ref[ok]), atol=1e-12
+    )
     assert (score[~ok] == 0).all()
 
 
@@ -169,9 +178,14 @@ def test_warm_up_runs_the_kernels():
 def fork_map():
     """A common first stone, then a fork for the right foot: a roomy stone or a tight one just
     fitting the sole, both reachable with the same progress, then common stones again."""
-    blocks = [slab("start", -0.235, 0.0, 0.73, 0.8), slab("c1", 0.30, 0.12, 0.32, 0.26),
-              slab("safe", 0.60, 0.0, 0.34, 0.24), slab("edgy", 0.60, -0.235, 0.262, 0.17),
-              slab("c3", 0.92, 0.10, 0.34, 0.26), slab("c4", 1.22, -0.10, 0.34, 0.26)]
+    blocks = [
+        slab("start", -0.235, 0.0, 0.73, 0.8),
+        slab("c1", 0.30, 0.12, 0.32, 0.26),
+        slab("safe", 0.60, 0.0, 0.34, 0.24),
+        slab("edgy", 0.60, -0.235, 0.262, 0.17),
+        slab("c3", 0.92, 0.10, 0.34, 0.26),
+        slab("c4", 1.22, -0.10, 0.34, 0.26),
+    ]
     return blocks, ground_truth_map(blocks, (0, 0, 0), X_RANGE, Y_RANGE, 0.01)
 
 
@@ -212,7 +226,10 @@ def test_footsteps_land_near_stone_centres():
 
 def stone_poses(grid, block, scfg, step_m=0.01, yaw_step=0.05, yaw_max=0.75):
     """Every valid pose of a dense grid over a stone: 1 cm positions, 0.05 rad yaws."""
-    hx, hy = block.size[0] / 2 - 0.06, block.size[1] / 2 - 0.06  # no sole centre nearer the edge fits
+    hx, hy = (
+        block.size[0] / 2 - 0.06,
+        block.size[1] / 2 - 0.06,
+    )  # no sole centre nearer the edge fits
     us, vs = np.arange(-hx, hx + 1e-9, step_m), np.arange(-hy, hy + 1e-9, step_m)
     u, v = (a.ravel() for a in np.meshgrid(us, vs, indexing="ij"))
     c, s = math.cos(block.yaw), math.sin(block.yaw)
@@ -273,12 +290,24 @@ def found_rate_against_reference(map_seeds):
 
 def test_reference_search_finds_what_it_should():
     blocks, grid = fork_map()
-    assert reference_path(grid, [blocks[0], blocks[1], blocks[2], blocks[4], blocks[5]], req(), 4, CFG.reach,
-                          CFG.safety) is not None
-    tiny = [slab("start", -0.235, 0.0, 0.73, 0.8)] + [slab(f"s{i}", 0.3 * i, 0.12 * (-1) ** (i + 1), 0.2, 0.2)
-                                                      for i in range(1, 5)]
+    assert (
+        reference_path(
+            grid,
+            [blocks[0], blocks[1], blocks[2], blocks[4], blocks[5]],
+            req(),
+            4,
+            CFG.reach,
+            CFG.safety,
+        )
+        is not None
+    )
+    tiny = [slab("start", -0.235, 0.0, 0.73, 0.8)] + [
+        slab(f"s{i}", 0.3 * i, 0.12 * (-1) ** (i + 1), 0.2, 0.2) for i in range(1, 5)
+    ]
     g = ground_truth_map(tiny, (0, 0, 0), X_RANGE, Y_RANGE, 0.01)
-    assert reference_path(g, tiny, req(), 4, CFG.reach, CFG.safety) is None  # 0.2 m stones: the sole never fits
+    assert (
+        reference_path(g, tiny, req(), 4, CFG.reach, CFG.safety) is None
+    )  # 0.2 m stones: the sole never fits
 
 
 def test_stepping_stones_found_when_the_reference_finds_a_path_quick():
@@ -344,7 +373,9 @@ def test_walks_from_the_platform_onto_the_beam():
 
 
 def flat_map():
-    return ground_truth_map([slab("ground", 0.5, 0.0, 4.0, 3.0)], (0, 0, 0), (-1.0, 2.0), (-1.2, 1.2), 0.01)
+    return ground_truth_map(
+        [slab("ground", 0.5, 0.0, 4.0, 3.0)], (0, 0, 0), (-1.0, 2.0), (-1.2, 1.2), 0.01
+    )
 
 
 def test_walks_straight_ahead_without_a_goal_and_turns_toward_one():
@@ -384,7 +415,9 @@ def test_stops_at_the_goal_and_turns_to_its_yaw():
 
 def swing_request(target, remaining_s, swing_xy=(0.0, 0.1), seed=0):
     side, pose = STANCE
-    return PlanRequest(side, pose, swing=SwingState("left", swing_xy, target, remaining_s), seed=seed)
+    return PlanRequest(
+        side, pose, swing=SwingState("left", swing_xy, target, remaining_s), seed=seed
+    )
 
 
 def test_locked_target_is_kept_exactly():
@@ -395,7 +428,9 @@ def test_locked_target_is_kept_exactly():
         plan = plan_footsteps(grid, swing_request(target, 0.05, seed=seed))
         check_plan(grid, swing_request(target, 0.05), plan)
         f = plan.footsteps[0]
-        assert (f.x, f.y, f.yaw) == pytest.approx((f0.x, f0.y, f0.yaw), abs=1e-12) and plan.kept_target
+        assert (f.x, f.y, f.yaw) == pytest.approx(
+            (f0.x, f0.y, f0.yaw), abs=1e-12
+        ) and plan.kept_target
         assert f.z == pytest.approx(f0.z)  # z from the map
 
 
@@ -436,7 +471,9 @@ def test_hysteresis_keeps_a_valid_target_across_replans():
 
 @pytest.mark.parametrize("shift", [0.08, -0.08, 0.12, -0.12])
 def test_target_moves_with_a_pulled_stone(shift):
-    blocks, grid = stones_map(35)  # its first stone can move 12 cm either way without touching another
+    blocks, grid = stones_map(
+        35
+    )  # its first stone can move 12 cm either way without touching another
     plan0 = plan_footsteps(grid, req(0))
     f0 = plan0.footsteps[0]
     k = plan0.regions[0]
@@ -480,21 +517,33 @@ def test_bad_input_gives_a_failed_plan_with_a_reason():
         (grid, PlanRequest("middle", pose), FAIL_BAD_REQUEST),
         (grid, PlanRequest(side, pose, goal=(1.0,)), FAIL_BAD_REQUEST),
         (grid, PlanRequest(side, pose, goal=(math.nan, 0.0)), FAIL_BAD_REQUEST),
-        (grid, PlanRequest(side, pose, swing=SwingState(side, (0, 0), (0.3, 0.1, 0, 0), 0.2)), FAIL_BAD_REQUEST),
-        (grid, PlanRequest(side, pose, swing=SwingState("left", (0, 0), (0.3, 0.1, 0, 0), -1.0)), FAIL_BAD_REQUEST),
+        (
+            grid,
+            PlanRequest(side, pose, swing=SwingState(side, (0, 0), (0.3, 0.1, 0, 0), 0.2)),
+            FAIL_BAD_REQUEST,
+        ),
+        (
+            grid,
+            PlanRequest(side, pose, swing=SwingState("left", (0, 0), (0.3, 0.1, 0, 0), -1.0)),
+            FAIL_BAD_REQUEST,
+        ),
         (grid, PlanRequest(side, pose, seed="x"), FAIL_BAD_REQUEST),
         (grid, "not a request", FAIL_BAD_REQUEST),
     ]
     for g, r, code in cases:
         plan = plan_footsteps(g, r)
         assert not plan.found and plan.failure == code and plan.footsteps == (), (r, plan.reason)
-    far = plan_footsteps(grid, PlanRequest(side, (30.0, 0.0, 0.0, 0.0)))  # nothing steppable in reach
+    far = plan_footsteps(
+        grid, PlanRequest(side, (30.0, 0.0, 0.0, 0.0))
+    )  # nothing steppable in reach
     assert far.failure == "no_valid_sample"
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.tuples(*[st.floats(allow_nan=True, allow_infinity=True, width=32)] * 4),
-       st.one_of(st.none(), st.tuples(st.floats(width=32), st.floats(width=32))))
+@given(
+    st.tuples(*[st.floats(allow_nan=True, allow_infinity=True, width=32)] * 4),
+    st.one_of(st.none(), st.tuples(st.floats(width=32), st.floats(width=32))),
+)
 def test_never_raises(pose, goal):
     _, grid = stones_map(2)
     plan = plan_footsteps(grid, PlanRequest("left", pose, goal=goal, seed=1))

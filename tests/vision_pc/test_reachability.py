@@ -31,11 +31,22 @@ def test_planner_region_is_inside_the_controllers_limits():
     assert lim.lateral_min_m <= rc.lateral_min_m < rc.lateral_max_m <= lim.lateral_max_m
     assert rc.dyaw_max_rad <= lim.dyaw_max_rad and rc.dz_max_m <= lim.dz_max_m
     assert rc.distance_max_m <= lim.distance_max_m and rc.sole_clearance_m >= lim.sole_clearance_m
-    assert rc.retarget_speed_max_mps <= lim.retarget_speed_max_mps and rc.retarget_lock_s >= lim.retarget_lock_s
+    assert (
+        rc.retarget_speed_max_mps <= lim.retarget_speed_max_mps
+        and rc.retarget_lock_s >= lim.retarget_lock_s
+    )
 
 
-@pytest.mark.parametrize("change", [{"dx_max_m": 0.5}, {"lateral_min_m": 0.05}, {"dyaw_max_rad": 0.5},
-                                    {"sole_clearance_m": 0.0}, {"retarget_lock_s": 0.05}])
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"dx_max_m": 0.5},
+        {"lateral_min_m": 0.05},
+        {"dyaw_max_rad": 0.5},
+        {"sole_clearance_m": 0.0},
+        {"retarget_lock_s": 0.05},
+    ],
+)
 def test_a_region_beyond_the_controllers_limits_is_refused(change):
     with pytest.raises(ValueError):
         ReachabilityConfig(**change)
@@ -94,14 +105,26 @@ def limit_margin(dx, dy, dyaw, dz, side_new, rc):
     """How far a step is from the nearest limit of `rc` (0: exactly on one)."""
     lat = side_new * dy
     gap = float(sole_separation(dx, dy, dyaw, rc.sole_length_m, rc.sole_width_m))
-    return min(abs(dx - rc.dx_min_m), abs(dx - rc.dx_max_m), abs(lat - rc.lateral_min_m),
-               abs(lat - rc.lateral_max_m), abs(abs(dyaw) - rc.dyaw_max_rad), abs(abs(dz) - rc.dz_max_m),
-               abs(math.sqrt(dx * dx + dy * dy + dz * dz) - rc.distance_max_m), abs(gap - rc.sole_clearance_m))
+    return min(
+        abs(dx - rc.dx_min_m),
+        abs(dx - rc.dx_max_m),
+        abs(lat - rc.lateral_min_m),
+        abs(lat - rc.lateral_max_m),
+        abs(abs(dyaw) - rc.dyaw_max_rad),
+        abs(abs(dz) - rc.dz_max_m),
+        abs(math.sqrt(dx * dx + dy * dy + dz * dz) - rc.distance_max_m),
+        abs(gap - rc.sole_clearance_m),
+    )
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.floats(-0.3, 0.5), st.floats(-0.45, 0.45), st.floats(-0.6, 0.6), st.floats(-0.25, 0.25),
-       st.sampled_from(["left", "right"]))
+@given(
+    st.floats(-0.3, 0.5),
+    st.floats(-0.45, 0.45),
+    st.floats(-0.6, 0.6),
+    st.floats(-0.25, 0.25),
+    st.sampled_from(["left", "right"]),
+)
 @example(0.0, 0.16, 0.0, 0.0, "left").via("a step next to a limit: soles 3 cm apart, 2 cm needed")
 def test_reachable_agrees_with_the_scalar_check(dx, dy, dyaw, dz, side):
     rc = ReachabilityConfig()
@@ -110,7 +133,9 @@ def test_reachable_agrees_with_the_scalar_check(dx, dy, dyaw, dz, side):
     assume(limit_margin(dx, dy, dyaw, dz, 1 if side == "left" else -1, rc) > 1e-9)
     prev_side = "right" if side == "left" else "left"
     x, y, yaw = (float(v) for v in step_to_world(0.3, -0.2, 0.4, dx, dy, dyaw))
-    violations = step_violations((prev_side, 0.3, -0.2, 0.05, 0.4), (side, x, y, 0.05 + dz, yaw), rc)
+    violations = step_violations(
+        (prev_side, 0.3, -0.2, 0.05, 0.4), (side, x, y, 0.05 + dz, yaw), rc
+    )
     ok = bool(reachable(dx, dy, dyaw, dz, 1 if side == "left" else -1, rc))
     assert ok == (violations == []), violations
 
@@ -128,7 +153,11 @@ def test_step_violations_name_what_is_wrong():
 
 def test_retarget_limits():
     lim = StepLimits()
-    assert retarget_violations((0, 0), (0.3, 0.1), (0.3, 0.1), 0.01, lim) == []  # unchanged: always fine
-    assert retarget_violations((0, 0), (0.3, 0.1), (0.32, 0.1), 0.05, lim)  # moved with < 0.08 s left
+    assert (
+        retarget_violations((0, 0), (0.3, 0.1), (0.3, 0.1), 0.01, lim) == []
+    )  # unchanged: always fine
+    assert retarget_violations(
+        (0, 0), (0.3, 0.1), (0.32, 0.1), 0.05, lim
+    )  # moved with < 0.08 s left
     assert retarget_violations((0, 0), (0.3, 0.1), (0.32, 0.1), 0.2, lim) == []  # 0.34 m / 0.2 s
     assert retarget_violations((0, 0), (0.3, 0.1), (0.5, 0.1), 0.1, lim)  # 0.51 m / 0.1 s > 3 m/s

@@ -34,7 +34,9 @@ def cells_under(grid, x, y, yaw, grow):
     c, s = math.cos(yaw), math.sin(yaw)
     d = xy - [x, y]
     u, v = c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]
-    inside = (np.abs(u) <= CFG.sole_length_m / 2 + grow) & (np.abs(v) <= CFG.sole_width_m / 2 + grow)
+    inside = (np.abs(u) <= CFG.sole_length_m / 2 + grow) & (
+        np.abs(v) <= CFG.sole_width_m / 2 + grow
+    )
     return grid.region[inside]
 
 
@@ -55,25 +57,41 @@ def test_test_points_and_weights():
     assert np.all(np.diff(w[order]) <= 1e-12)  # RBF: weights fall with the distance from the centre
     # every ring point is outside the sole
     ring = pts[1:]
-    assert np.all((np.abs(ring[:, 0]) > CFG.sole_length_m / 2) | (np.abs(ring[:, 1]) > CFG.sole_width_m / 2))
+    assert np.all(
+        (np.abs(ring[:, 0]) > CFG.sole_length_m / 2) | (np.abs(ring[:, 1]) > CFG.sole_width_m / 2)
+    )
 
 
 def test_validity_reference_cases():
-    g = ground_truth_map([slab("big", 0.5, 0.0, 1.0, 0.8), slab("a", 1.3, 0.0, 0.30, 0.30, 0.02),
-                          slab("b", 1.615, 0.0, 0.30, 0.30, 0.02), slab("tight", 1.1, 0.35, 0.23, 0.14)],
-                         (0, 0, 0), (0.0, 2.0), (-0.5, 0.5))
+    g = ground_truth_map(
+        [
+            slab("big", 0.5, 0.0, 1.0, 0.8),
+            slab("a", 1.3, 0.0, 0.30, 0.30, 0.02),
+            slab("b", 1.615, 0.0, 0.30, 0.30, 0.02),
+            slab("tight", 1.1, 0.35, 0.23, 0.14),
+        ],
+        (0, 0, 0),
+        (0.0, 2.0),
+        (-0.5, 0.5),
+    )
     ok, rid, z = validity_test(g, [0.5, 1.3, 1.3], [0.0, 0.0, 0.0], [0.0, 0.3, 0.0])
     assert ok.tolist() == [True, True, True] and rid.tolist() == [0, 1, 1]
     assert z.tolist() == pytest.approx([0.0, 0.02, 0.02])
     # straddling the 1.5 cm gap between a and b, half off the big slab, on a stone just sole-sized,
     # off the map
-    ok, rid, z = validity_test(g, [1.46, 0.95, 1.1, 2.1], [0.0, 0.0, 0.35, 0.0], [0.0, 0.0, 0.0, 0.0])
+    ok, rid, z = validity_test(
+        g, [1.46, 0.95, 1.1, 2.1], [0.0, 0.0, 0.35, 0.0], [0.0, 0.0, 0.0, 0.0]
+    )
     assert not ok.any() and (rid == -1).all() and np.isnan(z).all()
 
 
 def test_safety_score_reference_cases():
-    g = ground_truth_map([slab("big", 0.5, 0.0, 1.0, 0.8), slab("stone", 1.4, 0.0, 0.30, 0.26)],
-                         (0, 0, 0), (0.0, 2.0), (-0.5, 0.5))
+    g = ground_truth_map(
+        [slab("big", 0.5, 0.0, 1.0, 0.8), slab("stone", 1.4, 0.0, 0.30, 0.26)],
+        (0, 0, 0),
+        (0.0, 2.0),
+        (-0.5, 0.5),
+    )
     assert safety_score(g, [0.5], [0.0], [0.0], [0])[0] == pytest.approx(1.0)
     # across the stone (0.26 m wide): the score falls steadily away from the centre line
     ys = np.arange(0.0, 0.041, 0.01)
@@ -122,7 +140,9 @@ def test_fast_path_equals_the_plain_implementation(pose):
     ok, score = ev.footprints(x, y, yaw, rid)
     ok_ref, rid_ref, _ = validity_test(g, x, y, yaw)
     assert (ok == ok_ref).all() and ok.sum() > 300
-    np.testing.assert_allclose(score[ok], safety_score(g, x[ok], y[ok], yaw[ok], rid_ref[ok]), atol=1e-12)
+    np.testing.assert_allclose(
+        score[ok], safety_score(g, x[ok], y[ok], yaw[ok], rid_ref[ok]), atol=1e-12
+    )
     lab, hh = ev.centre_region(x, y, 0.07)
     assert ((lab >= 0) == ((qr >= 0) & (qe >= 0.07))).all()
 
