@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from deploy.launcher import STOP_GRACE_S, pin_preexec, process_commands
+from deploy.launcher import STOP_GRACE_S, child_preexec, process_commands
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 NOMINAL_SPEED_MPS = 0.375  # 0.30 m per footstep, 0.8 s per step
@@ -393,7 +393,7 @@ def main(ns: argparse.Namespace) -> int:
     watch = None
     exits: dict[str, int | None] = {}
     try:
-        vision_pin = pin_preexec(ns.vision_core, "soak")
+        vision_pre, motion_pre = child_preexec(ns.vision_core, "soak"), child_preexec(None, "soak")
         for name in PROCESSES:
             procs[name] = subprocess.Popen(
                 cmds[name],
@@ -402,7 +402,7 @@ def main(ns: argparse.Namespace) -> int:
                 text=True,
                 env=env,
                 start_new_session=True,
-                preexec_fn=vision_pin if name != "motion" else None,
+                preexec_fn=vision_pre if name != "motion" else motion_pre,
             )
             pumps.append(_pump(procs[name], out / f"{name}.out", ns.quiet))
         watch = MotionWatch(ports, robot)
