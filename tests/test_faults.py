@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import signal
 import subprocess
 import sys
 import time
@@ -32,28 +31,10 @@ from shared.recorder import read_log
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
+from procs import CLI, ENV  # noqa: E402
+from procs import mesh as _mesh  # noqa: E402
+from procs import stop as _stop  # noqa: E402
 from rogue_peer import FAULTS, MARKER  # noqa: E402
-
-ENV = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), PYTHONUNBUFFERED="1")
-CLI = [sys.executable, "-m", "shared.cli"]
-
-
-def _mesh(ports: dict[str, int], me: str) -> list[str]:
-    out = ["--listen", f"tcp/127.0.0.1:{ports[me]}"]
-    for other, p in ports.items():
-        if other != me:
-            out += ["--connect", f"tcp/127.0.0.1:{p}"]
-    return out
-
-
-def _stop(p: subprocess.Popen) -> None:
-    if p.poll() is None:
-        p.send_signal(signal.SIGTERM)
-        try:
-            p.wait(15)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(10)
 
 
 @pytest.fixture(scope="module", params=["lockstep", "realtime"])

@@ -22,8 +22,8 @@ from shared.bus import free_tcp_port
 from shared.recorder import read_log
 
 pytestmark = pytest.mark.slow
-ENV = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), PYTHONUNBUFFERED="1")
-CLI = [sys.executable, "-m", "shared.cli"]
+from procs import CLI, ENV  # noqa: E402
+from procs import mesh as _mesh  # noqa: E402
 
 
 def run_cli(args: list[str], timeout: float = 240) -> subprocess.CompletedProcess:
@@ -144,15 +144,6 @@ def _start(name: str, args: list[str], log: Path) -> subprocess.Popen:
         env=ENV,
         start_new_session=True,
     )
-
-
-def _mesh(ports: dict[str, int], me: str) -> list[str]:
-    """Bus flags of process `me`: listen on its own loopback port, connect to the others'."""
-    out = ["--listen", f"tcp/127.0.0.1:{ports[me]}"]
-    for other, p in ports.items():
-        if other != me:
-            out += ["--connect", f"tcp/127.0.0.1:{p}"]
-    return out
 
 
 def test_vision_killed_mid_course_motion_stops_safely(tmp_path):

@@ -24,7 +24,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import socket
 import subprocess
 import sys
@@ -45,7 +44,8 @@ MARKER = 10**9
 ENV = dict(
     os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), PYTHONUNBUFFERED="1", RUST_LOG="error"
 )
-CLI = [sys.executable, "-m", "shared.cli"]
+from procs import CLI  # noqa: E402
+from procs import stop as _stop  # noqa: E402
 
 
 def _wait_port(port: int, timeout_s: float = 60.0) -> bool:
@@ -56,16 +56,6 @@ def _wait_port(port: int, timeout_s: float = 60.0) -> bool:
                 return True
         time.sleep(0.1)
     return False
-
-
-def _stop(p: subprocess.Popen) -> None:
-    if p.poll() is None:
-        p.send_signal(signal.SIGTERM)
-        try:
-            p.wait(15)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(10)
 
 
 @pytest.fixture(scope="module")

@@ -28,8 +28,8 @@ from vision_pc.planner import (
     warm_up,
 )
 from vision_pc.planner_bench import STANCE, bench_planner, random_stones
+from vision_pc.planner_bench import reference_path as bench_reference_path
 from vision_pc.reachability import (
-    SIDE_SIGN,
     ReachabilityConfig,
     StepLimits,
     reachable,
@@ -224,42 +224,10 @@ def test_footsteps_land_near_stone_centres():
 # exhaustive reference search over stepping stones
 
 
-def stone_poses(grid, block, scfg, step_m=0.01, yaw_step=0.05, yaw_max=0.75):
-    """Every valid pose of a dense grid over a stone: 1 cm positions, 0.05 rad yaws."""
-    hx, hy = (
-        block.size[0] / 2 - 0.06,
-        block.size[1] / 2 - 0.06,
-    )  # no sole centre nearer the edge fits
-    us, vs = np.arange(-hx, hx + 1e-9, step_m), np.arange(-hy, hy + 1e-9, step_m)
-    u, v = (a.ravel() for a in np.meshgrid(us, vs, indexing="ij"))
-    c, s = math.cos(block.yaw), math.sin(block.yaw)
-    x, y = block.center[0] + c * u - s * v, block.center[1] + s * u + c * v
-    yaws = np.arange(-yaw_max, yaw_max + 1e-9, yaw_step)
-    x, y, w = np.repeat(x, len(yaws)), np.repeat(y, len(yaws)), np.tile(yaws, len(u))
-    ok, _, z = validity_test(grid, x, y, w, scfg)
-    return x[ok], y[ok], z[ok], w[ok]
-
-
 def reference_path(grid, blocks, request, depth, rc, scfg):
-    """Depth-first search for `depth` footsteps, footstep m on stone m, over the dense pose grids."""
-    cands = [stone_poses(grid, blocks[i], scfg) for i in range(1, depth + 1)]
-    dead = [set() for _ in range(depth)]
-
-    def dfs(level, pose, side):
-        if level == depth:
-            return []
-        x, y, z, w = cands[level]
-        dx, dy, dyaw = relative_step(pose[0], pose[1], pose[3], x, y, w)
-        for j in np.flatnonzero(reachable(dx, dy, dyaw, z - pose[2], -side, rc)):
-            if j in dead[level]:
-                continue
-            rest = dfs(level + 1, (x[j], y[j], z[j], w[j]), -side)
-            if rest is not None:
-                return [(x[j], y[j], z[j], w[j]), *rest]
-            dead[level].add(j)
-        return None
-
-    return dfs(0, request.stance_pose, SIDE_SIGN[request.stance_side])
+    """The exhaustive depth-first reference search (planner_bench.reference_path) for `request`."""
+    stance = (request.stance_side, request.stance_pose)
+    return bench_reference_path(grid, blocks, stance, depth, rc, scfg)
 
 
 def found_rate_against_reference(map_seeds):
