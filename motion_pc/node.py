@@ -264,6 +264,23 @@ class MotionNode:
             phase_progress=prog,
             step_index=self.liftoffs,
             qpos=None,
+            odom_torso=self._odom_torso(),
+        )
+
+    def _odom_torso(self) -> Pose | None:
+        """The controller's own torso pose (leg odometry position, IMU orientation): the frame of
+        its SDB, in which vision must answer. None before the first tick. It is one tick older than
+        the world's truth beside it (the estimate of the tick's sense, ~1 mm at walking speed)."""
+        obs = self.loop.obs
+        if self.loop.ticks == 0 or obs is None:
+            return None
+        p = self.controller.estimator.p_torso
+        q = np.asarray(obs.quat, dtype=float)
+        n = float(np.linalg.norm(q))
+        if not (n > 0.0 and np.all(np.isfinite(p))):
+            return None
+        return Pose(
+            pos=(float(p[0]), float(p[1]), float(p[2])), quat=tuple(float(v) / n for v in q)
         )
 
     def request_msg(self, reason: str, frame_world_seq: int | None) -> PlanRequest:

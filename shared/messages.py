@@ -793,12 +793,15 @@ class Region:
 # ---------------------------------------------------------------------------------------------
 
 
-@message("world_state", version=1)
+@message("world_state", version=2)
 class WorldState(Message):
     """Motion -> camera (and recorder), >= 60 Hz: the simulated world the camera renders.
 
     `blocks` holds the current pose of the course's blocks (movable ones at least); `qpos` optionally
-    the robot's MuJoCo generalised positions so the camera can render the legs too.
+    the robot's MuJoCo generalised positions so the camera can render the legs too. `odom_torso` is
+    the motion process's own estimate of the torso pose at the same instant, in the frame of its SDB
+    and footsteps (leg odometry + IMU, which drifts from the world); the camera passes it on with
+    the frame rendered from this state, so vision can express its plans in that frame (v2).
     """
 
     seq: int = SEQ
@@ -815,6 +818,7 @@ class WorldState(Message):
     phase_progress: float = Real(0.0, 1.0)  # fraction of the current phase elapsed
     step_index: int = Int(0)  # footsteps lifted so far
     qpos: np.ndarray | None = Opt(Array("f8", (None,), MAX_QPOS, MAX_QPOS))
+    odom_torso: Pose | None = Opt(Nested(Pose))
 
     def block_poses(self) -> dict[str, BlockPose]:
         """{block id: its pose}."""
@@ -866,13 +870,15 @@ class PlanRequest(Message):
 GaitEvent = PlanRequest  # the paper's "gait event" and the plan request are one message
 
 
-@message("depth_frame", version=1)
+@message("depth_frame", version=2)
 class DepthFrame(Message):
     """Camera -> vision (same host): one depth image with the simulated VIO poses at capture.
 
     `depth` is uint16 millimetres along the optical axis, 0 = no return, shape (height, width).
     `camera` is the pose of the camera's optical frame (x right, y down, z forward, OpenCV
-    convention) in the world frame; `base` the torso pose, both as the VIO reports them.
+    convention) in the world frame; `base` the torso pose, both as the VIO reports them (the map
+    frame). `odom_base` is the torso pose at the same instant in the motion process's footstep frame
+    (WorldState.odom_torso), None if unknown: with it, vision plans in motion's frame (v2).
     """
 
     seq: int = SEQ
@@ -883,6 +889,7 @@ class DepthFrame(Message):
     camera: Pose = Nested(Pose)
     base: Pose = Nested(Pose)
     depth: np.ndarray = Array("u2", (None, None), MAX_DEPTH_DIM, MAX_DEPTH_PIXELS, min_dim=1)
+    odom_base: Pose | None = Opt(Nested(Pose))
 
     def _invariant(self) -> str | None:
         want = (self.intrinsics.height, self.intrinsics.width)

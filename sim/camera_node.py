@@ -55,9 +55,11 @@ def depth_frame_from_image(
     sim_time_s: float,
     world_seq: int | None,
     T_torso_cam: np.ndarray,
+    odom_base: msgs.Pose | None = None,
 ) -> msgs.DepthFrame:
-    """A rendered frame as the bus DepthFrame: depth in mm, the VIO camera pose, and the VIO torso
-    pose (camera pose @ inverse mount) as `base`."""
+    """A rendered frame as the bus DepthFrame: depth in mm, the VIO camera pose, the VIO torso
+    pose (camera pose @ inverse mount) as `base`, and motion's own torso estimate at the instant
+    rendered (`WorldState.odom_torso`) as `odom_base`."""
     k = img.intrinsics
     T_cam = np.asarray(img.camera_pose_world, dtype=float)
     T_torso = T_cam @ np.linalg.inv(T_torso_cam)
@@ -72,6 +74,7 @@ def depth_frame_from_image(
         camera=pose_msg(T_cam),
         base=pose_msg(T_torso),
         depth=depth_m_to_u16(img.depth),
+        odom_base=odom_base,
     )
 
 
@@ -114,6 +117,7 @@ class CameraCore:
             sim_time_s=ws.sim_time_s,
             world_seq=ws.seq,
             T_torso_cam=self._T_torso_cam,
+            odom_base=ws.odom_torso,
         )
         self.render_ms.append((time.perf_counter() - t0) * 1e3)
         return frame

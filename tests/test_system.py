@@ -249,6 +249,30 @@ def test_stepping_stones_completes_with_every_sole_on_a_stone(tmp_path):
     assert doc["latency_ms"]["replan"]["n"] > 0 and doc["latency_ms"]["mapping"]["n"] > 0
 
 
+def test_a_drifting_vio_frame_is_followed(tmp_path):
+    """The map (VIO frame) drifts from motion's frame by ~10 cm over the course (a T265-like random
+    walk, 15x the default): vision answers in motion's frame (vision_pc/alignment.py), so every sole
+    still lands on a stone. Without the alignment the footsteps are off by the drift and the robot
+    steps off the stones."""
+    cfg = tmp_path / "drift.toml"
+    cfg.write_text(
+        "[camera.vio]\npos_drift_m_per_sqrt_s = 0.03\nyaw_drift_rad_per_sqrt_s = 0.005\n"
+    )
+    s = tmp_path / "drift.json"
+    p = run_cli(
+        ["run", "--course", "stepping-stones", "--seed", "2", "--mode", "lockstep", "--config",
+         str(cfg), "--summary", str(s), "--no-log"],
+        400,
+    )  # fmt: skip
+    doc = json.loads(s.read_text())
+    assert doc["result"] == "completed", p.stdout[-3000:]
+    assert all(st["block"] is not None and st["edge_margin_m"] > 0 for st in doc["steps"]), doc[
+        "steps"
+    ]
+    apart = [float(v) for v in re.findall(r"map-motion frames ([0-9.]+) cm apart", p.stdout)]
+    assert apart and max(apart) > 3.0, p.stdout[-3000:]  # the drift was real
+
+
 def test_moving_stone_is_followed_mid_swing(tmp_path):
     """Paper VII-B: the stone under the landing foot is pulled 8 cm during the swing; the landing is
     re-planned within that swing and the sole lands on the stone where it now is."""

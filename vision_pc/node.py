@@ -9,6 +9,10 @@ Three layers, so that everything but the last can be tested without Zenoh:
 - `main(ns)`: the shell. Zenoh callbacks only fill newest-only mailboxes that share one wake event;
   the loop blocks on it (no polling), takes the newest request and the newest frame, and publishes.
 
+Frames: a request arrives in motion's frame (its SDB, leg odometry); it is planned in the frame of the
+map it uses (VIO) and answered in motion's again, through the torso pose both frames had at that map's
+capture (`vision_pc/alignment.py`).
+
 Realtime: every new frame is mapped (older unread frames are dropped by the mailbox), every new
 request is planned at once on the newest map, with the planner's time budget as a cap. Lockstep: a
 request waits (bounded) for the map of the frame rendered from its `frame_world_seq`; the planner is
@@ -33,6 +37,12 @@ import numpy as np
 from shared import messages as msgs
 from shared.config import load
 from sim.course import Course
+from vision_pc.alignment import (
+    FrameAlignment,
+    alignment_from_frame,
+    plan_to_motion,
+    request_to_map,
+)
 from vision_pc.depth import Intrinsics, base_pose_of, pose_matrix
 from vision_pc.grid import SteppableMap, ground_truth_map
 from vision_pc.mapping import MappingConfig, build_map
@@ -130,6 +140,7 @@ class MapEntry:
     valid_pixels: int
     T_world_cam: np.ndarray | None = None  # optical frame in world at capture (VIO)
     intrinsics: Intrinsics | None = None
+    align: FrameAlignment = field(default_factory=FrameAlignment)  # map -> motion's frame
 
 
 @dataclass(frozen=True)
@@ -300,6 +311,7 @@ def map_frame(frame: msgs.DepthFrame, cfg: MappingConfig, clock: Callable[[], in
         int(np.count_nonzero(frame.depth)),
         T_world_cam,
         k,
+        alignment_from_frame(frame),
     )
 
 
@@ -456,6 +468,7 @@ class VisionCore:
         self.plans = self.failed = self.partial = self.resent = self.superseded = 0
         self.timeouts = 0
         self.map_replans = 0  # realtime: answers to the live swing request on a newer map
+        self.frame_offset_m = 0.0  # map frame <-> motion's frame, at the last plan [m]
         self._live: tuple[msgs.PlanRequest, int] | None = None  # realtime: the swing's last request
         self.map_ms: collections.deque[float] = collections.deque(maxlen=300)
         self.plan_ms: collections.deque[float] = collections.deque(maxlen=300)
@@ -580,18 +593,22 @@ class VisionCore:
             plan = failed_plan("no_map: no depth frame has been mapped yet")
         else:
             try:
+                # plan in the map's frame, answer in motion's (vision_pc/alignment.py)
+                mreq = request_to_map(req, entry.align)
                 preq = plan_request_from_msg(
-                    req, seed=planner_seed(self.seed, req.seq), default_goal=self.goal
+                    mreq, seed=planner_seed(self.seed, req.seq), default_goal=self.goal
                 )
-                t = req.target
+                t = mreq.target
                 if (
                     preq.swing is not None
                     and t is not None
                     and (
                         not footprint_in_view(entry, t.x, t.y, t.z, t.yaw)
                         or (
-                            req.swing_pos is not None
-                            and target_hidden_by_swing(entry, (t.x, t.y, t.z, t.yaw), req.swing_pos)
+                            mreq.swing_pos is not None
+                            and target_hidden_by_swing(
+                                entry, (t.x, t.y, t.z, t.yaw), mreq.swing_pos
+                            )
                         )
                     )
                 ):
@@ -599,6 +616,7 @@ class VisionCore:
                         preq, swing=dataclasses.replace(preq.swing, trusted=True)
                     )
                 plan = self.planner.plan(entry.grid, preq)
+                self.frame_offset_m = entry.align.offset_m
                 if plan.reason and os.environ.get("STEPSTONE_DUMP_FAILED"):
                     import pickle
 
@@ -606,6 +624,7 @@ class VisionCore:
                         f"{os.environ['STEPSTONE_DUMP_FAILED']}/fail-{req.seq}.pkl", "wb"
                     ) as fh:
                         pickle.dump((req, preq, entry), fh)
+                plan = plan_to_motion(plan, entry.align, req.target)
             except Exception as e:  # noqa: BLE001 - never let one request kill the process
                 self.last_error = f"request {req.seq}: {type(e).__name__}: {e}"
                 self._log(f"planning failed on request {req.seq}: {type(e).__name__}: {e}")
@@ -645,7 +664,8 @@ class VisionCore:
             f"frames {self.frames}, maps {self.maps} (empty {self.empty_maps}), plans {self.plans} "
             f"(failed {self.failed}, partial {self.partial}, resent {self.resent}, "
             f"on new maps {self.map_replans}), "
-            f"p50 mapping {p50(self.map_ms)} ms, planning {p50(self.plan_ms)} ms"
+            f"p50 mapping {p50(self.map_ms)} ms, planning {p50(self.plan_ms)} ms, "
+            f"map-motion frames {100 * self.frame_offset_m:.1f} cm apart"
         )
 
     def problems(self) -> str:

@@ -90,6 +90,7 @@ def ref_world() -> WorldState:
         phase_progress=0.4,
         step_index=2,
         qpos=np.linspace(-1.0, 1.0, 20),
+        odom_torso=IDENTITY,
     )
 
 
@@ -121,6 +122,7 @@ def ref_depth(h: int = 288, w: int = 320) -> DepthFrame:
         camera=YAWED,
         base=IDENTITY,
         depth=depth,
+        odom_base=YAWED,
     )
 
 
@@ -174,7 +176,9 @@ def test_reference_round_trip(make) -> None:
     assert back.encode() == raw  # byte-stable
     assert decode_any(raw) == msg
     obj = msgpack.unpackb(raw, raw=False)
-    assert obj["_t"] == msg.TYPE and obj["_v"] == msg.SCHEMA_VERSION == 1
+    # v2: WorldState.odom_torso and DepthFrame.odom_base (motion's own torso estimate)
+    want = {"world_state": 2, "depth_frame": 2}.get(msg.TYPE, 1)
+    assert obj["_t"] == msg.TYPE and obj["_v"] == msg.SCHEMA_VERSION == want
 
 
 def test_every_message_type_is_registered_and_covered() -> None:
