@@ -5,8 +5,8 @@ The three processes (`deploy.launcher.process_commands`, the wiring of `stepston
 realtime for `--minutes` of wall clock on a long periodic course built for the duration
 (`soak_course`, written beside the report; long enough at the course's nominal speed with a 1.5x
 margin): `--terrain stones` (default) stones alternating left / right 0.30 m apart per footstep,
-`--terrain flat` one long slab, with the motion process's MCAP log rotated (`--log-rotate-mb`, `--log-keep`), and without the
-simulated VIO's drift unless `--vio-drift` or a `--config` is given (see `NO_DRIFT_TOML`). Every
+`--terrain flat` one long slab, with the motion process's MCAP log rotated (`--log-rotate-mb`,
+`--log-keep`), with the simulated VIO's drift (`--no-vio-drift`: without it, `NO_DRIFT_TOML`). Every
 `--sample-s` the soak reads each process's resident memory (/proc/<pid>/status VmRSS) and the motion
 process's tick and overrun counters from its Status heartbeat (`ticks=... overruns=...`, over the
 bus), and the log's bytes on disk; it prints one progress line per sample. At the end the motion
@@ -42,10 +42,10 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 NOMINAL_SPEED_MPS = 0.375  # 0.30 m per footstep, 0.8 s per step
 STONE_SPACING_M = 0.30
 PROCESSES = ("camera", "vision", "motion")
-# the simulated VIO's drift is a random walk with no loop closure: the map (VIO frame) and the
-# footsteps (world frame) part by ~1 cm per 10 s and, through the yaw drift, by distance from the
-# start, so a long walk ends in a fall by the first minute (measured: edge margins 3 cm -> -2.5 cm
-# over 13 m, a fall at 13 m). The soak measures resources, so by default it walks without drift
+# the simulated VIO's drift is a random walk with no loop closure: the map (VIO frame) and motion's
+# frame part by ~1 cm per 10 s (up to 30 cm in a 10-minute soak). Vision answers in motion's frame
+# (vision_pc/alignment.py), so the soak walks with it; before that, a fall after 13 m.
+# `--no-vio-drift` walks without it
 NO_DRIFT_TOML = """# stepstone soak: the simulated VIO without drift (its white noise stays)
 [camera.vio]
 pos_drift_m_per_sqrt_s = 0.0
@@ -356,7 +356,7 @@ def main(ns: argparse.Namespace) -> int:
 
     load_course(str(course_path), ns.seed)  # refuse a bad course before anything starts
     config = ns.config
-    if config is None and not ns.vio_drift:
+    if config is None and getattr(ns, "no_vio_drift", False):
         config = str(out / "soak-config.toml")
         Path(config).write_text(NO_DRIFT_TOML)
     duration_s = ns.minutes * 60.0

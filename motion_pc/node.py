@@ -31,6 +31,7 @@ A thin shell around `motion_pc.loop.Loop` (the stages live in their own files). 
 from __future__ import annotations
 
 import argparse
+import array
 import collections
 import dataclasses
 import math
@@ -183,11 +184,10 @@ class MotionNode:
         self.stop_reason: str | None = None
         self.stop_requested = False
         self.vision_lost = False
-        self.latency: dict[str, list[float]] = {
-            "mapping": [],
-            "planning": [],
-            "link": [],
-            "replan": [],
+        # every sample of the run for the summary's percentiles: 8 bytes each (a list of floats
+        # takes 32; at ~35 plans/s that was 2.7 MB of the motion process's growth per 10 minutes)
+        self.latency: dict[str, array.array] = {
+            k: array.array("d") for k in ("mapping", "planning", "link", "replan")
         }
         self.n_plans = self.n_refused = self.n_failed_plans = self.n_no_answer = 0
         self.midswing_replans = 0

@@ -246,9 +246,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--vision-core", type=int, default=None, metavar="N")
     s.add_argument("--fifo", type=int, default=None, metavar="PRIO")
     s.add_argument(
+        "--no-vio-drift",
+        action="store_true",
+        help="walk with the simulated VIO's drift off (default: the camera's configured VIO, drift on)",
+    )
+    s.add_argument(
         "--vio-drift",
         action="store_true",
-        help="keep the simulated VIO's drift (default: off, see deploy/soak.py)",
+        help="keep the simulated VIO's drift (the default; kept for older scripts)",
     )
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=_lazy("deploy.soak"))
