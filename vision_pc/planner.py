@@ -31,6 +31,9 @@ All kernels live in this file: numba's cache notices edits of a kernel's own fil
 - the paper's *forward-driven bias*: a Gaussian around the nominal step (stride ahead, step width to
   the side), turned toward the goal when there is one (`goal` = x, y[, yaw]; without one, toward the
   stance foot's heading). Near the goal the nominal stride shrinks and the yaw turns to the goal's;
+  once the feet are past it (within a stride, the goal behind them) every footstep counts as arrived
+  and the nominal step closes the feet without turning (it used to turn round toward a goal just
+  behind, 0.3-0.9 rad per footstep, and one such re-target tipped the robot at the end of a course);
 - uniform over the whole reachable box (keeps the search complete);
 - beyond the paper: *region-guided* proposals. The region under a random point around the nominal
   one is taken, with its oriented box (minimum-area rectangle of its outline); the sole is aligned
@@ -597,10 +600,15 @@ def _prepare_node(T, j, q):
             ex * inv,
             ey * inv,
         )  # direction in which the children's progress counts
-        T[j, _NEED] = 0.0 if dist < q[_Q_GOAL_TOL] else min(dist, q[_Q_PROGRESS_STEP])
+        # arrived: within the tolerance, or within a stride with the goal already behind the feet
+        # (walked past it: close the feet where they are, never turn round to step back onto it)
+        arrived = dist < q[_Q_GOAL_TOL] or (dist < stride and ex * c + ey * s <= 0.0)
+        T[j, _NEED] = 0.0 if arrived else min(dist, q[_Q_PROGRESS_STEP])
         gyaw = q[_Q_GOAL_YAW]
-        if gyaw == gyaw and dist < stride:
+        if gyaw == gyaw and (dist < stride or arrived):
             head = _wrap1(gyaw - yaw)
+        elif arrived:
+            head = 0.0
         else:
             head = _wrap1(math.atan2(ey, ex) - yaw)
         ndyaw = _clamp(head, -turn, turn)

@@ -377,6 +377,21 @@ def test_stops_at_the_goal_and_turns_to_its_yaw():
     assert all(abs(f.yaw - 0.5) < 0.2 for f in last)
 
 
+@pytest.mark.parametrize("behind_m", [0.08, 0.2])
+def test_past_the_goal_the_feet_close_without_turning_round(behind_m):
+    """The feet have walked just past the goal (the course's end line): the plan closes the feet
+    where they are. It used to turn round toward the goal behind them (0.3-0.9 rad per footstep),
+    and one such mid-swing re-target tipped the robot over at the end of moving-stone-12."""
+    grid = flat_map()
+    side, (x, y, z, yaw) = STANCE
+    goal = (x - behind_m, 0.0)
+    request = PlanRequest(side, (x, y, z, yaw), goal=goal, seed=4)
+    plan = plan_footsteps(grid, request)
+    check_plan(grid, request, plan)
+    assert all(abs(f.yaw - yaw) < 0.12 for f in plan.footsteps), plan.footsteps
+    assert all(x - 0.1 < f.x < x + 0.12 for f in plan.footsteps), plan.footsteps
+
+
 # ---------------------------------------------------------------------------------------------
 # mid-swing re-planning
 
