@@ -1,5 +1,6 @@
 """`stepstone camera`: the simulated depth camera + VIO process (stands in for the Azure Kinect and the
-T265 of paper §III), wired to the bus as /work/notes/protocol.md says.
+T265 of paper §III), wired to the bus as the README's
+"Bus: keys and messages" and "Two-process behaviour" say.
 
 It holds a MuJoCo model of the course only (`sim.camera.DepthCamera`), moves the movable blocks and
 the camera to the poses of the newest `WorldState` from the motion process, renders a depth frame

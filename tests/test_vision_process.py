@@ -1,4 +1,4 @@
-"""The Vision PC's processes (`stepstone camera`, `stepstone vision`, issue 5, protocol.md).
+"""The Vision PC's processes (`stepstone camera`, `stepstone vision`, issue 5, README "Two-process behaviour").
 
 Cross-process tests start both as real OS processes (`python -m shared.cli camera|vision ...`) on
 free loopback ports under a private key prefix; this test process is a real Zenoh peer that plays

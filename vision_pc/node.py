@@ -1,5 +1,6 @@
 """`stepstone vision`: the Vision PC process — depth frame -> steppable map -> footstep plan (paper
-Fig. 2, §IV–V), wired to the bus as /work/notes/protocol.md says.
+Fig. 2, §IV–V), wired to the bus as the README's
+"Bus: keys and messages" and "Two-process behaviour" say.
 
 Three layers, so that everything but the last can be tested without Zenoh:
 - pure conversions between bus messages and the stages' own types: `mapping_inputs_from_frame`,
@@ -430,7 +431,7 @@ class _Pending:
 
 
 class VisionCore:
-    """Maps frames and answers plan requests as protocol.md says; returns the messages to publish.
+    """Maps frames and answers plan requests (README "Two-process behaviour"); returns the messages to publish.
 
     `on_frame` -> (MapSummary or None, answers), `on_request` -> answers, `expire` -> answers
     (lockstep requests whose frame never came). Never raises on a message: a failure becomes a
