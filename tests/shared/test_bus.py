@@ -526,22 +526,25 @@ def test_two_processes_pub_sub_over_loopback() -> None:
         msg, stamp = steps_box.take()
         assert msg == sent and stamp > 0
 
-        # a burst: all arrive in order, the mailbox hands out the newest only
+        # a burst: all arrive in order, the mailbox hands out the newest only. 12 arrays fit the
+        # urgent tx queue (16 batches, congestion control DROP); a burst of 20 was lost in part
+        # on a loaded machine (once in a fresh-clone CI run), as DROP means it may be
+        n = 12
         base = steps_box.received
-        for seq in range(100, 120):
+        for seq in range(100, 100 + n):
             out.put(footsteps(seq))
-        assert until(lambda: steps_box.received >= base + 20)
+        assert until(lambda: steps_box.received >= base + n)
         seen: list[int] = []
 
         def newest_taken() -> bool:
             got, _ = steps_box.take()
             if got is not None:
                 seen.append(got.seq)
-            return bool(seen) and seen[-1] == 119
+            return bool(seen) and seen[-1] == 100 + n - 1
 
         assert until(newest_taken)
         assert seen == sorted(seen) and seen[0] >= 100  # never an older one after a newer one
-        assert steps_box.stats().dropped >= 19 - len(seen) + 1
+        assert steps_box.stats().dropped >= n - len(seen)
 
         # a 184 kB depth frame crosses the process boundary intact
         frames = Mailbox(session, pong, DepthFrame)
