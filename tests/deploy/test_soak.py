@@ -125,6 +125,7 @@ def test_short_soak_rotates_a_bounded_log_and_samples_every_process(tmp_path: Pa
     assert p.returncode in (0, 1), p.stdout[-3000:] + p.stderr[-3000:]
     rep = json.loads((out / "soak-report.json").read_text())
     assert "[soak] done" in p.stdout
+    assert not (out / "soak-config.toml").exists()  # the VIO drift stays on (--no-vio-drift: off)
     # the sampler: every process, every second, resident memory read
     assert len(rep["samples"]) >= 15
     for name in ("camera", "vision", "motion"):
