@@ -854,6 +854,8 @@ class MotionNode:
                         camera_pos=fr.camera.pos,
                         camera_quat_wxyz=fr.camera.quat,
                         sim_time_s=fr.sim_time_s,
+                        odom_base_pos=fr.odom_base.pos if fr.odom_base else None,
+                        odom_base_quat_wxyz=fr.odom_base.quat if fr.odom_base else None,
                     )
 
     def post_tick_steps(self) -> None:

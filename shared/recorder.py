@@ -994,7 +994,33 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "cy": _NUM,
             "camera_pos": _vecn(3, nullable=False),
             "camera_quat_wxyz": _vecn(4, nullable=False),
+            # motion's own torso pose at capture (its footstep frame; vision_pc/alignment.py)
+            "odom_base_pos": {
+                "type": ["array", "null"],
+                "items": _NUM,
+                "minItems": 3,
+                "maxItems": 3,
+            },
+            "odom_base_quat_wxyz": {
+                "type": ["array", "null"],
+                "items": _NUM,
+                "minItems": 4,
+                "maxItems": 4,
+            },
         },
+        required=[
+            "sim_time_s",
+            "frame_seq",
+            "width",
+            "height",
+            "depth_scale_m",
+            "fx",
+            "fy",
+            "cx",
+            "cy",
+            "camera_pos",
+            "camera_quat_wxyz",
+        ],  # fmt: skip
         description="Metadata of the /depth image with the same log time: uint16 depth * scale = m",
     ),
 }
@@ -1692,9 +1718,12 @@ class RunLogger:
         camera_quat_wxyz: Sequence[float],
         sim_time_s: float | None = None,
         depth_scale_m: float = 0.001,
+        odom_base_pos: Sequence[float] | None = None,
+        odom_base_quat_wxyz: Sequence[float] | None = None,
     ) -> bool:
         """`/depth` (`foxglove.CompressedImage`, 16-bit PNG of depth / `depth_scale_m`) and
-        `/depth/info` (scale, intrinsics fx, fy, cx, cy [px], camera pose in world). Off unless
+        `/depth/info` (scale, intrinsics fx, fy, cx, cy [px], camera pose in world, and motion's
+        torso pose at capture when the frame carries it: `DepthFrame.odom_base`). Off unless
         `depth_every` > 0; then every `depth_every`-th call is kept. The PNG is encoded on the
         recorder's thread from a copy of `depth_m`."""
         try:
@@ -1718,7 +1747,12 @@ class RunLogger:
                 "cy": cy,
                 "camera_pos": [float(v) for v in camera_pos],
                 "camera_quat_wxyz": [float(v) for v in camera_quat_wxyz],
+                "odom_base_pos": None,
+                "odom_base_quat_wxyz": None,
             }
+            if odom_base_pos is not None and odom_base_quat_wxyz is not None:
+                info["odom_base_pos"] = [float(v) for v in odom_base_pos]
+                info["odom_base_quat_wxyz"] = [float(v) for v in odom_base_quat_wxyz]
             ok = self.rec.record_id(self._cid["/depth"], t, (t, img, float(depth_scale_m)))
             return self.rec.record_id(self._cid["/depth/info"], t, info) and ok
         except Exception:  # noqa: BLE001

@@ -49,6 +49,7 @@ from sim.camera_node import (
     load_camera_config,
 )
 from sim.course import Block, Course, load_course, sole_corners
+from vision_pc.alignment import FrameAlignment, alignment_from_frame
 from vision_pc.depth import pose_matrix
 from vision_pc.node import (
     MapEntry,
@@ -705,8 +706,27 @@ def test_sigterm_stops_both_cleanly(stones: Pair) -> None:
 # stepstone replay
 
 
-def _write_log(path: Path, rendered: dict, *, depth: bool = True, tamper: bool = False) -> dict:
-    """A run log written with the recorder: depth frames, map summaries, footsteps, config."""
+def _drifted(frame: m.DepthFrame, drift: FrameAlignment) -> m.DepthFrame:
+    """The frame with motion's torso pose as if motion's frame had drifted by `drift` from the map's."""
+    x, y, z, yaw = drift.to_motion(
+        *frame.base.pos, 2.0 * math.atan2(frame.base.quat[3], frame.base.quat[0])
+    )
+    quat = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+    return dataclasses.replace(frame, odom_base=m.Pose(pos=(x, y, z), quat=quat))
+
+
+def _write_log(
+    path: Path,
+    rendered: dict,
+    *,
+    depth: bool = True,
+    tamper: bool = False,
+    drift: FrameAlignment | None = None,
+    log_odom: bool = True,
+) -> dict:
+    """A run log written with the recorder: depth frames, map summaries, footsteps, config. With
+    `drift`, motion's frame has drifted from the map's: requests and answers are in motion's frame,
+    and the depth frames carry motion's torso (logged unless `log_odom` is False)."""
     course, cfg = rendered["course"], rendered["cfg"]
     core = VisionCore(cfg, course, mode="lockstep", seed=SEED)
     lg = open_run_log(path, depth_every=1 if depth else 0)
@@ -716,11 +736,16 @@ def _write_log(path: Path, rendered: dict, *, depth: bool = True, tamper: bool =
     fh = course.footholds
     answers = []
     for k, frame in enumerate(rendered["frames"][:2]):
+        if drift is not None:
+            frame = _drifted(frame, drift)
         t = frame.sim_time_s
         k_ = frame.intrinsics
+        odom = frame.odom_base if log_odom else None
         lg.log_depth(depth_u16_to_m(frame.depth), frame_seq=frame.seq,
                      intrinsics=(k_.fx, k_.fy, k_.cx, k_.cy), camera_pos=frame.camera.pos,
-                     camera_quat_wxyz=frame.camera.quat, sim_time_s=t)  # fmt: skip
+                     camera_quat_wxyz=frame.camera.quat, sim_time_s=t,
+                     odom_base_pos=odom.pos if odom else None,
+                     odom_base_quat_wxyz=odom.quat if odom else None)  # fmt: skip
         entry = map_frame(frame, cfg.mapping, time.monotonic_ns)
         s = map_summary_from_map(entry, seq=k + 1, publish_ns=0)
         regions = list(s.regions)
@@ -733,6 +758,8 @@ def _write_log(path: Path, rendered: dict, *, depth: bool = True, tamper: bool =
             lg.log_step_landed({"index": 3, "foot": "right", "block": "s4", "target": list(fh[3][1:]),
                                 "landed": list(fh[3][1:]), "edge_margin_m": 0.01,
                                 "replanned_mid_swing": False}, sim_time_s=t - 0.5)  # fmt: skip
+        if drift is not None:  # the request in motion's frame, exactly as vision will undo it
+            stance = (stance[0], *alignment_from_frame(frame).to_motion(*stance[1:]))
         (arr,) = core.on_request(plan_request(k + 1, frame.world_seq, stance, course.goal), 0)
         answers.append(arr)
         lg.log_footsteps_received(arr.seq, arr.request_seq, steps_of(arr), arr.safety,
@@ -770,6 +797,26 @@ def test_replay_reproduces_the_logged_maps_and_plans(
     with contextlib.redirect_stdout(buf):
         assert cli_main(["replay", str(path)]) == 0
     assert "2 identical" in buf.getvalue()
+
+
+def test_replay_takes_logged_footsteps_into_the_map_frame(
+    rendered: dict, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Motion's frame 7 cm / 0.05 rad off the map's: the logged arrays are in motion's frame; replay
+    takes them back with each frame's logged `odom_base` and finds the same plans, all valid."""
+    drift = FrameAlignment(0.07, -0.04, 0.03, 0.05)
+    path = tmp_path / "drifted.mcap"
+    _write_log(path, rendered, drift=drift)
+    rc, rep, _ = _replay(path, capsys)
+    assert rc == 0 and rep is not None
+    pl = rep["plans"]
+    assert pl["compared"] == 2 and pl["same"] == 2, pl
+    assert pl["logged_footsteps_invalid_on_replayed_map"] == 0, pl
+    # the same log without motion's torso in /depth/info: replay sees the drift as a plan change
+    blind = tmp_path / "blind.mcap"
+    _write_log(blind, rendered, drift=drift, log_odom=False)
+    rc, rep, _ = _replay(blind, capsys)
+    assert rc == 0 and rep is not None and rep["plans"]["same"] == 0, rep["plans"]
 
 
 def test_replay_reports_a_changed_map(

@@ -19,7 +19,9 @@ in `/summary` or `/config`); goal = the course goal; the planner seed = (run see
 the vision process draws it; the swing state is not logged, so mid-swing requests are replanned as
 if from double support. The plan on the newest replayed map at or before the array's sim time is
 compared with the logged one (first footstep shift and yaw change); every logged footstep is also
-checked against the replayed map (the validity test of paper §V, Fig. 4-a).
+checked against the replayed map (the validity test of paper §V, Fig. 4-a). The logged footsteps are in
+motion's frame: each is taken into the map's frame with that map's logged `odom_base` (motion's torso
+at capture, `vision_pc/alignment.py`; identity for older logs without it).
 
 Configurations: the `vision` and `camera` sections of the logged `/config`, when it has them,
 else the defaults.
@@ -46,7 +48,8 @@ from shared.recorder import LogError, json_safe, read_log
 from shared.stats import summarize_ms
 from sim.camera import CameraConfig
 from sim.course import CourseError, load_course, parse_course
-from vision_pc.depth import Intrinsics, base_pose_of, pose_matrix
+from vision_pc.alignment import FrameAlignment
+from vision_pc.depth import Intrinsics, base_pose_of, pose_matrix, yaw_of
 from vision_pc.grid import SteppableMap
 from vision_pc.mapping import build_map
 from vision_pc.node import VisionConfig, depth_u16_to_m, planner_seed
@@ -138,6 +141,20 @@ def frame_inputs(
         raise ValueError(f"unreadable depth frame: {type(e).__name__}: {e}") from None
     base = base_pose_of(T_cam @ np.linalg.inv(T_torso_cam))
     return depth, k, T_cam, base, seq, t
+
+
+def frame_alignment(info: dict, T_cam: np.ndarray, T_torso_cam: np.ndarray) -> FrameAlignment:
+    """The map -> motion frame transform of a logged frame (vision_pc/alignment.py): from the VIO
+    torso (camera pose @ inverse mount) and motion's torso at capture; identity if not logged."""
+    pos, quat = info.get("odom_base_pos"), info.get("odom_base_quat_wxyz")
+    if pos is None or quat is None:
+        return FrameAlignment()
+    T_vio = T_cam @ np.linalg.inv(T_torso_cam)
+    T_odom = pose_matrix(pos, quat)
+    return FrameAlignment.from_bases(
+        (float(T_vio[0, 3]), float(T_vio[1, 3]), float(T_vio[2, 3]), yaw_of(T_vio[:3, :3])),
+        (float(T_odom[0, 3]), float(T_odom[1, 3]), float(T_odom[2, 3]), yaw_of(T_odom[:3, :3])),
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -304,6 +321,7 @@ def replay(path: str | Path) -> dict[str, Any]:
     )
     invalid_steps = checked_steps = 0
     newest: SteppableMap | None = None
+    align = FrameAlignment()  # the newest map's: logged footsteps are in motion's frame
     for _t, kind, i in timeline:
         if kind == 0:
             img, info = infos[i]
@@ -314,6 +332,7 @@ def replay(path: str | Path) -> dict[str, Any]:
                 continue
             grid = build_map(depth, k, T_cam, base, vcfg.mapping, frame_seq=seq)
             newest = grid
+            align = frame_alignment(info, T_cam, T_torso_cam)
             map_ms.append(grid.timings_ms.get("total", math.nan))
             logged = run.summaries.get(seq)
             if logged is not None:
@@ -325,7 +344,7 @@ def replay(path: str | Path) -> dict[str, Any]:
                     logged_ms.append(float(tot))
             continue
         r = run.received[i]
-        steps = _footsteps(r.get("footsteps"))
+        steps = [(f[0], *align.to_map(*f[1:])) for f in _footsteps(r.get("footsteps"))]
         if r.get("status") == "failed" or not steps:
             counts["failed_logged"] += 1
             continue
