@@ -146,6 +146,37 @@ def child_preexec(core: int | None, tag: str = "run") -> Callable[[], None]:
     return preexec
 
 
+def child_env() -> dict[str, str]:
+    """The environment of the three processes: offscreen MuJoCo rendering, unbuffered output."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env.setdefault("MUJOCO_GL", "egl")
+    return env
+
+
+def start_processes(
+    cmds: dict[str, list[str]],
+    env: dict[str, str],
+    vision_core: int | None,
+    procs: dict[str, subprocess.Popen],
+    tag: str = "run",
+) -> None:
+    """Start camera and vision, then motion (which waits, bounded, for both to report ready), each
+    in its own session with stdout piped, ending with the launcher (`child_preexec`); camera and
+    vision pinned to `vision_core` if given. Fills `procs` as it goes, so a caller's cleanup sees
+    every process started before a failure."""
+    vision_pre, motion_pre = child_preexec(vision_core, tag), child_preexec(None, tag)
+    for name in ("camera", "vision", "motion"):
+        procs[name] = subprocess.Popen(
+            cmds[name],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=env,
+            start_new_session=True,
+            preexec_fn=vision_pre if name != "motion" else motion_pre,
+        )
+
+
 def print_summary(s: dict) -> None:
     lat = s.get("latency_ms", {})
     loop = s.get("loop", {})
@@ -190,29 +221,14 @@ def run_main(ns: argparse.Namespace) -> int:
     if log:
         Path(log).parent.mkdir(parents=True, exist_ok=True)
     cmds = process_commands(ns, summary, log)
-    env = dict(os.environ)
-    env.setdefault("MUJOCO_GL", "egl")
-    env["PYTHONUNBUFFERED"] = "1"
+    env = child_env()
     procs: dict[str, subprocess.Popen] = {}
     pumps = []
     interrupted = False
     try:
-        # camera and vision first: motion waits (bounded) for both to report ready before it walks
-        vision_pre, motion_pre = (
-            child_preexec(getattr(ns, "vision_core", None)),
-            child_preexec(None),
-        )
-        for name in ("camera", "vision", "motion"):
-            procs[name] = subprocess.Popen(
-                cmds[name],
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                text=True,
-                env=env,
-                start_new_session=True,
-                preexec_fn=vision_pre if name != "motion" else motion_pre,
-            )
-            pumps.append(_pump(procs[name], name, ns.quiet and name != "motion"))
+        start_processes(cmds, env, getattr(ns, "vision_core", None), procs)
+        for name, p in procs.items():
+            pumps.append(_pump(p, name, ns.quiet and name != "motion"))
         while procs["motion"].poll() is None:
             for name in ("camera", "vision"):
                 p = procs[name]

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from deploy.launcher import STOP_GRACE_S, child_preexec, process_commands
+from deploy.launcher import STOP_GRACE_S, child_env, process_commands, start_processes
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 NOMINAL_SPEED_MPS = 0.375  # 0.30 m per footstep, 0.8 s per step
@@ -382,8 +382,7 @@ def main(ns: argparse.Namespace) -> int:
     )
     cmds = process_commands(run_ns, str(summary_path), str(log_first))
     ports = {n: int(c[c.index("--listen") + 1].rsplit(":", 1)[1]) for n, c in cmds.items()}
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    env.setdefault("MUJOCO_GL", "egl")
+    env = child_env()
     bound = None
     if ns.log_rotate_mb and ns.log_keep:
         bound = int(ns.log_keep * (ns.log_rotate_mb * 1e6 + 256 * 1024))  # + one chunk and index
@@ -393,18 +392,9 @@ def main(ns: argparse.Namespace) -> int:
     watch = None
     exits: dict[str, int | None] = {}
     try:
-        vision_pre, motion_pre = child_preexec(ns.vision_core, "soak"), child_preexec(None, "soak")
-        for name in PROCESSES:
-            procs[name] = subprocess.Popen(
-                cmds[name],
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                text=True,
-                env=env,
-                start_new_session=True,
-                preexec_fn=vision_pre if name != "motion" else motion_pre,
-            )
-            pumps.append(_pump(procs[name], out / f"{name}.out", ns.quiet))
+        start_processes(cmds, env, ns.vision_core, procs, "soak")
+        for name, p in procs.items():
+            pumps.append(_pump(p, out / f"{name}.out", ns.quiet))
         watch = MotionWatch(ports, robot)
         print(
             f"[soak] {duration_s / 60:.1f} min of realtime walking on {course['name']} "

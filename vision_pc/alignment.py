@@ -23,6 +23,8 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from shared import messages as msgs
 from vision_pc.depth import pose_matrix, yaw_of
 from vision_pc.planner import Footstep, Plan
@@ -30,6 +32,7 @@ from vision_pc.planner import Footstep, Plan
 __all__ = [
     "FrameAlignment",
     "alignment_from_frame",
+    "base4_of",
     "plan_to_motion",
     "request_to_map",
 ]
@@ -39,10 +42,13 @@ def _wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
 
-def _base4(pose: msgs.Pose) -> tuple[float, float, float, float]:
-    """A bus Pose as (x, y, z, yaw): position and heading of its x axis on the ground."""
-    T = pose_matrix(pose.pos, pose.quat)
+def base4_of(T: np.ndarray) -> tuple[float, float, float, float]:
+    """A 4x4 body pose as (x, y, z, yaw): position and heading of its x axis on the ground."""
     return (float(T[0, 3]), float(T[1, 3]), float(T[2, 3]), yaw_of(T[:3, :3]))
+
+
+def _base4(pose: msgs.Pose) -> tuple[float, float, float, float]:
+    return base4_of(pose_matrix(pose.pos, pose.quat))
 
 
 @dataclass(frozen=True)

@@ -48,8 +48,8 @@ from shared.recorder import LogError, json_safe, read_log
 from shared.stats import summarize_ms
 from sim.camera import CameraConfig
 from sim.course import CourseError, load_course, parse_course
-from vision_pc.alignment import FrameAlignment
-from vision_pc.depth import Intrinsics, base_pose_of, pose_matrix, yaw_of
+from vision_pc.alignment import FrameAlignment, base4_of
+from vision_pc.depth import Intrinsics, base_pose_of, pose_matrix
 from vision_pc.grid import SteppableMap
 from vision_pc.mapping import build_map
 from vision_pc.node import VisionConfig, depth_u16_to_m, planner_seed
@@ -150,11 +150,7 @@ def frame_alignment(info: dict, T_cam: np.ndarray, T_torso_cam: np.ndarray) -> F
     if pos is None or quat is None:
         return FrameAlignment()
     T_vio = T_cam @ np.linalg.inv(T_torso_cam)
-    T_odom = pose_matrix(pos, quat)
-    return FrameAlignment.from_bases(
-        (float(T_vio[0, 3]), float(T_vio[1, 3]), float(T_vio[2, 3]), yaw_of(T_vio[:3, :3])),
-        (float(T_odom[0, 3]), float(T_odom[1, 3]), float(T_odom[2, 3]), yaw_of(T_odom[:3, :3])),
-    )
+    return FrameAlignment.from_bases(base4_of(T_vio), base4_of(pose_matrix(pos, quat)))
 
 
 # ---------------------------------------------------------------------------------------------
