@@ -61,6 +61,8 @@ from shared.messages import (
     Pose,
     Status,
     WorldState,
+    clock_domain,
+    link_half_rtt_ns,
     link_one_way_ns,
     replan_latency_ns,
 )
@@ -69,6 +71,7 @@ from shared.summary import (
     build_summary,
     forward_progress_m,
     latency_block,
+    latency_entry,
     loop_block,
     write_summary,
 )
@@ -189,6 +192,11 @@ class MotionNode:
         self.latency: dict[str, array.array] = {
             k: array.array("d") for k in ("mapping", "planning", "link", "replan")
         }
+        # the link is measured one-way where vision reads this process's clock (one host), else as
+        # half a round trip; the round-trip figure is kept beside it for comparison
+        self.clock_domain = clock_domain()
+        self.link_half_rtt = array.array("d")
+        self.n_link_one_clock = 0
         self.n_plans = self.n_refused = self.n_failed_plans = self.n_no_answer = 0
         self.midswing_replans = 0
         self._unanswered = False
@@ -535,12 +543,16 @@ class MotionNode:
         if msg.mapping_ns is not None:
             self.latency["mapping"].append(msg.mapping_ns / 1e6)
         self.latency["planning"].append(msg.planning_ns / 1e6)
-        link_ms = link_one_way_ns(msg, rx_ns) / 1e6
+        link_ns, one_clock = link_one_way_ns(msg, rx_ns, self.clock_domain)
+        link_ms, half_rtt_ms = link_ns / 1e6, link_half_rtt_ns(msg, rx_ns) / 1e6
         self.latency["link"].append(link_ms)
+        self.link_half_rtt.append(half_rtt_ms)
+        self.n_link_one_clock += one_clock
         if lg:
             lg.log_latency("mapping", msg.mapping_ns / 1e6) if msg.mapping_ns is not None else None
             lg.log_latency("planning", msg.planning_ns / 1e6)
             lg.log_latency("link", link_ms)
+            lg.log_latency("link_half_rtt", half_rtt_ms)
         if self.halted and c.gait.phase != STANDING:
             return  # after a safety stop, walking restarts from a full stand, never mid-transfer
         self.halted = False
@@ -651,7 +663,7 @@ class MotionNode:
             print(f"[motion] t={self.world.t_s:6.2f} s plans are back: walking on", flush=True)
             if lg:
                 lg.log_event("vision_back", "plans are back")
-        replan_ns = replan_latency_ns(msg, rx_ns, applied_ns)  # None without a frame
+        replan_ns = replan_latency_ns(msg, rx_ns, applied_ns, self.clock_domain)  # None: no frame
         replan_ms = None if replan_ns is None else replan_ns / 1e6
         if replan_ms is not None:
             self.latency["replan"].append(replan_ms)
@@ -889,6 +901,26 @@ class MotionNode:
                 return True
         return False
 
+    def _link_method(self) -> dict:
+        """How the summary's `link` was measured: "one_clock" (every sample one-way, vision on this
+        host's clock), "half_round_trip", "mixed" or None (no plan); the half-round-trip figure of
+        the same answers beside it."""
+        n, n1 = len(self.link_half_rtt), self.n_link_one_clock
+        method = (
+            None
+            if n == 0
+            else "one_clock"
+            if n1 == n
+            else "half_round_trip"
+            if n1 == 0
+            else "mixed"
+        )
+        return {
+            "method": method,
+            "one_clock_n": n1,
+            "half_round_trip_ms": latency_entry(self.link_half_rtt),
+        }
+
     def _feet_mid(self) -> tuple[float, float]:
         a, b = self.world.sole_pose("left"), self.world.sole_pose("right")
         return (0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]))
@@ -966,6 +998,7 @@ class MotionNode:
                     "internal_errors": self.internal_errors,
                     "lockstep_latency_s": self.cfg.lockstep_latency_s if self.lockstep else None,
                     "realtime": self.realtime or None,
+                    "link": self._link_method(),
                 }
             },
         )

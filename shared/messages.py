@@ -16,14 +16,17 @@ large, strings too long or outside their choices, and broken cross-field invaria
 are read-only views of the received bytes.
 
 Clocks. Every message carries ``stamp_ns``, the time it was made on its *sender's* clock
-(`time.monotonic_ns`), and the simulation time ``sim_time_s``. No two hosts' clocks are ever
-compared: the latencies of INTERFACES.md §3 are built from round trips and from durations measured
-where they happen (see `link_one_way_ns` and `replan_latency_ns`):
+(`time.monotonic_ns`), and the simulation time ``sim_time_s``. Two hosts' clocks are never compared:
+the latencies of INTERFACES.md §3 are built from round trips and from durations measured where they
+happen, unless both ends read the *same* clock (one kernel: `clock_domain()` equal), see
+`link_one_way_ns` and `replan_latency_ns`:
 
 - mapping  = `MapSummary.mapping_ns` (vision clock: depth frame in -> map out),
 - planning = `FootstepArray.planning_ns` (vision clock: map + request in -> array out),
-- link     = (motion's receive - `request_stamp_ns` - `request_to_publish_ns`) / 2, i.e. half of the
-             request/answer round trip on the motion clock minus the time vision held the request,
+- link     = on one clock (vision and motion on one host): motion's receive - `stamp_ns`, the
+             one-way transport itself; otherwise (motion's receive - `request_stamp_ns` -
+             `request_to_publish_ns`) / 2, half of the request/answer round trip on the motion
+             clock minus the time vision held the request,
 - replan   = `frame_age_ns` (vision clock: capture -> publish) + link + (SDB apply - receive,
              motion clock).
 
@@ -37,6 +40,7 @@ import abc
 import dataclasses
 import math
 import operator
+import os
 import typing
 from collections.abc import Callable
 from typing import Any, ClassVar, TypeVar
@@ -898,7 +902,7 @@ class DepthFrame(Message):
         return None
 
 
-@message("footsteps", version=1)
+@message("footsteps", version=2)
 class FootstepArray(Message):
     """Vision -> motion: the planned footsteps answering one PlanRequest (paper §V, Alg. 1).
 
@@ -909,6 +913,8 @@ class FootstepArray(Message):
     `capture_to_map_ns` that frame's capture -> map ready, `frame_age_ns` its capture -> publish
     (so map ready -> publish = frame_age_ns - capture_to_map_ns). Frame stamps are camera-host
     clock, which is the vision host's: the camera process runs beside vision (paper Fig. 2).
+    `clock_domain` (v2) names vision's clock (`clock_domain()`): where it is motion's own,
+    `stamp_ns` and motion's receive stamp are on one clock and the link is measured one-way.
     """
 
     seq: int = SEQ
@@ -929,6 +935,7 @@ class FootstepArray(Message):
     samples: int = Int(0)  # candidates sampled within the time budget
     status: str = Text(16, choices=PLAN_STATUSES)
     reason: str = Text(MAX_TEXT_LEN, default="")  # why partial / failed
+    clock_domain: str = Text(MAX_NAME_LEN * 2, default="")  # vision's clock; "" = unknown
 
     def _invariant(self) -> str | None:
         if len(self.safety) != len(self.footsteps):
@@ -1004,29 +1011,65 @@ class Control(Message):
 # ---------------------------------------------------------------------------------------------
 
 
-def link_one_way_ns(reply: FootstepArray, receive_stamp_ns: int) -> int:
+def clock_domain() -> str:
+    """Which `time.monotonic_ns` this process reads: equal strings = one clock, comparable stamps.
+
+    Linux: the kernel's boot id and the time namespace (CLOCK_MONOTONIC is one per boot and time
+    namespace, shared by every process in it, network namespaces included); "" (never equal) where
+    that cannot be read."""
+    try:
+        with open("/proc/sys/kernel/random/boot_id") as fh:
+            boot = fh.read().strip()
+    except OSError:
+        return ""
+    try:
+        ns = os.stat("/proc/self/ns/time").st_ino
+    except OSError:
+        ns = 0  # kernels before 5.6 have no time namespaces: one monotonic clock per boot
+    return f"linux:{boot}:{ns}"[: MAX_NAME_LEN * 2]
+
+
+def link_half_rtt_ns(reply: FootstepArray, receive_stamp_ns: int) -> int:
     """One-way vision -> motion transport [ns] from the request/answer round trip, motion clock.
 
     (receive - request_stamp_ns - request_to_publish_ns) / 2: the round trip less the time the
-    request spent inside vision, halved (symmetric link assumed). Clamped at 0.
+    request spent inside vision, halved (the two ways assumed equal). Clamped at 0.
     """
     rtt = receive_stamp_ns - reply.request_stamp_ns - reply.request_to_publish_ns
     return max(0, rtt // 2)
 
 
+def link_one_way_ns(
+    reply: FootstepArray, receive_stamp_ns: int, own_clock_domain: str = ""
+) -> tuple[int, bool]:
+    """(One-way vision -> motion transport of `reply` [ns], whether it was measured on one clock).
+
+    When `reply.clock_domain` is `own_clock_domain` (vision and motion read one monotonic clock):
+    receive - `reply.stamp_ns`, the answer's own way, provided it fits in the round trip less
+    vision's hold time, as it must on one clock. Otherwise (other hosts, unknown or inconsistent
+    stamps): `link_half_rtt_ns`, which assumes the two ways equal.
+    """
+    if own_clock_domain and reply.clock_domain == own_clock_domain:
+        one_way = receive_stamp_ns - reply.stamp_ns
+        back = receive_stamp_ns - reply.request_stamp_ns - reply.request_to_publish_ns
+        if 0 <= one_way <= back + 1000:  # 1 us for the stamps' rounding
+            return one_way, True
+    return link_half_rtt_ns(reply, receive_stamp_ns), False
+
+
 def replan_latency_ns(
-    reply: FootstepArray, receive_stamp_ns: int, applied_stamp_ns: int
+    reply: FootstepArray, receive_stamp_ns: int, applied_stamp_ns: int, own_clock_domain: str = ""
 ) -> int | None:
     """Depth-frame capture -> its footstep applied in the Step Data Buffer [ns], without clock sync.
 
-    frame_age_ns (vision clock) + one-way link (motion round trip) + (applied - receive) (motion
+    frame_age_ns (vision clock) + one-way link (`link_one_way_ns`) + (applied - receive) (motion
     clock). None if the answer was built from no frame.
     """
     if reply.frame_age_ns is None:
         return None
     return (
         reply.frame_age_ns
-        + link_one_way_ns(reply, receive_stamp_ns)
+        + link_one_way_ns(reply, receive_stamp_ns, own_clock_domain)[0]
         + max(0, applied_stamp_ns - receive_stamp_ns)
     )
 
@@ -1051,7 +1094,9 @@ __all__ = [
     "Region",
     "Status",
     "WorldState",
+    "clock_domain",
     "decode_any",
+    "link_half_rtt_ns",
     "link_one_way_ns",
     "replan_latency_ns",
 ]

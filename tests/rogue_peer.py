@@ -61,7 +61,7 @@ HUGE_BYTES = 10 * 1024 * 1024
 # "screen:<rejection kind>" or "sdb:<text in the SDB's reason>".
 FAULTS: dict[str, tuple[str, str]] = {
     "random_bytes": ("pre", "decode:not a msgpack payload"),
-    "wrong_schema": ("pre", "decode:schema version 2"),
+    "wrong_schema": ("pre", f"decode:schema version {FootstepArray.SCHEMA_VERSION + 1}"),
     "missing_field": ("pre", "decode:missing fields"),
     "nan": ("pre", "decode:must be finite, got nan"),
     "inf": ("pre", "decode:must be finite, got inf"),
@@ -348,7 +348,7 @@ class Peer:
         if kind == "random_bytes":
             self.put(kind, os.urandom(256))
         elif kind == "wrong_schema":
-            self.put_wire(kind, base, _v=2)
+            self.put_wire(kind, base, _v=FootstepArray.SCHEMA_VERSION + 1)
         elif kind == "missing_field":
             self.put_wire(kind, base, footsteps=_DELETE)
         elif kind == "nan":

@@ -247,6 +247,69 @@ def test_stepping_stones_completes_with_every_sole_on_a_stone(tmp_path):
     ]
     assert doc["mean_speed_mps"] >= 0.3
     assert doc["latency_ms"]["replan"]["n"] > 0 and doc["latency_ms"]["mapping"]["n"] > 0
+    # one host, one clock: the link is each answer's own way, measured, not half a round trip
+    link = doc["motion"]["link"]
+    assert link["method"] == "one_clock" and link["one_clock_n"] == doc["latency_ms"]["link"]["n"]
+
+
+def _can_shift_the_clock() -> str | None:
+    """Why a time namespace with a shifted monotonic clock cannot be made here (None if it can)."""
+    try:
+        r = subprocess.run(
+            ["unshare", "--time", "--fork", "--monotonic", "100", "true"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+    except (OSError, subprocess.TimeoutExpired) as e:
+        return f"unshare: {e}"
+    return None if r.returncode == 0 else f"unshare --time: {r.stderr.strip()[:200]}"
+
+
+def test_two_clocks_100_s_apart_still_give_true_latencies(tmp_path):
+    """Vision and camera on a "host" whose monotonic clock is 100 s ahead of motion's (a time
+    namespace): no stamp of one clock is compared with the other's. Motion sees another clock, measures
+    the link as half a round trip, and every latency stays a real transport / processing time. On
+    loopback (one clock) the same figures are one-way (test_stepping_stones_... checks the method)."""
+    why = _can_shift_the_clock()
+    if why:
+        pytest.skip(why)
+    ports = {n: free_tcp_port() for n in ("motion", "vision", "camera")}
+    common = ["--course", "stepping-stones", "--seed", "1", "--mode", "lockstep"]
+    summary = tmp_path / "summary.json"
+    logs = {n: tmp_path / f"{n}.out" for n in ports}
+    ahead = ["unshare", "--time", "--fork", "--monotonic", "100"]
+    procs: dict[str, subprocess.Popen] = {}
+
+    def start(name: str, args: list[str], prefix: list[str]) -> subprocess.Popen:
+        return subprocess.Popen(
+            [*prefix, *CLI, name, *common, *_mesh(ports, name), *args],
+            stdout=logs[name].open("w"),
+            stderr=subprocess.STDOUT,
+            env=ENV,
+            start_new_session=True,
+        )
+
+    try:
+        procs["camera"] = start("camera", [], ahead)
+        procs["vision"] = start("vision", [], ahead)
+        procs["motion"] = start("motion", ["--summary", str(summary), "--timeout", "60"], [])
+        code = procs["motion"].wait(300)
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)  # unshare's child too
+                p.wait(10)
+    assert code == 0, logs["motion"].read_text()[-2000:]
+    doc = json.loads(summary.read_text())
+    assert doc["result"] == "completed"
+    link = doc["motion"]["link"]
+    assert link["method"] == "half_round_trip" and link["one_clock_n"] == 0, link
+    lat = doc["latency_ms"]
+    assert lat["link"]["n"] > 0 and lat["link"] == link["half_round_trip_ms"]
+    # 100 s of clock offset would show in any figure that mixed the clocks
+    for k in ("mapping", "planning", "link", "replan"):
+        assert lat[k]["n"] > 0 and 0 <= lat[k]["max"] < 5_000, (k, lat[k])
 
 
 def test_a_drifting_vio_frame_is_followed(tmp_path):

@@ -166,12 +166,14 @@ def footstep_array_from_plan(
     *,
     seq: int,
     max_footsteps: int = 4,
+    clock_domain: str = "",
 ) -> msgs.FootstepArray:
     """The bus answer to `request`: the plan's footsteps (paper Alg. 1 output) with the request echo
     and the vision-clock durations of INTERFACES.md §3 (all clamped at 0).
 
     status: "ok" (max_footsteps found), "partial" (fewer, still a valid path), "failed" (none;
-    `reason` says why, the footstep list is empty).
+    `reason` says why, the footstep list is empty). `clock_domain`: the clock of the stamps
+    (`messages.clock_domain()`; "" when they are not time.monotonic_ns).
     """
     m = timings.map
     steps: tuple[msgs.Footstep, ...] = ()
@@ -208,6 +210,7 @@ def footstep_array_from_plan(
         samples=max(0, int(plan.samples)),
         status=status,
         reason=reason[: msgs.MAX_TEXT_LEN],
+        clock_domain=clock_domain,
     )
 
 
@@ -457,6 +460,8 @@ class VisionCore:
         self.planner = FootstepPlanner(self.planner_cfg)
         self.goal = (float(course.goal[0]), float(course.goal[1])) if course is not None else None
         self._clock = clock
+        # stamps are on a clock motion may share (one host) only when this is time.monotonic_ns
+        self.clock_domain = msgs.clock_domain() if clock is time.monotonic_ns else ""
         self._log = log or (lambda _s: None)
         self.newest: MapEntry | None = None
         self._by_world: collections.OrderedDict[int, MapEntry] = collections.OrderedDict()
@@ -648,7 +653,12 @@ class VisionCore:
         self._seq_steps += 1
         timings = PlanTimings(received_ns, self._clock(), planning_ns, entry)
         arr = footstep_array_from_plan(
-            plan, req, timings, seq=self._seq_steps, max_footsteps=self.planner_cfg.max_footsteps
+            plan,
+            req,
+            timings,
+            seq=self._seq_steps,
+            max_footsteps=self.planner_cfg.max_footsteps,
+            clock_domain=self.clock_domain,
         )
         self.failed += arr.status == "failed"
         self.partial += arr.status == "partial"

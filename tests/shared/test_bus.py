@@ -354,14 +354,16 @@ def test_mailbox_keeps_only_the_newest(pair) -> None:
     assert msg is not None and msg.seq == 0 and stamp > 0
     assert box.take() == (None, 0)  # taken once only
 
-    for seq in range(1, 51):
+    # a burst within the urgent tx queue (16 batches): congestion control DROP may discard what
+    # does not fit, which is the transport's choice, not the mailbox's (50 lost some on a busy host)
+    for seq in range(1, 13):
         pub.put(footsteps(seq))
-    assert until(lambda: box.received == 51)
+    assert until(lambda: box.received == 13)
     msg, stamp2 = box.take()
-    assert msg is not None and msg.seq == 50  # the newest; 1..49 were overwritten
+    assert msg is not None and msg.seq == 12  # the newest; 1..11 were overwritten
     assert stamp2 >= stamp
     s = box.stats()
-    assert (s.received, s.taken, s.dropped, s.decode_failures) == (51, 2, 49, 0)
+    assert (s.received, s.taken, s.dropped, s.decode_failures) == (13, 2, 11, 0)
 
 
 def test_mailbox_counts_bad_payloads_without_losing_the_newest(pair) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 
 import msgpack
 import numpy as np
@@ -29,7 +30,9 @@ from shared.messages import (
     Region,
     Status,
     WorldState,
+    clock_domain,
     decode_any,
+    link_half_rtt_ns,
     link_one_way_ns,
     replan_latency_ns,
 )
@@ -176,8 +179,9 @@ def test_reference_round_trip(make) -> None:
     assert back.encode() == raw  # byte-stable
     assert decode_any(raw) == msg
     obj = msgpack.unpackb(raw, raw=False)
-    # v2: WorldState.odom_torso and DepthFrame.odom_base (motion's own torso estimate)
-    want = {"world_state": 2, "depth_frame": 2}.get(msg.TYPE, 1)
+    # v2: WorldState.odom_torso and DepthFrame.odom_base (motion's own torso estimate),
+    # FootstepArray.clock_domain (vision's clock)
+    want = {"world_state": 2, "depth_frame": 2, "footsteps": 2}.get(msg.TYPE, 1)
     assert obj["_t"] == msg.TYPE and obj["_v"] == msg.SCHEMA_VERSION == want
 
 
@@ -223,11 +227,13 @@ def wire_record(rec: object) -> dict:
     return msgpack.unpackb(pack(rec._to_wire()), raw=False)
 
 
-def test_latency_helpers_on_one_clock() -> None:
-    reply = ref_footsteps()
+def test_latency_helpers_without_a_shared_clock() -> None:
+    reply = ref_footsteps()  # vision's stamp_ns is on another clock (5 s): never used
     # request sent at 4.000 s (motion clock), answer received at 4.010 s; vision held it 3 ms
     recv = 4_010_000_000
-    assert link_one_way_ns(reply, recv) == 3_500_000
+    assert link_half_rtt_ns(reply, recv) == 3_500_000
+    assert link_one_way_ns(reply, recv) == (3_500_000, False)
+    assert link_one_way_ns(reply, recv, "linux:a:1") == (3_500_000, False)  # reply names none
     assert replan_latency_ns(reply, recv, recv + 1_000_000) == 80_000_000 + 3_500_000 + 1_000_000
     failed = FootstepArray(
         **{
@@ -241,7 +247,36 @@ def test_latency_helpers_on_one_clock() -> None:
         }
     )
     assert replan_latency_ns(failed, recv, recv) is None
-    assert link_one_way_ns(reply, reply.request_stamp_ns) == 0  # clamped, never negative
+    assert link_one_way_ns(reply, reply.request_stamp_ns) == (0, False)  # clamped, never negative
+
+
+def test_on_one_clock_the_link_is_the_answers_own_way() -> None:
+    # the same exchange, vision on motion's clock: received the request at 4.005 s (a 5 ms way
+    # there), held it 3 ms, published at 4.008 s; the answer's way back took 2 ms, not 3.5
+    recv = 4_010_000_000
+    reply = FootstepArray(
+        **{**vars(ref_footsteps()), "stamp_ns": 4_008_000_000, "clock_domain": "linux:a:1"}
+    )
+    assert link_one_way_ns(reply, recv, "linux:a:1") == (2_000_000, True)
+    assert replan_latency_ns(reply, recv, recv + 1_000_000, "linux:a:1") == 83_000_000
+    # another host's clock, or none of ours: half the round trip
+    assert link_one_way_ns(reply, recv, "linux:b:1") == (3_500_000, False)
+    assert link_one_way_ns(reply, recv, "") == (3_500_000, False)
+    # stamps that cannot be on one clock (published after the receipt, or before the request
+    # reached vision) are not believed
+    for stamp in (recv + 1, 4_001_000_000):
+        odd = FootstepArray(**{**vars(reply), "stamp_ns": stamp})
+        assert link_one_way_ns(odd, recv, "linux:a:1") == (3_500_000, False)
+
+
+def test_the_clock_domain_names_this_kernels_monotonic_clock() -> None:
+    d = clock_domain()
+    assert d == clock_domain()
+    if sys.platform.startswith("linux"):
+        with open("/proc/sys/kernel/random/boot_id") as fh:
+            assert fh.read().strip() in d
+    arr = FootstepArray(**{**vars(ref_footsteps()), "clock_domain": d})
+    assert FootstepArray.decode(arr.encode()).clock_domain == d
 
 
 # ---------------------------------------------------------------------------------------------
@@ -300,7 +335,7 @@ def test_truncated_and_padded_payloads() -> None:
 
 def test_wrong_message_type_and_version() -> None:
     reject(FootstepArray, ref_world().encode(), "wrong message type", "world_state")
-    reject(FootstepArray, mutated(ref_footsteps(), _v=2), "schema version 2")
+    reject(FootstepArray, mutated(ref_footsteps(), _v=1), "schema version 1")
     reject(FootstepArray, mutated(ref_footsteps(), _v="1"), "schema version")
     reject(FootstepArray, mutated(ref_footsteps(), _v=DELETE), "schema version")
     with pytest.raises(DecodeError, match="unknown message type"):
