@@ -48,6 +48,7 @@ from motion_pc.loop import Loop, LoopConfig
 from motion_pc.walk import SIDE_INDEX, start_poses
 from shared import config as shared_config
 from shared.bus import (
+    SendQueue,
     StatusBoard,
     topic_mailbox,
     topic_publisher,
@@ -150,6 +151,8 @@ class MotionNode:
         self.pub_world = topic_publisher(session, keys, "world_state")
         self.pub_request = topic_publisher(session, keys, "plan_request")
         self.pub_status = topic_publisher(session, keys, "status", process="motion")
+        # the loop never publishes itself: a low-latency publish is a socket write that can wait
+        self.sender = SendQueue("motion-send")
         self.steps_in = topic_mailbox(session, keys, "footsteps")
         self.board = StatusBoard(session, keys)
         # the flight recorder also keeps what the vision side produced (map summaries, depth frames)
@@ -221,7 +224,8 @@ class MotionNode:
 
     # ------------------------------------------------------------------ messages out
     def _status(self, state: str, detail: str = "") -> None:
-        self.pub_status.put(
+        self.sender.put(
+            self.pub_status,
             Status(
                 seq=0,
                 stamp_ns=time.monotonic_ns(),
@@ -230,7 +234,7 @@ class MotionNode:
                 state=state,
                 pid=os.getpid(),
                 detail=detail[:200],
-            )
+            ),
         )
 
     def world_state_msg(self) -> WorldState:
@@ -354,16 +358,16 @@ class MotionNode:
     def send_request(self, reason: str) -> None:
         if self.lockstep:
             ws = self.world_state_msg()
-            self.pub_world.put(ws)
+            self.sender.put(self.pub_world, ws)
             req = self.request_msg(reason, ws.seq)
-            self.pub_request.put(req)
+            self.sender.put(self.pub_request, req)
             msg, rx = self._await_reply(req.seq)
             if msg is None:
                 self.n_no_answer += 1
                 return
             self.pending.append((self.world.t_s + self.cfg.lockstep_latency_s, msg, rx))
         else:
-            self.pub_request.put(self.request_msg(reason, None))
+            self.sender.put(self.pub_request, self.request_msg(reason, None))
 
     def _await_reply(self, seq: int) -> tuple[FootstepArray | None, int]:
         """Lockstep: block (bounded) until the answer to request `seq`. After one request went
@@ -783,7 +787,7 @@ class MotionNode:
     def post_tick(self, lp: Loop) -> None:
         c, t, lg = self.controller, self.world.t_s, self.logger
         if not self.lockstep and lp.ticks % self.cfg.world_state_every_ticks == 0:
-            self.pub_world.put(self.world_state_msg())
+            self.sender.put(self.pub_world, self.world_state_msg())
         if c.gait.phase == STANDING and c.sdb.n_steps == 0:
             if self.standing_since_s is None:
                 self.standing_since_s = t
@@ -999,6 +1003,7 @@ class MotionNode:
                     "lockstep_latency_s": self.cfg.lockstep_latency_s if self.lockstep else None,
                     "realtime": self.realtime or None,
                     "link": self._link_method(),
+                    "sends_dropped": self.sender.dropped,
                 }
             },
         )
@@ -1052,7 +1057,9 @@ def main(ns: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     try:  # a bad course raises CourseError -> exit 2 in shared.cli
         cfg, course, keys, session, _ = start_process(
-            ns, lambda path: shared_config.load(MotionNodeConfig, path, section="motion")
+            ns,
+            lambda path: shared_config.load(MotionNodeConfig, path, section="motion"),
+            lowlatency=True,  # to vision; the loop publishes through node.sender (shared/bus.py)
         )
     except StartupError as e:
         print(f"stepstone motion: {e}", file=sys.stderr)
@@ -1115,5 +1122,6 @@ def main(ns: argparse.Namespace) -> int:
         flush=True,
     )
     node.world.close()
+    node.sender.close()
     session.close()
     return EXIT_OK if summary["result"] == "completed" else EXIT_FAILED
