@@ -48,7 +48,6 @@ from motion_pc.loop import Loop, LoopConfig
 from motion_pc.walk import SIDE_INDEX, start_poses
 from shared import config as shared_config
 from shared.bus import (
-    SendQueue,
     StatusBoard,
     topic_mailbox,
     topic_publisher,
@@ -151,8 +150,6 @@ class MotionNode:
         self.pub_world = topic_publisher(session, keys, "world_state")
         self.pub_request = topic_publisher(session, keys, "plan_request")
         self.pub_status = topic_publisher(session, keys, "status", process="motion")
-        # the loop never publishes itself: a low-latency publish is a socket write that can wait
-        self.sender = SendQueue("motion-send")
         self.steps_in = topic_mailbox(session, keys, "footsteps")
         self.board = StatusBoard(session, keys)
         # the flight recorder also keeps what the vision side produced (map summaries, depth frames)
@@ -224,8 +221,7 @@ class MotionNode:
 
     # ------------------------------------------------------------------ messages out
     def _status(self, state: str, detail: str = "") -> None:
-        self.sender.put(
-            self.pub_status,
+        self.pub_status.put(
             Status(
                 seq=0,
                 stamp_ns=time.monotonic_ns(),
@@ -234,7 +230,7 @@ class MotionNode:
                 state=state,
                 pid=os.getpid(),
                 detail=detail[:200],
-            ),
+            )
         )
 
     def world_state_msg(self) -> WorldState:
@@ -358,16 +354,16 @@ class MotionNode:
     def send_request(self, reason: str) -> None:
         if self.lockstep:
             ws = self.world_state_msg()
-            self.sender.put(self.pub_world, ws)
+            self.pub_world.put(ws)
             req = self.request_msg(reason, ws.seq)
-            self.sender.put(self.pub_request, req)
+            self.pub_request.put(req)
             msg, rx = self._await_reply(req.seq)
             if msg is None:
                 self.n_no_answer += 1
                 return
             self.pending.append((self.world.t_s + self.cfg.lockstep_latency_s, msg, rx))
         else:
-            self.sender.put(self.pub_request, self.request_msg(reason, None))
+            self.pub_request.put(self.request_msg(reason, None))
 
     def _await_reply(self, seq: int) -> tuple[FootstepArray | None, int]:
         """Lockstep: block (bounded) until the answer to request `seq`. After one request went
@@ -787,7 +783,7 @@ class MotionNode:
     def post_tick(self, lp: Loop) -> None:
         c, t, lg = self.controller, self.world.t_s, self.logger
         if not self.lockstep and lp.ticks % self.cfg.world_state_every_ticks == 0:
-            self.sender.put(self.pub_world, self.world_state_msg())
+            self.pub_world.put(self.world_state_msg())
         if c.gait.phase == STANDING and c.sdb.n_steps == 0:
             if self.standing_since_s is None:
                 self.standing_since_s = t
@@ -1003,7 +999,6 @@ class MotionNode:
                     "lockstep_latency_s": self.cfg.lockstep_latency_s if self.lockstep else None,
                     "realtime": self.realtime or None,
                     "link": self._link_method(),
-                    "sends_dropped": self.sender.dropped,
                 }
             },
         )
@@ -1057,9 +1052,7 @@ def main(ns: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     try:  # a bad course raises CourseError -> exit 2 in shared.cli
         cfg, course, keys, session, _ = start_process(
-            ns,
-            lambda path: shared_config.load(MotionNodeConfig, path, section="motion"),
-            lowlatency=True,  # to vision; the loop publishes through node.sender (shared/bus.py)
+            ns, lambda path: shared_config.load(MotionNodeConfig, path, section="motion")
         )
     except StartupError as e:
         print(f"stepstone motion: {e}", file=sys.stderr)
@@ -1122,6 +1115,5 @@ def main(ns: argparse.Namespace) -> int:
         flush=True,
     )
     node.world.close()
-    node.sender.close()
     session.close()
     return EXIT_OK if summary["result"] == "completed" else EXIT_FAILED

@@ -12,19 +12,11 @@ Real-time rules (ARCHITECTURE.md): a publisher never blocks (congestion control 
 subscriber callback only decodes and swaps one slot under a lock, and small urgent topics (footsteps,
 plan requests, control) travel at a higher Zenoh priority than bulk depth frames, so a 180 kB frame
 never delays a footstep array queued behind it.
-
-Motion and vision talk over Zenoh's *low-latency* transport (`BusConfig.lowlatency`): each message is
-written to the socket by the thread that publishes it, with no transmit queue and no wake-up of a
-transmit thread (measured: link p50 0.46 -> 0.36 ms, p99 7.4 -> 5.5 ms over 9 interleaved pairs of
-realtime runs on a busy 2-core VM). That transport has no priorities (there is no queue to reorder)
-and a write can wait on a full socket, so the motion loop never publishes itself: it hands encoded
-messages to a `SendQueue` thread, which may wait, and drops the oldest if it falls behind.
 """
 
 from __future__ import annotations
 
 import argparse
-import collections
 import json
 import re
 import socket
@@ -78,9 +70,6 @@ class BusConfig:
     listen: tuple[str, ...] = ()  # endpoints to listen on, e.g. "tcp/127.0.0.1:7447"
     multicast_scouting: bool | None = None  # None: off, or the file's setting
     zenoh_config_file: str | None = None  # a Zenoh JSON5 config (deploy/zenoh/*.json5)
-    # Zenoh's low-latency unicast transport (and so no QoS): used on a link only where both ends
-    # ask for it, the queued transport otherwise. None: off, or the file's setting.
-    lowlatency: bool | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "connect", tuple(self.connect))
@@ -134,10 +123,6 @@ class BusConfig:
                     cfg.insert_json5(
                         f"transport/link/tx/queue/size/{prio}", str(URGENT_TX_QUEUE_BATCHES)
                     )
-            if self.lowlatency is not None:
-                cfg.insert_json5("transport/unicast/lowlatency", json.dumps(self.lowlatency))
-                if self.lowlatency:  # Zenoh refuses low latency with QoS on
-                    cfg.insert_json5("transport/unicast/qos/enabled", "false")
         except zenoh.ZError as e:
             raise BusError(f"zenoh config: {e}") from None
         return cfg
@@ -155,8 +140,6 @@ class BusConfig:
             parts.append("multicast=(file)")
         else:
             parts.append(f"multicast={'on' if self.multicast_scouting else 'off'}")
-        if self.lowlatency is not None:
-            parts.append(f"lowlatency={'on' if self.lowlatency else 'off'}")
         return " ".join(parts)
 
 
@@ -208,13 +191,6 @@ def add_bus_args(
         default=None,
         help="Zenoh multicast scouting (default off)",
     )
-    g.add_argument(
-        "--lowlatency",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="Zenoh's low-latency transport, used where both ends ask for it (default: on for "
-        "motion and vision, off otherwise, or the config file's)",
-    )
     if keys:
         g.add_argument(
             "--robot", default=DEFAULT_ROBOT, help="robot name in the key prefix stepstone/<robot>"
@@ -222,21 +198,14 @@ def add_bus_args(
         g.add_argument("--key-prefix", default=None, help="full key prefix (overrides --robot)")
 
 
-def bus_config_from_args(
-    ns: argparse.Namespace, *, lowlatency_default: bool | None = None
-) -> BusConfig:
-    """The `BusConfig` the flags of `add_bus_args` describe (missing attributes = defaults).
-
-    `lowlatency_default` applies when neither --[no-]lowlatency nor a config file says."""
-    lowlatency = getattr(ns, "lowlatency", None)
-    file = getattr(ns, "zenoh_config", None)
+def bus_config_from_args(ns: argparse.Namespace) -> BusConfig:
+    """The `BusConfig` the flags of `add_bus_args` describe (missing attributes = defaults)."""
     return BusConfig(
         mode=getattr(ns, "zenoh_mode", None),
         connect=tuple(getattr(ns, "connect", None) or ()),
         listen=tuple(getattr(ns, "listen", None) or ()),
         multicast_scouting=getattr(ns, "multicast_scouting", None),
-        zenoh_config_file=file,
-        lowlatency=lowlatency if lowlatency is not None or file else lowlatency_default,
+        zenoh_config_file=getattr(ns, "zenoh_config", None),
     )
 
 
@@ -388,75 +357,6 @@ class Publisher(Generic[M]):
             pass  # the session is already closed: nothing left to undeclare
 
     def __enter__(self) -> Publisher[M]:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-class SendQueue:
-    """Publishes from one background thread what its callers hand it, in order, already encoded.
-
-    `put(pub, msg)` encodes in the caller's thread (an invalid message raises there, at the bug)
-    and returns at once; the thread then calls `pub.put_bytes`. With the low-latency transport a
-    publish is a socket write that can wait for a slow peer: here only this thread waits. When more
-    than `max_pending` messages are waiting, the oldest is dropped and counted (`dropped`), as
-    congestion control DROP would.
-    """
-
-    def __init__(self, name: str = "send", max_pending: int = 64):
-        self.max_pending = int(max_pending)
-        self._q: collections.deque[tuple[Publisher[Any], bytes]] = collections.deque()
-        self._cv = threading.Condition(threading.Lock())
-        self._closed = False
-        self.queued = self.dropped = 0
-        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
-        self._thread.start()
-
-    def put(self, pub: Publisher[Any], msg: Message) -> None:
-        """Encode `msg` for `pub` and queue it (never blocks on the network)."""
-        if type(msg) is not pub.msg_cls:
-            raise TypeError(
-                f"{pub.key_expr}: expected {pub.msg_cls.__name__}, got {type(msg).__name__}"
-            )
-        raw = msg.encode()
-        with self._cv:
-            if self._closed:
-                return
-            if len(self._q) >= self.max_pending:
-                self._q.popleft()
-                self.dropped += 1
-            self._q.append((pub, raw))
-            self.queued += 1
-            self._cv.notify()
-
-    def pending(self) -> int:
-        with self._cv:
-            return len(self._q)
-
-    def _run(self) -> None:
-        while True:
-            with self._cv:
-                while not self._q and not self._closed:
-                    self._cv.wait()
-                if not self._q:
-                    return  # closed and drained
-                pub, raw = self._q.popleft()
-            try:
-                pub.put_bytes(raw)
-            except Exception as e:  # noqa: BLE001 - a dying session must not end the thread silently
-                pub.errors += 1
-                pub.last_error = f"{type(e).__name__}: {e}"
-
-    def close(self, timeout_s: float = 2.0) -> bool:
-        """Send what is queued (for up to `timeout_s`), then stop; True if all of it went."""
-        with self._cv:
-            self._closed = True
-            self._cv.notify()
-        self._thread.join(timeout_s)
-        return not self._thread.is_alive()
-
-    def __enter__(self) -> SendQueue:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -13,7 +13,6 @@ or, failing those, terminate/kill.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import select
@@ -196,19 +195,13 @@ def _stop_echo(proc: subprocess.Popen[str], ctl: zenoh.Publisher | None) -> None
 
 
 def bench_link(
-    n: int = 2000,
-    seed: int = 0,
-    *,
-    bulk_hz: float = 0.0,
-    timeout_s: float = 120.0,
-    lowlatency: bool = True,
+    n: int = 2000, seed: int = 0, *, bulk_hz: float = 0.0, timeout_s: float = 120.0
 ) -> dict[str, Any]:
     """Round trips of `n` 4-footstep FootstepArray payloads to an echo process over loopback TCP.
 
     With `bulk_hz` > 0 a thread also streams depth-frame-sized payloads (320 x 288 uint16 DepthFrame)
     to the echo peer at that rate with the depth topic's bulk QoS, to show the footstep topic's
-    priority holds under load. `lowlatency`: both ends on Zenoh's low-latency transport, as motion
-    and vision are (shared/bus.py; it has no priorities), else the queued one. Returns `bench_entry(one_way_ms)` plus what it ran on
+    priority holds under load. Returns `bench_entry(one_way_ms)` plus what it ran on
     (INTERFACES.md §4 "link"). Raises `LinkBenchError` if the echo peer cannot start or never answers.
     """
     if n < 1:
@@ -235,9 +228,7 @@ def bench_link(
     deadline = time.monotonic() + timeout_s
     with (
         tempfile.TemporaryFile(mode="w+") as err,
-        open_session(
-            dataclasses.replace(BusConfig.loopback_listener(port), lowlatency=lowlatency)
-        ) as session,
+        open_session(BusConfig.loopback_listener(port)) as session,
     ):
         ping = session.declare_publisher(
             ping_key,
@@ -260,7 +251,6 @@ def bench_link(
         for ep in loopback_endpoints(port):
             cmd += ["--connect", ep]
         cmd += ["--listen", "tcp/127.0.0.1:0"]  # never bind outside loopback
-        cmd += ["--lowlatency" if lowlatency else "--no-lowlatency"]
         proc = subprocess.Popen(
             cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err, text=True
         )
@@ -325,11 +315,7 @@ def bench_link(
         payload_bytes=int(np.median(sizes)),
         footsteps=4,
         transport=f"zenoh {_zenoh_version()} peer-to-peer, tcp loopback, 2 processes, "
-        + (
-            "low-latency transport (no queue, no priorities)"
-            if lowlatency
-            else "queued transport, INTERACTIVE_HIGH, express, congestion DROP"
-        ),
+        "INTERACTIVE_HIGH, express, congestion DROP",
         method="one-way = round trip / 2, timed on one clock",
         rtt_p50_ms=rtt["p50_ms"],
         rtt_p99_ms=rtt["p99_ms"],
@@ -338,7 +324,6 @@ def bench_link(
         bulk_hz=bulk_hz,
         bulk_bytes=len(bulk_raw),
         bulk_sent=bulk_sent[0],
-        lowlatency=lowlatency,
     )
 
 
@@ -406,8 +391,7 @@ def main(argv: list[str] | None = None) -> int:
     ns = p.parse_args(argv)
     if ns.echo:
         return run_echo(bus_config_from_args(ns), keys_from_args(ns).prefix, ns.max_seconds)
-    low = ns.lowlatency if ns.lowlatency is not None else True
-    print(json.dumps(bench_link(ns.n, ns.seed, bulk_hz=ns.bulk_hz, lowlatency=low), indent=1))
+    print(json.dumps(bench_link(ns.n, ns.seed, bulk_hz=ns.bulk_hz), indent=1))
     return 0
 
 

@@ -54,17 +54,16 @@ class StartupError(Exception):
 
 
 def start_process(
-    ns: Any, load_config: Callable[[str | None], Any], *, lowlatency: bool | None = None
+    ns: Any, load_config: Callable[[str | None], Any]
 ) -> tuple[Any, Course, Keys, zenoh.Session, BusConfig]:
     """Config (from --config via `load_config`), course, keys, an open Zenoh session and the bus config.
 
-    `lowlatency`: the process's default for Zenoh's low-latency transport (`BusConfig.lowlatency`)
-    when neither --[no-]lowlatency nor a Zenoh config file says. Raises `StartupError` with a one-line reason for bad config or bus flags; a bad course raises
+    Raises `StartupError` with a one-line reason for bad config or bus flags; a bad course raises
     `CourseError`, which shared.cli turns into exit code 2."""
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     try:
         cfg = load_config(getattr(ns, "config", None))
-        bus_cfg = bus_config_from_args(ns, lowlatency_default=lowlatency)
+        bus_cfg = bus_config_from_args(ns)
         keys = keys_from_args(ns)
     except (ConfigError, BusError, ValueError, OSError) as e:
         raise StartupError(f"bad configuration: {e}") from None

@@ -711,8 +711,7 @@ def main(ns: argparse.Namespace) -> int:
     from shared.process import ProcessShell, RateLimiter, StartupError, start_process
 
     try:  # a bad course raises CourseError -> exit 2 in shared.cli
-        # low latency to motion (the footstep arrays): both ends ask for it (shared/bus.py)
-        cfg, course, keys, session, bus_cfg = start_process(ns, load_vision_config, lowlatency=True)
+        cfg, course, keys, session, bus_cfg = start_process(ns, load_vision_config)
     except StartupError as e:
         print(f"[{PROCESS}] {e}", flush=True)
         return EXIT_BAD_INPUT

@@ -5,9 +5,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import json
-import math
 import subprocess
 import sys
 import threading
@@ -28,7 +26,6 @@ from shared.bus import (
     BusError,
     Mailbox,
     Publisher,
-    SendQueue,
     StatusBoard,
     add_bus_args,
     bus_config_from_args,
@@ -44,7 +41,6 @@ from shared.keys import DEFAULT_PREFIX, TOPICS, KeyExprError, Keys
 from shared.link_bench import bench_keys, bench_link, wait_ready
 from shared.messages import (
     DepthFrame,
-    EncodeError,
     Footstep,
     FootstepArray,
     Intrinsics,
@@ -261,50 +257,6 @@ def test_bus_args_round_trip() -> None:
     assert bus_config_from_args(argparse.Namespace()) == BusConfig()  # tolerant of other CLIs
 
 
-def test_lowlatency_setting_and_its_defaults(tmp_path: Path) -> None:
-    z = BusConfig(lowlatency=True).to_zenoh_config()
-    assert json.loads(z.get_json("transport/unicast/lowlatency")) is True
-    assert json.loads(z.get_json("transport/unicast/qos/enabled")) is False  # Zenoh requires it
-    z = BusConfig().to_zenoh_config()  # unset: Zenoh's queued transport with QoS
-    assert json.loads(z.get_json("transport/unicast/lowlatency")) is False
-    assert json.loads(z.get_json("transport/unicast/qos/enabled")) is True
-    p = argparse.ArgumentParser()
-    add_bus_args(p)
-    # a process's default applies unless a flag or a config file says
-    assert bus_config_from_args(p.parse_args([]), lowlatency_default=True).lowlatency is True
-    ns = p.parse_args(["--no-lowlatency"])
-    assert bus_config_from_args(ns, lowlatency_default=True).lowlatency is False
-    ns = p.parse_args(["--zenoh-config", str(ZENOH_DIR / "vision-connect.json5")])
-    assert bus_config_from_args(ns, lowlatency_default=True).lowlatency is None  # the file's
-    assert "lowlatency=on" in BusConfig(lowlatency=True).describe()
-
-
-def test_lowlatency_and_queued_peers_still_talk() -> None:
-    """A link is low-latency only where both ends ask; a queued peer (the camera, the launcher, a
-    router) still exchanges messages with a low-latency one, and two low-latency peers do too."""
-    port = free_tcp_port()
-    low = dataclasses.replace(BusConfig.loopback_listener(port), lowlatency=True)
-    with (
-        open_session(low) as a,
-        open_session(dataclasses.replace(BusConfig.loopback_connector(port), lowlatency=True)) as b,
-        open_session(BusConfig.loopback_connector(port)) as c,
-    ):
-        assert wait_for_peers(a, 2, WAIT_S)
-        boxes = [Mailbox(s, "test/low/steps", FootstepArray) for s in (b, c)]
-        pub = Publisher(a, "test/low/steps", FootstepArray, QOS_URGENT)
-        # both subscriptions reach `a` in their own time: publish until each has heard once
-        assert until(lambda: pub.put(footsteps(1)) > 0 and all(x.received for x in boxes))
-        pub.put(footsteps(2))
-        for box in boxes:
-            assert until(lambda box=box: getattr(box.take()[0], "seq", None) == 2)
-        back = Mailbox(a, "test/low/back", FootstepArray)
-        pub_c = Publisher(c, "test/low/back", FootstepArray, QOS_URGENT)
-        assert pub_c.wait_matched(WAIT_S)
-        pub_c.put(footsteps(9))
-        assert until(lambda: back.received == 1)
-        assert back.take()[0].seq == 9
-
-
 def test_loopback_helpers() -> None:
     port = free_tcp_port()
     assert 0 < port < 65536
@@ -412,64 +364,6 @@ def test_mailbox_keeps_only_the_newest(pair) -> None:
     assert stamp2 >= stamp
     s = box.stats()
     assert (s.received, s.taken, s.dropped, s.decode_failures) == (13, 2, 11, 0)
-
-
-class _StuckPublisher:
-    """A publisher whose every publish waits until `release` is set (a peer that stopped reading)."""
-
-    msg_cls, key_expr = FootstepArray, "test/stuck"
-
-    def __init__(self) -> None:
-        self.release = threading.Event()
-        self.sent: list[int] = []
-        self.errors, self.last_error = 0, ""
-
-    def put_bytes(self, raw: bytes) -> bool:
-        self.release.wait(WAIT_S)
-        self.sent.append(FootstepArray.decode(raw).seq)
-        return True
-
-
-def test_send_queue_never_blocks_its_caller_and_drops_the_oldest() -> None:
-    stuck = _StuckPublisher()
-    q = SendQueue("test-send", max_pending=8)
-    try:
-        t0 = time.monotonic()
-        q.put(stuck, footsteps(1))
-        assert until(lambda: q.pending() == 0)  # the thread took it and is stuck publishing it
-        for seq in range(2, 41):
-            q.put(stuck, footsteps(seq))
-        assert time.monotonic() - t0 < WAIT_S / 2  # did not wait for the stuck publish
-        assert until(lambda: q.queued == 40)
-        assert q.pending() == 8 and q.dropped == 40 - 8 - 1
-        with pytest.raises(EncodeError):  # a bad message fails in the caller, at the bug
-            q.put(stuck, dataclasses.replace(footsteps(41), score=math.nan))
-        with pytest.raises(TypeError):
-            q.put(stuck, depth_frame(1))
-        stuck.release.set()
-        assert until(lambda: len(stuck.sent) == 9)
-        assert stuck.sent == [1, *range(33, 41)]  # in order: the one in flight, then the newest
-    finally:
-        stuck.release.set()
-        assert q.close()
-
-
-def test_send_queue_publishes_in_order_over_zenoh_and_drains_on_close(pair) -> None:
-    a, b = pair
-    got: list[int] = []
-    sub = b.declare_subscriber(
-        "test/send/steps", lambda s: got.append(FootstepArray.decode(s.payload.to_bytes()).seq)
-    )
-    pub = Publisher(a, "test/send/steps", FootstepArray, QOS_URGENT)
-    assert pub.wait_matched(WAIT_S)
-    q = SendQueue("test-send")
-    for seq in range(1, 11):
-        q.put(pub, footsteps(seq))
-    assert q.close()  # sends what is queued, then stops
-    assert until(lambda: len(got) == 10) and got == list(range(1, 11))
-    q.put(pub, footsteps(11))  # after close: ignored, never raises
-    assert pub.sent == 10
-    sub.undeclare()
 
 
 def test_mailbox_counts_bad_payloads_without_losing_the_newest(pair) -> None:
