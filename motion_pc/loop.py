@@ -55,10 +55,13 @@ class StepRecord:
     edge_margin_m: float | None
     replanned_mid_swing: bool
     t_s: float  # [s] sim time of the touchdown
+    # motion's own estimate of the landed pose (leg odometry), in the frame of `target`; `landed` is
+    # the world's truth, so target vs landed also holds the odometry's drift, target vs this does not
+    landed_motion: tuple[float, float, float, float] | None = None
 
     def to_json(self) -> dict:
         r = 4
-        return {
+        doc = {
             "index": self.index,
             "foot": self.foot,
             "block": self.block,
@@ -67,6 +70,9 @@ class StepRecord:
             "edge_margin_m": None if self.edge_margin_m is None else round(self.edge_margin_m, r),
             "replanned_mid_swing": self.replanned_mid_swing,
         }
+        if self.landed_motion is not None:
+            doc["landed_motion"] = [round(float(v), r) for v in self.landed_motion]
+        return doc
 
 
 @dataclass
@@ -149,6 +155,7 @@ class Loop:
                     land.edge_margin_m,
                     bool(c.last_replanned),
                     self.last_touchdown_s or self.obs.t_s,
+                    tuple(float(v) for v in c.last_landed),
                 )
             )
         if ev and self.on_event is not None:

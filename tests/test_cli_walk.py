@@ -57,6 +57,11 @@ def test_walk_writes_the_summary_of_interfaces_3(tmp_path, capsys):
         assert s["foot"] in ("left", "right") and s["block"] == "ground"
         assert len(s["target"]) == len(s["landed"]) == 4
         assert math.hypot(s["landed"][0] - s["target"][0], s["landed"][1] - s["target"][1]) < 0.02
+        # motion's own estimate of the landing (the frame of `target`): on flat ground the leg
+        # odometry and the world agree to millimetres
+        lm = s["landed_motion"]
+        assert len(lm) == 4 and math.hypot(lm[0] - s["target"][0], lm[1] - s["target"][1]) < 0.02
+        assert max(abs(a - b) for a, b in zip(lm, s["landed"], strict=True)) < 0.01
         assert s["edge_margin_m"] > 0 and s["replanned_mid_swing"] is False
     for k in ("mapping", "planning", "link", "replan"):
         assert d["latency_ms"][k] == {"p50": 0.0, "p99": 0.0, "max": 0.0, "n": 0}
