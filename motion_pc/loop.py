@@ -41,6 +41,8 @@ class LoopConfig:
     def __post_init__(self) -> None:
         if self.mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode must be 'lockstep' or 'realtime', got {self.mode!r}")
+        if not 0.0 <= self.spin_s < 0.002:
+            raise ValueError(f"spin_s must be in [0, 0.002) s, got {self.spin_s!r}")
 
 
 @dataclass

@@ -108,7 +108,16 @@ class MotionNodeConfig:
     max_frame_age_s: float = 1.0  # [s] wall, realtime: a plan from an older depth frame is refused
     rejected_print_first: int = 5  # print the first N rejections of each kind, then every 50th
     rejected_events_max: int = 200  # MCAP events per rejection kind, then every 100th
+    # [s] realtime: busy-wait this long before each tick's deadline (the sleep before it wakes late
+    # by p50 0.05-0.09, p90 0.15 ms here). 0.15 ms instead of 0.4 gives 12 % of a vCPU back: over 10
+    # interleaved pairs of busy-host runs per-run link p99 median 5.2 -> 3.9 ms, replan p99 116 -> 102
+    # ms, overruns 87 -> 74; but 0.1 ms measured worse in an earlier busy hour, so the default stays
+    loop_spin_s: float = LoopConfig.spin_s
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.loop_spin_s < 0.002:
+            raise ValueError(f"loop_spin_s must be in [0, 0.002) s, got {self.loop_spin_s!r}")
 
 
 @dataclass
@@ -166,7 +175,9 @@ class MotionNode:
         self.loop = Loop(
             self.controller,
             self.world,
-            LoopConfig(mode=ns.mode, max_ticks=int(self.max_sim_s / self.dt) + 10),
+            LoopConfig(
+                mode=ns.mode, max_ticks=int(self.max_sim_s / self.dt) + 10, spin_s=cfg.loop_spin_s
+            ),
         )
         t_step = course.step_time_s
         self.t_double = cfg.double_support_ratio * t_step

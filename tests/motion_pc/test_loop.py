@@ -65,3 +65,22 @@ def test_bench_entry_shape():
     assert e["n"] == 300 and 0.0 < e["p50_ms"] <= e["p99_ms"] <= e["max_ms"]
     assert e["walking_fell"] is False
     assert 0.0 < e["controller_only_p50_ms"] <= e["p50_ms"]
+
+
+@pytest.mark.parametrize("spin_s", [-1e-4, 0.002, float("nan")])
+def test_a_spin_outside_the_period_is_refused(spin_s):
+    with pytest.raises(ValueError, match="spin_s"):
+        LoopConfig(mode="realtime", spin_s=spin_s)
+
+
+def test_the_motion_config_sets_the_loop_spin_and_refuses_a_bad_one(tmp_path):
+    from motion_pc.node import MotionNodeConfig
+    from shared import config as shared_config
+
+    p = tmp_path / "c.toml"
+    p.write_text("[motion]\nloop_spin_s = 0.00015\n")
+    cfg = shared_config.load(MotionNodeConfig, str(p), section="motion")
+    assert cfg.loop_spin_s == 0.00015 and LoopConfig(spin_s=cfg.loop_spin_s).spin_s == 0.00015
+    p.write_text("[motion]\nloop_spin_s = 0.01\n")
+    with pytest.raises(ValueError, match="loop_spin_s"):
+        shared_config.load(MotionNodeConfig, str(p), section="motion")
