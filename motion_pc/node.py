@@ -110,8 +110,9 @@ class MotionNodeConfig:
     rejected_events_max: int = 200  # MCAP events per rejection kind, then every 100th
     # [s] realtime: busy-wait this long before each tick's deadline (the sleep before it wakes late
     # by p50 0.05-0.09, p90 0.15 ms here). 0.15 ms instead of 0.4 gives 12 % of a vCPU back: over 10
-    # interleaved pairs of busy-host runs per-run link p99 median 5.2 -> 3.9 ms, replan p99 116 -> 102
-    # ms, overruns 87 -> 74; but 0.1 ms measured worse in an earlier busy hour, so the default stays
+    # interleaved pairs of realtime runs on this shared host, per-run link p99 median 5.2 -> 3.9 ms,
+    # replan p99 116 -> 102 ms, overruns 87 -> 74; 0.1 ms measured worse in a busier hour, so the
+    # default stays
     loop_spin_s: float = LoopConfig.spin_s
     controller: ControllerConfig = field(default_factory=ControllerConfig)
 
@@ -917,15 +918,12 @@ class MotionNode:
         host's clock), "half_round_trip", "mixed" or None (no plan); the half-round-trip figure of
         the same answers beside it."""
         n, n1 = len(self.link_half_rtt), self.n_link_one_clock
-        method = (
-            None
-            if n == 0
-            else "one_clock"
-            if n1 == n
-            else "half_round_trip"
-            if n1 == 0
-            else "mixed"
-        )
+        if n == 0:
+            method = None
+        elif n1 == n:
+            method = "one_clock"
+        else:
+            method = "half_round_trip" if n1 == 0 else "mixed"
         return {
             "method": method,
             "one_clock_n": n1,
