@@ -404,6 +404,45 @@ def test_realtime_core_replans_the_swing_on_each_new_map(rendered: dict) -> None
     assert lock.on_frame(frames[2], 0)[1] == [] and lock.map_replans == 0
 
 
+def test_a_live_replan_holds_the_newest_landing_not_the_requests(rendered: dict) -> None:
+    """Re-planning a swing on each new map starts from the landing vision last sent for that swing
+    (the one motion holds now), not from the target in the request: from the request's, the
+    planner's hysteresis pulled the landing back to a target already left (a 5.8 cm flip and back
+    within 20 ms was measured at the end of a realtime run)."""
+    course, cfg, frames = rendered["course"], rendered["cfg"], rendered["frames"]
+    now = [0]
+    core = VisionCore(cfg, course, mode="realtime", seed=SEED, clock=lambda: now[0])
+    core.warm_up(course)
+    held: list[tuple[float, ...]] = []
+    plan = core.planner.plan
+
+    def spy(grid, preq):
+        if preq.swing is not None:
+            held.append(tuple(preq.swing.target))
+        return plan(grid, preq)
+
+    core.planner.plan = spy
+    core.on_frame(frames[1], 0)
+    fh = course.footholds
+    stance, on_stone = fh[3], fh[4]
+    off = (on_stone[0], on_stone[1], on_stone[2] + 0.2, on_stone[3], on_stone[4])  # over the pit
+    refresh = plan_request(5, None, stance, course.goal, swing=(off, on_stone[1:3], 0.4),
+                           reason="swing_refresh", step_index=4)  # fmt: skip
+    (a,) = core.on_request(refresh, 0)
+    assert held[-1][:2] == pytest.approx(off[1:3])
+    landing = a.footsteps[0]  # a landing on the stone: the target moved
+    assert math.hypot(landing.x - off[1], landing.y - off[2]) > 0.05
+    now[0] = 30_000_000
+    (b,) = core.on_frame(frames[1], now[0])[1]  # the next map, the same request
+    assert held[-1][:2] == pytest.approx((landing.x, landing.y), abs=1e-9)
+    assert held[-1][3] == pytest.approx(landing.yaw, abs=1e-9)
+    k = b.footsteps[0]  # kept (to rounding): no re-planning from over the pit again
+    assert (k.x, k.y, k.yaw) == pytest.approx((landing.x, landing.y, landing.yaw), abs=1e-9)
+    # a request for another step is planned from its own target again
+    core.on_request(dataclasses.replace(refresh, seq=6, step_index=5), now[0])
+    assert held[-1][:2] == pytest.approx(off[1:3])
+
+
 def test_a_target_hidden_by_the_swing_foot_is_trusted_only_if_the_rest_is_ground(
     rendered: dict,
 ) -> None:

@@ -467,6 +467,9 @@ class VisionCore:
         self._by_world: collections.OrderedDict[int, MapEntry] = collections.OrderedDict()
         self.pending: _Pending | None = None
         self._held: dict[int, tuple[Plan, MapEntry | None]] = {}  # --no-replan: plan per step
+        # (step index, first footstep) of the newest answer during a swing: the landing motion holds
+        # from then on (`_live_request`)
+        self._newest_landing: tuple[int, msgs.Footstep] | None = None
         self._seq_steps = 0
         self._seq_summary = 0
         # counters and recent timings [ms] for the progress line
@@ -543,6 +546,12 @@ class VisionCore:
         if age_s > self.cfg.live_request_s or remaining < self.planner_cfg.reach.retarget_lock_s:
             self._live = None
             return None
+        # the landing held now is the newest answer's, not the request's: with the request's, the
+        # planner's hysteresis (keep_bonus) pulled a re-plan back to a target motion had already left
+        # (measured: a final step's target flipping 5.8 cm and back within 20 ms of a swing)
+        newest = self._newest_landing
+        if newest is not None and newest[0] == req.step_index and req.target is not None:
+            req = dataclasses.replace(req, target=newest[1])
         return dataclasses.replace(req, swing_remaining_s=remaining), received_ns
 
     # ---- requests ---------------------------------------------------------------------------
@@ -660,6 +669,13 @@ class VisionCore:
             max_footsteps=self.planner_cfg.max_footsteps,
             clock_domain=self.clock_domain,
         )
+        if (
+            req.phase == "single"
+            and req.target is not None
+            and arr.footsteps
+            and arr.footsteps[0].side == req.swing_side
+        ):
+            self._newest_landing = (req.step_index, arr.footsteps[0])
         self.failed += arr.status == "failed"
         self.partial += arr.status == "partial"
         if arr.status == "failed":
