@@ -260,6 +260,10 @@ def test_bus_args_round_trip() -> None:
 def test_loopback_helpers() -> None:
     port = free_tcp_port()
     assert 0 < port < 65536
+    # below the ephemeral range, where no outgoing connection takes it before the listener binds
+    lo = int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    ports = {free_tcp_port() for _ in range(20)}
+    assert all(1024 <= p < lo for p in ports) and len(ports) > 1
     assert loopback_endpoints(port) == (f"tcp/127.0.0.1:{port}",)
     with pytest.raises(BusError):
         loopback_endpoints(70000)
