@@ -59,11 +59,11 @@ class StepRecord:
     t_s: float  # [s] sim time of the touchdown
     # motion's own estimate of the landed pose (leg odometry), in the frame of `target`; `landed` is
     # the world's truth, so target vs landed also holds the odometry's drift, target vs this does not
-    landed_motion: tuple[float, float, float, float] | None = None
+    landed_motion: tuple[float, float, float, float]
 
     def to_json(self) -> dict:
         r = 4
-        doc = {
+        return {
             "index": self.index,
             "foot": self.foot,
             "block": self.block,
@@ -71,10 +71,8 @@ class StepRecord:
             "landed": [round(float(v), r) for v in self.landed],
             "edge_margin_m": None if self.edge_margin_m is None else round(self.edge_margin_m, r),
             "replanned_mid_swing": self.replanned_mid_swing,
+            "landed_motion": [round(float(v), r) for v in self.landed_motion],
         }
-        if self.landed_motion is not None:
-            doc["landed_motion"] = [round(float(v), r) for v in self.landed_motion]
-        return doc
 
 
 @dataclass

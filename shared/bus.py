@@ -218,14 +218,13 @@ def keys_from_args(ns: argparse.Namespace) -> Keys:
     return Keys.for_robot(getattr(ns, "robot", None) or DEFAULT_ROBOT)
 
 
-def _ephemeral_range() -> tuple[int, int]:
-    """The kernel's range of ports for outgoing connections (Linux; the usual default elsewhere)."""
+def _ephemeral_low() -> int:
+    """The lowest port the kernel gives outgoing connections (Linux; the usual default elsewhere)."""
     try:
         with open("/proc/sys/net/ipv4/ip_local_port_range") as fh:
-            lo, hi = (int(v) for v in fh.read().split()[:2])
-        return lo, hi
-    except (OSError, ValueError):
-        return 32768, 60999
+            return int(fh.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:
@@ -235,17 +234,16 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
     outgoing connection (Zenoh retries its connects while the listener is not up yet) can take it
     before the listener binds: `stepstone run` then failed with "Address already in use". Ports are
     tried at random below that range; another process could still take one, so callers bind soon."""
-    lo, _ = _ephemeral_range()
-    rng = random.Random()
+    lo = _ephemeral_low()
     start = max(1024, lo - 12000)
-    for _ in range(64) if lo - start >= 1000 else ():
-        port = rng.randrange(start, lo)
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-            try:
-                s.bind((host, port))
-            except OSError:
-                continue
-            return port
+    if lo - start >= 1000:  # else the range starts too low to leave room below it
+        for port in random.sample(range(start, lo), 64):
+            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+                try:
+                    s.bind((host, port))
+                except OSError:
+                    continue
+                return port
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return int(s.getsockname()[1])

@@ -136,9 +136,11 @@ def test_lockstep_runs_are_deterministic(tmp_path):
     assert steps[0] == steps[1]
 
 
-def _start(name: str, args: list[str], log: Path) -> subprocess.Popen:
+def _start(name: str, args: list[str], log: Path, prefix: tuple[str, ...] = ()) -> subprocess.Popen:
+    """`stepstone NAME ARGS` in its own session, output to `log`; `prefix` runs it under another
+    command (e.g. unshare)."""
     return subprocess.Popen(
-        [*CLI, name, *args],
+        [*prefix, *CLI, name, *args],
         stdout=log.open("w"),
         stderr=subprocess.STDOUT,
         env=ENV,
@@ -278,22 +280,16 @@ def test_two_clocks_100_s_apart_still_give_true_latencies(tmp_path):
     common = ["--course", "stepping-stones", "--seed", "1", "--mode", "lockstep"]
     summary = tmp_path / "summary.json"
     logs = {n: tmp_path / f"{n}.out" for n in ports}
-    ahead = ["unshare", "--time", "--fork", "--monotonic", "100"]
+    ahead = ("unshare", "--time", "--fork", "--monotonic", "100")
     procs: dict[str, subprocess.Popen] = {}
 
-    def start(name: str, args: list[str], prefix: list[str]) -> subprocess.Popen:
-        return subprocess.Popen(
-            [*prefix, *CLI, name, *common, *_mesh(ports, name), *args],
-            stdout=logs[name].open("w"),
-            stderr=subprocess.STDOUT,
-            env=ENV,
-            start_new_session=True,
-        )
+    def start(name: str, args: list[str], prefix: tuple[str, ...]) -> subprocess.Popen:
+        return _start(name, [*common, *_mesh(ports, name), *args], logs[name], prefix)
 
     try:
         procs["camera"] = start("camera", [], ahead)
         procs["vision"] = start("vision", [], ahead)
-        procs["motion"] = start("motion", ["--summary", str(summary), "--timeout", "60"], [])
+        procs["motion"] = start("motion", ["--summary", str(summary), "--timeout", "60"], ())
         code = procs["motion"].wait(300)
     finally:
         for p in procs.values():
