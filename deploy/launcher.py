@@ -7,6 +7,11 @@ timeout, safe stop) or on Ctrl-C. The motion process owns the result: it writes 
 the launcher prints a short human summary and returns motion's exit code. `--motion-core` /
 `--fifo` go to `stepstone motion --core / --fifo`; `--vision-core` pins vision and camera from their
 start; the `--log-rotate-*` / `--log-keep` flags go to the motion process's recorder.
+
+In realtime the launcher also runs a stall sentinel (`shared/host_stalls.py`: a SCHED_FIFO thread
+waking every 2 ms) from the start of the processes to motion's exit, and adds what it saw to the
+summary as `host`: how often and how long the host did not run this machine, and the p99 link and
+replan latencies those stalls alone would cause, so a latency tail can be told apart from the host's.
 """
 
 from __future__ import annotations
@@ -25,6 +30,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 from shared.bus import free_tcp_port
+from shared.host_stalls import Sentinel, Stalls, stall_floor_p99_ms
+from shared.summary import write_summary
 from sim.course import load_course
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -197,8 +204,47 @@ def print_summary(s: dict) -> None:
             f"  loop {loop.get('rate_hz')} Hz: period p50 {pm.get('p50', 0):.3f} p99 {pm.get('p99', 0):.3f} ms, "
             f"compute p50 {cm.get('p50', 0):.3f} p99 {cm.get('p99', 0):.3f} ms, overruns {loop.get('overruns')} / {loop.get('ticks')}"
         )
+    host = s.get("host")
+    if host:
+        print(
+            f"  host: stalled {100 * host['stalled_fraction']:.1f} % of the run, "
+            f"{host['stalls']} stalls > {host['stall_threshold_ms']:g} ms "
+            f"({host['stalls_per_s']:.1f}/s, longest {host['longest_stall_ms']:.1f} ms; "
+            f"sentinel {host['sentinel']['policy']})"
+        )
+        floor = host.get("floor_p99_ms") or {}
+        if floor:
+            print(
+                "  the host's stalls alone would make: "
+                + ", ".join(f"{k} p99 >= {v:.2f} ms" for k, v in floor.items())
+            )
     if s.get("log"):
         print(f"  log: {s['log']}")
+
+
+def add_host_stalls(summary_path: str | Path, stalls: Stalls) -> None:
+    """Add the sentinel's `host` section to the summary motion wrote (left alone if unreadable).
+
+    With a SCHED_FIFO sentinel it also gives `floor_p99_ms`: for `link` and `replan`, the p99 that
+    an operation as long as the run's median would have from this run's stalls alone
+    (`shared.host_stalls.stall_floor_p99_ms`)."""
+    path = Path(summary_path)
+    try:
+        s = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return
+    host = stalls.summary()
+    if stalls.policy == "SCHED_FIFO":  # only then are its stalls the host's alone (a floor)
+        span = (stalls.t0_s, stalls.t0_s + stalls.wall_s)
+        host["floor_p99_ms"] = {
+            k: round(stall_floor_p99_ms(stalls.starts_s, stalls.lengths_ms, span, e["p50"]), 3)
+            for k, e in s.get("latency_ms", {}).items()
+            if isinstance(e, dict) and e.get("n") and k in ("link", "replan")
+        }
+    s["host"] = host
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    write_summary(tmp, s)
+    os.replace(tmp, path)
 
 
 def default_log_path(course: str, seed: int) -> str:
@@ -225,6 +271,7 @@ def run_main(ns: argparse.Namespace) -> int:
     procs: dict[str, subprocess.Popen] = {}
     pumps = []
     interrupted = False
+    sentinel = Sentinel().start() if ns.mode == "realtime" else None
     try:
         start_processes(cmds, env, getattr(ns, "vision_core", None), procs)
         for name, p in procs.items():
@@ -248,6 +295,8 @@ def run_main(ns: argparse.Namespace) -> int:
         for t in pumps:
             t.join(1.0)
     rc = procs["motion"].returncode if "motion" in procs else EXIT_FAILED
+    if sentinel is not None:
+        add_host_stalls(summary, sentinel.stop())
     try:
         s = json.loads(Path(summary).read_text())
         print_summary(s)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import random
 import re
 import socket
@@ -144,8 +145,24 @@ class BusConfig:
         return " ".join(parts)
 
 
+# Zenoh's async work on one runtime (its "net" one) instead of five thread pools (app, acc, tx, rx,
+# net): the thread that sees a socket ready also reads the message and runs its callback, so every
+# received sample costs one thread wake-up fewer, and a woken thread is what waits longest for a CPU
+# on a loaded 2-vCPU host (`perf sched timehist`: the net thread's scheduling delay p99 8.7 ms).
+# Measured, 12 interleaved pairs of realtime stepping-stones runs (README "Results"): link p50
+# 0.38 -> 0.32 ms, samples over 2 ms 3.7 -> 2.5 %, p99 5.6 -> 4.1 ms, replan p99 116 -> 96 ms.
+# A ZENOH_RUNTIME already in the environment (Zenoh's own RON syntax) is left as it is.
+ZENOH_RUNTIME_DEFAULT = (
+    "(rx: (handover: net), tx: (handover: net), acc: (handover: net), app: (handover: net))"
+)
+
+
 def open_session(cfg: BusConfig) -> zenoh.Session:
-    """Open a Zenoh session (use it as a context manager); `BusError` if Zenoh refuses."""
+    """Open a Zenoh session (use it as a context manager); `BusError` if Zenoh refuses.
+
+    The first session of a process fixes Zenoh's runtime threads: `ZENOH_RUNTIME_DEFAULT` unless
+    the environment names its own `ZENOH_RUNTIME`."""
+    os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME_DEFAULT)
     try:
         return zenoh.open(cfg.to_zenoh_config())
     except zenoh.ZError as e:

@@ -30,6 +30,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "loop": ("motion_pc.loop_bench", "bench_loop"),
     "link": ("shared.link_bench", "bench_link"),
     "logging": ("shared.recorder", "bench_logging_overhead"),
+    "host": ("shared.host_stalls", "bench_host"),
 }
 
 

@@ -254,6 +254,30 @@ def test_stepping_stones_completes_with_every_sole_on_a_stone(tmp_path):
     assert link["method"] == "one_clock" and link["one_clock_n"] == doc["latency_ms"]["link"]["n"]
 
 
+def test_a_realtime_run_reports_its_latencies_and_the_hosts_stalls(tmp_path):
+    """Issue 5's realtime point through `stepstone run`: the course completes, every latency figure
+    is there, and the launcher's stall sentinel says how much of the run the host did not run us."""
+    s = tmp_path / "rt.json"
+    p = run_cli(
+        ["run", "--course", "stepping-stones", "--seed", "1", "--mode", "realtime"]
+        + ["--summary", str(s), "--no-log", "--quiet"],
+        400,
+    )
+    doc = json.loads(s.read_text())
+    assert p.returncode == 0 and doc["result"] == "completed", p.stdout[-2000:]
+    assert all(doc["latency_ms"][k]["n"] > 0 for k in ("mapping", "planning", "link", "replan"))
+    host = doc["host"]
+    assert host["sentinel"]["policy"] in ("SCHED_FIFO", "SCHED_OTHER")
+    assert host["wall_s"] >= doc["sim_time_s"] * 0.9  # it watched the whole walk
+    assert host["wakeups"] > 100 * host["wall_s"]  # 500 Hz, less what stalls took
+    assert 0.0 <= host["stalled_fraction"] < 1.0
+    if host["sentinel"]["policy"] == "SCHED_FIFO":  # root here; elsewhere there is no floor
+        floor = host["floor_p99_ms"]
+        assert set(floor) == {"link", "replan"}
+        assert floor["replan"] >= doc["latency_ms"]["replan"]["p50"]
+    assert "host: stalled" in p.stdout
+
+
 def _can_shift_the_clock() -> str | None:
     """Why a time namespace with a shifted monotonic clock cannot be made here (None if it can)."""
     try:
