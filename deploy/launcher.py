@@ -8,8 +8,8 @@ the launcher prints a short human summary and returns motion's exit code. `--mot
 `--fifo` go to `stepstone motion --core / --fifo`; `--vision-core` pins vision and camera from their
 start; the `--log-rotate-*` / `--log-keep` flags go to the motion process's recorder.
 
-In realtime the launcher also runs a stall sentinel (`shared/host_stalls.py`: a SCHED_FIFO thread
-waking every 2 ms) from the start of the processes to motion's exit, and adds what it saw to the
+In realtime the launcher also runs stall sentinels (`shared/host_stalls.py`: a SCHED_FIFO thread
+pinned to each CPU, waking every 2 ms) from the start of the processes to motion's exit, and adds what it saw to the
 summary as `host`: how often and how long the host did not run this machine, and the p99 link and
 replan latencies those stalls alone would cause, so a latency tail can be told apart from the host's.
 """
@@ -26,15 +26,16 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from shared.bus import free_tcp_port
-from shared.host_stalls import Sentinel, Stalls, stall_floor_p99_ms
+from shared.host_stalls import Sentinel, Stalls, host_section
 from shared.summary import write_summary
 from sim.course import load_course
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+MAX_SENTINELS = 8  # realtime: stall sentinels, one per CPU this process may use, up to this many
 STOP_GRACE_S = 5.0  # how long a process gets to exit after SIGINT/SIGTERM before it is killed
 
 
@@ -206,11 +207,12 @@ def print_summary(s: dict) -> None:
         )
     host = s.get("host")
     if host:
+        policies = {x.get("sentinel", {}).get("policy", "?") for x in host.get("sentinels", [])}
         print(
             f"  host: stalled {100 * host['stalled_fraction']:.1f} % of the run, "
             f"{host['stalls']} stalls > {host['stall_threshold_ms']:g} ms "
             f"({host['stalls_per_s']:.1f}/s, longest {host['longest_stall_ms']:.1f} ms; "
-            f"sentinel {host['sentinel']['policy']})"
+            f"all CPUs at once; sentinels {', '.join(sorted(policies))})"
         )
         floor = host.get("floor_p99_ms") or {}
         if floor:
@@ -222,26 +224,15 @@ def print_summary(s: dict) -> None:
         print(f"  log: {s['log']}")
 
 
-def add_host_stalls(summary_path: str | Path, stalls: Stalls) -> None:
-    """Add the sentinel's `host` section to the summary motion wrote (left alone if unreadable).
-
-    With a SCHED_FIFO sentinel it also gives `floor_p99_ms`: for `link` and `replan`, the p99 that
-    an operation as long as the run's median would have from this run's stalls alone
-    (`shared.host_stalls.stall_floor_p99_ms`)."""
+def add_host_stalls(summary_path: str | Path, seen: Sequence[Stalls]) -> None:
+    """Add the sentinels' `host` section (`shared.host_stalls.host_section`) to the summary motion
+    wrote; an unreadable or missing summary is left as it is."""
     path = Path(summary_path)
     try:
         s = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
         return
-    host = stalls.summary()
-    if stalls.policy == "SCHED_FIFO":  # only then are its stalls the host's alone (a floor)
-        span = (stalls.t0_s, stalls.t0_s + stalls.wall_s)
-        host["floor_p99_ms"] = {
-            k: round(stall_floor_p99_ms(stalls.starts_s, stalls.lengths_ms, span, e["p50"]), 3)
-            for k, e in s.get("latency_ms", {}).items()
-            if isinstance(e, dict) and e.get("n") and k in ("link", "replan")
-        }
-    s["host"] = host
+    s["host"] = host_section(seen, s.get("latency_ms"))
     tmp = path.with_suffix(path.suffix + ".tmp")
     write_summary(tmp, s)
     os.replace(tmp, path)
@@ -271,7 +262,9 @@ def run_main(ns: argparse.Namespace) -> int:
     procs: dict[str, subprocess.Popen] = {}
     pumps = []
     interrupted = False
-    sentinel = Sentinel().start() if ns.mode == "realtime" else None
+    # one stall sentinel per CPU (at most MAX_SENTINELS): their common stalls are the host's
+    cpus = sorted(os.sched_getaffinity(0))[:MAX_SENTINELS] if ns.mode == "realtime" else []
+    sentinels = [Sentinel(cpu=c).start() for c in cpus]
     try:
         start_processes(cmds, env, getattr(ns, "vision_core", None), procs)
         for name, p in procs.items():
@@ -295,8 +288,8 @@ def run_main(ns: argparse.Namespace) -> int:
         for t in pumps:
             t.join(1.0)
     rc = procs["motion"].returncode if "motion" in procs else EXIT_FAILED
-    if sentinel is not None:
-        add_host_stalls(summary, sentinel.stop())
+    if sentinels:
+        add_host_stalls(summary, [x.stop() for x in sentinels])
     try:
         s = json.loads(Path(summary).read_text())
         print_summary(s)

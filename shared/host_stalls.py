@@ -11,8 +11,8 @@ needs `work_ms` of running time, from the stalls alone (an operation starting at
 instant outside a stall is delayed by every stall that begins before it ends). With stalls seen by
 every CPU at once, no scheduling inside the guest can get under that floor.
 
-`stepstone run` (realtime) runs one sentinel during the walk and puts what it saw into the summary
-(`host`), so a latency tail can be told apart from the host's: see `deploy/launcher.py`.
+`stepstone run` (realtime) runs one sentinel per CPU during the walk and puts what they saw into the
+summary (`host_section`), so a latency tail can be told apart from the host's: `deploy/launcher.py`.
 """
 
 from __future__ import annotations
@@ -175,6 +175,11 @@ def common_stalls(all_stalls: Sequence[Stalls]) -> tuple[np.ndarray, np.ndarray]
     return a0, (a1 - a0) * 1e3
 
 
+def common_span(seen: Sequence[Stalls]) -> tuple[float, float]:
+    """(start, end) [monotonic s] of the time every sentinel was watching."""
+    return max(s.t0_s for s in seen), min(s.t0_s + s.wall_s for s in seen)
+
+
 def stall_floor_p99_ms(
     starts_s: np.ndarray,
     lengths_ms: np.ndarray,
@@ -218,6 +223,37 @@ def stall_floor_p99_ms(
     return float(np.percentile((done - t) * 1e3, 99))
 
 
+def host_section(
+    seen: Sequence[Stalls], latency_ms: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """The run summary's `host` section from one sentinel per CPU: each sentinel's own figures,
+    and the stalls of every CPU at once (`common_stalls`: time the guest did not run at all) with
+    their count, rate, share of the run and longest. With every sentinel SCHED_FIFO, also
+    `floor_p99_ms`: for `link` and `replan` of `latency_ms`, the p99 an operation as long as the
+    run's median would have from those stalls alone (`stall_floor_p99_ms`)."""
+    if not seen:
+        raise ValueError("host_section needs at least one sentinel's Stalls")
+    starts, lengths = common_stalls(seen)
+    span = common_span(seen)
+    wall = max(0.0, span[1] - span[0])
+    out: dict[str, Any] = {
+        "sentinels": [s.summary() for s in seen],
+        "wall_s": round(wall, 3),
+        "stall_threshold_ms": seen[0].threshold_ms,
+        "stalls": int(lengths.size),
+        "stalls_per_s": round(lengths.size / wall, 3) if wall > 0 else 0.0,
+        "stalled_fraction": round(float(lengths.sum() / 1e3 / wall), 5) if wall > 0 else 0.0,
+        "longest_stall_ms": round(float(lengths.max()), 3) if lengths.size else 0.0,
+    }
+    if all(s.policy == "SCHED_FIFO" for s in seen):  # only then are the stalls the host's alone
+        out["floor_p99_ms"] = {
+            k: round(stall_floor_p99_ms(starts, lengths, span, float(e["p50"])), 3)
+            for k, e in (latency_ms or {}).items()
+            if k in ("link", "replan") and isinstance(e, dict) and e.get("n")
+        }
+    return out
+
+
 FLOOR_WORK_MS = (0.5, 30.0)  # the link's and the replan's medians (README "Results"), rounded
 
 
@@ -234,13 +270,9 @@ def bench_host(
         s.start()
     time.sleep(n * period_s)
     seen = [s.stop() for s in sentinels]
-    both0, both_ms = common_stalls(seen)
-    span = (max(s.t0_s for s in seen), min(s.t0_s + s.wall_s for s in seen))
-    wall = max(0.0, span[1] - span[0])
-    floors = {
-        f"{w:g}": round(stall_floor_p99_ms(both0, both_ms, span, w, seed=seed), 3)
-        for w in FLOOR_WORK_MS
-    }
+    sec = host_section(seen)
+    starts, lengths = common_stalls(seen)
+    span = common_span(seen)
     return bench_entry(
         np.concatenate([s.lateness_ms for s in seen]),
         period_ms=period_s * 1e3,
@@ -249,12 +281,13 @@ def bench_host(
         stall_threshold_ms=STALL_THRESHOLD_MS,
         stalls_per_cpu=[s.n_stalls for s in seen],
         stalled_fraction_per_cpu=[round(s.stalled_fraction(), 5) for s in seen],
-        all_cpus_stalled_fraction=round(float(both_ms.sum() / 1e3 / wall), 5) if wall else 0.0,
-        all_cpus_stalls_per_s=round(both_ms.size / wall, 3) if wall else 0.0,
-        longest_stall_ms=round(
-            max((float(s.lengths_ms.max()) for s in seen if s.n_stalls), default=0.0), 3
-        ),
-        floor_p99_ms=floors,
+        all_cpus_stalled_fraction=sec["stalled_fraction"],
+        all_cpus_stalls_per_s=sec["stalls_per_s"],
+        longest_stall_ms=max(x["longest_stall_ms"] for x in sec["sentinels"]),
+        floor_p99_ms={
+            f"{w:g}": round(stall_floor_p99_ms(starts, lengths, span, w, seed=seed), 3)
+            for w in FLOOR_WORK_MS
+        },
     )
 
 
@@ -263,6 +296,7 @@ __all__ = [
     "Stalls",
     "bench_host",
     "common_stalls",
+    "host_section",
     "stall_floor_p99_ms",
     "STALL_THRESHOLD_MS",
 ]

@@ -267,11 +267,15 @@ def test_a_realtime_run_reports_its_latencies_and_the_hosts_stalls(tmp_path):
     assert p.returncode == 0 and doc["result"] == "completed", p.stdout[-2000:]
     assert all(doc["latency_ms"][k]["n"] > 0 for k in ("mapping", "planning", "link", "replan"))
     host = doc["host"]
-    assert host["sentinel"]["policy"] in ("SCHED_FIFO", "SCHED_OTHER")
-    assert host["wall_s"] >= doc["sim_time_s"] * 0.9  # it watched the whole walk
-    assert host["wakeups"] > 100 * host["wall_s"]  # 500 Hz, less what stalls took
+    assert len(host["sentinels"]) == len(os.sched_getaffinity(0))  # one per CPU
+    assert host["wall_s"] >= doc["sim_time_s"] * 0.9  # they watched the whole walk
+    for x in host["sentinels"]:
+        assert x["sentinel"]["policy"] in ("SCHED_FIFO", "SCHED_OTHER")
+        assert x["wakeups"] > 100 * host["wall_s"]  # 500 Hz, less what stalls took
+        # all CPUs at once: never longer than what any one of them saw
+        assert host["stalled_fraction"] <= x["stalled_fraction"] + 1e-5
     assert 0.0 <= host["stalled_fraction"] < 1.0
-    if host["sentinel"]["policy"] == "SCHED_FIFO":  # root here; elsewhere there is no floor
+    if all(x["sentinel"]["policy"] == "SCHED_FIFO" for x in host["sentinels"]):  # root here
         floor = host["floor_p99_ms"]
         assert set(floor) == {"link", "replan"}
         assert floor["replan"] >= doc["latency_ms"]["replan"]["p50"]

@@ -113,20 +113,24 @@ def test_the_launcher_adds_the_host_section_and_keeps_the_rest(tmp_path):
     p.write_text(json.dumps({"result": "completed", "steps": [1, 2], "latency_ms": lat}))
     # a 40 ms stall every 200 ms: a 30 ms replan meets one in 19 % of the cases, a link in 0.3 %
     starts = list(np.arange(0.1, 10.0, 0.2))
-    add_host_stalls(p, _stalls(starts, [40.0] * len(starts)))
+    cpu0 = _stalls(starts, [40.0] * len(starts))
+    cpu1 = _stalls(starts + [5.55], [40.0] * len(starts) + [10.0])  # and one stall of its own
+    add_host_stalls(p, [cpu0, cpu1])
     s = json.loads(p.read_text())
     assert s["result"] == "completed" and s["steps"] == [1, 2] and s["latency_ms"] == lat
-    assert s["host"]["stalls"] == len(starts) and s["host"]["sentinel"]["policy"] == "SCHED_FIFO"
-    assert s["host"]["floor_p99_ms"] == pytest.approx({"link": 0.4, "replan": 70.0})
+    host = s["host"]
+    assert [x["stalls"] for x in host["sentinels"]] == [len(starts), len(starts) + 1]
+    assert host["stalls"] == len(starts)  # cpu1's own stall did not stop the whole machine
+    assert host["stalled_fraction"] == pytest.approx(len(starts) * 0.040 / 10.0)
+    assert host["floor_p99_ms"] == pytest.approx({"link": 0.4, "replan": 70.0})
     # a sentinel the guest could delay (SCHED_OTHER) sees more than the host: no floor from it
-    other = dataclasses.replace(_stalls(starts, [40.0] * len(starts)), policy="SCHED_OTHER")
-    add_host_stalls(p, other)
+    add_host_stalls(p, [cpu0, dataclasses.replace(cpu1, policy="SCHED_OTHER")])
     assert "floor_p99_ms" not in json.loads(p.read_text())["host"]
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
-    add_host_stalls(bad, _stalls([], []))  # an unreadable summary is left as it is
+    add_host_stalls(bad, [_stalls([], [])])  # an unreadable summary is left as it is
     assert bad.read_text() == "{not json"
-    add_host_stalls(tmp_path / "missing.json", _stalls([], []))
+    add_host_stalls(tmp_path / "missing.json", [_stalls([], [])])
     assert not (tmp_path / "missing.json").exists()
 
 
