@@ -11,7 +11,7 @@ start; the `--log-rotate-*` / `--log-keep` flags go to the motion process's reco
 In realtime the launcher also runs stall sentinels (`shared/host_stalls.py`: a SCHED_FIFO thread
 pinned to each CPU, waking every 2 ms) from the start of the processes to motion's exit, and adds what it saw to the
 summary as `host`: how often and how long the host did not run this machine, and the p99 link and
-replan latencies those stalls alone would cause, so a latency tail can be told apart from the host's.
+replan latencies those stalls alone would give operations at random instants, so a latency tail can be told apart from the host's.
 """
 
 from __future__ import annotations
@@ -214,11 +214,11 @@ def print_summary(s: dict) -> None:
             f"({host['stalls_per_s']:.1f}/s, longest {host['longest_stall_ms']:.1f} ms; "
             f"all CPUs at once; sentinels {', '.join(sorted(policies))})"
         )
-        floor = host.get("floor_p99_ms") or {}
-        if floor:
+        model = host.get("stall_model_p99_ms") or {}
+        if model:
             print(
-                "  the host's stalls alone would make: "
-                + ", ".join(f"{k} p99 >= {v:.2f} ms" for k, v in floor.items())
+                "  those stalls alone, at random instants, would give: "
+                + ", ".join(f"{k} p99 {v:.2f} ms" for k, v in model.items())
             )
     if s.get("log"):
         print(f"  log: {s['log']}")

@@ -6,10 +6,12 @@ time the whole CPU (on a VM: the virtual CPU) did not run — a *stall* the late
 then contain. On this project's 2-vCPU VM (Firecracker, nested) the sentinels of both vCPUs stall
 together several times a second for 2-130 ms even with the guest idle (README "Results").
 
-`stall_floor_p99_ms` turns measured stalls into a floor: the p99 latency of an operation that
-needs `work_ms` of running time, from the stalls alone (an operation starting at a uniformly random
-instant outside a stall is delayed by every stall that begins before it ends). With stalls seen by
-every CPU at once, no scheduling inside the guest can get under that floor.
+`stall_model_p99_ms` turns measured stalls into the scale of their effect: the p99 latency of an
+operation that needs `work_ms` of running time and starts at a uniformly random instant (outside a
+stall), delayed by every stall that begins before it is done. It is a model, not a bound: a
+pipeline's operations do not start at random instants (a replan starts with a camera frame, whose
+capture stamp is taken after any stall that delayed the render), and a run's p99 over ~100
+replans is its one or two largest; measured realtime replan p99s come out both above and below it.
 
 `stepstone run` (realtime) runs one sentinel per CPU during the walk and puts what they saw into the
 summary (`host_section`), so a latency tail can be told apart from the host's: `deploy/launcher.py`.
@@ -180,7 +182,7 @@ def common_span(seen: Sequence[Stalls]) -> tuple[float, float]:
     return max(s.t0_s for s in seen), min(s.t0_s + s.wall_s for s in seen)
 
 
-def stall_floor_p99_ms(
+def stall_model_p99_ms(
     starts_s: np.ndarray,
     lengths_ms: np.ndarray,
     span_s: tuple[float, float],
@@ -191,7 +193,7 @@ def stall_floor_p99_ms(
 ) -> float:
     """p99 latency [ms] of an operation needing `work_ms` of running time that starts at a
     uniformly random instant of `span_s` outside a stall, delayed by every stall that begins
-    before it is done (stalls sorted by start; seeded, so the same stalls give the same floor)."""
+    before it is done (stalls sorted by start; seeded, so the same stalls give the same figure)."""
     if work_ms < 0:
         raise ValueError(f"work_ms must be >= 0, got {work_ms!r}")
     t_lo, t_hi = span_s
@@ -229,8 +231,8 @@ def host_section(
     """The run summary's `host` section from one sentinel per CPU: each sentinel's own figures,
     and the stalls of every CPU at once (`common_stalls`: time the guest did not run at all) with
     their count, rate, share of the run and longest. With every sentinel SCHED_FIFO, also
-    `floor_p99_ms`: for `link` and `replan` of `latency_ms`, the p99 an operation as long as the
-    run's median would have from those stalls alone (`stall_floor_p99_ms`)."""
+    `stall_model_p99_ms`: for `link` and `replan` of `latency_ms`, the p99 an operation as long as
+    the run's median, at random instants, would have from those stalls alone (module doc)."""
     if not seen:
         raise ValueError("host_section needs at least one sentinel's Stalls")
     starts, lengths = common_stalls(seen)
@@ -246,8 +248,8 @@ def host_section(
         "longest_stall_ms": round(float(lengths.max()), 3) if lengths.size else 0.0,
     }
     if all(s.policy == "SCHED_FIFO" for s in seen):  # only then are the stalls the host's alone
-        out["floor_p99_ms"] = {
-            k: round(stall_floor_p99_ms(starts, lengths, span, float(e["p50"])), 3)
+        out["stall_model_p99_ms"] = {
+            k: round(stall_model_p99_ms(starts, lengths, span, float(e["p50"])), 3)
             for k, e in (latency_ms or {}).items()
             if k in ("link", "replan") and isinstance(e, dict) and e.get("n")
         }
@@ -261,7 +263,8 @@ def bench_host(
     seed: int = 0, n: int = 10_000, period_s: float = 0.001, cpus: Sequence[int] | None = None
 ) -> dict[str, object]:
     """`stepstone bench host`: one SCHED_FIFO sentinel pinned to each CPU for `n` wake-ups of
-    `period_s`; lateness percentiles, stalls and the latency floor they set (module doc)."""
+    `period_s`; lateness percentiles, stalls, and what they would do to 0.5 ms and 30 ms operations
+    (`stall_model_p99_ms`)."""
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
     cpu_list = sorted(os.sched_getaffinity(0)) if cpus is None else list(cpus)
@@ -284,8 +287,8 @@ def bench_host(
         all_cpus_stalled_fraction=sec["stalled_fraction"],
         all_cpus_stalls_per_s=sec["stalls_per_s"],
         longest_stall_ms=max(x["longest_stall_ms"] for x in sec["sentinels"]),
-        floor_p99_ms={
-            f"{w:g}": round(stall_floor_p99_ms(starts, lengths, span, w, seed=seed), 3)
+        stall_model_p99_ms={
+            f"{w:g}": round(stall_model_p99_ms(starts, lengths, span, w, seed=seed), 3)
             for w in FLOOR_WORK_MS
         },
     )
@@ -297,6 +300,6 @@ __all__ = [
     "bench_host",
     "common_stalls",
     "host_section",
-    "stall_floor_p99_ms",
+    "stall_model_p99_ms",
     "STALL_THRESHOLD_MS",
 ]

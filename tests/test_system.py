@@ -276,9 +276,9 @@ def test_a_realtime_run_reports_its_latencies_and_the_hosts_stalls(tmp_path):
         assert host["stalled_fraction"] <= x["stalled_fraction"] + 1e-5
     assert 0.0 <= host["stalled_fraction"] < 1.0
     if all(x["sentinel"]["policy"] == "SCHED_FIFO" for x in host["sentinels"]):  # root here
-        floor = host["floor_p99_ms"]
-        assert set(floor) == {"link", "replan"}
-        assert floor["replan"] >= doc["latency_ms"]["replan"]["p50"]
+        model = host["stall_model_p99_ms"]
+        assert set(model) == {"link", "replan"}
+        assert model["replan"] >= doc["latency_ms"]["replan"]["p50"]
     assert "host: stalled" in p.stdout
 
 

@@ -1,4 +1,4 @@
-"""The stall sentinel, the stall floor and the summary's `host` section (shared/host_stalls.py)."""
+"""The stall sentinel, the stall model and the summary's `host` section (shared/host_stalls.py)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from shared.host_stalls import (
     Sentinel,
     Stalls,
     common_stalls,
-    stall_floor_p99_ms,
+    stall_model_p99_ms,
 )
 
 
@@ -33,31 +33,31 @@ def _stalls(starts: list[float], lengths_ms: list[float], wall_s: float = 10.0) 
     )
 
 
-def test_no_stalls_leave_the_work_itself_as_the_floor():
-    assert stall_floor_p99_ms(np.zeros(0), np.zeros(0), (0.0, 10.0), 0.5) == pytest.approx(0.5)
+def test_no_stalls_leave_the_work_itself_as_the_figure():
+    assert stall_model_p99_ms(np.zeros(0), np.zeros(0), (0.0, 10.0), 0.5) == pytest.approx(0.5)
 
 
-def test_the_floor_counts_a_stall_only_where_it_hits_more_than_one_percent_of_operations():
+def test_the_model_counts_a_stall_only_where_it_hits_more_than_one_percent_of_operations():
     # a 10 ms stall every 100 ms: a 30 ms operation meets one in a third of the cases, a 0.5 ms one
     # in 0.56 % (< 1 %: its p99 is untouched)
     starts = np.arange(0.0, 100.0, 0.1)
     lengths = np.full(starts.size, 10.0)
-    assert stall_floor_p99_ms(starts, lengths, (0.0, 100.0), 30.0) == pytest.approx(40.0)
-    assert stall_floor_p99_ms(starts, lengths, (0.0, 100.0), 0.5) == pytest.approx(0.5)
+    assert stall_model_p99_ms(starts, lengths, (0.0, 100.0), 30.0) == pytest.approx(40.0)
+    assert stall_model_p99_ms(starts, lengths, (0.0, 100.0), 0.5) == pytest.approx(0.5)
     # twice as often (every 50 ms): a 45 ms operation always meets one and often two
     starts2 = np.arange(0.0, 100.0, 0.05)
-    f2 = stall_floor_p99_ms(starts2, np.full(starts2.size, 10.0), (0.0, 100.0), 45.0)
+    f2 = stall_model_p99_ms(starts2, np.full(starts2.size, 10.0), (0.0, 100.0), 45.0)
     assert f2 == pytest.approx(65.0)
 
 
-def test_the_floor_is_seeded():
+def test_the_model_is_seeded():
     starts = np.sort(np.random.default_rng(1).uniform(0, 10, 50))
     lengths = np.random.default_rng(2).uniform(2, 40, 50)
-    a = stall_floor_p99_ms(starts, lengths, (0.0, 10.0), 30.0, seed=3)
-    assert a == stall_floor_p99_ms(starts, lengths, (0.0, 10.0), 30.0, seed=3)
+    a = stall_model_p99_ms(starts, lengths, (0.0, 10.0), 30.0, seed=3)
+    assert a == stall_model_p99_ms(starts, lengths, (0.0, 10.0), 30.0, seed=3)
     assert a > 30.0
     with pytest.raises(ValueError):
-        stall_floor_p99_ms(starts, lengths, (0.0, 10.0), -1.0)
+        stall_model_p99_ms(starts, lengths, (0.0, 10.0), -1.0)
 
 
 def test_common_stalls_are_the_time_every_cpu_was_stalled():
@@ -122,10 +122,10 @@ def test_the_launcher_adds_the_host_section_and_keeps_the_rest(tmp_path):
     assert [x["stalls"] for x in host["sentinels"]] == [len(starts), len(starts) + 1]
     assert host["stalls"] == len(starts)  # cpu1's own stall did not stop the whole machine
     assert host["stalled_fraction"] == pytest.approx(len(starts) * 0.040 / 10.0)
-    assert host["floor_p99_ms"] == pytest.approx({"link": 0.4, "replan": 70.0})
-    # a sentinel the guest could delay (SCHED_OTHER) sees more than the host: no floor from it
+    assert host["stall_model_p99_ms"] == pytest.approx({"link": 0.4, "replan": 70.0})
+    # a sentinel the guest could delay (SCHED_OTHER) sees more than the host: no model from it
     add_host_stalls(p, [cpu0, dataclasses.replace(cpu1, policy="SCHED_OTHER")])
-    assert "floor_p99_ms" not in json.loads(p.read_text())["host"]
+    assert "stall_model_p99_ms" not in json.loads(p.read_text())["host"]
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
     add_host_stalls(bad, [_stalls([], [])])  # an unreadable summary is left as it is
@@ -139,5 +139,5 @@ def test_bench_host_json(capsys):
     e = json.loads(capsys.readouterr().out)["host"]
     assert e["n"] >= 200 and 0 <= e["p50_ms"] <= e["p99_ms"] <= e["max_ms"]
     assert len(e["stalls_per_cpu"]) == len(e["cpus"]) >= 1
-    assert set(e["floor_p99_ms"]) == {"0.5", "30"}
-    assert all(v >= float(k) for k, v in e["floor_p99_ms"].items())
+    assert set(e["stall_model_p99_ms"]) == {"0.5", "30"}
+    assert all(v >= float(k) for k, v in e["stall_model_p99_ms"].items())
