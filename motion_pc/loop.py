@@ -16,18 +16,11 @@ touchdown's landed pose is measured in the world and kept in `steps`.
 
 Hooks for the two-process system: `pre_tick(loop)` runs before each controller tick (e.g. SDB
 writes from a mailbox), `post_tick(loop)` after each world step (e.g. publishing `world_state()`).
-
-Realtime and the GIL: `idle` is set while the loop sleeps or spins between ticks and cleared while
-a tick runs (a background writer that waits on it never takes the GIL from a tick:
-`shared.recorder.Recorder.gate`), and each tick releases the GIL once after `pre_tick`, so a Zenoh
-callback waiting to stamp a message's arrival gets it then rather than after the whole tick
-(measured: README "Results").
 """
 
 from __future__ import annotations
 
 import math
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -119,8 +112,6 @@ class Loop:
         self.on_event: Callable[[Loop, int, int], None] | None = None  # (loop, event, side)
         self.obs = None
         self.ticks = 0
-        self.idle = threading.Event()  # realtime: set between ticks, clear during one
-        self._release_gil = False  # realtime: once per tick, after pre_tick
         # ground-truth ZMP-tracking bookkeeping (measured ZMP from the F/T vs the reference)
         self._zmp_err2 = 0.0
         self._zmp_n = 0
@@ -142,8 +133,6 @@ class Loop:
         c, w = self.controller, self.world
         if self.pre_tick is not None:
             self.pre_tick(self)
-        if self._release_gil:
-            time.sleep(0)  # a Zenoh callback waiting for the GIL runs now, not after the tick
         q = c.tick(self.obs)
         ev = c.event
         if ev == LIFTOFF:
@@ -192,19 +181,11 @@ class Loop:
     def run(self, done: Callable[[Loop], bool], max_sim_s: float) -> str:
         """Tick until `done(loop)`, a fall or `max_sim_s` of sim time; returns "completed", "fell"
         or "timeout"."""
-        try:
-            return self._run(done, max_sim_s)
-        finally:
-            self.idle.set()  # no more ticks: nothing waiting on `idle` waits any longer
-
-    def _run(self, done: Callable[[Loop], bool], max_sim_s: float) -> str:
         st = self.stats
         realtime = self.cfg.mode == "realtime"
         dt = self.dt
         spin = self.cfg.spin_s
         clock = time.perf_counter
-        idle = self.idle
-        self._release_gil = realtime
         t_start = clock()
         deadline = t_start + dt
         prev_start = t_start
@@ -215,7 +196,6 @@ class Loop:
                 return "completed"
             if self.obs.t_s >= max_sim_s:
                 return "timeout"
-            idle.clear()
             t0 = clock()
             self.tick()
             t1 = clock()
@@ -229,7 +209,6 @@ class Loop:
             if t1 - t0 > dt:
                 st.overruns += 1
             if realtime:
-                idle.set()
                 now = clock()
                 if now > deadline + dt:  # more than a period late: skip the missed ticks, re-anchor
                     missed = int((now - deadline) / dt)

@@ -953,8 +953,6 @@ class MotionNode:
         )
         if self.logger:
             self.logger.log_event("start", f"{self.course.name} seed {self.ns.seed} {self.ns.mode}")
-        if self.logger and self.ns.mode == "realtime":
-            self.logger.rec.gate = lp.idle  # the log writer works between ticks, not during one
         result = lp.run(self.done, self.max_sim_s)
         if result == "completed":
             result = "completed" if self.goal_reached else "stopped"

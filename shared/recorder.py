@@ -211,9 +211,6 @@ class Recorder:
     available).
     GIL etiquette: the writer thread holds the GIL for at most about `max_hold_s` [s] of writing,
     then sleeps `yield_s` [s], so a real-time thread waiting for the GIL gets it within that time.
-    `gate` (settable later): an event the real-time thread sets while it sleeps between ticks; the
-    writer then starts each busy stretch only while it is set (or after `gate_wait_s` [s] without
-    it, so it never starves), and so never takes the GIL from a tick in progress.
     Rotation (module doc): `max_file_bytes` [bytes] and/or `max_file_s` [s, wall] per file,
     `max_files` files kept at most (None: no bound); `files` lists the parts on disk.
     """
@@ -231,8 +228,6 @@ class Recorder:
         max_hold_s: float = 5e-5,
         yield_s: float = 1e-4,
         poll_s: float = 0.005,
-        gate: threading.Event | None = None,
-        gate_wait_s: float = 0.01,
         max_file_bytes: int | None = None,
         max_file_s: float | None = None,
         max_files: int | None = None,
@@ -276,7 +271,6 @@ class Recorder:
             float(yield_s),
             float(poll_s),
         )
-        self.gate, self._gate_wait_s = gate, float(gate_wait_s)
         self._topics: dict[str, int] = {}
         self._chans: dict[int, _Chan] = {}
         self._schemas: dict[str, int] = {}
@@ -474,9 +468,6 @@ class Recorder:
         next_flush = time.monotonic() + self._flush_interval_s
         dirty = False
         while True:
-            gate = self.gate
-            if gate is not None and (q or dirty):
-                gate.wait(self._gate_wait_s)  # between the real-time thread's ticks
             if time.monotonic() >= next_flush:
                 if dirty:
                     t0 = time.perf_counter()
@@ -533,7 +524,6 @@ class Recorder:
         if self._closed:
             return self.stats()
         self._closing = True
-        self.gate = None  # draining waits for nobody
         self._thread.join()
         self.dropped += len(self._q)  # appended by a racing producer after the final drain
         self._q.clear()

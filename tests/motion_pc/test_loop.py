@@ -47,43 +47,6 @@ def test_realtime_skips_missed_ticks_after_a_stall_and_keeps_going():
     assert np.all(st.period_ms[1 : st.n] > 0.0) and np.all(st.compute_ms[: st.n] > 0.0)
 
 
-def test_realtime_idle_is_clear_during_ticks_and_set_between_and_after_them():
-    """`idle` (the log writer's gate) must be clear whenever a tick runs, set while the loop waits
-    for its next deadline, and set once the run is over; lockstep never sets it mid-run."""
-    w = Walk.standing()
-    loop = Loop(w.controller, w.world, LoopConfig(mode="realtime", max_ticks=200))
-    loop.obs = w.loop.obs
-    seen_in_tick: list[bool] = []
-    seen_between: list[bool] = []
-    loop.pre_tick = lambda lp: seen_in_tick.append(lp.idle.is_set())
-    loop.post_tick = lambda lp: seen_in_tick.append(lp.idle.is_set())
-
-    def watcher() -> None:
-        while not finished.is_set():
-            if loop.idle.wait(0.05):
-                seen_between.append(True)
-                return
-
-    import threading
-
-    finished = threading.Event()
-    t = threading.Thread(target=watcher)
-    t.start()
-    t_end = loop.obs.t_s + 0.2
-    assert loop.run(lambda lp: lp.obs.t_s >= t_end, 10.0) == "completed"
-    finished.set()
-    t.join(5)
-    assert seen_in_tick and not any(seen_in_tick)  # never set while a tick runs
-    assert seen_between == [True]  # set while it waited for a deadline
-    assert loop.idle.is_set()  # and after the run
-    lock = Walk.standing()
-    lock_seen: list[bool] = []
-    lock.loop.pre_tick = lambda lp: lock_seen.append(lp.idle.is_set())
-    t_end = lock.loop.obs.t_s + 0.1
-    assert lock.loop.run(lambda lp: lp.obs.t_s >= t_end, 10.0) == "completed"
-    assert lock_seen and not any(lock_seen)
-
-
 def test_lockstep_records_every_tick_and_reports_liftoffs():
     w = Walk.straight(2, 0.25, 0.5)
     notified = []

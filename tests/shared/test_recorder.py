@@ -559,32 +559,6 @@ def test_record_drops_and_counts_instead_of_blocking_or_raising(tmp_path: Path) 
     assert [m.data for m in msgs][-1] == {"nan": None, "arr": [0, 1, 2]}
 
 
-def test_a_gated_writer_waits_for_the_gate_and_close_waits_for_nobody(tmp_path: Path) -> None:
-    """The motion loop sets the gate between its ticks: the writer must not write while it is
-    clear (within its bounded wait), must write once it is set, and close() must drain the queue
-    even with the gate clear."""
-    import threading
-
-    gate = threading.Event()
-    rec = Recorder(tmp_path / "g.mcap", gate=gate, gate_wait_s=30.0, flush_interval_s=0.01)
-    rec.add_channel("/x", "X", {"type": "object"})
-    for i in range(3):
-        assert rec.record("/x", i, {"i": i})
-    time.sleep(0.2)
-    assert rec.stats()["written"] == 0 and rec.stats()["queued"] == 3  # a tick "in progress"
-    gate.set()
-    deadline = time.monotonic() + 10.0
-    while rec.stats()["written"] < 3 and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert rec.stats()["written"] == 3
-    gate.clear()
-    for i in range(3, 50):
-        rec.record("/x", i, {"i": i})
-    st = rec.close()  # the gate is clear and its wait 30 s: close must not wait for it
-    assert st["written"] == 50 and st["dropped"] == 0
-    assert [m.data["i"] for m in read_log(tmp_path / "g.mcap")] == list(range(50))
-
-
 def test_run_logger_never_raises_on_bad_arguments(tmp_path: Path) -> None:
     lg = open_run_log(tmp_path / "bad.mcap")
     assert lg.log_tick(float("nan"), 2.0, 0.3, 1.7, False, 0) is False
