@@ -9,9 +9,10 @@ the launcher prints a short human summary and returns motion's exit code. `--mot
 start; the `--log-rotate-*` / `--log-keep` flags go to the motion process's recorder.
 
 In realtime the launcher also runs stall sentinels (`shared/host_stalls.py`: a SCHED_FIFO thread
-pinned to each CPU, waking every 2 ms) from the start of the processes to motion's exit, and adds what it saw to the
-summary as `host`: how often and how long the host did not run this machine, and the p99 link and
-replan latencies those stalls alone would give operations at random instants, so a latency tail can be told apart from the host's.
+pinned to each CPU, waking every 2 ms) from the start of the processes to motion's exit, and adds
+what they saw to the summary as `host`: how often and how long the host did not run this machine,
+and the p99 link and replan latencies those stalls alone would give operations at random instants,
+so a latency tail can be told apart from the host's.
 """
 
 from __future__ import annotations
