@@ -233,7 +233,12 @@ def add_host_stalls(summary_path: str | Path, seen: Sequence[Stalls]) -> None:
         s = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
         return
-    s["host"] = host_section(seen, s.get("latency_ms"))
+    medians = {  # the model's operation lengths: this run's median link and replan
+        k: float(e["p50"])
+        for k, e in (s.get("latency_ms") or {}).items()
+        if k in ("link", "replan") and isinstance(e, dict) and e.get("n")
+    }
+    s["host"] = host_section(seen, medians)
     tmp = path.with_suffix(path.suffix + ".tmp")
     write_summary(tmp, s)
     os.replace(tmp, path)

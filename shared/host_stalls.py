@@ -24,7 +24,7 @@ import dataclasses
 import os
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -177,11 +177,6 @@ def common_stalls(all_stalls: Sequence[Stalls]) -> tuple[np.ndarray, np.ndarray]
     return a0, (a1 - a0) * 1e3
 
 
-def common_span(seen: Sequence[Stalls]) -> tuple[float, float]:
-    """(start, end) [monotonic s] of the time every sentinel was watching."""
-    return max(s.t0_s for s in seen), min(s.t0_s + s.wall_s for s in seen)
-
-
 def stall_model_p99_ms(
     starts_s: np.ndarray,
     lengths_ms: np.ndarray,
@@ -226,17 +221,17 @@ def stall_model_p99_ms(
 
 
 def host_section(
-    seen: Sequence[Stalls], latency_ms: dict[str, Any] | None = None
+    seen: Sequence[Stalls], work_ms: Mapping[str, float] | None = None, *, seed: int = 0
 ) -> dict[str, Any]:
-    """The run summary's `host` section from one sentinel per CPU: each sentinel's own figures,
-    and the stalls of every CPU at once (`common_stalls`: time the guest did not run at all) with
-    their count, rate, share of the run and longest. With every sentinel SCHED_FIFO, also
-    `stall_model_p99_ms`: for `link` and `replan` of `latency_ms`, the p99 an operation as long as
-    the run's median, at random instants, would have from those stalls alone (module doc)."""
+    """The `host` figures of one sentinel per CPU: each sentinel's own, and the stalls of every CPU
+    at once (`common_stalls`: time the guest did not run at all) with their count, rate, share of
+    the watched time and longest. With every sentinel SCHED_FIFO (only then are the stalls the
+    host's alone) also `stall_model_p99_ms`: for each named operation length of `work_ms` [ms], the
+    p99 those stalls alone would give it at random instants (`stall_model_p99_ms`, module doc)."""
     if not seen:
         raise ValueError("host_section needs at least one sentinel's Stalls")
     starts, lengths = common_stalls(seen)
-    span = common_span(seen)
+    span = (max(s.t0_s for s in seen), min(s.t0_s + s.wall_s for s in seen))  # all watching
     wall = max(0.0, span[1] - span[0])
     out: dict[str, Any] = {
         "sentinels": [s.summary() for s in seen],
@@ -247,16 +242,15 @@ def host_section(
         "stalled_fraction": round(float(lengths.sum() / 1e3 / wall), 5) if wall > 0 else 0.0,
         "longest_stall_ms": round(float(lengths.max()), 3) if lengths.size else 0.0,
     }
-    if all(s.policy == "SCHED_FIFO" for s in seen):  # only then are the stalls the host's alone
+    if all(s.policy == "SCHED_FIFO" for s in seen):
         out["stall_model_p99_ms"] = {
-            k: round(stall_model_p99_ms(starts, lengths, span, float(e["p50"])), 3)
-            for k, e in (latency_ms or {}).items()
-            if k in ("link", "replan") and isinstance(e, dict) and e.get("n")
+            k: round(stall_model_p99_ms(starts, lengths, span, float(w), seed=seed), 3)
+            for k, w in (work_ms or {}).items()
         }
     return out
 
 
-FLOOR_WORK_MS = (0.5, 30.0)  # the link's and the replan's medians (README "Results"), rounded
+MODEL_WORK_MS = {"0.5": 0.5, "30": 30.0}  # the link's and the replan's medians, rounded
 
 
 def bench_host(
@@ -264,7 +258,7 @@ def bench_host(
 ) -> dict[str, object]:
     """`stepstone bench host`: one SCHED_FIFO sentinel pinned to each CPU for `n` wake-ups of
     `period_s`; lateness percentiles, stalls, and what they would do to 0.5 ms and 30 ms operations
-    (`stall_model_p99_ms`)."""
+    (`stall_model_p99_ms`; empty where SCHED_FIFO is not permitted)."""
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
     cpu_list = sorted(os.sched_getaffinity(0)) if cpus is None else list(cpus)
@@ -273,9 +267,7 @@ def bench_host(
         s.start()
     time.sleep(n * period_s)
     seen = [s.stop() for s in sentinels]
-    sec = host_section(seen)
-    starts, lengths = common_stalls(seen)
-    span = common_span(seen)
+    sec = host_section(seen, MODEL_WORK_MS, seed=seed)
     return bench_entry(
         np.concatenate([s.lateness_ms for s in seen]),
         period_ms=period_s * 1e3,
@@ -287,10 +279,7 @@ def bench_host(
         all_cpus_stalled_fraction=sec["stalled_fraction"],
         all_cpus_stalls_per_s=sec["stalls_per_s"],
         longest_stall_ms=max(x["longest_stall_ms"] for x in sec["sentinels"]),
-        stall_model_p99_ms={
-            f"{w:g}": round(stall_model_p99_ms(starts, lengths, span, w, seed=seed), 3)
-            for w in FLOOR_WORK_MS
-        },
+        stall_model_p99_ms=sec.get("stall_model_p99_ms", {}),
     )
 
 

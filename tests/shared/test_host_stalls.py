@@ -139,5 +139,8 @@ def test_bench_host_json(capsys):
     e = json.loads(capsys.readouterr().out)["host"]
     assert e["n"] >= 200 and 0 <= e["p50_ms"] <= e["p99_ms"] <= e["max_ms"]
     assert len(e["stalls_per_cpu"]) == len(e["cpus"]) >= 1
-    assert set(e["stall_model_p99_ms"]) == {"0.5", "30"}
-    assert all(v >= float(k) for k, v in e["stall_model_p99_ms"].items())
+    if e["policy"] == ["SCHED_FIFO"]:  # root here
+        assert set(e["stall_model_p99_ms"]) == {"0.5", "30"}
+        assert all(v >= float(k) for k, v in e["stall_model_p99_ms"].items())
+    else:
+        assert e["stall_model_p99_ms"] == {}
