@@ -341,13 +341,16 @@ class NetnsPair:
         kw.setdefault("text", True)
         return subprocess.run(self.command(side, argv), timeout=timeout_s, check=False, **kw)
 
-    def link_stats(self) -> dict[str, int]:
-        """Frames the impairment dropped and passed so far, both directions: {"dropped", "sent"}.
+    def link_stats(self) -> dict[str, Any]:
+        """Frames the impairment dropped and passed so far, both directions, and the impairment
+        the link itself says it applies: {"dropped", "sent", "impairment"}.
 
-        netem: from `tc -s qdisc` of both ends; userspace: from the emulator; no impairment: zeros.
+        netem: from `tc -s qdisc` of both ends (`impairment`: each end's netem line); userspace: from
+        the emulator (`impairment`: its own Impairment.describe()); no impairment: zeros, None.
         """
         if self.method == "netem":
             dropped = sent = 0
+            lines = []
             for side in ("a", "b"):
                 r = subprocess.run(
                     [
@@ -371,7 +374,8 @@ class NetnsPair:
                 if m:
                     sent += int(m.group(1))
                     dropped += int(m.group(2))
-            return {"dropped": dropped, "sent": sent}
+                lines += [ln.strip() for ln in r.stdout.splitlines() if "netem" in ln]
+            return {"dropped": dropped, "sent": sent, "impairment": lines}
         if self.method == "userspace" and self._shaper is not None:
             assert self._shaper.stdin is not None and self._shaper.stdout is not None
             try:
@@ -385,8 +389,12 @@ class NetnsPair:
                 c = json.loads(line)
             except ValueError:
                 raise NetnsError(f"link emulator answered {line!r}") from None
-            return {"dropped": int(c["dropped"]), "sent": int(c["forwarded"])}
-        return {"dropped": 0, "sent": 0}
+            return {
+                "dropped": int(c["dropped"]),
+                "sent": int(c["forwarded"]),
+                "impairment": c.get("impairment"),
+            }
+        return {"dropped": 0, "sent": 0, "impairment": None}
 
     # -- teardown -----------------------------------------------------------------------------
 
@@ -502,7 +510,8 @@ def shape(
                         watch.remove(sys.stdin)
                         stdin_open = False
                 elif line.strip() == "stats":
-                    print(json.dumps({**counts, "in_flight": len(heap)}), flush=True)
+                    reply = {**counts, "in_flight": len(heap), "impairment": imp.describe()}
+                    print(json.dumps(reply), flush=True)
                 continue
             while True:
                 try:

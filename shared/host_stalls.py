@@ -24,7 +24,7 @@ import dataclasses
 import os
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -89,6 +89,8 @@ class Sentinel:
         cpu: int | None = None,
         threshold_ms: float = STALL_THRESHOLD_MS,
         max_wakeups: int = MAX_WAKEUPS,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
     ):
         if not 0 < period_s <= 1.0:
             raise ValueError(f"period_s must be in (0, 1] s, got {period_s!r}")
@@ -97,6 +99,7 @@ class Sentinel:
         self.period_s, self.cpu, self.threshold_ms = period_s, cpu, threshold_ms
         self._prio = fifo_priority
         self._cap = int(max_wakeups)
+        self._clock, self._sleep = clock, sleep  # injectable: tests drive a simulated clock
         self._late = array.array("d")
         self._starts = array.array("d")
         self._lengths = array.array("d")
@@ -106,7 +109,7 @@ class Sentinel:
         self._thread = threading.Thread(target=self._run, name="stall-sentinel", daemon=True)
 
     def start(self) -> Sentinel:
-        self._t0 = time.monotonic()
+        self._t0 = self._clock()
         self._thread.start()
         return self
 
@@ -124,7 +127,7 @@ class Sentinel:
                 pass
         per, thr, stop = self.period_s, self.threshold_ms, self._stop
         late, starts, lengths, cap = self._late, self._starts, self._lengths, self._cap
-        clock, sleep = time.monotonic, time.sleep
+        clock, sleep = self._clock, self._sleep
         while not stop.is_set():
             t0 = clock()
             sleep(per)
@@ -140,7 +143,7 @@ class Sentinel:
         """Stop the thread (bounded wait) and return what it saw."""
         self._stop.set()
         self._thread.join(max(1.0, 10 * self.period_s))
-        self._t1 = time.monotonic()
+        self._t1 = self._clock()
         return Stalls(
             t0_s=self._t0,
             wall_s=max(0.0, self._t1 - self._t0),

@@ -86,6 +86,7 @@ FAULTS: dict[str, tuple[str, str]] = {
     "second_answer": ("post", "screen:already_answered"),
 }
 STALE_BACK = 50  # "stale" answers the request this many before the current one
+_DELETE = object()  # wire_edit: remove the field
 
 
 def footstep_wire(side: str, x: float, y: float, z: float, yaw: float) -> dict[str, Any]:
@@ -147,6 +148,84 @@ def sdb_fault(req: PlanRequest, kind: str) -> list[Footstep] | None:
         "overlap": at(0.0, 0.08 * out, nxt),  # footprints 5 cm into each other
     }[kind]
     return [t, second]
+
+
+def wire_edit(msg: FootstepArray, **edit: Any) -> bytes:
+    """`msg` as its wire map with fields replaced (values the encoder would refuse)."""
+    wire = msgpack.unpackb(msg.encode(), raw=False)
+    for k, v in edit.items():
+        if v is _DELETE:
+            wire.pop(k, None)
+        else:
+            wire[k] = v
+    return msgpack.packb(wire, use_bin_type=True)
+
+
+def pre_fault_payload(
+    kind: str, req: PlanRequest, seq: int, requests: dict[int, PlanRequest]
+) -> tuple[bytes, bool] | None:
+    """The payload of pre-answer fault `kind` for request `req` and whether it goes out on the bulk
+    publisher; None if it cannot be built for this request. `requests`: the requests seen so far
+    (by seq). Every stamp is an offset from the requests' own: valid on a machine booted a moment
+    ago as on one up for months (no absolute clock value is assumed)."""
+    base = answer(req, seq, far_ahead(req))
+    fs = footstep_wire(*base.footsteps[0].as_tuple())
+    if kind == "random_bytes":
+        return os.urandom(256), False
+    if kind == "wrong_schema":
+        return wire_edit(base, _v=FootstepArray.SCHEMA_VERSION + 1), False
+    if kind == "missing_field":
+        return wire_edit(base, footsteps=_DELETE), False
+    if kind == "nan":
+        return wire_edit(base, footsteps=[{**fs, "x": math.nan}]), False
+    if kind == "inf":
+        return wire_edit(base, footsteps=[{**fs, "y": math.inf}]), False
+    if kind == "too_many":
+        n = MAX_FOOTSTEPS + 1
+        return wire_edit(base, footsteps=[fs] * n, safety=[1.0] * n), False
+    if kind == "huge_10mb":
+        return wire_edit(base, reason="x" * HUGE_BYTES), True
+    if kind == "negative_stamp":
+        return wire_edit(base, stamp_ns=-5), False
+    if kind == "negative_sim_time":
+        return wire_edit(base, sim_time_s=-1.0), False
+    if kind == "unknown_request":
+        return _replace(base, request_seq=req.seq + 1000).encode(), False
+    if kind == "echo_future":
+        return _replace(base, request_stamp_ns=req.stamp_ns + 10**15).encode(), False
+    if kind == "echo_past":
+        return _replace(base, request_stamp_ns=echo_past_stamp_ns(req, requests)).encode(), False
+    if kind == "sim_time_future":
+        return _replace(base, sim_time_s=req.sim_time_s + 100.0).encode(), False
+    if kind == "sim_time_backwards":
+        if req.sim_time_s < 1.0:
+            return None
+        return _replace(base, sim_time_s=req.sim_time_s * 0.5).encode(), False
+    if kind == "held_too_long":
+        return _replace(base, request_to_publish_ns=10**13).encode(), False
+    if kind == "stale_frame":
+        return _replace(base, frame_age_ns=10**12).encode(), False
+    if kind == "no_frame":
+        none = {"frame_seq": None, "frame_age_ns": None, "mapping_ns": None}
+        return _replace(base, capture_to_map_ns=None, **none).encode(), False
+    if kind == "stale":
+        old = requests.get(req.seq - STALE_BACK)
+        if old is None:
+            return None
+        return answer(old, seq, far_ahead(old)).encode(), False
+    if kind in ("out_of_reach", "wrong_side", "overlap"):
+        steps = sdb_fault(req, kind)
+        if steps is None:
+            return None
+        return answer(req, seq, steps).encode(), False
+    raise ValueError(kind)
+
+
+def echo_past_stamp_ns(req: PlanRequest, requests: dict[int, PlanRequest]) -> int:
+    """A forged echo from before this run: half the stamp of the oldest request seen (older than
+    every request of the run, >= 0, whatever the clock read when the machine booted)."""
+    oldest = min([r.stamp_ns for r in requests.values()] + [req.stamp_ns])
+    return oldest // 2
 
 
 class Peer:
@@ -223,16 +302,6 @@ class Peer:
         (self.bulk if bulk else self.pub).put(raw)
         self.sent[kind] += 1
         self.sent_bytes += len(raw)
-
-    def put_wire(self, kind: str, msg: FootstepArray, **edit: Any) -> None:
-        """`msg` as its wire map with fields replaced (values the encoder would refuse)."""
-        wire = msgpack.unpackb(msg.encode(), raw=False)
-        for k, v in edit.items():
-            if v is _DELETE:
-                wire.pop(k, None)
-            else:
-                wire[k] = v
-        self.put(kind, msgpack.packb(wire, use_bin_type=True), bulk=kind == "huge_10mb")
 
     def check_linked(self) -> None:
         info = self.session.info
@@ -342,66 +411,12 @@ class Peer:
 
     def pre_fault(self, kind: str, req: PlanRequest) -> bool:
         """Send fault `kind` for request `req`; False if it cannot be built for this request."""
-        seq = self.next_seq()
-        base = answer(req, seq, far_ahead(req))
-        fs = footstep_wire(*base.footsteps[0].as_tuple())
-        if kind == "random_bytes":
-            self.put(kind, os.urandom(256))
-        elif kind == "wrong_schema":
-            self.put_wire(kind, base, _v=FootstepArray.SCHEMA_VERSION + 1)
-        elif kind == "missing_field":
-            self.put_wire(kind, base, footsteps=_DELETE)
-        elif kind == "nan":
-            self.put_wire(kind, base, footsteps=[{**fs, "x": math.nan}])
-        elif kind == "inf":
-            self.put_wire(kind, base, footsteps=[{**fs, "y": math.inf}])
-        elif kind == "too_many":
-            n = MAX_FOOTSTEPS + 1
-            self.put_wire(kind, base, footsteps=[fs] * n, safety=[1.0] * n)
-        elif kind == "huge_10mb":
-            self.put_wire(kind, base, reason="x" * HUGE_BYTES)
-        elif kind == "negative_stamp":
-            self.put_wire(kind, base, stamp_ns=-5)
-        elif kind == "negative_sim_time":
-            self.put_wire(kind, base, sim_time_s=-1.0)
-        elif kind == "unknown_request":
-            self.put(kind, _replace(base, request_seq=req.seq + 1000).encode())
-        elif kind == "echo_future":
-            self.put(kind, _replace(base, request_stamp_ns=req.stamp_ns + 10**15).encode())
-        elif kind == "echo_past":
-            if req.stamp_ns < 10**12:
-                return False
-            self.put(kind, _replace(base, request_stamp_ns=req.stamp_ns - 10**12).encode())
-        elif kind == "sim_time_future":
-            self.put(kind, _replace(base, sim_time_s=req.sim_time_s + 100.0).encode())
-        elif kind == "sim_time_backwards":
-            if req.sim_time_s < 1.0:
-                return False
-            self.put(kind, _replace(base, sim_time_s=req.sim_time_s * 0.5).encode())
-        elif kind == "held_too_long":
-            self.put(kind, _replace(base, request_to_publish_ns=10**13).encode())
-        elif kind == "stale_frame":
-            self.put(kind, _replace(base, frame_age_ns=10**12).encode())
-        elif kind == "no_frame":
-            self.put(
-                kind,
-                _replace(
-                    base, frame_seq=None, frame_age_ns=None, mapping_ns=None, capture_to_map_ns=None
-                ).encode(),
-            )
-        elif kind == "stale":
-            with self.lock:
-                old = self.requests.get(req.seq - STALE_BACK)
-            if old is None:
-                return False
-            self.put(kind, answer(old, seq, far_ahead(old)).encode())
-        elif kind in ("out_of_reach", "wrong_side", "overlap"):
-            steps = sdb_fault(req, kind)
-            if steps is None:
-                return False
-            self.put(kind, answer(req, seq, steps).encode())
-        else:
-            raise ValueError(kind)
+        with self.lock:
+            older = dict(self.requests)
+        built = pre_fault_payload(kind, req, self.next_seq(), older)
+        if built is None:
+            return False
+        self.put(kind, *built)
         return True
 
     def _take_requests(self, timeout: float) -> list[PlanRequest]:
@@ -425,8 +440,6 @@ class Peer:
             "marker": MARKER,
         }
 
-
-_DELETE = object()
 
 
 def _replace(msg: FootstepArray, **over: Any) -> FootstepArray:

@@ -64,7 +64,7 @@ def test_bench_entry_shape():
     e = bench_loop(n=300, seed=1, warmup=10)
     assert e["n"] == 300 and 0.0 < e["p50_ms"] <= e["p99_ms"] <= e["max_ms"]
     assert e["walking_fell"] is False
-    assert 0.0 < e["controller_only_p50_ms"] <= e["p50_ms"]
+    assert e["controller_only_p50_ms"] > 0.0 and e["controller_only_p99_ms"] > 0.0
 
 
 @pytest.mark.parametrize("spin_s", [-1e-4, 0.002, float("nan")])

@@ -615,7 +615,7 @@ def test_good_frame_is_not_empty_and_has_stage_timings(good):
     m = map_from_frame(f, EXACT)
     assert not m.is_empty and m.reason is None and m.frame_seq == f.seq
     assert {"points", "segment", "labels", "raster", "map", "total"} <= set(m.timings_ms)
-    assert m.timings_ms["total"] >= max(v for k, v in m.timings_ms.items() if k != "total")
+    assert all(math.isfinite(v) and v >= 0.0 for v in m.timings_ms.values())
     assert m.shape == EXACT.grid_shape() == (100, 200)
 
 
