@@ -280,7 +280,8 @@ class Controller:
             self._swing_target[:] = sdb.buffer[0, F_X : F_YAW + 1]
             self._swing_version = sdb.version
             self.replanned_this_swing = False
-            self.swing.start(self._swing_p0, self._swing_target, gait.duration_s)
+            z_stance = float(sdb.poses[1 - k][2])  # the swing passes beside the stance foot
+            self.swing.start(self._swing_p0, self._swing_target, gait.duration_s, z_stance)
             self.event, self.event_side = LIFTOFF, k
         elif ev == STOPPED:
             self.event, self.event_side = STOPPED, NO_SIDE

@@ -1,11 +1,13 @@
 """Swing-foot trajectory, regenerated on the fly when the landing target moves (paper §VI-A, §VII-B).
 
-Vertical: a quintic rise from the lift-off height to the apex (the higher of lift-off and landing
-heights plus `clearance_m`), a hold, and a quintic descent onto the landing height, all with zero
+Vertical: a quintic rise from the lift-off height to the apex (the highest of the lift-off and
+landing heights and of `z_pass`, the ground the swing passes beside, plus `clearance_m`), a hold, and a quintic descent onto the landing height, all with zero
 velocity and acceleration at the joints. Horizontal (x, y, yaw): one quintic that starts only once
 the sole is `edge_margin_m` above the higher of the two heights and ends when the descent passes
 that level again, so the foot rises first, travels, then descends: it can neither drag over the
-edge of the block it leaves nor hit the edge of a higher block it lands on.
+edge of the block it leaves nor hit the edge of a higher block it lands on. `z_pass` is the stance
+foot's height: the swing passes beside it, so a foot stepping from one stair over the top tread
+down to the next clears that tread instead of hitting its riser.
 
 `retarget` replans from the foot's position, velocity and acceleration at `t_now` (both parts are
 again quintics with those initial conditions), so position, velocity and acceleration stay
@@ -143,6 +145,7 @@ class SwingTrajectory:
         self._T = 0.0  # planned touchdown [s]
         self._t_end = 0.0  # end of the plan (= _T unless a retarget came too late)
         self._z0 = 0.0
+        self._z_pass = -math.inf  # ground the swing passes beside (stance sole height)
         self._t_r = 0.0  # nominal end of the rise
         self._t_d = 0.0  # nominal start of the descent
         # horizontal: one quintic per axis (x, y, yaw) on [h_t0, h_t0 + h_d]
@@ -175,12 +178,14 @@ class SwingTrajectory:
         """Highest planned sole height [m]."""
         return max(max(c[0] for c in self._v_c), float(self.target[2]))
 
-    def travel_window_for(self, duration_s: float, z0: float, z1: float) -> tuple[float, float]:
+    def travel_window_for(
+        self, duration_s: float, z0: float, z1: float, z_pass: float = -math.inf
+    ) -> tuple[float, float]:
         """(start, end) of the horizontal travel [s from lift-off] that `start` plans for a swing of
-        `duration_s` from height z0 to z1 (for footsteps not yet swinging)."""
+        `duration_s` from height z0 to z1 past ground at `z_pass` (for footsteps not yet swinging)."""
         cfg = self.cfg
         T = float(duration_s)
-        hi = max(z0, z1)
+        hi = max(z0, z1, z_pass)
         z_top = hi + cfg.clearance_m
         t_r = cfg.rise_fraction * T
         t_d = T - cfg.descend_fraction * T
@@ -244,6 +249,7 @@ class SwingTrajectory:
         self.target[:] = other.target
         self.active, self.n_retargets = other.active, other.n_retargets
         self._T, self._t_end, self._z0 = other._T, other._t_end, other._z0
+        self._z_pass = other._z_pass
         self._t_r, self._t_d = other._t_r, other._t_d
         self._h_t0, self._h_d, self._h_c = other._h_t0, other._h_d, list(other._h_c)
         self._v_t0, self._v_d, self._v_c = list(other._v_t0), list(other._v_d), list(other._v_c)
@@ -253,8 +259,15 @@ class SwingTrajectory:
         return max(self._t_end - t, 0.0)
 
     # ------------------------------------------------------------------ planning
-    def start(self, p0: Sequence[float], p1: Sequence[float], duration_s: float) -> None:
-        """Plan a swing from lift-off pose p0 to landing pose p1 over `duration_s` [s]."""
+    def start(
+        self,
+        p0: Sequence[float],
+        p1: Sequence[float],
+        duration_s: float,
+        z_pass: float = -math.inf,
+    ) -> None:
+        """Plan a swing from lift-off pose p0 to landing pose p1 over `duration_s` [s], passing
+        beside ground at height `z_pass` [m] (the stance sole; -inf: none)."""
         cfg = self.cfg
         a = _pose(p0, "p0")
         b = _pose(p1, "p1")
@@ -266,7 +279,8 @@ class SwingTrajectory:
         self._T = self._t_end = T
         self._z0 = z0 = a[2]
         z1 = b[2]
-        hi = max(z0, z1)
+        self._z_pass = float(z_pass) if math.isfinite(z_pass) else -math.inf
+        hi = max(z0, z1, self._z_pass)
         z_top = hi + cfg.clearance_m
         level = hi + cfg.edge_margin_m
         self._t_r = t_r = cfg.rise_fraction * T
@@ -325,7 +339,7 @@ class SwingTrajectory:
         ms = cfg.min_segment_s
         R = T - t_s
         z1 = b[2]
-        hi = max(self._z0, z1)
+        hi = max(self._z0, z1, self._z_pass)
         z_top = hi + cfg.clearance_m
         level = hi + cfg.edge_margin_m
         t_end = T

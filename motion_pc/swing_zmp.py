@@ -163,7 +163,11 @@ class SwingZmp:
                 p0 = steps[i - 2, F_X : F_Z + 1]
             else:
                 p0 = poses[int(r[F_SIDE]), 0:3]
-            t_a, t_b = swing.travel_window_for(float(r[F_T_SINGLE]), float(p0[2]), float(r[F_Z]))
+            # ... past its stance foot, footstep i - 1 (or the other foot's current pose)
+            z_pass = steps[i - 1, F_Z] if i >= 1 else poses[1 - int(r[F_SIDE]), 2]
+            t_a, t_b = swing.travel_window_for(
+                float(r[F_T_SINGLE]), float(p0[2]), float(r[F_Z]), float(z_pass)
+            )
             self._add_min_jerk(t_start + t_a, t_b - t_a, r[F_X] - p0[0], r[F_Y] - p0[1])
 
     def fill(

@@ -26,6 +26,29 @@ def samples(sw: SwingTrajectory, t0: float = 0.0, t1: float | None = None, dt: f
     return ts, pos, vel
 
 
+def test_a_swing_past_a_higher_stance_clears_it_before_travelling():
+    """Stairs down from the top: the foot leaves the tread below the top, passes beside the stance
+    foot on the top tread (8 cm higher) and lands on the tread beyond it, also lower. The apex and
+    the horizontal travel are set by the stance tread, so the foot cannot hit its riser."""
+    cfg = SwingConfig()
+    sw = SwingTrajectory(cfg)
+    z_stance = 0.27
+    p0, p1 = (1.15, -0.11, 0.19, 0.0), (1.78, -0.11, 0.20, 0.0)
+    sw.start(p0, p1, T, z_pass=z_stance)
+    ts, pos, vel = samples(sw)
+    assert pos[:, 2].max() == pytest.approx(z_stance + cfg.clearance_m, abs=1e-9)
+    moving = np.hypot(vel[:, 0], vel[:, 1]) > 1e-6
+    assert pos[moving, 2].min() >= z_stance + cfg.edge_margin_m - 1e-6
+    np.testing.assert_allclose(sw.sample(sw.touchdown_s)[0], p1, atol=1e-12)
+    # a retarget mid-swing keeps the stance's clearance
+    sw.retarget((1.80, -0.13, 0.20, 0.05), 0.5 * T)
+    ts, pos, vel = samples(sw, 0.5 * T)
+    moving = np.hypot(vel[:, 0], vel[:, 1]) > 1e-6
+    assert pos[moving, 2].min() >= z_stance + cfg.edge_margin_m - 1e-6
+    t_a, t_b = sw.travel_window_for(T, p0[2], p1[2], z_stance)
+    assert t_a > sw.travel_window_for(T, p0[2], p1[2])[0]  # later: it must rise higher first
+
+
 def test_quintic_meets_its_boundary_conditions():
     rng = np.random.default_rng(3)
     for _ in range(20):
