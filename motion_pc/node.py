@@ -69,10 +69,11 @@ from shared.messages import (
 from shared.process import StartupError, start_process
 from shared.summary import (
     build_summary,
-    forward_progress_m,
     latency_block,
     latency_entry,
     loop_block,
+    path_length_m,
+    touchdown_mids,
     write_summary,
 )
 from sim import robot
@@ -210,6 +211,7 @@ class MotionNode:
         self.link_half_rtt = array.array("d")
         self.n_link_one_clock = 0
         self.n_plans = self.n_refused = self.n_failed_plans = self.n_no_answer = 0
+        self.last_plan_failure: dict | None = None  # the newest failed plan: sim time, reason
         self.midswing_replans = 0
         self._unanswered = False
         self.halted = False  # a safety stop is in progress: plans wait until the robot stands
@@ -571,6 +573,11 @@ class MotionNode:
         if msg.status == "failed" or not msg.footsteps or req is None or self.goal_reached:
             if msg.status == "failed":
                 self.n_failed_plans += 1
+                self.last_plan_failure = {
+                    "sim_time_s": round(self.world.t_s, 3),
+                    "request_seq": msg.request_seq,
+                    "reason": msg.reason,
+                }
                 if self.n_failed_plans <= 5 or self.n_failed_plans % 50 == 0:
                     print(
                         f"[motion] t={self.world.t_s:6.2f} s plan for request {msg.request_seq} failed: {msg.reason}",
@@ -946,6 +953,7 @@ class MotionNode:
         if self.logger:
             self.logger.log_course(self.course)
         mid0 = self._feet_mid()
+        feet0 = (self.world.sole_pose("left"), self.world.sole_pose("right"))
         self._status("ready")
         print(
             f"[motion] {self.course.name} (seed {self.ns.seed}), mode {self.ns.mode}, goal x={self.course.goal[0]:.2f} m",
@@ -973,8 +981,7 @@ class MotionNode:
                 self.logger.log_event("fall", self.world.fall_reason or "", level="error")
             else:
                 self.logger.log_event("stop", f"{result}: {self.stop_reason or ''}")
-        mid1 = self._feet_mid()
-        distance = forward_progress_m(mid0, mid1, self.course.start[2])
+        distance = path_length_m(mid0, touchdown_mids(*feet0, lp.steps))
         return build_summary(
             course=self.course.name,
             seed=self.ns.seed,
@@ -1008,9 +1015,39 @@ class MotionNode:
                     "lockstep_latency_s": self.cfg.lockstep_latency_s if self.lockstep else None,
                     "realtime": self.realtime or None,
                     "link": self._link_method(),
-                }
+                    "last_plan_failure": self.last_plan_failure,
+                },
+                "failure": self._failure(result),
             },
         )
+
+    def _failure(self, result: str) -> dict | None:
+        """Why the run did not complete, for `stepstone eval`: the kind, the reason, where the feet
+        were, which step and phase; the newest planner failure and the landings off their block.
+        None when it completed with every landing on a block."""
+        steps = self.loop.steps
+        off = [
+            s.index
+            for s in steps
+            if s.block is None or (s.edge_margin_m is not None and s.edge_margin_m < 0)
+        ]
+        if result == "completed" and not off:
+            return None
+        g = self.controller.gait
+        phase = {STANDING: "standing", SINGLE: "single"}.get(g.phase, "double")
+        mid = self._feet_mid()
+        reason = {"fell": self.world.fall_reason, "stopped": self.stop_reason}.get(result)
+        return {
+            "kind": result if result != "completed" else "off_block",
+            "reason": reason or ("time limit" if result == "timeout" else None),
+            "sim_time_s": round(self.world.t_s, 3),
+            "feet_mid_xy": [round(mid[0], 3), round(mid[1], 3)],
+            "step": self.liftoffs,
+            "phase": phase,
+            "swing_side": robot.SIDES[g.swing_side] if g.phase == SINGLE else None,
+            "last_plan_failure": self.last_plan_failure,
+            "steps_off_block": off,
+        }
 
 
 def apply_realtime_flags(ns: argparse.Namespace) -> dict:

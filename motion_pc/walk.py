@@ -24,9 +24,10 @@ from motion_pc.loop import Loop, LoopConfig
 from shared import config as shared_config
 from shared.summary import (
     build_summary,
-    forward_progress_m,
     latency_block,
     loop_block,
+    path_length_m,
+    touchdown_mids,
     write_summary,
 )
 from sim.course import Course, load_course
@@ -182,6 +183,7 @@ def main(ns: argparse.Namespace) -> int:
 
     loop.post_tick = post
     mid0 = _feet_mid(world)
+    feet0 = (world.sole_pose("left"), world.sole_pose("right"))
 
     def done(lp: Loop) -> bool:
         return feed.exhausted and lp.stopped()
@@ -196,7 +198,7 @@ def main(ns: argparse.Namespace) -> int:
     if viewer is not None:
         viewer.close()
     mid1 = _feet_mid(world)
-    distance = forward_progress_m(mid0, mid1, course.start[2])
+    distance = path_length_m(mid0, touchdown_mids(*feet0, loop.steps))
     if result == "completed":
         if feed.refusal is not None or len(loop.steps) < len(rows):
             result = "stopped"

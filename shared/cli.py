@@ -260,9 +260,23 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_lazy("deploy.soak"))
 
     s = sub.add_parser("eval", help="run N seeds in lockstep and print the success table")
-    s.add_argument("--course", required=True)
+    s.add_argument(
+        "--course",
+        required=True,
+        action="append",
+        help="course name, random family or file; repeat it or separate with commas",
+    )
     s.add_argument("--seeds", type=int, default=5)
     s.add_argument("--first-seed", type=int, default=0)
+    s.add_argument("--jobs", type=int, default=1, help="runs at once on this host")
+    s.add_argument(
+        "--cluster",
+        default=None,
+        metavar="ADDRESS",
+        help="run on a Ray cluster (stepstone[cluster])",
+    )
+    s.add_argument("--report", default=None, metavar="DIR", help="write eval.md/.json/.png here")
+    s.add_argument("--config", default=None, help="config TOML for every run")
     s.add_argument("--json", action="store_true")
     s.add_argument("--timeout", type=float, default=None)
     s.set_defaults(func=_lazy("deploy.evaluate"))

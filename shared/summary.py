@@ -54,6 +54,34 @@ def forward_progress_m(
     return dx * math.cos(heading_rad) + dy * math.sin(heading_rad)
 
 
+def touchdown_mids(
+    left0: Sequence[float], right0: Sequence[float], steps: Iterable[Any]
+) -> list[tuple[float, float]]:
+    """The feet's midpoint after each landed step (`foot`, `landed` [x, y, ...] attributes), from
+    the feet's start poses."""
+    feet = {"left": tuple(left0[:2]), "right": tuple(right0[:2])}
+    out = []
+    for s in steps:
+        feet[s.foot] = (float(s.landed[0]), float(s.landed[1]))
+        out.append(
+            ((feet["left"][0] + feet["right"][0]) / 2, (feet["left"][1] + feet["right"][1]) / 2)
+        )
+    return out
+
+
+def path_length_m(start_mid: Sequence[float], touchdown_mids: Sequence[Sequence[float]]) -> float:
+    """Length of the path the feet's midpoint walked, stride by stride [m].
+
+    The midpoint after each touchdown zigzags sideways from step to step (feet on their own side
+    lines); after every second touchdown (one full stride) the zigzag repeats, so the waypoints are
+    the start, the midpoint after every second touchdown counted back from the last, and the last.
+    On a straight course this is the forward progress; on a turning one, the distance along the
+    path (a chord every stride)."""
+    first = (len(touchdown_mids) - 1) % 2  # the last touchdown is always a waypoint
+    pts = [tuple(start_mid[:2])] + [tuple(m[:2]) for m in touchdown_mids[first::2]]
+    return float(sum(math.dist(a, b) for a, b in zip(pts, pts[1:], strict=False)))
+
+
 def build_summary(
     *,
     course: str,
