@@ -14,13 +14,55 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
 def _courses(ns: argparse.Namespace) -> int:
-    from sim.courses import BUILTIN
+    """List the built-in courses and random families; with --course/--out, write one as JSON."""
+    from pathlib import Path
 
-    for name, fn in BUILTIN.items():
-        c = fn(0)
-        print(
-            f"{name:18s} {len(c.blocks):3d} blocks  goal x={c.goal[0]:.2f} m  {len(c.events)} events"
+    from sim.course import Course, load_course
+    from sim.courses import BUILTIN, RANDOM_FAMILIES
+    from sim.courses.random_families import DESCRIPTIONS
+
+    def bad(msg: str) -> int:
+        print(f"stepstone courses: {msg}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+    if ns.seed < 0:
+        return bad(f"--seed must be >= 0, got {ns.seed}")
+    if ns.course is None and ns.out is None:
+        for name, fn in BUILTIN.items():
+            c = fn(0)
+            print(
+                f"{name:18s} {len(c.blocks):3d} blocks  goal x={c.goal[0]:.2f} m  {len(c.events)} events"
+            )
+        for name in RANDOM_FAMILIES:
+            print(f"{name:18s} random family: {DESCRIPTIONS[name]}")
+        return EXIT_OK
+    if ns.course is None:
+        return bad("--course NAME is needed with --out")
+    if ns.course not in BUILTIN and ns.course not in RANDOM_FAMILIES:
+        return bad(
+            f"--course: unknown course {ns.course!r} (built-in: {', '.join(BUILTIN)}; random "
+            f"families: {', '.join(RANDOM_FAMILIES)})"
         )
+    course = load_course(ns.course, ns.seed)
+    doc = course.to_json()
+    doc["name"] = f"{ns.course}-seed{ns.seed}"
+    default = Course("", (), (0.0, 0.0, 0.0), (0.0, 0.0))
+    hints = {
+        k: getattr(course, k)
+        for k in ("stride_m", "step_time_s", "step_width_m")
+        if getattr(course, k) != getattr(default, k)
+    }
+    if hints:  # a built-in's own cadence
+        doc["hints"] = hints
+    text = json.dumps(doc, indent=1) + "\n"
+    if ns.out is None or ns.out == "-":
+        sys.stdout.write(text)
+        return EXIT_OK
+    try:
+        Path(ns.out).write_text(text)
+    except OSError as e:
+        return bad(f"--out: cannot write {ns.out}: {e}")
+    print(f"wrote {ns.course} (seed {ns.seed}): {len(course.blocks)} blocks -> {ns.out}")
     return EXIT_OK
 
 
@@ -67,7 +109,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="stepstone", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
 
-    s = sub.add_parser("courses", help="list built-in courses")
+    s = sub.add_parser(
+        "courses", help="list built-in courses and random families; write one as course JSON"
+    )
+    s.add_argument("--course", default=None, help="a built-in course or random family name")
+    s.add_argument("--seed", type=int, default=0, help="the course's seed (>= 0)")
+    s.add_argument("--out", default=None, help="write the course JSON here (- or none: stdout)")
     s.set_defaults(func=_courses)
 
     s = sub.add_parser("walk", help="motion side alone: walk fixed footsteps without vision")

@@ -332,17 +332,21 @@ def sole_corners(
 
 
 def load_course(name_or_path: str | Path, seed: int = 0) -> Course:
-    """A built-in course by name (randomised by `seed`) or a JSON course file."""
+    """A built-in course or random family by name (randomised by `seed` >= 0) or a JSON file."""
     from sim import courses
 
     s = str(name_or_path)
-    if s in courses.BUILTIN:
-        return courses.BUILTIN[s](seed)
+    named = courses.BUILTIN.get(s) or courses.RANDOM_FAMILIES.get(s)
+    if named is not None:
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise CourseError("seed", f"must be an integer >= 0, got {seed!r}")
+        return named(seed)
     p = Path(s)
     if not p.exists():
         raise CourseError(
             "course",
-            f"{s!r} is neither a built-in course ({', '.join(courses.BUILTIN)}) nor a file",
+            f"{s!r} is neither a built-in course ({', '.join(courses.BUILTIN)}), a random family "
+            f"({', '.join(courses.RANDOM_FAMILIES)}) nor a file",
         )
     try:
         data = json.loads(p.read_text())

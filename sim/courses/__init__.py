@@ -14,7 +14,8 @@
 | stairs            | beyond the paper: 5 steps up, rises 5–10 cm, treads 0.30 m, then a landing            |
 
 Every built-in course carries its own foothold list (one footstep per stone or tread), used by
-`stepstone walk` when no vision runs.
+`stepstone walk` when no vision runs. The random families (`RANDOM_FAMILIES`: random-stones, ...)
+are in `sim.courses.random_families`.
 """
 
 from __future__ import annotations
@@ -223,6 +224,9 @@ BUILTIN: dict[str, Callable[[int], Course]] = {
     "narrow-path": narrow_path,
     "stairs": stairs,
 }
+
+# the random families (random-stones, ...; sim/courses/random_families.py, docs/courses.md)
+from sim.courses.random_families import RANDOM_FAMILIES as RANDOM_FAMILIES  # noqa: E402
 
 
 def footholds_from_geometry(
