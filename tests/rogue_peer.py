@@ -441,7 +441,6 @@ class Peer:
         }
 
 
-
 def _replace(msg: FootstepArray, **over: Any) -> FootstepArray:
     return msg.__class__(**{**{f: getattr(msg, f) for f in msg.__dataclass_fields__}, **over})
 

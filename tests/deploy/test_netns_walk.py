@@ -58,6 +58,6 @@ def test_walk_across_an_impaired_link_completes_or_stops_safely(tmp_path):
     assert doc["result"] in ("completed", "stopped"), doc.get("motion")
     assert doc["motion"]["fall_reason"] is None
     link = doc["latency_ms"]["link"]
-    assert link["n"] > 0, link  # the link figure is there (its value is the summary's, not a test's)
+    assert link["n"] > 0, link  # the figure is there; its value belongs to the summary
     assert stats["dropped"] > 0, stats  # the link really lost frames (TCP retransmitted them)
     assert stats["impairment"], stats  # and says it delays them (netem's lines, or the emulator's)
