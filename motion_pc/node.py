@@ -101,6 +101,10 @@ class MotionNodeConfig:
     retarget_deadband_m: float = 0.03  # [m] mid-swing target moves smaller than this are ignored
     retarget_deadband_rad: float = 0.08  # [rad] likewise for its yaw
     goal_lateral_m: float = 0.5  # [m] |midpoint y - goal.y| allowed at the goal (INTERFACES.md §2)
+    # [m] the planner is sent a goal this far past goal.x: the run completes when the feet are
+    # past goal.x, and a planner that stops at the goal itself stops on the line (a turning course
+    # approached from the side: half the time short of it)
+    goal_inset_m: float = 0.10
     time_limit_s: float = 90.0  # [s] sim-time limit when no --timeout is given
     status_period_s: float = 0.5  # [s] wall: heartbeat period
     progress_period_s: float = 2.0  # [s] wall: progress line period
@@ -336,6 +340,16 @@ class MotionNode:
             swing = first
             stance = 1 - swing
             target, swing_pos, remaining = None, None, 0.0
+        other = None
+        if not single:  # both soles on the ground: the one to swing too
+            op = sdb.stance_pose(swing)
+            other = Footstep(
+                side=robot.SIDES[swing],
+                x=float(op[0]),
+                y=float(op[1]),
+                z=float(op[2]),
+                yaw=float(op[3]),
+            )
         sp = sdb.stance_pose(stance)
         self.req_seq += 1
         stamp = time.monotonic_ns()
@@ -361,8 +375,9 @@ class MotionNode:
             ),
             swing_pos=swing_pos,
             swing_remaining_s=remaining,
-            goal=Goal(x=self.course.goal[0], y=self.course.goal[1]),
+            goal=Goal(x=self.course.goal[0] + self.cfg.goal_inset_m, y=self.course.goal[1]),
             frame_world_seq=frame_world_seq,
+            other_foot=other,
         )
 
     def send_request(self, reason: str) -> None:

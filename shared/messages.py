@@ -835,12 +835,14 @@ class WorldState(Message):
         return None
 
 
-@message("plan_request", version=1)
+@message("plan_request", version=2)
 class PlanRequest(Message):
     """Motion -> vision: a gait event asking for footsteps (paper §III: at single-support start, and
     refreshed during the swing so the landing can be replanned mid-swing).
 
     `target` is the landing the controller holds for the swing foot now; `stance` the stance foot;
+    `other_foot` the other sole where it stands on the ground (double support; v2), None in single
+    support: the ground under both soles is known by touch, also where the camera cannot see it;
     `stamp_ns` (motion clock) comes back in `FootstepArray.request_stamp_ns` for the round trip.
     """
 
@@ -858,10 +860,13 @@ class PlanRequest(Message):
     goal: Goal | None = Opt(Nested(Goal))
     # lockstep: plan on the map of the depth frame rendered from this WorldState seq (deterministic)
     frame_world_seq: int | None = Opt(Int(0))
+    other_foot: Footstep | None = Opt(Nested(Footstep))  # the other sole on the ground (v2)
 
     def _invariant(self) -> str | None:
         if self.swing_side is not None and self.swing_side == self.stance.side:
             return "swing_side equals stance.side"
+        if self.other_foot is not None and self.other_foot.side == self.stance.side:
+            return "other_foot.side equals stance.side"
         if (
             self.target is not None
             and self.swing_side is not None

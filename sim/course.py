@@ -16,6 +16,7 @@ import numpy as np
 
 SOLE_LENGTH_M = 0.22  # sole size along the foot's x
 SOLE_WIDTH_M = 0.13  # sole size along the foot's y
+DEFAULT_STEP_TIME_S = 0.8
 NOMINAL_STEP_WIDTH_M = (
     0.20  # lateral distance between the feet's centres when standing (hip spacing)
 )
@@ -98,7 +99,9 @@ class Course:
     events: tuple[Event, ...] = ()
     # Optional hints of the built-in courses (not part of the file format's contract).
     stride_m: float = 0.3
-    step_time_s: float = 0.6
+    # [s] one step (single + double support): the built-in stones' cadence, for every course that
+    # names none: 0.64 s swings leave a moving stone time to be seen and the landing to follow it
+    step_time_s: float = DEFAULT_STEP_TIME_S
     step_width_m: float = NOMINAL_STEP_WIDTH_M
     footholds: tuple[tuple[str, float, float, float, float], ...] = field(
         default=()
@@ -291,7 +294,9 @@ def parse_course(data: Any, *, allow_tilt: bool = False) -> Course:
         floor_z=floor_z,
         events=tuple(events),
         stride_m=_num(hints.get("stride_m", 0.3), "hints.stride_m", positive=True),
-        step_time_s=_num(hints.get("step_time_s", 0.6), "hints.step_time_s", positive=True),
+        step_time_s=_num(
+            hints.get("step_time_s", DEFAULT_STEP_TIME_S), "hints.step_time_s", positive=True
+        ),
         step_width_m=_num(
             hints.get("step_width_m", NOMINAL_STEP_WIDTH_M), "hints.step_width_m", positive=True
         ),

@@ -61,7 +61,7 @@ class WalkLimits:
 class SearchConfig:
     """Sampling and search settings of the proof."""
 
-    edge_margin_m: float = 0.01  # sole outline to the top's outline
+    edge_margin_m: float = 0.02  # sole outline to the top's outline
     pitch_small_m: float = 0.025  # grid pitch along a top dimension below `large_m`
     pitch_large_m: float = 0.07
     large_m: float = 0.6

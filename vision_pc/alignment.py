@@ -128,6 +128,7 @@ def request_to_map(req: msgs.PlanRequest, a: FrameAlignment) -> msgs.PlanRequest
         stance=_footstep_to_map(req.stance, a),
         target=None if req.target is None else _footstep_to_map(req.target, a),
         swing_pos=swing_pos,
+        other_foot=None if req.other_foot is None else _footstep_to_map(req.other_foot, a),
     )
 
 

@@ -46,6 +46,7 @@ from vision_pc.alignment import (
 )
 from vision_pc.depth import Intrinsics, base_pose_of, pose_matrix
 from vision_pc.grid import SteppableMap, ground_truth_map
+from vision_pc.known_ground import with_soles
 from vision_pc.mapping import MappingConfig, build_map
 from vision_pc.planner import FootstepPlanner, Plan, PlannerConfig, PlanRequest, SwingState
 from vision_pc.planner import warm_up as planner_warm_up
@@ -319,6 +320,36 @@ def map_frame(frame: msgs.DepthFrame, cfg: MappingConfig, clock: Callable[[], in
     )
 
 
+def plan_hint(last: Plan | None, req: PlanRequest, near_m: float = 0.05) -> PlanRequest:
+    """`req` with what the previous plan `last` (map frame) says about it: the footsteps that
+    should follow its first one (in single support, the ones after the footstep the swing is
+    landing on, with that footstep's safety as planned; standing, the ones after the footstep the
+    stance foot stands on, or all of them if none was taken yet). Unchanged when the previous plan
+    does not fit (another swing, another stance)."""
+
+    def at(f, side: str, x: float, y: float) -> bool:
+        return f.side == side and math.hypot(f.x - x, f.y - y) < near_m
+
+    steps = () if last is None else last.footsteps
+    out: tuple = ()
+    if req.swing is not None:
+        t = req.swing.target
+        k = next((i for i, f in enumerate(steps) if at(f, req.swing.side, t[0], t[1])), None)
+        if k is None:
+            return req
+        out = tuple(steps[k + 1 :])
+        swing = dataclasses.replace(req.swing, planned_safety=float(last.safety[k]))
+        req = dataclasses.replace(req, swing=swing)
+    elif steps:
+        s = req.stance_pose
+        k = next((i for i, f in enumerate(steps) if at(f, req.stance_side, s[0], s[1])), None)
+        if k is not None:
+            out = tuple(steps[k + 1 :])
+        elif steps[0].side != req.stance_side:
+            out = tuple(steps)
+    return dataclasses.replace(req, hint=tuple((f.side, f.x, f.y, f.z, f.yaw) for f in out))
+
+
 def footprint_in_view(
     entry: MapEntry,
     x: float,
@@ -458,6 +489,8 @@ class VisionCore:
         budget = 0.0 if mode == "lockstep" else cfg.realtime_time_budget_ms
         self.planner_cfg = dataclasses.replace(cfg.planner, time_budget_ms=budget)
         self.planner = FootstepPlanner(self.planner_cfg)
+        self._last_plan: Plan | None = None  # the newest plan, map frame (the next one's hint)
+        self._soled: tuple = ()  # (map entry, soles, the map with them): known_ground.with_soles
         self.goal = (float(course.goal[0]), float(course.goal[1])) if course is not None else None
         self._clock = clock
         # stamps are on a clock motion may share (one host) only when this is time.monotonic_ns
@@ -600,6 +633,17 @@ class VisionCore:
             return None
         return max(0.0, (self.pending.deadline_ns - self._clock()) * 1e-9)
 
+    def _grid_with_soles(self, entry: MapEntry, mreq: msgs.PlanRequest) -> SteppableMap:
+        """The entry's map with the soles on the ground in it (vision_pc/known_ground.py), once
+        per map and stance."""
+        feet = [mreq.stance] + ([mreq.other_foot] if mreq.other_foot is not None else [])
+        soles = tuple((f.x, f.y, f.z, f.yaw) for f in feet)
+        if self._soled and self._soled[0] is entry and self._soled[1] == soles:
+            return self._soled[2]
+        grid = with_soles(entry.grid, soles)
+        self._soled = (entry, soles, grid)
+        return grid
+
     def _answer(
         self, req: msgs.PlanRequest, received_ns: int, entry: MapEntry | None
     ) -> msgs.FootstepArray:
@@ -630,7 +674,10 @@ class VisionCore:
                     preq = dataclasses.replace(
                         preq, swing=dataclasses.replace(preq.swing, trusted=True)
                     )
-                plan = self.planner.plan(entry.grid, preq)
+                preq = plan_hint(self._last_plan, preq)
+                plan = self.planner.plan(self._grid_with_soles(entry, mreq), preq)
+                if plan.found:
+                    self._last_plan = plan
                 self.frame_offset_m = entry.align.offset_m
                 if plan.reason and os.environ.get("STEPSTONE_DUMP_FAILED"):
                     import pickle

@@ -117,8 +117,9 @@ class PlannerConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     max_footsteps: int = 4  # path length wanted (paper: max 4)
     min_footsteps: int = 2  # fewer is a failure (the preview controller needs two)
-    sample_budget: int = 768  # RandomFootstep draws per plan (deterministic termination)
-    batch_size: int = 192  # draws per round
+    sample_budget: int = 2048  # RandomFootstep draws per plan (deterministic termination)
+    sample_budget_max: int = 8192  # ... extended by sample_budget at a time while no path is full
+    batch_size: int = 128  # draws per round
     time_budget_ms: float = 0.0  # > 0: also stop after this long (realtime cap; not deterministic)
     depth_bias: float = 3.0  # RandomSupportFootstep weight per node:
     support_pref_power: float = (
@@ -133,8 +134,12 @@ class PlannerConfig:
     sigma_lateral_m: float = 0.08
     sigma_dyaw_rad: float = 0.20
     # sampling mixture (the rest is the nominal Gaussian)
-    p_region: float = 0.5  # region-guided proposals
-    p_uniform: float = 0.15  # uniform over the reachable box
+    p_region: float = 0.25  # region-guided proposals
+    p_uniform: float = 0.1  # uniform over the reachable box
+    p_reach: float = 0.5  # reach-guided proposals: a region within reach, a pose in its room
+    reach_margin_m: float = 0.015  # sole half-extents grown by this for the reach proposals' room
+    reach_sigma_yaw_rad: float = 0.02  # yaw spread of the reach proposals about the box axis
+    reach_leave_p: float = 0.5  # share of reach proposals that leave the support's own region
     region_sigma_m: float = 0.004  # position noise of region-guided proposals
     region_sigma_yaw_rad: float = 0.02  # yaw noise of region-guided proposals
     region_margin_m: float = (
@@ -149,9 +154,15 @@ class PlannerConfig:
     progress_step_m: float = 0.18  # advance per footstep that earns the full progress term
     goal_tolerance_m: float = 0.05  # closer than this to the goal, every footstep earns it
     preference_weight: float = 0.3  # per footstep, times the preference for the nominal step
+    # the first footstep's safety again times this (it is the landing committed to; the later
+    # ones are planned again on newer maps)
+    first_safety_weight: float = 1.0
     # mid-swing hysteresis
     keep_bonus: float = 0.5  # added to the objective of paths that keep the current target
-    keep_min_safety: float = 0.6  # ... if the current target's own safety score is at least this
+    keep_min_safety: float = 0.4  # ... if the current target's own safety score is at least this
+    # ... and, when the request says what it was planned with, at least this share of that (a
+    # stone that moved under the target lowers it: the target then follows the stone)
+    keep_safety_ratio: float = 0.8
     keep_support_boost: float = (
         8.0  # its RandomSupportFootstep weight is this many times a sibling's
     )
@@ -161,8 +172,13 @@ class PlannerConfig:
             raise ValueError("need 1 <= min_footsteps <= max_footsteps <= 16")
         if self.sample_budget < 1 or self.batch_size < 1:
             raise ValueError("sample_budget and batch_size must be >= 1")
-        if not (0 <= self.p_region and 0 <= self.p_uniform and self.p_region + self.p_uniform <= 1):
-            raise ValueError("p_region, p_uniform must be >= 0 with a sum <= 1")
+        if self.sample_budget_max < self.sample_budget:
+            raise ValueError("sample_budget_max must be >= sample_budget")
+        if not (
+            min(self.p_region, self.p_uniform, self.p_reach) >= 0
+            and self.p_region + self.p_uniform + self.p_reach <= 1
+        ):
+            raise ValueError("p_region, p_uniform, p_reach must be >= 0 with a sum <= 1")
         if self.depth_bias <= 0 or self.time_budget_ms < 0:
             raise ValueError("depth_bias must be > 0 and time_budget_ms >= 0")
         if min(self.sigma_dx_m, self.sigma_lateral_m, self.sigma_dyaw_rad) <= 0:
@@ -179,6 +195,7 @@ class SwingState:
     remaining_s: float  # swing time left [s]
     # the target's ground is outside the view of this map (unobserved, not unsafe): keep it valid
     trusted: bool = False
+    planned_safety: float | None = None  # its Eq. 2 score on the map it was planned on, if known
 
 
 @dataclass(frozen=True)
@@ -192,6 +209,10 @@ class PlanRequest:
     swing: SwingState | None = None  # None in double support
     goal: tuple[float, ...] | None = None  # (x, y) or (x, y, yaw); None: walk ahead
     seed: int = 0
+    # footsteps planned earlier to follow the stance (after the swing's target, in single support),
+    # each (side, x, y, z, yaw): kept as the tree's first path as far as they are still valid, so a
+    # re-plan never loses a way forward it had found (warm start)
+    hint: tuple[tuple[str, float, float, float, float], ...] = ()
 
 
 class Footstep(NamedTuple):
@@ -272,6 +293,11 @@ def check_request(req: PlanRequest) -> str | None:
         int(req.seed)
     except (TypeError, ValueError):
         return f"seed {req.seed!r} is not an integer"
+    if not isinstance(req.hint, tuple) or len(req.hint) > 16:
+        return "hint must be a tuple of at most 16 footsteps"
+    for h in req.hint:
+        if not (len(h) == 5 and h[0] in SIDE_SIGN and _finite(h[1:], 4)):
+            return f"hint footstep {h!r} is not (side, x, y, z, yaw)"
     return None
 
 
@@ -342,8 +368,10 @@ class PreparedMap:
     evaluator: FootprintEvaluator
     boxes: np.ndarray  # (R, 6) region_boxes rows
     box_row: np.ndarray  # region id + 1 -> row of `boxes`, -1 for none
-    proposal: np.ndarray  # (9, R): cx, cy, theta, cos, sin, the sole's room along the box's u, v
-    #                      when its long axis is along u, then when it is along v
+    proposal: np.ndarray  # (15, R): cx, cy, theta, cos, sin, the sole's room along the box's u, v
+    #                      when its long axis is along u, then when it is along v (region
+    #                      proposals' margin), the same four with the reach proposals' margin
+    #                      (negative: no room), the box's half extents along u, v
     label: (
         np.ndarray
     )  # padded flat grid: region id where a sole centre may be (edge prefilter), else -1
@@ -373,8 +401,9 @@ def prepare_map(grid: SteppableMap, cfg: PlannerConfig | None = None) -> Prepare
         cfg.safety,
         cfg.reach.sole_length_m,
         cfg.reach.sole_width_m,
-        cfg.p_region > 0,
+        cfg.p_region > 0 or cfg.p_reach > 0,
         cfg.region_margin_m,
+        cfg.reach_margin_m,
     )
     store = getattr(grid, "__dict__", None)
     cached = store.get("_planner_prepared") if store is not None else None
@@ -396,7 +425,9 @@ def prepare_map(grid: SteppableMap, cfg: PlannerConfig | None = None) -> Prepare
     lx, ly, _, n_cover, w_ring, w_centre = layout
     rc = cfg.reach
     boxes = (
-        region_boxes(grid, rc.sole_length_m * rc.sole_width_m) if cfg.p_region > 0 else _NO_BOXES
+        region_boxes(grid, rc.sole_length_m * rc.sole_width_m)
+        if cfg.p_region > 0 or cfg.p_reach > 0
+        else _NO_BOXES
     )
     max_id = max(
         [r.id for r in grid.regions] + [int(grid.region.max()) if grid.region.size else -1]
@@ -407,8 +438,17 @@ def prepare_map(grid: SteppableMap, cfg: PlannerConfig | None = None) -> Prepare
     l2, w2 = rc.sole_length_m / 2 + cfg.region_margin_m, rc.sole_width_m / 2 + cfg.region_margin_m
     bx, by, th, hu, hv = boxes[:, :5].T
     room = np.maximum(np.stack([hu - l2, hv - w2, hu - w2, hv - l2]), 0.0)
+    l1, w1 = rc.sole_length_m / 2 + cfg.reach_margin_m, rc.sole_width_m / 2 + cfg.reach_margin_m
+    room_reach = np.stack([hu - l1, hv - w1, hu - w1, hv - l1])
     proposal = np.ascontiguousarray(
-        np.concatenate([np.stack([bx, by, th, np.cos(th), np.sin(th)]), room])
+        np.concatenate(
+            [
+                np.stack([bx, by, th, np.cos(th), np.sin(th)]),
+                room,
+                room_reach,
+                np.stack([hu, hv, boxes[:, 5]]),
+            ]
+        )
     )
     inv_res = geo[_G_INV_RES]
     pm = PreparedMap(
@@ -498,13 +538,29 @@ _DEPTH, _PARENT, _FIRST, _REGION = range(4)
     _Q_SWING_Y,
     _Q_SWING_R2,
     _Q_N_REGION,
-) = range(42)
-_NQ = 42
+    _Q_REACH0,
+    _Q_REACH1,
+    _Q_REACH_SIG_YAW,
+    _Q_REACH_LEAVE,
+    _Q_FIRST_SAFE_W,
+) = range(47)
+_NQ = 47
 # FootprintEvaluator.tables()'s geometry vector
 _G_A00, _G_A01, _G_A10, _G_A11, _G_B0, _G_B1, _G_W, _G_UMAX, _G_VMAX, _G_MAP_YAW, _G_INV_RES = (
     range(11)
 )
 _NORMALS = np.random.default_rng(0x5EED).standard_normal(1 << 16)  # normal variates by table lookup
+# the pose itself first, then offsets (dx, dy, dyaw) around it: where a hint footstep is looked for
+_NEAR = np.array(
+    [(0.0, 0.0, 0.0)]
+    + [
+        (dx, dy, da)
+        for dx in (-0.012, -0.006, 0.0, 0.006, 0.012)
+        for dy in (-0.012, -0.006, 0.0, 0.006, 0.012)
+        for da in (-0.04, 0.0, 0.04)
+        if (dx, dy, da) != (0.0, 0.0, 0.0)
+    ]
+)
 
 # cache: compiled once into vision_pc/__pycache__; error_model "numpy": float division as IEEE (no
 # ZeroDivisionError checks); nogil: other threads of the process (the bus) run during a plan
@@ -638,6 +694,8 @@ def _insert_node(T, I, pw, q, j, sup, x, y, z, yaw, dx, dy, dyaw, safe, region):
     T[j, _SIDE] = -T[sup, _SIDE]
     T[j, _SAFE] = safe
     T[j, _CUM] = T[sup, _CUM] + safe + q[_Q_PROGRESS_W] * prog + q[_Q_PREF_W] * pref
+    if sup == 0:  # the next landing is the one the robot commits to: its safety counts more
+        T[j, _CUM] += q[_Q_FIRST_SAFE_W] * safe
     d = I[sup, _DEPTH] + 1
     w = q[_Q_SUP_FLOOR] + pref
     power = q[_Q_SUP_POWER]
@@ -687,6 +745,10 @@ def _round(
     cwn = cw[:n]
     n0 = n
     br = min(int(q[_Q_N_REGION]), B)
+    r0, r1 = int(q[_Q_REACH0]), min(int(q[_Q_REACH1]), B)
+    nb = bt.shape[1]
+    cand = np.empty(nb, np.int64)  # reach proposals: the boxes within reach of the support
+    reach_r = math.sqrt(q[_Q_D2_MAX])
     dx_min, dx_max, lat_min, lat_max = q[_Q_DX_MIN], q[_Q_DX_MAX], q[_Q_LAT_MIN], q[_Q_LAT_MAX]
     yaw_max, hl, hw, clear = q[_Q_YAW_MAX], q[_Q_HL], q[_Q_HW], q[_Q_CLEAR]
     swing_limit = q[_Q_SWING_LIMIT] > 0
@@ -753,6 +815,70 @@ def _round(
                 ex, ey = x - sx, y - sy
                 dx = c * ex + s * ey
                 dy = c * ey - s * ex
+        elif i >= r0 and i < r1:
+            # a region whose box comes within reach of the support (uniformly among them), the
+            # sole along the box axis nearest the nominal yaw, uniformly at a point of the box's
+            # room that the support's reachable box (dx, lateral) overlaps: a stone within reach
+            # only at one end gets every proposal there
+            nc = 0
+            own = I[sup, _REGION] if U[5, i] < q[_Q_REACH_LEAVE] else -2
+            for r in range(nb):
+                if int(bt[15, r]) == own:
+                    continue
+                ex, ey = bt[0, r] - sx, bt[1, r] - sy
+                if math.sqrt(ex * ex + ey * ey) - math.sqrt(bt[13, r] ** 2 + bt[14, r] ** 2) <= (
+                    reach_r
+                ):
+                    cand[nc] = r
+                    nc += 1
+            if nc == 0:
+                continue
+            row = cand[min(int(U[4, i] * nc), nc - 1)]
+            bx, by, bth, cb, sb = bt[0, row], bt[1, row], bt[2, row], bt[3, row], bt[4, row]
+            pyaw = syaw + T[sup, _NDYAW]
+            k = math.floor((pyaw - bth) * (1 / _HALF_PI) + 0.5)
+            if int(k) & 1:
+                ru, rv = bt[11, row], bt[12, row]
+            else:
+                ru, rv = bt[9, row], bt[10, row]
+            if ru < 0.0 or rv < 0.0:
+                continue  # the sole does not fit this way round
+            # the reachable box (dx, lateral) less the soles' overlap: in front of the support
+            # sole (dx past its length plus the clearance) or beside it (lateral past its width
+            # plus the clearance), one of the two by turns; its corners' bounds in the box frame,
+            # cut to the room
+            if U[6, i] < 0.5:
+                a_lo, a_hi = min(2.0 * hl + clear, dx_max), dx_max
+                l_lo, l_hi = lat_min, lat_max
+            else:
+                a_lo, a_hi = dx_min, dx_max
+                l_lo, l_hi = max(2.0 * hw + clear, lat_min), lat_max
+            ulo, uhi, vlo, vhi = ru, -ru, rv, -rv
+            for ci in range(4):
+                pdx = a_lo if ci < 2 else a_hi
+                pdy = sn * (l_lo if ci % 2 == 0 else l_hi)
+                ex = sx + c * pdx - s * pdy - bx
+                ey = sy + s * pdx + c * pdy - by
+                pu, pv = cb * ex + sb * ey, cb * ey - sb * ex
+                ulo, uhi = min(ulo, pu), max(uhi, pu)
+                vlo, vhi = min(vlo, pv), max(vhi, pv)
+            ulo, uhi = max(ulo, -ru), min(uhi, ru)
+            vlo, vhi = max(vlo, -rv), min(vhi, rv)
+            if ulo > uhi or vlo > vhi:
+                continue  # no reachable part of this room
+            qu = ulo + (uhi - ulo) * U[1, i]
+            qv = vlo + (vhi - vlo) * U[2, i]
+            # the sole along the box axis or turned toward the nominal yaw (a stone's axis need not
+            # be the way on: along an arc the feet must keep turning), uniformly between the two
+            lim = q[_Q_YAW_LIM]
+            al = bth + k * _HALF_PI
+            al += U[3, i] * _wrap1(pyaw - al)
+            dyaw = _clamp(al - syaw + q[_Q_REACH_SIG_YAW] * g2, -lim, lim)
+            x = bx + cb * qu - sb * qv
+            y = by + sb * qu + cb * qv
+            ex, ey = x - sx, y - sy
+            dx = c * ex + s * ey
+            dy = c * ey - s * ex
         # kinematic reachability (reachability.reachable, dz once z is known). The soles'
         # separation is taken on the support sole's axes only: a lower bound of the
         # separating-axis gap, so the test is slightly conservative
@@ -837,7 +963,7 @@ class FootstepPlanner:
 
     def __init__(self, cfg: PlannerConfig | None = None):
         self.cfg = cfg = cfg or PlannerConfig()
-        cap = cfg.sample_budget + 2
+        cap = cfg.sample_budget_max + 2 + 16  # the budget, the root, the swing target and a hint
         self._t = np.zeros((cap, _NCOL))
         self._ti = np.zeros((cap, 4), np.int64)
         self._cw = np.zeros(cap)
@@ -850,9 +976,10 @@ class FootstepPlanner:
         )  # candidates [0, n_region) of a round: region-guided
         n_uni = round(
             cfg.p_uniform * b0
-        )  # [n_region, n_region + n_uni): uniform; the rest: nominal
+        )  # [n_region, n_region + n_uni): uniform; then reach-guided; the rest: nominal
         self._uniform = np.zeros(b0, np.bool_)
         self._uniform[self._n_region : self._n_region + n_uni] = True
+        self._reach = (self._n_region + n_uni, self._n_region + n_uni + round(cfg.p_reach * b0))
         rc = cfg.reach
         q = self._q = np.zeros(_NQ)
         q[_Q_TURN] = cfg.turn_fraction * rc.dyaw_max_rad
@@ -886,6 +1013,9 @@ class FootstepPlanner:
         q[_Q_SIG_CHOICE], q[_Q_SIG_POS] = cfg.region_choice_sigma_m, cfg.region_sigma_m
         q[_Q_YAW_PER_POS] = cfg.region_sigma_yaw_rad / cfg.region_sigma_m
         q[_Q_BLEND_MAX] = cfg.region_blend_max_slack_m
+        q[_Q_REACH_SIG_YAW] = cfg.reach_sigma_yaw_rad
+        q[_Q_REACH_LEAVE] = cfg.reach_leave_p
+        q[_Q_FIRST_SAFE_W] = cfg.first_safety_weight
         q[_Q_HL], q[_Q_HW] = rc.sole_length_m / 2, rc.sole_width_m / 2
         self.collect_stats = (
             False  # put the candidates' count per stage into `last_stats` (debugging)
@@ -896,18 +1026,35 @@ class FootstepPlanner:
     def _fail(self, reason: str, t0: float, samples: int = 0, nodes: int = 0) -> Plan:
         return Plan((), (), samples, (time.perf_counter() - t0) * 1e3, reason, nodes)
 
-    def _test_root_child(
-        self, pm: PreparedMap, x: float, y: float, yaw: float
-    ) -> tuple[bool, float, float, int, tuple[float, float, float], float]:
-        """ValidityTest + reachability of one pose from the root: ok, z, safety, region, step, yaw."""
-        r = self._t[0]
-        dx, dy, dyaw = (float(v) for v in relative_step(r[_X], r[_Y], r[_YAW], x, y, yaw))
-        yaw = float(r[_YAW] + dyaw)  # continuous with the root's yaw
-        ok, rid, z, score = footprints(pm, x, y, yaw)
-        h = float(z[0])
-        dz = h - r[_Z] if ok[0] else math.inf
-        ok = bool(ok[0]) and bool(reachable(dx, dy, dyaw, dz, -r[_SIDE], self.cfg.reach))
-        return ok, h, float(score[0]), int(rid[0]), (dx, dy, dyaw), yaw
+    def _test_child(
+        self, pm: PreparedMap, x: float, y: float, yaw: float, parent: int = 0, near: bool = False
+    ) -> tuple[bool, float, float, int, tuple[float, float, float], float, float, float]:
+        """ValidityTest + reachability of one pose from node `parent`: ok, z, safety, region, step,
+        yaw, x, y. With `near`, the safest of the valid poses within 1.2 cm and 0.04 rad of it
+        (`_NEAR`): a footstep planned on an earlier map whose edge fell on another cell of this
+        one is found again rather than lost."""
+        r = self._t[parent]
+        if near:
+            xs, ys, yaws = x + _NEAR[:, 0], y + _NEAR[:, 1], yaw + _NEAR[:, 2]
+        else:
+            xs, ys, yaws = np.array([x]), np.array([y]), np.array([yaw])
+        dx, dy, dyaw = relative_step(r[_X], r[_Y], r[_YAW], xs, ys, yaws)
+        yaws = r[_YAW] + dyaw  # continuous with the root's yaw
+        ok, rid, z, score = footprints(pm, xs, ys, yaws)
+        dz = np.where(ok, z - r[_Z], np.inf)
+        ok &= reachable(dx, dy, dyaw, dz, -r[_SIDE], self.cfg.reach)
+        k = int(np.argmax(np.where(ok, score, -1.0))) if near else 0
+        step = (float(dx[k]), float(dy[k]), float(dyaw[k]))
+        return (
+            bool(ok[k]),
+            float(z[k]),
+            float(score[k]),
+            int(rid[k]),
+            step,
+            float(yaws[k]),
+            float(xs[k]),
+            float(ys[k]),
+        )
 
     # ---- Algorithm 1 ----------------------------------------------------------------------
     def plan(self, grid: SteppableMap, req: PlanRequest) -> Plan:
@@ -944,22 +1091,24 @@ class FootstepPlanner:
             q[_Q_GOAL_YAW] = float(_wrap(g[2])) if len(g) == 3 else math.nan
         q[_Q_SWING_LIMIT] = 0.0
         q[_Q_N_REGION] = self._n_region if len(pm.boxes) else 0
+        q[_Q_REACH0], q[_Q_REACH1] = self._reach if len(pm.boxes) else (0, 0)
 
         # T <- {q_init}
         T[0] = 0.0
         T[0, _X], T[0, _Y], T[0, _Z], T[0, _YAW] = sx0, sy0, sz0, syaw0
         T[0, _SIDE] = SIDE_SIGN[req.stance_side]
         T[0, _WSUP] = self._pow[0] * (cfg.support_pref_floor + 1.0) ** cfg.support_pref_power
-        I[0] = (0, -1, -1, -1)
+        I[0] = (0, -1, -1, int(pm.evaluator.region_at(np.array([sx0]), np.array([sy0]))[0]))
         _prepare_node(T, 0, q)
         n, drawn, keep = 1, 0, -1
         sw = req.swing
         if sw is not None:
             drawn += 1
             tx, ty, _, tyaw = (float(v) for v in sw.target)
-            ok, z, score, rid, (dx, dy, dyaw), tyaw = self._test_root_child(pm, tx, ty, tyaw)
+            ok, z, score, rid, (dx, dy, dyaw), tyaw, _, _ = self._test_child(pm, tx, ty, tyaw)
             if not ok and sw.trusted:  # unobserved, planned on an earlier map: keep it as it is
-                ok, z, score, rid = True, float(sw.target[2]), cfg.keep_min_safety, -1
+                safe = cfg.keep_min_safety if sw.planned_safety is None else sw.planned_safety
+                ok, z, score, rid = True, float(sw.target[2]), safe, -1
             locked = sw.remaining_s < rc.retarget_lock_s
             if locked and not ok:
                 return self._fail(
@@ -981,16 +1130,31 @@ class FootstepPlanner:
             q[_Q_SWING_LIMIT] = T[0, _WSUP] > 0
             q[_Q_SWING_R2] = (rc.retarget_speed_max_mps * sw.remaining_s) ** 2
             q[_Q_SWING_X], q[_Q_SWING_Y] = float(sw.xy[0]), float(sw.xy[1])
+        # the earlier plan's continuation, as far as it still holds on this map (warm start)
+        parent = 0 if sw is None else keep
+        for side, hx, hy, _, hyaw in req.hint:
+            if parent < 0 or I[parent, _DEPTH] >= cfg.max_footsteps:
+                break
+            if SIDE_SIGN[side] != -T[parent, _SIDE]:
+                break
+            ok, z, score, rid, (dx, dy, dyaw), hyaw, hx, hy = self._test_child(
+                pm, float(hx), float(hy), float(hyaw), parent, near=True
+            )
+            if not ok:
+                break
+            _insert_node(T, I, self._pow, q, n, parent, hx, hy, z, hyaw, dx, dy, dyaw, score, rid)
+            parent, n = n, n + 1
 
         b0 = cfg.batch_size
         stats = self._stats
         stats[:] = 0
         timed_out = False
-        while drawn < cfg.sample_budget:
+        budget = cfg.sample_budget
+        while drawn < budget:
             if time.perf_counter() > deadline:
                 timed_out = True
                 break
-            B = min(b0, cfg.sample_budget - drawn)
+            B = min(b0, budget - drawn)
             U = rng.random((12, b0))  # fixed-size draws: a larger budget extends the same tree
             drawn += B
             n_new = _round(
@@ -1022,6 +1186,11 @@ class FootstepPlanner:
             if n_new < 0:
                 break
             n = n_new
+            if drawn >= budget and budget < cfg.sample_budget_max:
+                # no full-length path yet: a hard place (a narrow beam, a stone within reach only
+                # at one end) gets more samples, the rest keep the plain budget
+                if I[:n, _DEPTH].max() < cfg.max_footsteps:
+                    budget = min(budget + cfg.sample_budget, cfg.sample_budget_max)
         if self.collect_stats:
             self.last_stats = dict(
                 zip(
@@ -1041,7 +1210,10 @@ class FootstepPlanner:
             )
         depth = I[:n, _DEPTH]
         key = depth * 1e3 + T[:n, _CUM]
-        if keep > 0 and T[keep, _SAFE] >= cfg.keep_min_safety:
+        keep_floor = cfg.keep_min_safety
+        if sw is not None and sw.planned_safety is not None:
+            keep_floor = max(keep_floor, cfg.keep_safety_ratio * sw.planned_safety)
+        if keep > 0 and T[keep, _SAFE] >= keep_floor:
             key += np.where(I[:n, _FIRST] == keep, cfg.keep_bonus, 0.0)
         key[0] = -np.inf
         best = int(np.argmax(key))

@@ -42,9 +42,9 @@ class SafetyConfig:
 
     sole_length_m: float = SOLE_LENGTH_M
     sole_width_m: float = SOLE_WIDTH_M
-    inflation_m: float = 0.005  # the validity footprint is the sole grown by this on every side
-    cover_nx: int = 7  # validity cover points along the sole
-    cover_ny: int = 4  # and across it
+    inflation_m: float = 0.002  # the validity footprint is the sole grown by this on every side
+    cover_nx: int = 11  # validity cover points along the sole
+    cover_ny: int = 6  # and across it
     edge_slack_cells: float = 0.5  # extra edge distance required, in map cells (discretisation)
     ring_margins_m: tuple[float, ...] = (0.02, 0.05)  # test-point rings outside the sole's outline
     ring_points_long: int = 3  # points per long side of a ring, corners excluded
@@ -189,6 +189,7 @@ class FootprintEvaluator:
 
     def __init__(self, grid: SteppableMap, cfg: SafetyConfig, layout: tuple | None = None):
         self.cfg = cfg
+        self.grid = grid
         ny, nx = grid.region.shape
         self.res = res = float(grid.resolution_m)
         x0, y0, myaw = grid.pose_world

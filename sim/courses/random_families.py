@@ -56,6 +56,7 @@ PLATFORM_M = 0.8  # [m] start, intermediate and straight end platforms (square)
 TURN_PLATFORM_M = 1.2  # [m] end platform after a turn: room for a goal the rule allows
 SLAB_DEPTH_M = 0.1  # [m] platforms, stones and beams are 10 cm slabs
 MAX_ATTEMPTS = 60
+EDGE_FOOTHOLD_M = 0.12  # [m] a sole at a platform's edge: its centre this far back from the edge
 ID_OK = re.compile(r"^[A-Za-z0-9_-]+$")
 SEGMENTS = ("stones", "moving", "narrow", "stairs", "turn")
 
@@ -217,7 +218,8 @@ def _stone(
     for _ in range(40):
         s = s0 + rng.uniform(*adv)
         u = side * rng.uniform(0.02, 0.22)
-        sx, sy = rng.uniform(0.24, 0.34), rng.uniform(0.20, 0.34)
+        a, b = rng.uniform(0.24, 0.34), rng.uniform(0.20, 0.34)
+        sx, sy = max(a, b), min(a, b)  # a top's longer side along the walking line
         yaw, top = rng.uniform(-0.35, 0.35), rng.uniform(-0.06, 0.06)
         here = line_at(s)
         b = _slab(f"s{lay.counts.get('s', 0) + 1}", here.at(0.0, u), here.h + yaw, sx, sy, top)
@@ -232,10 +234,10 @@ def _stone(
 def _stones_segment(rng: np.random.Generator, lay: _Layout, fr: Frame) -> _Exit:
     """8-14 stones, 0.15-0.35 m apart along the line per footstep, around alternating sides."""
     side = 1 if rng.random() < 0.5 else -1
-    s = 0.0
+    s = -EDGE_FOOTHOLD_M  # the first stone's advance counts from a sole at the platform's edge
     first = len(lay.blocks)
-    for i in range(int(rng.integers(8, 15))):
-        s = _stone(rng, lay, fr.moved, s, (0.18, 0.35) if i == 0 else (0.15, 0.35), side)
+    for _ in range(int(rng.integers(8, 15))):
+        s = _stone(rng, lay, fr.moved, s, (0.15, 0.35), side)
         side = -side
     lay.movable[lay.segment] = [b.id for b in lay.blocks[first + 3 :]]  # after the third
     lay.line.append(fr.at(s))
@@ -359,7 +361,7 @@ def _turn_segment(rng: np.random.Generator, lay: _Layout, fr: Frame) -> _Exit:
         return _beam_arc(rng, lay, fr, radius, sign, path)
     lay.line += [_arc(fr, radius, sign, s).at(0.0) for s in np.linspace(0.0, path, 41)]
     side = 1 if rng.random() < 0.5 else -1
-    s = _stone(rng, lay, lambda s: _arc(fr, radius, sign, s), 0.0, (0.18, 0.35), side)
+    s = _stone(rng, lay, lambda s: _arc(fr, radius, sign, s), -EDGE_FOOTHOLD_M, (0.15, 0.35), side)
     while s < path - 0.45:
         side = -side
         s = _stone(rng, lay, lambda s: _arc(fr, radius, sign, s), s, (0.15, 0.35), side)
@@ -369,9 +371,10 @@ def _turn_segment(rng: np.random.Generator, lay: _Layout, fr: Frame) -> _Exit:
 def _beam_arc(
     rng: np.random.Generator, lay: _Layout, fr: Frame, radius: float, sign: int, path: float
 ) -> _Exit:
-    """Beam segments 0.25-0.32 m wide along the arc's chords (<= 20 deg of turn, <= 1 m each),
-    3-5 cm gaps or height steps between them."""
-    n = max(math.ceil(math.degrees(path / radius) / 20.0), math.ceil(path))
+    """Beam segments 0.25-0.32 m wide along the arc's chords (<= 30 deg of turn, <= 1 m each),
+    3-5 cm gaps or height steps between them: as few joints as the arc allows, since every joint
+    of a beam walked one foot before the other is a place where a sole must land on one plank."""
+    n = max(math.ceil(math.degrees(path / radius) / 30.0), math.ceil(path))
     width, step = rng.uniform(0.25, 0.32), path / n
     chord = 2 * radius * math.sin(step / (2 * radius))
     first = fr.moved(0.0, 0.0, sign * step / (2 * radius))

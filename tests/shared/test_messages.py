@@ -180,8 +180,8 @@ def test_reference_round_trip(make) -> None:
     assert decode_any(raw) == msg
     obj = msgpack.unpackb(raw, raw=False)
     # v2: WorldState.odom_torso and DepthFrame.odom_base (motion's own torso estimate),
-    # FootstepArray.clock_domain (vision's clock)
-    want = {"world_state": 2, "depth_frame": 2, "footsteps": 2}.get(msg.TYPE, 1)
+    # FootstepArray.clock_domain (vision's clock), PlanRequest.other_foot (the other sole)
+    want = {"world_state": 2, "depth_frame": 2, "footsteps": 2, "plan_request": 2}.get(msg.TYPE, 1)
     assert obj["_t"] == msg.TYPE and obj["_v"] == msg.SCHEMA_VERSION == want
 
 

@@ -10,7 +10,15 @@ import numpy as np
 import pytest
 
 from shared.cli import main as cli_main
-from sim.course import SOLE_LENGTH_M, Block, Course, load_course, parse_course, sole_corners
+from sim.course import (
+    DEFAULT_STEP_TIME_S,
+    SOLE_LENGTH_M,
+    Block,
+    Course,
+    load_course,
+    parse_course,
+    sole_corners,
+)
 from sim.courses import BUILTIN, RANDOM_FAMILIES
 from sim.courses.random_families import FLOOR_Z, ID_OK, SEGMENTS, draw_course
 from sim.walkability import (
@@ -77,7 +85,7 @@ def test_json_round_trip_and_common_rules(name, seed):
         b.center[2] - b.size[2] / 2 >= FLOOR_Z - EPS for b in c.blocks
     )
     assert all(ID_OK.match(b.id) for b in c.blocks)
-    assert (c.stride_m, c.step_time_s) == (0.3, 0.6)  # no per-family cadence hints
+    assert (c.stride_m, c.step_time_s) == (0.3, DEFAULT_STEP_TIME_S)  # no per-family cadence
     assert d.end_block == "end" and c.blocks[-1].id == "end"
     if name == "random-mixed":
         assert 2 <= len(d.segments) <= 3 and len(set(d.segments)) == len(d.segments)

@@ -92,7 +92,7 @@ def test_every_footstep_is_valid_and_reachable(map_seed, seed, yaw, side, goal, 
     y = -0.1 if side == "right" else 0.1
     request = PlanRequest(side, (-0.1, y, 0.0, yaw), goal=goal, seed=seed)
     plan = plan_footsteps(grid, request)
-    assert plan.samples == CFG.sample_budget and plan.time_ms > 0
+    assert CFG.sample_budget <= plan.samples <= CFG.sample_budget_max
     if not plan.found:  # the terrain may offer nothing from a turned, shifted stance
         assert plan.failure in ("budget_exhausted", "no_valid_sample") and plan.footsteps == ()
         return
@@ -130,16 +130,16 @@ def test_deterministic_and_seeded():
 
 def test_more_samples_never_make_the_best_path_worse():
     budgets = [384, 576, 768, 1152, 1536]
-    eq1 = {"preference_weight": 0.0, "progress_weight": 0.0}  # Eq. 1: safety alone
+    eq1 = {"preference_weight": 0.0, "progress_weight": 0.0, "first_safety_weight": 0.0}  # Eq. 1
     mean_safety = np.zeros(len(budgets))
     for map_seed in range(12):
         _, grid = stones_map(100 + map_seed)
         for weights in ({}, eq1):
             keys = []
             for k, budget in enumerate(budgets):
-                plan = plan_footsteps(
-                    grid, req(map_seed), PlannerConfig(sample_budget=budget, **weights)
-                )
+                # a fixed budget (no extension while no path is full: that stops at its own steps)
+                cfg = PlannerConfig(sample_budget=budget, sample_budget_max=budget, **weights)
+                plan = plan_footsteps(grid, req(map_seed), cfg)
                 keys.append((len(plan.footsteps), plan.objective))
                 if weights:
                     assert plan.objective == pytest.approx(sum(plan.safety))

@@ -1,0 +1,129 @@
+"""Ground known by touch: the soles standing on it, added to a per-frame map where it cannot see.
+
+Beyond the paper (§IV maps each frame on its own): the head camera sees the ground from about
+0.1 m ahead of the torso, so the ground under and around the feet is never in the map. Standing
+0.2-0.6 m back from a platform's edge, the platform ahead in view is then too short for a sole,
+and the only footsteps the map offers are a jump past the edge. The soles on the ground are
+steppable for certain, and a plane the camera sees right in front of a sole at the sole's height
+is the plane it stands on: `with_soles` fills the convex hull of the sole and the cells of that
+region within `JOIN_REACH_M` of it (the plane continues between them), or the sole alone when no
+visible region continues it. Each sole joins only its own region, so a gap between two stones
+the feet stand on is never bridged. Only cells the frame left unknown are filled: what the camera
+sees always wins.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M
+from vision_pc.grid import SteppableMap
+
+JOIN_DZ_M = 0.02  # [m] a visible region this close in height next to a sole is the one it stands on
+JOIN_RING_M = 0.03  # [m] how far around the sole that region is looked for
+JOIN_REACH_M = 0.35  # [m] cells of that region this close to the sole centre shape the hull
+
+
+def _sole_mask(grid: SteppableMap, x: float, y: float, yaw: float, grow_m: float) -> np.ndarray:
+    """Cells whose centres lie inside the sole at (x, y, yaw) grown by `grow_m`."""
+    ny, nx = grid.region.shape
+    ii, jj = np.mgrid[0:ny, 0:nx]
+    w = grid.cells_to_world(ii, jj)
+    c, s = math.cos(yaw), math.sin(yaw)
+    dx, dy = w[..., 0] - x, w[..., 1] - y
+    u, v = c * dx + s * dy, -s * dx + c * dy
+    return (np.abs(u) <= SOLE_LENGTH_M / 2 + grow_m) & (np.abs(v) <= SOLE_WIDTH_M / 2 + grow_m)
+
+
+def _hull_mask(grid: SteppableMap, sole: Sequence[float], own: np.ndarray) -> np.ndarray:
+    """Cells inside the convex hull of the sole and the cells of `own` near it."""
+    x, y, yaw = sole
+    ii, jj = np.nonzero(own)
+    w = grid.cells_to_world(ii, jj)
+    w = w[np.hypot(w[:, 0] - x, w[:, 1] - y) <= JOIN_REACH_M]
+    c, s = math.cos(yaw), math.sin(yaw)
+    hx, hy = SOLE_LENGTH_M / 2, SOLE_WIDTH_M / 2
+    corners = np.array(
+        [[x + c * a - s * b, y + s * a + c * b] for a in (-hx, hx) for b in (-hy, hy)]
+    )
+    pts = np.vstack([corners, w])
+    try:
+        eq = ConvexHull(pts).equations
+    except QhullError:
+        return _sole_mask(grid, x, y, yaw, 0.0)
+    ny, nx = grid.region.shape
+    gi, gj = np.mgrid[0:ny, 0:nx]
+    cw = grid.cells_to_world(gi, gj)
+    return np.all(cw @ eq[:, :2].T + eq[:, 2] <= 1e-9, axis=-1)
+
+
+def _extended_back(grid: SteppableMap, soles: Sequence[Sequence[float]]) -> SteppableMap:
+    """`grid`, grown behind its near edge (empty cells) far enough to hold the soles."""
+    r = grid.resolution_m
+    half = math.hypot(SOLE_LENGTH_M, SOLE_WIDTH_M) / 2 + JOIN_RING_M
+    xs = grid.world_to_map(np.array([[f[0], f[1]] for f in soles]))[:, 0]
+    need = grid.x_min_m - float(xs.min() - half)
+    if need <= 0:
+        return grid
+    k = int(math.ceil(need / r))
+    ny = grid.region.shape[0]
+    return SteppableMap(
+        r,
+        grid.pose_world,
+        grid.x_min_m - k * r,
+        grid.y_min_m,
+        np.hstack([np.full((ny, k), -1, grid.region.dtype), grid.region]),
+        np.hstack([np.full((ny, k), np.nan, grid.height.dtype), grid.height]),
+        np.hstack([np.zeros((ny, k), grid.edge_distance.dtype), grid.edge_distance]),
+        grid.regions,
+        grid.frame_seq,
+        grid.stamp_ns,
+        grid.reason,
+        dict(grid.timings_ms),
+    )
+
+
+def with_soles(grid: SteppableMap, soles: Sequence[Sequence[float]]) -> SteppableMap:
+    """`grid` with the soles (x, y, z, yaw) on it (a new map, grown behind its near edge to hold
+    them where needed; `grid` itself when they add nothing)."""
+    if grid.region.size == 0 or not soles:
+        return grid
+    grid = _extended_back(grid, soles)
+    region, height = grid.region.copy(), grid.height.copy()
+    next_id = max([int(region.max())] + [r.id for r in grid.regions]) + 1
+    normals = {r.id: r.normal for r in grid.regions}
+    changed = False
+    for x, y, z, yaw in soles:
+        cells = _sole_mask(grid, x, y, yaw, 0.0) & (region < 0)
+        if not cells.any():
+            continue
+        ring = _sole_mask(grid, x, y, yaw, JOIN_RING_M)
+        near = ring & (region >= 0) & (np.abs(height - z) < JOIN_DZ_M)
+        if near.any():
+            ids, counts = np.unique(region[near], return_counts=True)
+            rid = int(ids[np.argmax(counts)])
+            cells = _hull_mask(grid, (x, y, yaw), region == rid) & (region < 0)
+        else:
+            rid, next_id = next_id, next_id + 1
+            normals[rid] = (0.0, 0.0, 1.0)
+        region[cells] = rid
+        height[cells] = z
+        changed = True
+    if not changed:
+        return grid
+    return SteppableMap.from_labels(
+        region,
+        height,
+        grid.resolution_m,
+        grid.pose_world,
+        grid.x_min_m,
+        grid.y_min_m,
+        normals,
+        frame_seq=grid.frame_seq,
+        stamp_ns=grid.stamp_ns,
+        timings_ms=dict(grid.timings_ms),
+    )
