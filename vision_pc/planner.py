@@ -74,6 +74,7 @@ round draws its random numbers in fixed-size blocks, so a larger sample budget e
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -88,6 +89,7 @@ from vision_pc.reachability import (
     SIDE_NAME,
     SIDE_SIGN,
     ReachabilityConfig,
+    StepLimits,
     reachable,
     relative_step,
 )
@@ -160,9 +162,12 @@ class PlannerConfig:
     # mid-swing hysteresis
     keep_bonus: float = 0.5  # added to the objective of paths that keep the current target
     keep_min_safety: float = 0.4  # ... if the current target's own safety score is at least this
-    # ... and, when the request says what it was planned with, at least this share of that (a
-    # stone that moved under the target lowers it: the target then follows the stone)
-    keep_safety_ratio: float = 0.8
+    # mid-swing, when no landing is found within `reach` with at least this long to go, plan again
+    # within the controller's own step limits (StepLimits, which the Step Data Buffer enforces
+    # anyway); later, a failed plan leaves the robot on the landing it is already swinging to (a
+    # late jump to another one tips it; the target is then mostly hidden by the foot itself)
+    wide_reach_mid_swing: bool = True
+    wide_min_remaining_s: float = 0.2
     keep_support_boost: float = (
         8.0  # its RandomSupportFootstep weight is this many times a sibling's
     )
@@ -236,6 +241,7 @@ class Plan:
     objective: float = 0.0  # of the chosen path
     kept_target: bool = False  # the first footstep is the swing's current landing target
     regions: tuple[int, ...] = ()  # map region id under each footstep
+    wide: bool = False  # planned within the controller's step limits, not the planner's own
 
     @property
     def found(self) -> bool:
@@ -1017,6 +1023,7 @@ class FootstepPlanner:
         q[_Q_REACH_LEAVE] = cfg.reach_leave_p
         q[_Q_FIRST_SAFE_W] = cfg.first_safety_weight
         q[_Q_HL], q[_Q_HW] = rc.sole_length_m / 2, rc.sole_width_m / 2
+        self._wide_planner: FootstepPlanner | None = None  # the controller's limits as reach
         self.collect_stats = (
             False  # put the candidates' count per stage into `last_stats` (debugging)
         )
@@ -1070,9 +1077,35 @@ class FootstepPlanner:
             detail = getattr(grid, "reason", None) or "no steppable cell"
             return self._fail(f"{FAIL_EMPTY_MAP}: {detail}", t0)
         try:
-            return self._plan(prepare_map(grid, self.cfg), req, t0)
+            plan = self._plan(prepare_map(grid, self.cfg), req, t0)
         except (ValueError, TypeError, FloatingPointError, IndexError) as e:  # a malformed map
             return self._fail(f"{FAIL_EMPTY_MAP}: unusable map ({type(e).__name__}: {e})", t0)
+        if plan.found or not self._needs_the_whole_envelope(req, plan):
+            return plan
+        # a swing with nowhere to land inside the planner's comfort region (its stone moved out
+        # of it): the controller's own step limits, which the Step Data Buffer still enforces
+        wide = self._wide()
+        again = wide._plan(prepare_map(grid, wide.cfg), req, t0)
+        if not again.found:
+            return plan
+        return dataclasses.replace(again, reason=None, wide=True)
+
+    def _needs_the_whole_envelope(self, req: PlanRequest, plan: Plan) -> bool:
+        """Mid-swing, a landing must be found: the swing cannot stop (a standing robot can)."""
+        sw = req.swing
+        return (
+            self.cfg.wide_reach_mid_swing
+            and sw is not None
+            and sw.remaining_s >= self.cfg.wide_min_remaining_s
+            and plan.failure in (FAIL_NO_VALID_SAMPLE, FAIL_BUDGET, FAIL_TIME)
+        )
+
+    def _wide(self) -> FootstepPlanner:
+        if self._wide_planner is None:
+            reach = ReachabilityConfig.of_limits(StepLimits())
+            cfg = dataclasses.replace(self.cfg, reach=reach, wide_reach_mid_swing=False)
+            self._wide_planner = FootstepPlanner(cfg)
+        return self._wide_planner
 
     def _plan(self, pm: PreparedMap, req: PlanRequest, t0: float) -> Plan:
         cfg, rc = self.cfg, self.cfg.reach
@@ -1107,7 +1140,8 @@ class FootstepPlanner:
             tx, ty, _, tyaw = (float(v) for v in sw.target)
             ok, z, score, rid, (dx, dy, dyaw), tyaw, _, _ = self._test_child(pm, tx, ty, tyaw)
             if not ok and sw.trusted:  # unobserved, planned on an earlier map: keep it as it is
-                safe = cfg.keep_min_safety if sw.planned_safety is None else sw.planned_safety
+                # kept (hysteresis) whatever its safety was planned with: trusted is trusted
+                safe = max(cfg.keep_min_safety, sw.planned_safety or 0.0)
                 ok, z, score, rid = True, float(sw.target[2]), safe, -1
             locked = sw.remaining_s < rc.retarget_lock_s
             if locked and not ok:
@@ -1210,10 +1244,7 @@ class FootstepPlanner:
             )
         depth = I[:n, _DEPTH]
         key = depth * 1e3 + T[:n, _CUM]
-        keep_floor = cfg.keep_min_safety
-        if sw is not None and sw.planned_safety is not None:
-            keep_floor = max(keep_floor, cfg.keep_safety_ratio * sw.planned_safety)
-        if keep > 0 and T[keep, _SAFE] >= keep_floor:
+        if keep > 0 and T[keep, _SAFE] >= cfg.keep_min_safety:
             key += np.where(I[:n, _FIRST] == keep, cfg.keep_bonus, 0.0)
         key[0] = -np.inf
         best = int(np.argmax(key))

@@ -72,6 +72,24 @@ class ReachabilityConfig:
                 "reachable region exceeds the controller's StepLimits: " + "; ".join(bad)
             )
 
+    @classmethod
+    def of_limits(cls, lim: StepLimits, margin: float = 0.001) -> ReachabilityConfig:
+        """The largest region inside `lim`: each bound `margin` inside the controller's own."""
+        return cls(
+            dx_min_m=lim.dx_min_m + margin,
+            dx_max_m=lim.dx_max_m - margin,
+            lateral_min_m=lim.lateral_min_m + margin,
+            lateral_max_m=lim.lateral_max_m - margin,
+            dyaw_max_rad=lim.dyaw_max_rad - margin,
+            dz_max_m=lim.dz_max_m - margin,
+            distance_max_m=lim.distance_max_m - margin,
+            sole_clearance_m=lim.sole_clearance_m + margin,
+            sole_length_m=lim.sole_length_m,
+            sole_width_m=lim.sole_width_m,
+            retarget_speed_max_mps=lim.retarget_speed_max_mps - 10 * margin,
+            retarget_lock_s=lim.retarget_lock_s + margin,
+        )
+
     def violations_of(self, lim: StepLimits) -> list[str]:
         """Where this region is not inside `lim` (empty when it is)."""
         out = []

@@ -168,32 +168,6 @@ def test_the_vision_side_hands_on_what_follows_the_footstep_now_taken():
     assert plan_hint(None, PlanRequest(side, pose)) == PlanRequest(side, pose)
 
 
-def test_a_target_whose_safety_fell_since_it_was_planned_is_not_kept():
-    """Hysteresis keeps a valid target, unless its Eq. 2 score fell below 0.8 of what it was
-    planned with (its stone moved under it): then the landing follows the stone."""
-    big = [b if b.id != "s1" else slab("s1", 0.23, -0.10, 0.34, 0.34) for b in STONES]
-    grid = ground_truth_map(big, (0.0, 0.0, 0.0), (-0.3, 2.0), (-0.5, 0.5), 0.01)
-    side, pose = STANCE
-    plan0 = FootstepPlanner().plan(grid, PlanRequest(side, pose, goal=(2.0, 0.0)))
-    f0, s0 = plan0.footsteps[0], plan0.safety[0]
-    target = (f0.x, f0.y, f0.z, f0.yaw)
-    keep = SwingState(f0.side, (0.0, -0.1), target, 0.3, planned_safety=s0)
-    again = FootstepPlanner().plan(grid, PlanRequest(side, pose, keep, (2.0, 0.0), seed=5))
-    assert again.kept_target  # nothing changed
-    # the stone moved under the target: the first shift at which the target is still valid but
-    # less than 0.8 as safe as planned
-    for dy in np.arange(0.03, 0.10, 0.005):
-        moved = [b if b.id != "s1" else slab("s1", 0.23, -0.10 + dy, 0.34, 0.34) for b in STONES]
-        grid2 = ground_truth_map(moved, (0.0, 0.0, 0.0), (-0.3, 2.0), (-0.5, 0.5), 0.01)
-        ok, _, _, s_now = footprints(prepare_map(grid2), [f0.x], [f0.y], [f0.yaw])
-        if ok[0] and s_now[0] < 0.8 * s0:
-            break
-    else:
-        raise AssertionError("no shift of s1 leaves the target valid and less safe")
-    plan = FootstepPlanner().plan(grid2, PlanRequest(side, pose, keep, (2.0, 0.0), seed=5))
-    assert plan.found and not plan.kept_target
-
-
 # ---------------------------------------------------------------------------------------------
 # proposals and budget
 
