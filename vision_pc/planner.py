@@ -1139,10 +1139,13 @@ class FootstepPlanner:
             drawn += 1
             tx, ty, _, tyaw = (float(v) for v in sw.target)
             ok, z, score, rid, (dx, dy, dyaw), tyaw, _, _ = self._test_child(pm, tx, ty, tyaw)
-            if not ok and sw.trusted:  # unobserved, planned on an earlier map: keep it as it is
-                # kept (hysteresis) whatever its safety was planned with: trusted is trusted
-                safe = max(cfg.keep_min_safety, sw.planned_safety or 0.0)
-                ok, z, score, rid = True, float(sw.target[2]), safe, -1
+            if sw.trusted:  # unobserved here, planned on an earlier map: keep it as it is
+                # its score on this map is that of a half-hidden sole: the hysteresis keeps it
+                # whatever it was planned with (trusted is trusted)
+                safe = max(score if ok else 0.0, cfg.keep_min_safety, sw.planned_safety or 0.0)
+                if not ok:
+                    z, rid = float(sw.target[2]), -1
+                ok, score = True, safe
             locked = sw.remaining_s < rc.retarget_lock_s
             if locked and not ok:
                 return self._fail(
