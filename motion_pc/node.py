@@ -34,6 +34,7 @@ import argparse
 import array
 import collections
 import dataclasses
+import json
 import math
 import os
 import signal
@@ -74,10 +75,9 @@ from shared.summary import (
     loop_block,
     path_length_m,
     touchdown_mids,
-    write_summary,
 )
 from sim import robot
-from sim.course import Course
+from sim.course import Course, sole_corners
 from sim.world import World
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -126,6 +126,12 @@ class MotionNodeConfig:
             raise ValueError(f"loop_spin_s must be in [0, 0.002) s, got {self.loop_spin_s!r}")
 
 
+def load_motion_config(source: str | None) -> MotionNodeConfig:
+    """Section [motion] of the run's config TOML (defaults without one); `stepstone run` checks
+    a --config file with this same function before it starts any process."""
+    return shared_config.load(MotionNodeConfig, source, section="motion")
+
+
 @dataclass
 class _Request:
     seq: int
@@ -150,6 +156,7 @@ REJECT_KINDS = (
     "no_frame",
 )
 SIM_EPS_S = 1e-6  # [s] sim-time comparisons
+SUPPORT_DZ_M = 0.01  # [m] a top this close to a landed sole's height holds what of it lies on it
 RTT_SLACK_NS = 1_000_000  # [ns] clock-rate / rounding slack of "held longer than the round trip"
 
 
@@ -166,6 +173,7 @@ class MotionNode:
         self.pub_request = topic_publisher(session, keys, "plan_request")
         self.pub_status = topic_publisher(session, keys, "status", process="motion")
         self.steps_in = topic_mailbox(session, keys, "footsteps")
+        self.control_in = topic_mailbox(session, keys, "control")  # an operator's stop / shutdown
         self.board = StatusBoard(session, keys)
         # the flight recorder also keeps what the vision side produced (map summaries, depth frames)
         self.maps_in = topic_mailbox(session, keys, "map_summary") if logger else None
@@ -202,7 +210,9 @@ class MotionNode:
         self.standing_since_s: float | None = 0.0
         self.goal_reached = False
         self.stop_reason: str | None = None
-        self.stop_requested = False
+        self.stop_requested = False  # end the run now (a signal, a Control "shutdown")
+        # a Control "stop": who asked, then finish the step under way and stand in double support
+        self.operator_stop: str | None = None
         self.vision_lost = False
         # every sample of the run for the summary's percentiles: 8 bytes each (a list of floats
         # takes 32; at ~35 plans/s that was 2.7 MB of the motion process's growth per 10 minutes)
@@ -404,6 +414,7 @@ class MotionNode:
         )
         deadline = time.monotonic() + wait
         while not self.stop_requested:
+            self.poll_control()
             self._check_decode_failures()
             msg, rx = self.steps_in.take()
             if msg is not None and self._guarded(self.take_footsteps, msg, rx, seq):
@@ -763,6 +774,11 @@ class MotionNode:
     # ------------------------------------------------------------------ loop hooks
     def pre_tick(self, lp: Loop) -> None:
         c, t = self.controller, self.world.t_s
+        self.poll_control()
+        if self.operator_stop:  # no plan may start another step: drop what comes in
+            self.pending.clear()
+            self.steps_in.take()
+            return
         if self.lockstep:
             while self.pending and self.pending[0][0] <= t:
                 _, msg, rx = self.pending.pop(0)
@@ -789,7 +805,7 @@ class MotionNode:
             self.liftoffs += 1
             self.standing_since_s = None
             self.next_refresh_s = t + self.cfg.refresh_period_s
-            if not self.goal_reached:
+            if not self.goal_reached and not self.operator_stop:
                 self.send_request("single_support_start")
         elif ev == TOUCHDOWN:
             mid = self._feet_mid()
@@ -797,6 +813,8 @@ class MotionNode:
             if mid[0] > gx and abs(mid[1] - gy) <= self.cfg.goal_lateral_m:
                 self.goal_reached = True
                 self._truncate("goal reached")
+            elif self.operator_stop:  # the step is done: no further one
+                self._truncate(self.operator_stop)
             elif t - self.last_plan_ok_s > self.cfg.plan_timeout_s:
                 if not self.vision_lost:
                     print(
@@ -929,6 +947,9 @@ class MotionNode:
         c = self.controller
         if self.goal_reached and c.gait.phase == STANDING:
             return True
+        if self.operator_stop and c.gait.phase == STANDING:
+            self.stop_reason = self.operator_stop
+            return True
         if self.standing_since_s is not None and c.gait.phase == STANDING and c.sdb.n_steps == 0:
             if self.world.t_s - self.standing_since_s > self.cfg.stop_timeout_s:
                 self.stop_reason = f"no accepted plan for {self.cfg.stop_timeout_s:.1f} s"
@@ -955,6 +976,44 @@ class MotionNode:
     def _feet_mid(self) -> tuple[float, float]:
         a, b = self.world.sole_pose("left"), self.world.sole_pose("right")
         return (0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]))
+
+    # ------------------------------------------------------------------ stopping
+    def request_stop(self, reason: str) -> None:
+        """End the run now (a signal, a Control "shutdown"): the loop returns at its next tick,
+        a lockstep wait for an answer within 0.5 s, the peer wait within 0.1 s."""
+        if not self.stop_requested:
+            self.stop_reason = reason
+        self.stop_requested = True
+
+    def poll_control(self) -> bool:
+        """Take a Control message, if one came: "shutdown" ends the run now (`request_stop`);
+        "stop" (an operator's) makes the robot finish the step under way and stand in double
+        support, then the run ends `stopped` with the sender named (`done`). Who may send
+        Control is the bus's ACL's business (deploy/zenoh: the operator user). True when the run
+        is to end."""
+        msg, _ = self.control_in.take()
+        if msg is not None:
+            why = f"control {msg.command} from {msg.sender}" + (
+                f" ({msg.reason})" if msg.reason else ""
+            )
+            if msg.command == "shutdown":
+                self.request_stop(why)
+            elif msg.command == "stop" and not self.operator_stop:
+                self.operator_stop = why
+                c = self.controller
+                print(
+                    f"[motion] t={self.world.t_s:6.2f} s {why}: finishing the step, then standing",
+                    flush=True,
+                )
+                if self.logger:
+                    self.logger.log_event("stop_requested", why, level="warning")
+                if (
+                    c.gait.phase != SINGLE
+                ):  # between steps: no further one (mid-swing: at touchdown)
+                    self._truncate(why)
+        return self.stop_requested or (
+            self.operator_stop is not None and self.controller.gait.phase == STANDING
+        )
 
     # ------------------------------------------------------------------ run
     def run(self) -> dict:
@@ -1041,11 +1100,23 @@ class MotionNode:
         were, which step and phase; the newest planner failure and the landings off their block.
         None when it completed with every landing on a block."""
         steps = self.loop.steps
-        off = [
-            s.index
-            for s in steps
-            if s.block is None or (s.edge_margin_m is not None and s.edge_margin_m < 0)
-        ]
+        blocks = self.world.blocks_now()
+
+        def held(s) -> bool:
+            # off its block: the block under its centre does not hold the whole sole and no
+            # other top at the sole's height holds the rest (a sole across two tops that meet
+            # flush at one height, as at the built-in narrow path's ends, stands)
+            if s.block is None:
+                return False
+            if s.edge_margin_m is None or s.edge_margin_m >= 0:
+                return True
+            x, y, z, yaw = s.landed
+            tops = [b for b in blocks if abs(b.top_z - z) <= SUPPORT_DZ_M]
+            return all(
+                any(b.contains_xy(c[None])[0] for b in tops) for c in sole_corners(x, y, yaw)
+            )
+
+        off = [s.index for s in steps if not held(s)]
         if result == "completed" and not off:
             return None
         g = self.controller.gait
@@ -1106,23 +1177,102 @@ def apply_realtime_flags(ns: argparse.Namespace) -> dict:
     }
 
 
+class _TolerantStream:
+    """stdout/stderr that never raise: the launcher may be gone (its pipe closed, SIGKILL) while
+    this process still has a summary and a log to finish. Lines that cannot be written are lost."""
+
+    def __init__(self, inner):
+        self._inner = inner
+        self.broken = False
+
+    def write(self, text: str) -> int:
+        if not self.broken:
+            try:
+                return self._inner.write(text)
+            except (OSError, ValueError):
+                self.broken = True
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.broken:
+            try:
+                self._inner.flush()
+            except (OSError, ValueError):
+                self.broken = True
+
+    def __getattr__(self, name: str):
+        return getattr(self._inner, name)
+
+
+def _write_summary_or_stderr(path: str, summary: dict) -> bool:
+    """The summary to `path` (atomically: never a partial or empty file); if that fails (a full
+    disk), one message naming the path and why, then the summary JSON on one line, on stderr.
+    True if written."""
+    from shared.process import write_json_file
+
+    why = write_json_file(path, summary)
+    if why is None:
+        return True
+    print(
+        f"stepstone motion: cannot write the summary to {path}: {why}; "
+        "the summary JSON follows on stderr",
+        file=sys.stderr,
+        flush=True,
+    )
+    try:
+        print(json.dumps(summary), file=sys.stderr, flush=True)
+    except (TypeError, ValueError) as e:
+        print(f"stepstone motion: the summary cannot be encoded either: {e}", file=sys.stderr)
+    return False
+
+
 def main(ns: argparse.Namespace) -> int:
-    """Entry point of `stepstone motion` (arguments: shared/cli.py)."""
-    if ns.timeout is not None and not (math.isfinite(ns.timeout) and ns.timeout > 0):
-        print(f"stepstone motion: --timeout must be > 0 s, got {ns.timeout}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    try:  # a bad course raises CourseError -> exit 2 in shared.cli
-        cfg, course, keys, session, _ = start_process(
-            ns, lambda path: shared_config.load(MotionNodeConfig, path, section="motion")
-        )
+    """Entry point of `stepstone motion` (arguments: shared/cli.py).
+
+    SIGTERM / SIGINT in every phase: before the node exists the signal is remembered and the run
+    ends at once when it does; while waiting for the peers, the wait ends within 0.1 s; walking,
+    at the next tick (a lockstep wait for an answer within 0.5 s). Then, as always, the log is
+    closed and the summary written (result "stopped", `motion.stop_reason` "signal SIGTERM")."""
+    sys.stdout = _TolerantStream(sys.stdout)
+    sys.stderr = _TolerantStream(sys.stderr)
+    pending = {"node": None, "reason": None}
+
+    def on_signal(signum, frame):  # noqa: ARG001 - signal handler signature
+        reason = f"signal {signal.Signals(signum).name}"
+        pending["reason"] = pending["reason"] or reason
+        if pending["node"] is not None:
+            pending["node"].request_stop(reason)
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:  # bad flags or config -> 2; a bad course raises CourseError -> exit 2 in shared.cli
+        cfg, course, keys, session, _ = start_process(ns, load_motion_config)
     except StartupError as e:
         print(f"stepstone motion: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    logger = None
-    if ns.log:
-        from shared.recorder import open_run_log
+    try:
+        return _run_motion(ns, cfg, course, keys, session, pending)
+    finally:
+        try:
+            session.close()
+        except Exception:  # noqa: BLE001 - closing is best effort; the process is leaving
+            pass
 
-        rotate_mb = getattr(ns, "log_rotate_mb", None)
+
+def _open_log(ns: argparse.Namespace, cfg: MotionNodeConfig, course: Course):
+    """The run's MCAP logger, or None (a log that cannot be opened is a warning: the run goes
+    on without one, and the summary says why in `motion.log_error`)."""
+    from shared.recorder import open_run_log
+
+    def on_write_error(why: str) -> None:  # the recorder's thread, once
+        print(
+            f"[motion] warning: the log {ns.log} is incomplete from here on: {why}; "
+            "the walk goes on",
+            flush=True,
+        )
+
+    rotate_mb = getattr(ns, "log_rotate_mb", None)
+    try:
         logger = open_run_log(
             ns.log,
             state_rate_hz=cfg.log_state_hz,
@@ -1130,51 +1280,75 @@ def main(ns: argparse.Namespace) -> int:
             max_file_bytes=int(rotate_mb * 1e6) if rotate_mb else None,
             max_file_s=getattr(ns, "log_rotate_s", None) or None,
             max_files=getattr(ns, "log_keep", None) or None,
+            on_write_error=on_write_error,
         )
-        logger.log_config(
-            {
-                "motion": dataclasses.asdict(cfg),
-                "course": course.to_json(),
-                "seed": ns.seed,
-                "mode": ns.mode,
-            }
-        )
+    except (OSError, ValueError) as e:
+        why = f"cannot open the log {ns.log}: {e}"
+        print(f"[motion] warning: {why}; the walk goes on without one", flush=True)
+        return None, why
+    logger.log_config(
+        {
+            "motion": dataclasses.asdict(cfg),
+            "course": course.to_json(),
+            "seed": ns.seed,
+            "mode": ns.mode,
+        }
+    )
+    return logger, None
+
+
+def _run_motion(ns, cfg: MotionNodeConfig, course: Course, keys, session, pending: dict) -> int:
+    logger, log_error = _open_log(ns, cfg, course) if ns.log else (None, None)
     node = MotionNode(ns, cfg, course, session, keys, logger)
-
-    def on_signal(signum, frame):  # noqa: ARG001 - signal handler signature
-        node.stop_requested = True
-        node.stop_reason = f"signal {signal.Signals(signum).name}"
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    pending["node"] = node
+    if pending["reason"]:  # a signal while starting
+        node.request_stop(pending["reason"])
     node._status("starting")
     node.realtime = apply_realtime_flags(ns)  # this (main) thread runs the 500 Hz loop
     t0 = time.monotonic()
-    ok = node.board.wait_for(["vision", "camera"], ["ready", "running"], ns.wait_peers)
-    if not ok:
+    if not node.stop_requested:
+        print(f"[motion] waiting up to {ns.wait_peers:g} s for vision and camera", flush=True)
+    ok = not node.stop_requested and node.board.wait_for(
+        ["vision", "camera"], ["ready", "running"], ns.wait_peers, stop=node.poll_control
+    )
+    if node.stop_requested:
+        print(f"[motion] stopped before walking ({node.stop_reason})", flush=True)
+    elif not ok and node.operator_stop is None:
         print(
             f"[motion] vision/camera not ready after {ns.wait_peers:.0f} s; walking starts only with plans",
             flush=True,
         )
-    else:
+    elif ok:
         print(f"[motion] peers ready after {time.monotonic() - t0:.1f} s", flush=True)
     try:
         summary = node.run()
+    except BaseException:
+        if logger:
+            logger.close()  # an exception in the run: still finish the file
+        raise
     finally:
-        node._status("stopped")
+        try:
+            node._status("stopped")
+        except Exception:  # noqa: BLE001 - the session may be gone; the summary matters more
+            pass
     if logger:
         logger.log_summary(summary)
         st = logger.close()
         summary["motion"]["log_files"] = st.get("files", [ns.log])
         summary["motion"]["log_bytes"] = st.get("bytes_on_disk")
-    if ns.summary:
-        write_summary(ns.summary, summary)
+        log_error = log_error or st.get("write_error")
+    if ns.log:
+        summary["motion"]["log_complete"] = log_error is None
+        summary["motion"]["log_error"] = log_error
+    written = _write_summary_or_stderr(ns.summary, summary) if ns.summary else True
     print(
         f"[motion] result: {summary['result']}"
         + (f" ({summary['motion']['stop_reason']})" if summary["motion"]["stop_reason"] else "")
-        + (f" ({summary['motion']['fall_reason']})" if summary["result"] == "fell" else ""),
+        + (f" ({summary['motion']['fall_reason']})" if summary["result"] == "fell" else "")
+        + (f"; the log is incomplete: {log_error}" if log_error else ""),
         flush=True,
     )
     node.world.close()
-    session.close()
+    if not written:
+        return EXIT_FAILED
     return EXIT_OK if summary["result"] == "completed" else EXIT_FAILED
