@@ -41,6 +41,7 @@ class Task:
     seed: int
     timeout_s: float | None = None
     config: str | None = None
+    mode: str = "lockstep"  # eval's own runs are lockstep; tests also run realtime ones
 
 
 def run_task(task: Task, workdir: str | None = None) -> dict[str, Any]:
@@ -50,7 +51,7 @@ def run_task(task: Task, workdir: str | None = None) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="stepstone-eval-", dir=workdir) as d:
         summary = Path(d) / "summary.json"
         cmd = [sys.executable, "-m", "shared.cli", "run", "--course", task.course]
-        cmd += ["--seed", str(task.seed), "--mode", "lockstep", "--summary", str(summary)]
+        cmd += ["--seed", str(task.seed), "--mode", task.mode, "--summary", str(summary)]
         cmd += ["--no-log", "--quiet"]
         if task.timeout_s is not None:
             cmd += ["--timeout", str(task.timeout_s)]
@@ -343,6 +344,12 @@ def _check(ns: argparse.Namespace) -> tuple[list[str], str | None]:
             load_course(c, ns.first_seed)
         except CourseError as e:
             return [], f"--course {c}: {e}"
+    if getattr(ns, "config", None):  # what every run's processes would refuse, refused now
+        from shared.process import check_config
+
+        why = check_config(ns.config, ns.first_seed)
+        if why:
+            return [], f"--config {ns.config}: {why}"
     if ns.cluster:
         try:
             import ray  # noqa: F401

@@ -5,7 +5,7 @@
 #   deploy/make_credentials.sh OUT_DIR
 #
 # Writes OUT_DIR/users.txt (`<user>:<password>` per line, users motion, vision, camera, observer,
-# random 128-bit hex passwords) and OUT_DIR/<file>.json5 for every auth-*/acl-* file, with
+# operator, random 128-bit hex passwords) and OUT_DIR/<file>.json5 for every auth-*/acl-* file, with
 # "@<user>_password@" replaced by that user's password and /etc/stepstone/zenoh/ by OUT_DIR/.
 # Everything is mode 0600 in a 0700 directory. An existing users.txt is kept (its passwords are
 # reused), so re-running after a `git pull` only refreshes the rendered files. Copy OUT_DIR to
@@ -20,7 +20,7 @@ command -v openssl >/dev/null || { echo "make_credentials: openssl not found" >&
 HERE=$(cd "$(dirname "$0")" && pwd)
 mkdir -p "$1"
 OUT=$(cd "$1" && pwd)
-USERS="motion vision camera observer"
+USERS="motion vision camera observer operator"
 
 umask 077
 chmod 700 "$OUT"
@@ -31,6 +31,12 @@ if [ ! -f "$OUT/users.txt" ]; then
   echo "make_credentials: $OUT/users.txt (new passwords)"
 else
   echo "make_credentials: $OUT/users.txt exists, passwords kept"
+  for u in $USERS; do  # a file from before a user was added (operator): that user only is new
+    if ! grep -qE "^$u:" "$OUT/users.txt"; then
+      echo "$u:$(openssl rand -hex 16)" >>"$OUT/users.txt"
+      echo "make_credentials: added user $u"
+    fi
+  done
 fi
 chmod 600 "$OUT/users.txt"
 

@@ -25,7 +25,16 @@ A thin shell around `motion_pc.loop.Loop` (the stages live in their own files). 
   bytes, wrong schema version, missing fields, NaN, too many footsteps, oversize) are counted and
   logged as `bad_input` events. The motion loop never stops for any of them;
 - `--core N --fifo PRIO [--no-mlock]`: `deploy.realtime.apply_realtime` from the loop's thread,
-  warnings (never an error) where not permitted.
+  warnings (never an error) where not permitted;
+- Control on P/control: "stop" (an operator's; the shipped ACL lets only the operator user send
+  it) makes the robot finish the step under way and stand in double support, then the run ends
+  `stopped` with the sender in `motion.stop_reason`; "shutdown", SIGTERM and SIGINT end it at once,
+  in every phase (starting, the peer wait, walking, a lockstep wait for an answer); the log is
+  closed and the summary written as always;
+- a log that cannot be written (a full disk): one `[motion] warning:` line at the first failed
+  write, the walk goes on, the summary says `motion.log_complete` false and `motion.log_error`
+  why; a summary that cannot be written goes to stderr as one JSON line (exit 1), never a partial
+  file.
 """
 
 from __future__ import annotations
@@ -1311,9 +1320,12 @@ def _run_motion(ns, cfg: MotionNodeConfig, course: Course, keys, session, pendin
     ok = not node.stop_requested and node.board.wait_for(
         ["vision", "camera"], ["ready", "running"], ns.wait_peers, stop=node.poll_control
     )
-    if node.stop_requested:
-        print(f"[motion] stopped before walking ({node.stop_reason})", flush=True)
-    elif not ok and node.operator_stop is None:
+    if node.stop_requested or node.operator_stop:
+        print(
+            f"[motion] stopped before walking ({node.operator_stop or node.stop_reason})",
+            flush=True,
+        )
+    elif not ok:
         print(
             f"[motion] vision/camera not ready after {ns.wait_peers:.0f} s; walking starts only with plans",
             flush=True,

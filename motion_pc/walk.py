@@ -133,10 +133,13 @@ def main(ns: argparse.Namespace) -> int:
     course = load_course(ns.course, ns.seed)  # CourseError -> exit 2 in shared.cli
     step_time = ns.step_time if ns.step_time is not None else course.step_time_s
     stride = ns.stride if ns.stride is not None else course.stride_m
+    # name where a bad value came from: the flag, or the course's hint when no flag was given
+    step_src = "--step-time" if ns.step_time is not None else "course hints.step_time_s"
+    stride_src = "--stride" if ns.stride is not None else "course hints.stride_m"
     if not (math.isfinite(step_time) and 0.2 < step_time <= 3.0):
-        return _bad(f"--step-time must be in (0.2, 3] s, got {step_time}")
+        return _bad(f"{step_src} must be in (0.2, 3] s, got {step_time}")
     if not (math.isfinite(stride) and 0.0 <= stride <= 0.5):
-        return _bad(f"--stride must be in [0, 0.5] m, got {stride}")
+        return _bad(f"{stride_src} must be in [0, 0.5] m, got {stride}")
     if ns.steps is not None:
         if ns.steps < 1:
             return _bad(f"--steps must be >= 1, got {ns.steps}")

@@ -8,6 +8,11 @@ figures agree exactly), the end-to-end replan latency distribution (paper §VII:
 replans within 0.12 s), the motion loop's period and compute histograms with overruns, the
 mid-swing landing changes (paper §VII-B, Fig. 9 and 10), landing errors and edge margins per
 step, and the run's result from `/summary`.
+
+Exit codes: 0 a whole log; 1 a damaged or truncated log, analysed as far as it could be read (an
+`INCOMPLETE: ...` line says what was lost: chunks, messages where the file says how many, the log
+time ranges of the lost chunks; on stderr with `--json`, whose JSON has it under `incomplete`);
+2 an unreadable log (missing, not MCAP, nothing readable after the magic) or a bad `--plots`.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ import numpy as np
 from shared.recorder import LogError, LogReader, json_safe
 from shared.stats import summarize_ms
 
-EXIT_OK, EXIT_BAD_LOG = 0, 2
+EXIT_OK, EXIT_INCOMPLETE, EXIT_BAD_LOG = 0, 1, 2
 LATENCY_KINDS = ("mapping", "planning", "link", "replan")
 NOMINAL_PERIOD_MS = 2.0  # the motion loop's 500 Hz period
 HIST_BINS = 40
@@ -39,6 +44,8 @@ class RunData:
     complete: bool = False
     truncated_bytes: int = 0
     bad_chunks: int = 0
+    loss: dict[str, Any] = dataclasses.field(default_factory=dict)  # LogReader.loss()
+    incomplete_line: str | None = None  # LogReader.incomplete_line(): None for a whole log
     counts: dict[str, int] = dataclasses.field(default_factory=dict)
     schemas: dict[str, str] = dataclasses.field(default_factory=dict)  # topic -> schema name
     metadata: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)
@@ -58,7 +65,9 @@ class RunData:
 
 
 def load_run(path: str | Path) -> RunData:
-    """Read a run log into a `RunData` (raises `LogError` if it is missing or not MCAP)."""
+    """Read a run log into a `RunData` (raises `LogError` if it is missing, not MCAP, or has
+    nothing readable after the MCAP magic). What a damaged log lost is in `loss` /
+    `incomplete_line`."""
     reader = LogReader(path)
     run = RunData(Path(path), files=list(reader.parts))
     first = True
@@ -109,6 +118,10 @@ def load_run(path: str | Path) -> RunData:
         reader.truncated_bytes,
         reader.bad_chunks,
     )
+    why = reader.unreadable()
+    if why:
+        raise LogError(why)
+    run.loss, run.incomplete_line = reader.loss(), reader.incomplete_line()
     run.counts = reader.counts()
     run.schemas = {c.topic: c.schema_name for c in reader.channels.values()}
     run.metadata = reader.metadata
@@ -243,6 +256,8 @@ def analyze_run(run: RunData) -> dict[str, Any]:
         "complete": run.complete,
         "truncated_bytes": run.truncated_bytes,
         "bad_chunks": run.bad_chunks,
+        "incomplete": run.loss if run.incomplete_line else None,
+        "incomplete_line": run.incomplete_line,
         "messages": sum(run.counts.values()),
         "topics": dict(sorted(run.counts.items())),
         "recorder": run.metadata.get("recorder"),
@@ -302,8 +317,9 @@ def format_report(r: dict[str, Any]) -> str:
         f"log {r['log']}"
         + (f" (+ {len(r['files']) - 1} rotated parts)" if parts else "")
         + f": {r['messages']} messages on {len(r['topics'])} channels"
-        + ("" if r["complete"] else f"  (INCOMPLETE: recovered, {r['truncated_bytes']} bytes cut)")
     ]
+    if r.get("incomplete_line"):
+        lines.append(r["incomplete_line"])
     if r.get("recorder"):
         rec = r["recorder"]
         lines.append(
@@ -361,15 +377,35 @@ def format_report(r: dict[str, Any]) -> str:
         lines.append(
             "agrees with /summary: "
             + ("yes" if ag["ok"] else f"NO, {len(ag['differences'])} differences")
+            + (" (the log is incomplete)" if r.get("incomplete_line") and not ag["ok"] else "")
         )
         for d in ag["differences"][:10]:
             lines.append(f"  {d['what']}: log {d['log']} vs summary {d['summary']}")
     return "\n".join(lines)
 
 
+def _plots_dir_problem(d: str) -> str | None:
+    """Why `--plots d` cannot be written into, or None."""
+    p = Path(d)
+    for q in (p, *p.parents):
+        if q.exists():
+            if not q.is_dir():
+                return f"{q} is not a directory" if q == p else f"{q} is a file, not a directory"
+            return None
+    return None
+
+
 def main(ns: argparse.Namespace) -> int:
-    """`stepstone analyze`: 0, or 2 with a message for a missing / unreadable log."""
+    """`stepstone analyze`: 0; 1 when the log is damaged or truncated (analysed as far as it
+    could be read; an `INCOMPLETE:` line says what was lost); 2 with a message for a missing /
+    unreadable log or a bad `--plots` folder."""
     path = Path(ns.log)
+    plots = getattr(ns, "plots", None)
+    if plots:
+        why = _plots_dir_problem(plots)
+        if why:
+            print(f"stepstone analyze: --plots: {why}", file=sys.stderr)
+            return EXIT_BAD_LOG
     try:
         run = load_run(path)
         report = analyze_run(run)
@@ -379,14 +415,20 @@ def main(ns: argparse.Namespace) -> int:
     except Exception as e:  # noqa: BLE001 - a damaged log must give a message, not a traceback
         print(f"stepstone analyze: unreadable log {path}: {type(e).__name__}: {e}", file=sys.stderr)
         return EXIT_BAD_LOG
-    if getattr(ns, "plots", None):
+    if plots:
         from shared.plots import make_plots
 
-        report["plots"] = [str(p) for p in make_plots(path, ns.plots, run=run)]
+        try:
+            report["plots"] = [str(p) for p in make_plots(path, plots, run=run)]
+        except OSError as e:
+            print(f"stepstone analyze: --plots: cannot write into {plots}: {e}", file=sys.stderr)
+            return EXIT_BAD_LOG
     if getattr(ns, "json", False):
         print(json.dumps(json_safe(report), indent=1, allow_nan=False))
+        if run.incomplete_line:  # stdout stays JSON
+            print(f"stepstone analyze: {run.incomplete_line}", file=sys.stderr)
     else:
         print(format_report(report))
         if report.get("plots"):
             print("plots: " + ", ".join(report["plots"]))
-    return EXIT_OK
+    return EXIT_INCOMPLETE if run.incomplete_line else EXIT_OK

@@ -551,8 +551,19 @@ class StatusBoard:
         with self._lock:
             return dict(self._latest)
 
-    def wait_for(self, processes: Iterable[str], states: Iterable[str], timeout_s: float) -> bool:
-        """Wait (bounded) until every one of `processes` has reported one of `states`."""
+    def wait_for(
+        self,
+        processes: Iterable[str],
+        states: Iterable[str],
+        timeout_s: float,
+        stop: Callable[[], bool] | None = None,
+        poll_s: float = 0.1,
+    ) -> bool:
+        """Wait (bounded) until every one of `processes` has reported one of `states`.
+
+        `stop`, if given, is asked at least every `poll_s`: when it returns True the wait ends at
+        once (False). A signal handler only sets a flag and the wait on the condition resumes
+        after it, so this is how a process leaves a long wait on SIGTERM/SIGINT."""
         want, ok = set(processes), set(states)
         deadline = time.monotonic() + timeout_s
         with self._changed:
@@ -560,6 +571,14 @@ class StatusBoard:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return False
+                if stop is not None:
+                    self._changed.release()  # `stop` may take other locks (a mailbox's)
+                    try:
+                        if stop():
+                            return False
+                    finally:
+                        self._changed.acquire()
+                    left = min(left, poll_s)
                 self._changed.wait(left)
         return True
 

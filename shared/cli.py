@@ -79,6 +79,12 @@ BENCHES: dict[str, tuple[str, str]] = {
 def _bench(ns: argparse.Namespace) -> int:
     import importlib
 
+    if ns.n is not None and ns.n < 1:
+        print(f"stepstone bench: -n must be >= 1 (samples), got {ns.n}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if ns.seed < 0:
+        print(f"stepstone bench: --seed must be >= 0, got {ns.seed}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     names = list(BENCHES) if ns.which == "all" else [ns.which]
     out: dict[str, object] = {}
     for name in names:

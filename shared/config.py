@@ -22,6 +22,19 @@ class ConfigError(ValueError):
     """A configuration value is missing, unknown or of the wrong type; the message names the field."""
 
 
+def in_toml_terms(message: str) -> str:
+    """A `ConfigError` message with its dotted field in the TOML file's own terms:
+    "vision.bogus: unknown setting" -> "[vision] bogus: unknown setting",
+    "vision.planner.gain: ..." -> "[vision.planner] gain: ...", "motion: ..." -> "[motion]: ..."."""
+    field, sep, rest = message.partition(": ")
+    if not sep or " " in field or not field:
+        return message
+    table, dot, key = field.rpartition(".")
+    if dot:
+        return f"[{table}] {key}: {rest}"
+    return f"[{field}]: {rest}"
+
+
 def _coerce(value: Any, tp: Any, where: str) -> Any:
     origin = typing.get_origin(tp)
     if dataclasses.is_dataclass(tp) and isinstance(tp, type):

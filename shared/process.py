@@ -1,9 +1,14 @@
 """What every stepstone process does around its own work (protocol: "All" processes).
 
-    shell = ProcessShell(session, keys, "vision")   # Status "starting"; SIGTERM/SIGINT handlers
-    frames = topic_mailbox(session, keys, "depth_frame", wake=shell.wake)
-    shell.watch("depth_frame", frames)               # bad payloads: counted, one log line
-    shell.set_state("ready")
+    shell = ProcessShell(session, keys, "vision", interrupt_startup=True)  # Status "starting"
+    try:                                             # until "ready", SIGTERM/SIGINT raise
+        frames = topic_mailbox(session, keys, "depth_frame", wake=shell.wake)
+        shell.watch("depth_frame", frames)           # bad payloads: counted, one log line
+        ...                                          # compile, warm up, first render
+        shell.set_state("ready")                     # from now on a signal sets `stop`
+    except StartupInterrupted:
+        shell.finish()
+        return 0
     while not shell.stop.is_set():
         shell.wait(0.5)                              # any watched mailbox, a signal or a beat due
         ...
@@ -11,18 +16,34 @@
     shell.finish()                                   # Status "stopped"
 
 A Control(command="shutdown") message, SIGTERM or SIGINT set `stop` (and `wake`, so a waiting loop
-returns at once); the process then publishes Status("stopped") and exits 0. Progress and problems
+returns at once); the process then publishes Status("stopped") and exits 0. With
+`interrupt_startup`, while the process is still starting (state "starting": compiling the planner,
+the first render), SIGTERM/SIGINT raise `StartupInterrupted` in the main thread instead, so a long
+start-up is left at once (the process catches it, publishes "stopped" and exits 0). A
+Control(command="stop") is the motion process's (it finishes the step and stands,
+motion_pc/node.py); vision and camera log it once and keep serving until a shutdown (a motion
+process started again finds them ready). Progress and problems
 go to stdout, one line each, prefixed "[<process>]" (the launcher passes such lines through).
+
+`check_args` and `check_config` are the checks every process makes of its flags and of the
+`--config` file, as functions the launcher (`stepstone run`, `stepstone eval`) calls before it
+starts any process.
 """
 
 from __future__ import annotations
 
+import importlib
+import json
+import math
 import os
 import signal
 import sys
+import tempfile
 import threading
 import time
+import tomllib
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TextIO
 
 import zenoh
@@ -37,8 +58,8 @@ from shared.bus import (
     topic_mailbox,
     topic_publisher,
 )
-from shared.config import ConfigError
-from shared.keys import Keys
+from shared.config import ConfigError, in_toml_terms
+from shared.keys import KeyExprError, Keys
 from shared.messages import Status
 from sim.course import Course, load_course
 
@@ -53,6 +74,122 @@ class StartupError(Exception):
     """Bad configuration or bus flags: the process prints this and exits 2."""
 
 
+class StartupInterrupted(Exception):  # noqa: N818 - it is what happened, not a fault
+    """SIGTERM/SIGINT while the process was still starting (`ProcessShell`): leave at once."""
+
+
+# The sections of the run's config TOML and who reads them: (module, loader). A loader takes the
+# file's path (and the run's seed) and returns the process's config, or raises ConfigError /
+# ValueError; the processes call the same functions, so the pre-check cannot disagree with them.
+CONFIG_SECTIONS: dict[str, tuple[str, str]] = {
+    "motion": ("motion_pc.node", "load_motion_config"),
+    "vision": ("vision_pc.node", "load_vision_config"),
+    "camera": ("sim.camera_node", "load_camera_config"),
+}
+
+
+def check_config(path: str | None, seed: int = 0) -> str | None:
+    """Why the processes would refuse the `--config` file at `path` (one line, the field named in
+    the file's own terms, e.g. "[vision] bogus: unknown setting"), or None if all three take it.
+
+    Refused: an unreadable file, invalid TOML, a top-level table or key that no process reads, and
+    whatever the owning process's loader refuses. Only the loaders of the sections present are
+    imported (a missing section gives that process its defaults)."""
+    if path is None:
+        return None
+    try:
+        text = Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        return f"cannot read it: {getattr(e, 'strerror', None) or e}"
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        return f"not valid TOML: {e}"
+    tables = ", ".join(f"[{k}]" for k in CONFIG_SECTIONS)
+    for key, value in doc.items():
+        if key not in CONFIG_SECTIONS:
+            what = "unknown section" if isinstance(value, dict) else "unknown setting"
+            return f"[{key}]: {what} (the processes read {tables})"
+        if not isinstance(value, dict):
+            return f"{key}: expected a table [{key}], got {type(value).__name__}"
+    for name in doc:
+        module, func = CONFIG_SECTIONS[name]
+        loader = getattr(importlib.import_module(module), func)
+        try:
+            loader(str(path), seed) if name == "camera" else loader(str(path))
+        except (ConfigError, ValueError, TypeError) as e:
+            return in_toml_terms(str(e).removeprefix(f"{path}: "))
+    return None
+
+
+def _positive(value: Any) -> bool:
+    return isinstance(value, int | float) and math.isfinite(value) and value > 0
+
+
+def check_args(ns: Any) -> str | None:
+    """Why these flags would be refused (one line naming the flag), or None. The flags a process
+    does not have are skipped, so every process and the launcher call this one function."""
+    seed = getattr(ns, "seed", 0)
+    if seed is not None and seed < 0:
+        return f"--seed must be >= 0, got {seed}"
+    timeout = getattr(ns, "timeout", None)
+    if timeout is not None and not _positive(timeout):
+        return f"--timeout must be > 0 s, got {timeout}"
+    wait = getattr(ns, "wait_peers", None)
+    if wait is not None and not (math.isfinite(wait) and wait >= 0):
+        return f"--wait-peers must be >= 0 s, got {wait}"
+    for flag, attr in (("--log-rotate-mb", "log_rotate_mb"), ("--log-rotate-s", "log_rotate_s")):
+        v = getattr(ns, attr, None)
+        if v is not None and not _positive(v):
+            return f"{flag} must be > 0, got {v}"
+    keep = getattr(ns, "log_keep", None)
+    if keep is not None and keep < 2:
+        return f"--log-keep must be >= 2 (the first file and the newest), got {keep}"
+    depth = getattr(ns, "log_depth", None)
+    if depth is not None and depth < 0:
+        return f"--log-depth must be >= 0, got {depth}"
+    log = getattr(ns, "log", None)
+    if log and Path(log).is_dir():
+        return f"--log {log}: is a directory (give a file path, e.g. {Path(log) / 'run.mcap'})"
+    summary = getattr(ns, "summary", None)
+    if summary and Path(summary).is_dir():
+        return f"--summary {summary}: is a directory (give a file path)"
+    try:
+        keys_from_args(ns)
+    except (KeyExprError, ValueError) as e:
+        flag = "--key-prefix" if getattr(ns, "key_prefix", None) else "--robot"
+        return f"{flag}: {e}"
+    return None
+
+
+def write_json_file(path: str | Path, doc: Any) -> str | None:
+    """Write `doc` as JSON to `path` in one step: a temporary file beside it, flushed to disk, then
+    renamed over `path`. None when written; else why not (e.g. "[Errno 28] No space left on
+    device"), with no partial or empty file left behind (an older file at `path` stays)."""
+    p = Path(path)
+    try:
+        text = json.dumps(doc, indent=1) + "\n"
+    except (TypeError, ValueError) as e:
+        return f"cannot encode it as JSON: {e}"
+    tmp = None
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, p)
+        return None
+    except OSError as e:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+        return str(e)
+
+
 def start_process(
     ns: Any, load_config: Callable[[str | None], Any]
 ) -> tuple[Any, Course, Keys, zenoh.Session, BusConfig]:
@@ -61,6 +198,9 @@ def start_process(
     Raises `StartupError` with a one-line reason for bad config or bus flags; a bad course raises
     `CourseError`, which shared.cli turns into exit code 2."""
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    why = check_args(ns)
+    if why:
+        raise StartupError(why)
     try:
         cfg = load_config(getattr(ns, "config", None))
         bus_cfg = bus_config_from_args(ns)
@@ -89,6 +229,7 @@ class ProcessShell:
         clock: Callable[[], float] = time.monotonic,
         out: TextIO | None = None,
         install_signals: bool = True,
+        interrupt_startup: bool = False,
     ):
         self.name = name
         self.stop = threading.Event()  # set: leave the main loop
@@ -108,6 +249,9 @@ class ProcessShell:
         self._bad_unlogged: dict[str, tuple[int, str]] = {}
         self._next_bad_log = 0.0
         self.bad_inputs = 0  # malformed messages of every kind, decode failures included
+        # until a state other than "starting": a signal raises StartupInterrupted (module doc)
+        self._interrupt_startup = self._starting = interrupt_startup
+        self._stops_seen = 0
         self.watch("control", self._control)
         if install_signals:
             for sig in (signal.SIGTERM, signal.SIGINT):
@@ -117,6 +261,9 @@ class ProcessShell:
     # ---- stopping --------------------------------------------------------------------------
     def _on_signal(self, signum: int, _frame: object) -> None:
         self.request_stop(signal.Signals(signum).name)
+        if self._starting:
+            self._starting = False  # once: a second signal while leaving only sets `stop`
+            raise StartupInterrupted(self.stop_reason)
 
     def request_stop(self, reason: str) -> None:
         if not self.stop.is_set():
@@ -138,7 +285,9 @@ class ProcessShell:
     def set_state(
         self, state: str, detail: str | None = None, sim_time_s: float | None = None
     ) -> None:
-        """Publish a Status now (and keep repeating it every `status_period_s` in `tick`)."""
+        """Publish a Status now (and keep repeating it every `status_period_s` in `tick`). Any
+        state but "starting" ends the start-up (signals only set `stop` from then on)."""
+        self._starting = self._interrupt_startup and state == "starting"
         self._state = state
         if detail is not None:
             self._detail = detail[:256]
@@ -190,6 +339,13 @@ class ProcessShell:
         msg, _ = self._control.take()
         if msg is not None and msg.command == "shutdown":
             self.request_stop(f"control shutdown from {msg.sender}")
+        elif msg is not None and msg.command == "stop":
+            self._stops_seen += 1
+            if self._stops_seen == 1 or self._stops_seen % 50 == 0:
+                self.log(
+                    f"control stop from {msg.sender}: the motion process stops the robot; "
+                    f"{self.name} keeps running until a shutdown ({self._stops_seen} stop(s) seen)"
+                )
         for label, box in self._watched:
             n = box.decode_failures
             new = n - self._bad_seen[label]

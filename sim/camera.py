@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim.course import Course
-from sim.scene import block_body_name, blocks_mjcf
+from sim.scene import add_course, block_body_name
 from vision_pc.depth import (
     Intrinsics,
     as_pose_matrix,
@@ -260,26 +260,33 @@ def apply_depth_noise(
 # Camera
 
 
-def camera_mjcf(course: Course, cfg: CameraConfig) -> str:
-    """MJCF of the course (blocks, pit floor) and a mocap rig carrying the depth camera."""
+def camera_spec(course: Course, cfg: CameraConfig) -> mujoco.MjSpec:
+    """The course (blocks, pit floor) and a mocap rig carrying the depth camera, as an `MjSpec`
+    (the course goes in through the MjSpec API only, never as XML text)."""
     k = cfg.intrinsics
+    spec = mujoco.MjSpec()
+    spec.modelname = f"depth_camera_{course.name}"
+    spec.stat.extent = 1.0
+    spec.stat.center = [0.0, 0.0, 0.0]
+    spec.visual.global_.offwidth = max(k.width, 1)
+    spec.visual.global_.offheight = max(k.height, 1)
+    spec.visual.map.znear = 0.05
+    spec.visual.map.zfar = 50.0
+    spec.visual.quality.shadowsize = 0
+    add_course(spec.worldbody, course)
+    rig = spec.worldbody.add_body(name="camera_rig", mocap=True)
     # MuJoCo's intrinsic camera model: sensor in pixels of unit size, principal point at the centre.
-    cam = (
-        f'<camera name="depth" resolution="{k.width} {k.height}" sensorsize="{k.width} {k.height}" '
-        f'focalpixel="{k.fx:.9g} {k.fy:.9g}" principalpixel="0 0"/>'
-    )
-    return f"""<mujoco model="depth_camera_{course.name}">
-  <statistic extent="1" center="0 0 0"/>
-  <visual>
-    <global offwidth="{max(k.width, 1)}" offheight="{max(k.height, 1)}"/>
-    <map znear="0.05" zfar="50"/>
-    <quality shadowsize="0"/>
-  </visual>
-  <worldbody>
-    {blocks_mjcf(course)}
-    <body name="camera_rig" mocap="true">{cam}</body>
-  </worldbody>
-</mujoco>"""
+    cam = rig.add_camera(name="depth")
+    cam.resolution = [k.width, k.height]
+    cam.sensor_size = [float(f"{k.width:.9g}"), float(f"{k.height:.9g}")]
+    cam.focal_pixel = [float(f"{k.fx:.9g}"), float(f"{k.fy:.9g}")]
+    cam.principal_pixel = [0.0, 0.0]
+    return spec
+
+
+def camera_mjcf(course: Course, cfg: CameraConfig) -> str:
+    """MJCF text of `camera_spec` (written, and escaped, by MuJoCo itself)."""
+    return camera_spec(course, cfg).to_xml()
 
 
 class DepthCamera:
@@ -289,7 +296,7 @@ class DepthCamera:
         self.course = course
         self.cfg = cfg or CameraConfig()
         self.intrinsics = self.cfg.intrinsics
-        self.model = mujoco.MjModel.from_xml_string(camera_mjcf(course, self.cfg))
+        self.model = camera_spec(course, self.cfg).compile()
         self.data = mujoco.MjData(self.model)
         mujoco.mj_kinematics(self.model, self.data)
         self._rig_mocap = int(self.model.body_mocapid[self._body_id("camera_rig")])

@@ -138,7 +138,13 @@ def main(ns: argparse.Namespace) -> int:
     """Run the camera process until SIGTERM/SIGINT or Control("shutdown"); 0 then, 2 on bad
     configuration."""
     from shared.bus import topic_mailbox, topic_publisher
-    from shared.process import ProcessShell, RateLimiter, StartupError, start_process
+    from shared.process import (
+        ProcessShell,
+        RateLimiter,
+        StartupError,
+        StartupInterrupted,
+        start_process,
+    )
 
     lockstep = ns.mode == "lockstep"
     try:  # a bad course raises CourseError -> exit 2 in shared.cli
@@ -149,21 +155,31 @@ def main(ns: argparse.Namespace) -> int:
         print(f"[{PROCESS}] {e}", flush=True)
         return EXIT_BAD_INPUT
     with session:
-        shell = ProcessShell(session, keys, PROCESS)
-        # lockstep: every world state wakes the loop; realtime: the clock paces it
-        worlds = topic_mailbox(session, keys, "world_state", wake=shell.wake if lockstep else None)
-        shell.watch("world_state", worlds)
-        frames_out = topic_publisher(session, keys, "depth_frame")
-        camera = DepthCamera(course, cfg)
-        core = CameraCore(camera, lockstep=lockstep, seed=ns.seed)
-        x, y, yaw = course.start  # first render (GL context, caches) before "ready"
-        camera.render(pose_matrix((x, y, 0.8), (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))))
-        camera.vio.reset()  # the VIO starts at the first world state, as if just switched on
-        shell.log(
-            f"ready: {course.name} seed {ns.seed}, {ns.mode}, {cfg.width_px}x{cfg.height_px} "
-            f"@ {cfg.rate_hz:g} Hz, backend {camera.backend}, {bus_cfg.describe()}"
-        )
-        shell.set_state("ready", detail=core.progress())
+        shell = ProcessShell(session, keys, PROCESS, interrupt_startup=True)
+        camera = None
+        try:  # SIGTERM/SIGINT until "ready" (GL context, first render) leave at once
+            # lockstep: every world state wakes the loop; realtime: the clock paces it
+            worlds = topic_mailbox(
+                session, keys, "world_state", wake=shell.wake if lockstep else None
+            )
+            shell.watch("world_state", worlds)
+            frames_out = topic_publisher(session, keys, "depth_frame")
+            camera = DepthCamera(course, cfg)
+            core = CameraCore(camera, lockstep=lockstep, seed=ns.seed)
+            x, y, yaw = course.start  # first render (GL context, caches) before "ready"
+            camera.render(pose_matrix((x, y, 0.8), (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))))
+            camera.vio.reset()  # the VIO starts at the first world state, as if just switched on
+            shell.log(
+                f"ready: {course.name} seed {ns.seed}, {ns.mode}, {cfg.width_px}x{cfg.height_px} "
+                f"@ {cfg.rate_hz:g} Hz, backend {camera.backend}, {bus_cfg.describe()}"
+            )
+            shell.set_state("ready", detail=core.progress())
+        except StartupInterrupted:
+            shell.log(f"stopping during start-up ({shell.stop_reason})")
+            if camera is not None:
+                camera.close()
+            shell.finish()
+            return EXIT_OK
         progress = RateLimiter(PROGRESS_PERIOD_S)
         period_s = 1.0 / cfg.rate_hz
         next_frame = time.monotonic()

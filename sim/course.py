@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -161,31 +162,85 @@ class Course:
 # ---------------------------------------------------------------------------------------------
 # Validation
 
+# Block ids become MuJoCo element names, log keys and summary fields: a safe character set only.
+BLOCK_ID_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
+MAX_NAME_CHARS = 200
+MIN_SIZE_M = 0.001  # [m] a block's smallest side
+MAX_SIZE_M = 10_000.0  # [m] a block's largest side (a soak slab of an hour is ~2 km)
+MAX_COORD_M = 10_000.0  # [m] |x|, |y|, |z| of any position (centres, start, goal, floor, shifts)
+ECHO_CHARS = 80  # at most this much of a user value is repeated in a message
 
-def _num(v: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
+
+def _clip(text: str, limit: int = ECHO_CHARS, tail: int = 15) -> str:
+    """`text`, or its head and `tail` characters around an ellipsis when longer than `limit`."""
+    if len(text) <= limit:
+        return text
+    return f"{text[: limit - tail - 10]}...{text[-tail:]} ({len(text)} characters)"
+
+
+def _show(v: Any) -> str:
+    """A user value for a message: its JSON, clipped (never the whole of a huge or deep value)."""
+    if isinstance(v, str):
+        return json.dumps(_clip(v, ECHO_CHARS - 2)) if len(v) > ECHO_CHARS - 2 else json.dumps(v)
+    if isinstance(v, list | dict) and len(v) > ECHO_CHARS:
+        return f"an {'array' if isinstance(v, list) else 'object'} of {len(v)} items"
+    try:
+        text = json.dumps(v)
+    except (RecursionError, TypeError, ValueError):
+        text = f"a nested {type(v).__name__}"
+    return _clip(text)
+
+
+def _num(
+    v: Any,
+    where: str,
+    *,
+    positive: bool = False,
+    nonneg: bool = False,
+    lo: float | None = None,
+    hi: float | None = None,
+) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float):
-        raise CourseError(where, f"expected a number, got {json.dumps(v)}")
-    f = float(v)
+        raise CourseError(where, f"expected a number, got {_show(v)}")
+    try:
+        f = float(v)
+    except OverflowError:  # an int beyond any float
+        raise CourseError(where, f"must be finite, got {_show(v)}") from None
     if not math.isfinite(f):
-        raise CourseError(where, f"must be finite, got {v}")
+        raise CourseError(where, f"must be finite, got {f}")
     if positive and f <= 0:
-        raise CourseError(where, f"must be > 0, got {v}")
+        raise CourseError(where, f"must be > 0, got {f:g}")  # :g never echoes 300 digits
     if nonneg and f < 0:
-        raise CourseError(where, f"must be >= 0, got {v}")
+        raise CourseError(where, f"must be >= 0, got {f:g}")
+    if lo is not None and f < lo:
+        raise CourseError(where, f"must be >= {lo:g}, got {f:g}")
+    if hi is not None and f > hi:
+        raise CourseError(where, f"must be <= {hi:g}, got {f:g}")
     return f
 
 
-def _vec(v: Any, n: int, where: str, **kw: bool) -> tuple[float, ...]:
+def _coord(v: Any, where: str) -> float:
+    """A position [m]: finite and within +-MAX_COORD_M."""
+    f = _num(v, where)
+    if abs(f) > MAX_COORD_M:
+        raise CourseError(where, f"must be within +-{MAX_COORD_M:g} m, got {f:g}")
+    return f
+
+
+def _vec(v: Any, n: int, where: str, *, coord: bool = False, **kw: Any) -> tuple[float, ...]:
     if not isinstance(v, list) or len(v) != n:
-        raise CourseError(where, f"expected an array of {n} numbers, got {json.dumps(v)}")
+        raise CourseError(where, f"expected an array of {n} numbers, got {_show(v)}")
+    if coord:
+        return tuple(_coord(x, f"{where}[{i}]") for i, x in enumerate(v))
     return tuple(_num(x, f"{where}[{i}]", **kw) for i, x in enumerate(v))
 
 
 def _keys(d: Any, where: str, allowed: set[str], required: set[str]) -> dict[str, Any]:
     if not isinstance(d, dict):
-        raise CourseError(where or "course", f"expected an object, got {json.dumps(d)[:40]}")
+        raise CourseError(where or "course", f"expected an object, got {_show(d)}")
     for k in d:
         if k not in allowed:
+            k = _clip(str(k), 40)
             raise CourseError(f"{where}.{k}" if where else k, "unknown field")
     for k in required:
         if k not in d:
@@ -204,15 +259,20 @@ def parse_course(data: Any, *, allow_tilt: bool = False) -> Course:
     name = d["name"]
     if not isinstance(name, str) or not name.strip():
         raise CourseError("name", "expected a non-empty string")
-    floor_z = None if d.get("floor_z") is None else _num(d["floor_z"], "floor_z")
+    if len(name) > MAX_NAME_CHARS:
+        raise CourseError(
+            "name",
+            f"at most {MAX_NAME_CHARS} characters, got {len(name)} ({json.dumps(name[:40])}...)",
+        )
+    floor_z = None if d.get("floor_z") is None else _coord(d["floor_z"], "floor_z")
     st = _keys(d["start"], "start", {"x", "y", "yaw"}, {"x", "y"})
     start = (
-        _num(st["x"], "start.x"),
-        _num(st["y"], "start.y"),
+        _coord(st["x"], "start.x"),
+        _coord(st["y"], "start.y"),
         _num(st.get("yaw", 0.0), "start.yaw"),
     )
     gl = _keys(d["goal"], "goal", {"x", "y"}, {"x"})
-    goal = (_num(gl["x"], "goal.x"), _num(gl.get("y", 0.0), "goal.y"))
+    goal = (_coord(gl["x"], "goal.x"), _coord(gl.get("y", 0.0), "goal.y"))
     if not isinstance(d["blocks"], list) or not d["blocks"]:
         raise CourseError("blocks", "expected a non-empty array")
     blocks: list[Block] = []
@@ -223,13 +283,17 @@ def parse_course(data: Any, *, allow_tilt: bool = False) -> Course:
             bd, w, {"id", "center", "size", "yaw", "movable", "tilt"}, {"id", "center", "size"}
         )
         bid = bd["id"]
-        if not isinstance(bid, str) or not bid:
-            raise CourseError(f"{w}.id", "expected a non-empty string")
+        if not isinstance(bid, str) or not BLOCK_ID_RE.fullmatch(bid):
+            raise CourseError(
+                f"{w}.id",
+                f"expected 1-64 characters of A-Za-z0-9_- (letters, digits, _ and -), "
+                f"got {_show(bid)}",
+            )
         if bid in ids:
             raise CourseError(f"{w}.id", f"duplicate block id {bid!r}")
         ids.add(bid)
-        center = _vec(bd["center"], 3, f"{w}.center")
-        size = _vec(bd["size"], 3, f"{w}.size", positive=True)
+        center = _vec(bd["center"], 3, f"{w}.center", coord=True)
+        size = _vec(bd["size"], 3, f"{w}.size", positive=True, lo=MIN_SIZE_M, hi=MAX_SIZE_M)
         yaw = _num(bd.get("yaw", 0.0), f"{w}.yaw")
         movable = bd.get("movable", False)
         if not isinstance(movable, bool):
@@ -256,10 +320,10 @@ def parse_course(data: Any, *, allow_tilt: bool = False) -> Course:
         )
         if ed["type"] != "shift_block":
             raise CourseError(
-                f"{w}.type", f"unknown event type {json.dumps(ed['type'])} (known: shift_block)"
+                f"{w}.type", f"unknown event type {_show(ed['type'])} (known: shift_block)"
             )
-        if ed["block"] not in ids:
-            raise CourseError(f"{w}.block", f"no block with id {json.dumps(ed['block'])}")
+        if not isinstance(ed["block"], str) or ed["block"] not in ids:
+            raise CourseError(f"{w}.block", f"no block with id {_show(ed['block'])}")
         if not next(b for b in blocks if b.id == ed["block"]).movable:
             raise CourseError(f"{w}.block", f"block {ed['block']!r} is not movable")
         tr = _keys(ed["trigger"], f"{w}.trigger", {"swing_onto", "time"}, set())
@@ -267,17 +331,15 @@ def parse_course(data: Any, *, allow_tilt: bool = False) -> Course:
             raise CourseError(f"{w}.trigger", "expected exactly one of swing_onto, time")
         swing_onto = tr.get("swing_onto")
         time_s = None
-        if swing_onto is not None and swing_onto not in ids:
-            raise CourseError(
-                f"{w}.trigger.swing_onto", f"no block with id {json.dumps(swing_onto)}"
-            )
+        if swing_onto is not None and (not isinstance(swing_onto, str) or swing_onto not in ids):
+            raise CourseError(f"{w}.trigger.swing_onto", f"no block with id {_show(swing_onto)}")
         if "time" in tr:
             time_s = _num(tr["time"], f"{w}.trigger.time", nonneg=True)
         events.append(
             Event(
                 "shift_block",
                 ed["block"],
-                _vec(ed["delta"], 3, f"{w}.delta"),  # type: ignore[arg-type]
+                _vec(ed["delta"], 3, f"{w}.delta", coord=True),  # type: ignore[arg-type]
                 _num(ed.get("delay_s", 0.0), f"{w}.delay_s", nonneg=True),
                 _num(ed.get("duration_s", 0.1), f"{w}.duration_s", positive=True),
                 swing_onto,
@@ -347,16 +409,30 @@ def load_course(name_or_path: str | Path, seed: int = 0) -> Course:
             raise CourseError("seed", f"must be an integer >= 0, got {seed!r}")
         return named(seed)
     p = Path(s)
-    if not p.exists():
+    shown = _clip(s, 120, tail=40)  # a path: a little more than other values, file name last
+    try:
+        exists = p.exists()
+    except (OSError, ValueError):  # e.g. a name too long for the file system
+        exists = False
+    if not exists:
         raise CourseError(
             "course",
-            f"{s!r} is neither a built-in course ({', '.join(courses.BUILTIN)}), a random family "
-            f"({', '.join(courses.RANDOM_FAMILIES)}) nor a file",
+            f"{shown!r} is neither a built-in course ({', '.join(courses.BUILTIN)}), a random "
+            f"family ({', '.join(courses.RANDOM_FAMILIES)}) nor a file",
         )
     try:
         data = json.loads(p.read_text())
     except (OSError, UnicodeDecodeError) as e:
-        raise CourseError("course", f"cannot read {s}: {e}") from None
+        raise CourseError("course", f"cannot read {shown}: {_clip(str(e), 160)}") from None
     except json.JSONDecodeError as e:
-        raise CourseError("course", f"{s} is not valid JSON: {e}") from None
-    return parse_course(data)
+        raise CourseError("course", f"{shown} is not valid JSON: {_clip(str(e), 160)}") from None
+    except RecursionError:
+        raise CourseError(
+            "course", f"{shown}: arrays/objects nested too deeply to be a course"
+        ) from None
+    try:
+        return parse_course(data)
+    except RecursionError:  # nesting the decoder took but a check could not walk
+        raise CourseError(
+            "course", f"{shown}: arrays/objects nested too deeply to be a course"
+        ) from None

@@ -1,10 +1,16 @@
-"""Course → MJCF fragments shared by the physics world and the depth camera."""
+"""Course -> MuJoCo model elements (through `mujoco.MjSpec`), shared by the physics world and the
+depth camera."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
-from sim.course import Course
+from sim.course import Block, Course
+
+if TYPE_CHECKING:  # imported where used: sim.camera picks the GL backend before `import mujoco`
+    import mujoco
 
 
 def block_quat(
@@ -23,39 +29,87 @@ def block_quat(
     )
 
 
-def _quat(yaw: float, tilt: tuple[float, float] = (0.0, 0.0)) -> str:
-    return " ".join(f"{v:.9g}" for v in block_quat(yaw, tilt))
+def _g9(v: float) -> float:
+    """`v` rounded to 9 significant digits, as the former MJCF text had it (`%.9g`): the models,
+    and so lockstep runs, stay bit-identical to the ones built from that text."""
+    return float(f"{v:.9g}")
+
+
+def _quat(yaw: float, tilt: tuple[float, float] = (0.0, 0.0)) -> list[float]:
+    return [_g9(v) for v in block_quat(yaw, tilt)]
+
+
+RGBA_STATIC = (0.55, 0.55, 0.6, 1.0)
+RGBA_MOVABLE = (0.8, 0.5, 0.3, 1.0)
+RGBA_FLOOR = (0.2, 0.25, 0.3, 1.0)
 
 
 def block_body_name(block_id: str) -> str:
     return f"block_{block_id}"
 
 
-def blocks_mjcf(
-    course: Course, *, rgba_static: str = "0.55 0.55 0.6 1", rgba_movable: str = "0.8 0.5 0.3 1"
-) -> str:
-    """Worldbody XML for the course's blocks and pit floor.
+def add_course(
+    worldbody: mujoco.MjsBody,
+    course: Course,
+    *,
+    reverse: bool = False,
+    mocap_bodies: Sequence[mujoco.MjsBody] | None = None,
+    rgba_static: Sequence[float] = RGBA_STATIC,
+    rgba_movable: Sequence[float] = RGBA_MOVABLE,
+) -> None:
+    """Add the course's pit floor and blocks to `worldbody` through the MjSpec API.
 
+    No course text goes through XML: ids and names are plain attribute values of the spec's
+    elements, so nothing in a course can add elements or attributes to the model.
     Static blocks are geoms of the world body; movable blocks are mocap bodies (moved by events).
     Each block's geom is named `block_<id>`; the floor geom is `pit_floor`.
+
+    Order: the floor then the blocks in course order, or (`reverse`) the blocks in reverse course
+    order then the floor. `mocap_bodies`: empty bodies already in place (one per movable block, in
+    the order they are filled) that the movable blocks fill instead of appending new bodies.
     """
-    parts = []
-    if course.floor_z is not None:
-        parts.append(
-            f'<geom name="pit_floor" type="plane" size="50 50 0.1" pos="0 0 {course.floor_z:.9g}" '
-            f'rgba="0.2 0.25 0.3 1"/>'
-        )
-    for b in course.blocks:
+    import mujoco
+
+    items: list[Block | None] = [None, *course.blocks]
+    if reverse:
+        items.reverse()
+    free = list(mocap_bodies) if mocap_bodies is not None else None
+    for b in items:
+        if b is None:
+            if course.floor_z is not None:
+                worldbody.add_geom(
+                    name="pit_floor",
+                    type=mujoco.mjtGeom.mjGEOM_PLANE,
+                    size=[50.0, 50.0, 0.1],
+                    pos=[0.0, 0.0, _g9(course.floor_z)],
+                    rgba=list(RGBA_FLOOR),
+                )
+            continue
         name = block_body_name(b.id)
-        hs = " ".join(f"{s / 2:.9g}" for s in b.size)
-        c = " ".join(f"{v:.9g}" for v in b.center)
+        half = [_g9(v / 2) for v in b.size]
+        pos = [_g9(v) for v in b.center]
         if b.movable:
-            parts.append(
-                f'<body name="{name}" mocap="true" pos="{c}" quat="{_quat(b.yaw, b.tilt)}">'
-                f'<geom name="{name}" type="box" size="{hs}" rgba="{rgba_movable}"/></body>'
+            if free is None:
+                body = worldbody.add_body()
+            elif free:
+                body = free.pop(0)
+            else:
+                raise ValueError("fewer mocap bodies in place than movable blocks")
+            body.name = name
+            body.mocap = True
+            body.pos = pos
+            body.quat = _quat(b.yaw, b.tilt)
+            body.add_geom(
+                name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=half, rgba=list(rgba_movable)
             )
         else:
-            parts.append(
-                f'<geom name="{name}" type="box" size="{hs}" pos="{c}" quat="{_quat(b.yaw, b.tilt)}" rgba="{rgba_static}"/>'
+            worldbody.add_geom(
+                name=name,
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=half,
+                pos=pos,
+                quat=_quat(b.yaw, b.tilt),
+                rgba=list(rgba_static),
             )
-    return "\n".join(parts)
+    if free:
+        raise ValueError("more mocap bodies in place than movable blocks")

@@ -23,18 +23,37 @@ import numpy as np
 
 from sim import robot
 from sim.course import Block, Course, sole_corners
-from sim.scene import block_body_name, blocks_mjcf
+from sim.scene import add_course, block_body_name
 
 
-def build_mjcf(course: Course) -> str:
-    """The robot MJCF with the course's blocks (and pit floor) added to its worldbody."""
+def build_spec(course: Course) -> mujoco.MjSpec:
+    """The robot (sim/models/biped.xml) with the course's blocks and pit floor, as an `MjSpec`.
+
+    The course goes in through the MjSpec API only (`sim.scene.add_course`), never as XML text.
+    Element order is the one the model always had (the course's world geoms, reversed, then the
+    floor; the movable blocks' mocap bodies, reversed, before the robot), so that contacts, and
+    with them lockstep runs, stay the same: the robot XML gets one empty, unnamed mocap body per
+    movable block in front of the robot, which `add_course` then fills.
+    """
     root = ET.parse(robot.MODEL_PATH).getroot()
     wb = root.find("worldbody")
     assert wb is not None
-    frag = ET.fromstring(f"<worldbody>{blocks_mjcf(course)}</worldbody>")
-    for el in list(frag):
-        wb.insert(0, el)
-    return ET.tostring(root, encoding="unicode")
+    n_movable = sum(1 for b in course.blocks if b.movable)
+    for _ in range(n_movable):
+        wb.insert(0, ET.Element("body", {"mocap": "true"}))
+    spec = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
+    slots = []
+    body = spec.worldbody.first_body()
+    for _ in range(n_movable):
+        slots.append(body)
+        body = spec.worldbody.next_body(body)
+    add_course(spec.worldbody, course, reverse=True, mocap_bodies=slots)
+    return spec
+
+
+def build_mjcf(course: Course) -> str:
+    """MJCF text of `build_spec(course)` (written, and escaped, by MuJoCo itself)."""
+    return build_spec(course).to_xml()
 
 
 @dataclass(frozen=True)
@@ -114,7 +133,7 @@ class World:
     def __init__(self, course: Course, cfg: WorldConfig | None = None):
         self.course = course
         self.cfg = cfg or WorldConfig()
-        self.model = mujoco.MjModel.from_xml_string(build_mjcf(course))
+        self.model = build_spec(course).compile()
         self.data = mujoco.MjData(self.model)
         m = self.model
         self.tick_s = self.cfg.substeps * m.opt.timestep

@@ -20,6 +20,7 @@ from sim.camera import CameraConfig, DepthCamera
 from sim.courses import BUILTIN
 from vision_pc.depth import pose_matrix, rot_x, rot_y, rot_z
 from vision_pc.mapping import MappingConfig, map_from_frame
+from vision_pc.reference_mapping import reference_map
 
 COURSE = "stepping-stones"
 
@@ -46,9 +47,15 @@ def walking_torso_poses(course_name: str, n: int, seed: int) -> list[np.ndarray]
 
 
 def bench_mapping(
-    n: int = 200, seed: int = 0, course: str = COURSE, resolution_m: float = 0.01
+    n: int = 200,
+    seed: int = 0,
+    course: str = COURSE,
+    resolution_m: float = 0.01,
+    reference: bool = False,
 ) -> dict:
-    """p50/p99 of `build_map` on `n` rendered 320 x 288 frames at `resolution_m`, plus camera synthesis."""
+    """p50/p99 of `build_map` on `n` rendered 320 x 288 frames at `resolution_m`, plus camera
+    synthesis; with `reference`, also the plain open3d pipeline (reference_mapping.py) on the same
+    frames, interleaved frame by frame with ours so that both see the same machine."""
     c = BUILTIN[course](seed)
     cam_cfg = CameraConfig(seed=seed)
     cfg = MappingConfig(resolution_m=resolution_m)
@@ -69,20 +76,38 @@ def bench_mapping(
                 ray_cam.render(T)
                 ray_ms.append((time.perf_counter() - t0) * 1e3)
     map_from_frame(frames[0], cfg)  # warm caches (ray tables, imports)
+    if reference:
+        ref_args = (frames[0].depth, frames[0].intrinsics, frames[0].camera_pose_world)
+        reference_map(*ref_args, frames[0].base_pose_world, cfg)
     gc.collect()
-    ms, stages, regions, empty = [], {}, [], 0
+    ms, ref_ms, stages, regions, empty = [], [], {}, [], 0
     for f in frames:
         t0 = time.perf_counter()
         m = map_from_frame(f, cfg)
         ms.append((time.perf_counter() - t0) * 1e3)
+        if reference:
+            t0 = time.perf_counter()
+            reference_map(f.depth, f.intrinsics, f.camera_pose_world, f.base_pose_world, cfg)
+            ref_ms.append((time.perf_counter() - t0) * 1e3)
         for k, v in m.timings_ms.items():
             stages.setdefault(k, []).append(v)
         regions.append(len(m.regions))
         empty += m.is_empty
     cs = summarize_ms(cam_ms)
     k = frames[0].intrinsics
+    ref: dict = {}
+    if reference:
+        r50, p50 = summarize_ms(ref_ms)["p50"], summarize_ms(ms)["p50"]
+        ref = {
+            "reference_p50_ms": r50,
+            "reference_p99_ms": summarize_ms(ref_ms)["p99"],
+            "ratio_to_reference": round(p50 / r50, 4) if r50 > 0 else None,
+            "reference": "open3d voxel_down_sample + crop + segment_plane x5 (100 iterations), "
+            "non-horizontal planes dropped, rasterised",
+        }
     return bench_entry(
         ms,
+        **ref,
         resolution_m=resolution_m,
         frame=[k.height, k.width],
         course=course,

@@ -28,6 +28,7 @@ import collections
 import dataclasses
 import math
 import os
+import pickle
 import statistics
 import time
 from collections.abc import Callable
@@ -296,10 +297,9 @@ def map_frame(frame: msgs.DepthFrame, cfg: MappingConfig, clock: Callable[[], in
     depth, k, T_world_cam, base = mapping_inputs_from_frame(frame)
     grid = build_map(depth, k, T_world_cam, base, cfg, frame_seq=frame.seq, stamp_ns=frame.stamp_ns)
     ready = clock()
-    if os.environ.get("STEPSTONE_DUMP_FAILED"):
-        import pickle
-
-        with open(f"{os.environ['STEPSTONE_DUMP_FAILED']}/frame-{frame.seq}.pkl", "wb") as fh:
+    dump_dir = os.environ.get("STEPSTONE_DUMP_FAILED")
+    if dump_dir:  # README "Development": mapping inputs for offline reproduction
+        with open(f"{dump_dir}/frame-{frame.seq}.pkl", "wb") as fh:
             pickle.dump((depth, k, T_world_cam, base), fh)
     total = grid.timings_ms.get("total")
     mapping_ns = (
@@ -490,6 +490,7 @@ class VisionCore:
         self.planner_cfg = dataclasses.replace(cfg.planner, time_budget_ms=budget)
         self.planner = FootstepPlanner(self.planner_cfg)
         self._last_plan: Plan | None = None  # the newest plan, map frame (the next one's hint)
+        self._memo: tuple | None = None  # (grid, request, plan) of the newest plan
         self._soled: tuple = ()  # (map entry, soles, the map with them): known_ground.with_soles
         self.goal = (float(course.goal[0]), float(course.goal[1])) if course is not None else None
         self._clock = clock
@@ -674,18 +675,20 @@ class VisionCore:
                     preq = dataclasses.replace(
                         preq, swing=dataclasses.replace(preq.swing, trusted=True)
                     )
-                preq = plan_hint(self._last_plan, preq)
-                plan = self.planner.plan(self._grid_with_soles(entry, mreq), preq)
+                grid = self._grid_with_soles(entry, mreq)
+                memo = self._memo
+                if memo is not None and memo[0] is grid and memo[1] == preq:
+                    plan = memo[2]  # the same question on the same map: the same answer
+                else:
+                    plan = self.planner.plan(grid, plan_hint(self._last_plan, preq))
+                    self._memo = (grid, preq, plan)
                 if plan.found:
                     self._last_plan = plan
-                self.frame_offset_m = entry.align.offset_m
-                if plan.reason and os.environ.get("STEPSTONE_DUMP_FAILED"):
-                    import pickle
-
-                    with open(
-                        f"{os.environ['STEPSTONE_DUMP_FAILED']}/fail-{req.seq}.pkl", "wb"
-                    ) as fh:
+                dump_dir = os.environ.get("STEPSTONE_DUMP_FAILED")
+                if plan.reason and dump_dir:
+                    with open(f"{dump_dir}/fail-{req.seq}.pkl", "wb") as fh:
                         pickle.dump((req, preq, entry), fh)
+                self.frame_offset_m = entry.align.offset_m
                 plan = plan_to_motion(plan, entry.align, req.target)
             except Exception as e:  # noqa: BLE001 - never let one request kill the process
                 self.last_error = f"request {req.seq}: {type(e).__name__}: {e}"
@@ -771,7 +774,13 @@ def main(ns: argparse.Namespace) -> int:
     """Run the vision process until SIGTERM/SIGINT or Control("shutdown"); 0 then, 2 on bad
     configuration."""
     from shared.bus import topic_mailbox, topic_publisher
-    from shared.process import ProcessShell, RateLimiter, StartupError, start_process
+    from shared.process import (
+        ProcessShell,
+        RateLimiter,
+        StartupError,
+        StartupInterrupted,
+        start_process,
+    )
 
     try:  # a bad course raises CourseError -> exit 2 in shared.cli
         cfg, course, keys, session, bus_cfg = start_process(ns, load_vision_config)
@@ -779,22 +788,27 @@ def main(ns: argparse.Namespace) -> int:
         print(f"[{PROCESS}] {e}", flush=True)
         return EXIT_BAD_INPUT
     with session:
-        shell = ProcessShell(session, keys, PROCESS)
-        frames = topic_mailbox(session, keys, "depth_frame", wake=shell.wake)
-        requests = topic_mailbox(session, keys, "plan_request", wake=shell.wake)
-        shell.watch("depth_frame", frames)
-        shell.watch("plan_request", requests)
-        steps_out = topic_publisher(session, keys, "footsteps")
-        summary_out = topic_publisher(session, keys, "map_summary")
-        core = VisionCore(
-            cfg, course, mode=ns.mode, seed=ns.seed, replan=not ns.no_replan, log=shell.log
-        )
-        core.warm_up(course)
-        shell.log(
-            f"ready: {course.name} seed {ns.seed}, {ns.mode}, replan {'off' if ns.no_replan else 'on'}"
-            f", {bus_cfg.describe()}"
-        )
-        shell.set_state("ready", detail=core.progress())
+        shell = ProcessShell(session, keys, PROCESS, interrupt_startup=True)
+        try:  # SIGTERM/SIGINT until "ready" (the planner's compilation) leave at once
+            frames = topic_mailbox(session, keys, "depth_frame", wake=shell.wake)
+            requests = topic_mailbox(session, keys, "plan_request", wake=shell.wake)
+            shell.watch("depth_frame", frames)
+            shell.watch("plan_request", requests)
+            steps_out = topic_publisher(session, keys, "footsteps")
+            summary_out = topic_publisher(session, keys, "map_summary")
+            core = VisionCore(
+                cfg, course, mode=ns.mode, seed=ns.seed, replan=not ns.no_replan, log=shell.log
+            )
+            core.warm_up(course)
+            shell.log(
+                f"ready: {course.name} seed {ns.seed}, {ns.mode}, replan {'off' if ns.no_replan else 'on'}"
+                f", {bus_cfg.describe()}"
+            )
+            shell.set_state("ready", detail=core.progress())
+        except StartupInterrupted:
+            shell.log(f"stopping during start-up ({shell.stop_reason})")
+            shell.finish()
+            return EXIT_OK
         progress = RateLimiter(cfg.progress_period_s)
         while not shell.stop.is_set():
             wait = core.next_deadline_s()

@@ -1037,7 +1037,7 @@ class FootstepPlanner:
         self, pm: PreparedMap, x: float, y: float, yaw: float, parent: int = 0, near: bool = False
     ) -> tuple[bool, float, float, int, tuple[float, float, float], float, float, float]:
         """ValidityTest + reachability of one pose from node `parent`: ok, z, safety, region, step,
-        yaw, x, y. With `near`, the safest of the valid poses within 1.2 cm and 0.04 rad of it
+        yaw, x, y. With `near` and the pose invalid, the safest valid pose within 1.2 cm and 0.04 rad
         (`_NEAR`): a footstep planned on an earlier map whose edge fell on another cell of this
         one is found again rather than lost."""
         r = self._t[parent]
@@ -1046,11 +1046,13 @@ class FootstepPlanner:
         else:
             xs, ys, yaws = np.array([x]), np.array([y]), np.array([yaw])
         dx, dy, dyaw = relative_step(r[_X], r[_Y], r[_YAW], xs, ys, yaws)
-        yaws = r[_YAW] + dyaw  # continuous with the root's yaw
+        # continuous with the root's yaw, and bit-exact to the pose asked for when no turn wraps
+        yaws = yaws + _TWO_PI * np.round((r[_YAW] + dyaw - yaws) / _TWO_PI)
         ok, rid, z, score = footprints(pm, xs, ys, yaws)
         dz = np.where(ok, z - r[_Z], np.inf)
         ok &= reachable(dx, dy, dyaw, dz, -r[_SIDE], self.cfg.reach)
-        k = int(np.argmax(np.where(ok, score, -1.0))) if near else 0
+        # the pose itself while it holds (a repeated request plans the same), else the safest nearby
+        k = 0 if ok[0] or not near else int(np.argmax(np.where(ok, score, -1.0)))
         step = (float(dx[k]), float(dy[k]), float(dyaw[k]))
         return (
             bool(ok[k]),

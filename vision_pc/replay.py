@@ -1,9 +1,10 @@
 """`stepstone replay LOG.mcap [--json]`: re-run the vision pipeline on a run log's depth frames and
 report how the maps and plans differ from the logged ones (INTERFACES.md §1).
 
-Reads the log with `shared.recorder.read_log` (also a truncated one). Needs the `/depth` channel
-(16-bit PNG, `/depth/info` with the same log time: scale, intrinsics, VIO camera pose); a run
-records it with `--log-depth`. Without it: exit 2.
+Reads the log with `shared.recorder.LogReader` (also a truncated or damaged one: the report then
+has an `INCOMPLETE: ...` line saying what was lost, and the exit code is 1). Needs the `/depth`
+channel (16-bit PNG, `/depth/info` with the same log time: scale, intrinsics, VIO camera pose); a
+run records it with `--log-depth`. Without it, or for an unreadable log: exit 2.
 
 Maps. Each logged frame is mapped again (`vision_pc.mapping.build_map`, map frame = the torso pose
 the camera mount implies). Frames with a logged `/map/summary` of the same `frame_seq` are compared
@@ -44,7 +45,7 @@ from matplotlib.path import Path as Polygon
 
 from shared.config import ConfigError, load
 from shared.foxglove import decode_png16
-from shared.recorder import LogError, json_safe, read_log
+from shared.recorder import LogError, LogReader, json_safe
 from shared.stats import summarize_ms
 from sim.camera import CameraConfig
 from sim.course import CourseError, load_course, parse_course
@@ -56,7 +57,7 @@ from vision_pc.node import VisionConfig, depth_u16_to_m, planner_seed
 from vision_pc.planner import FootstepPlanner, PlanRequest
 from vision_pc.safety import validity_test
 
-EXIT_OK, EXIT_BAD_INPUT = 0, 2
+EXIT_OK, EXIT_INCOMPLETE, EXIT_BAD_INPUT = 0, 1, 2
 IOU_CELL_M = 0.005  # raster of the outline IoU
 SAME_IOU = 0.98  # a region pair this similar counts as the same region
 SAME_DZ_M = 0.002  # and this close in height
@@ -82,6 +83,16 @@ class LoggedRun:
     config: dict | None = None
     summary: dict | None = None
     counts: dict[str, int] = field(default_factory=dict)
+    loss: dict[str, Any] = field(default_factory=dict)  # LogReader.loss()
+    incomplete_line: str | None = None  # LogReader.incomplete_line(): None for a whole log
+
+
+class NoDepthError(ValueError):
+    """The log has no depth frames (`NO_DEPTH`); `incomplete_line` says if data was lost."""
+
+    def __init__(self, incomplete_line: str | None = None):
+        super().__init__(NO_DEPTH)
+        self.incomplete_line = incomplete_line
 
 
 def read_run(path: str | Path) -> LoggedRun:
@@ -90,7 +101,8 @@ def read_run(path: str | Path) -> LoggedRun:
     images: dict[int, dict] = {}
     infos: dict[int, dict] = {}
     topics = ["/depth", "/depth/info", "/map/summary", "/footsteps/received", "/steps/landed"]
-    for m in read_log(path, topics=[*topics, "/config", "/summary"]):
+    reader = LogReader(path)
+    for m in reader.messages(topics=[*topics, "/config", "/summary"]):
         run.counts[m.topic] = run.counts.get(m.topic, 0) + 1
         d = m.data
         if not isinstance(d, dict):
@@ -111,6 +123,10 @@ def read_run(path: str | Path) -> LoggedRun:
             run.summary = d
         if m.log_time_ns in images and m.log_time_ns in infos:
             run.depth.append((images.pop(m.log_time_ns), infos.pop(m.log_time_ns)))
+    why = reader.unreadable()
+    if why:
+        raise LogError(why)
+    run.loss, run.incomplete_line = reader.loss(), reader.incomplete_line()
     return run
 
 
@@ -280,10 +296,11 @@ def _footsteps(rows: Any) -> list[tuple[str, float, float, float, float]]:
 def replay(path: str | Path) -> dict[str, Any]:
     """Re-run mapping (and planning) on the log's frames; the comparison report (JSON-able).
 
-    Raises `LogError` if the log cannot be read and `ValueError(NO_DEPTH)` without depth frames."""
+    Raises `LogError` if the log cannot be read and `NoDepthError` (a `ValueError(NO_DEPTH)`)
+    without depth frames. `incomplete` / `incomplete_line` say what of a damaged log was lost."""
     run = read_run(path)
     if not run.depth:
-        raise ValueError(NO_DEPTH)
+        raise NoDepthError(run.incomplete_line)
     notes: list[str] = []
     vcfg: VisionConfig = _section(VisionConfig, run.config, "vision", notes)
     ccfg: CameraConfig = _section(CameraConfig, run.config, "camera", notes)
@@ -402,6 +419,8 @@ def replay(path: str | Path) -> dict[str, Any]:
     return json_safe(
         {
             "log": str(path),
+            "incomplete": run.loss if run.incomplete_line else None,
+            "incomplete_line": run.incomplete_line,
             "frames": len(run.depth),
             "unreadable_frames": unreadable,
             "course": course.name if course is not None else None,
@@ -436,6 +455,8 @@ def print_report(rep: dict[str, Any]) -> None:
     print(
         f"replay {rep['log']}: {rep['frames']} depth frames ({rep['unreadable_frames']} unreadable)"
     )
+    if rep.get("incomplete_line"):
+        print(f"  {rep['incomplete_line']}")
     for n in rep["notes"]:
         print(f"  note: {n}")
     mm = m["mapping_ms"]
@@ -463,20 +484,23 @@ def print_report(rep: dict[str, Any]) -> None:
 
 
 def main(ns: argparse.Namespace) -> int:
-    """`stepstone replay LOG.mcap [--json]`: 0 with a report, 2 for an unreadable log or one
-    without depth frames."""
+    """`stepstone replay LOG.mcap [--json]`: 0 with a report; 1 with a report of what could be
+    read when the log is damaged or truncated (an `INCOMPLETE:` line says what was lost); 2 for
+    an unreadable log or one without depth frames."""
     try:
         rep = replay(ns.log)
     except LogError as e:
         print(f"stepstone replay: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except ValueError as e:
-        if str(e) != NO_DEPTH:
-            raise
+    except NoDepthError as e:
         print(f"stepstone replay: {ns.log}: {NO_DEPTH}", file=sys.stderr)
+        if e.incomplete_line:
+            print(f"stepstone replay: {e.incomplete_line}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if getattr(ns, "json", False):
         print(json.dumps(rep, indent=1))
+        if rep.get("incomplete_line"):  # stdout stays JSON
+            print(f"stepstone replay: {rep['incomplete_line']}", file=sys.stderr)
     else:
         print_report(rep)
-    return EXIT_OK
+    return EXIT_INCOMPLETE if rep.get("incomplete_line") else EXIT_OK

@@ -34,7 +34,7 @@ DEPLOY = ROOT / "deploy"
 ZENOH_DIR = DEPLOY / "zenoh"
 WAIT_S = 15.0  # upper bound of every wait; a healthy run needs well under a second
 GRACE_S = 0.5  # after the fences: time for a wrongly delivered message to show up anyway
-USERS = ("motion", "vision", "camera", "observer")
+USERS = ("motion", "vision", "camera", "observer", "operator")
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl not installed")
 
@@ -280,7 +280,8 @@ def test_committed_files_load_hold_no_secrets_and_share_one_acl() -> None:
     # a deny list keeps what a linked user sends from leaving as the vision's or camera's own
     assert set(deny_lists) == {"auth-vision-connect.json5", "auth-camera.json5"}
     for name, acl in deny_lists.items():
-        (rule,) = acl["rules"]
+        assert all(r["permission"] == "deny" for r in acl["rules"]), name  # deny lists only
+        rule = acl["rules"][0]
         assert (
             rule["permission"] == "deny"
             and rule["flows"] == ["ingress"]
@@ -290,7 +291,7 @@ def test_committed_files_load_hold_no_secrets_and_share_one_acl() -> None:
             zenoh.KeyExpr(k) for k in rule["key_exprs"]
         ]
         assert "stepstone/*/control" in rule["key_exprs"]
-        (subject,) = acl["subjects"]
+        subject = acl["subjects"][0]  # every listed user (vision's file: depth from camera only)
         assert set(subject["usernames"]) == set(USERS), name
     assert not list(ZENOH_DIR.glob("*.pem")) and not list(ZENOH_DIR.glob("users*"))
 

@@ -138,9 +138,7 @@ def test_unreadable_log_exits_2_with_a_message(
         log.write_bytes(content)
     code = main(_ns(log))
     err = capsys.readouterr().err
-    if content == b"\x89MCAP0\r\n":  # just the magic: a valid, empty (truncated) log
-        assert code == 0
-        return
+    # just the magic: nothing readable after it, an unreadable log too (issue 17)
     assert code == 2 and "stepstone analyze" in err and "Traceback" not in err
 
 

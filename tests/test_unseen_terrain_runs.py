@@ -1,0 +1,38 @@
+"""Issue 15's regression runs: seeds of every random course family walked in lockstep, each a full
+`stepstone run` (camera, vision and motion over Zenoh on loopback), two at a time through
+`stepstone eval`'s own task runner. Each must complete with every landing on its block.
+
+Per family, the first seed failed on the code before issue 15 (the cause that code gave is noted
+beside it, from `docs/2026-12-20-unseen-terrain.md`) and the second is one more.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from deploy.evaluate import Task, failure_cause, run_local
+
+pytestmark = pytest.mark.slow
+
+SEEDS: dict[str, tuple[int, int]] = {
+    "random-stones": (1, 4),  # before: stopped at step 0, no valid footstep off the platform
+    "random-moving": (9, 0),  # before: landed 8 mm off the stone that moved
+    "random-narrow": (2, 3),  # before: stopped at step 0, no valid footstep onto the beam
+    "random-stairs": (1, 2),  # before: stopped at step 0
+    "random-turn": (0, 5),  # before: stopped at step 3, no valid footstep onto the beam
+    "random-mixed": (3, 7),  # before: stopped on the first platform
+}
+
+
+@pytest.fixture(scope="module")
+def runs() -> dict[tuple[str, int], dict]:
+    tasks = [Task(c, s) for c, seeds in SEEDS.items() for s in seeds]
+    return {(r["task_course"], r["seed"]): r for r in run_local(tasks, 2, lambda r: None)}
+
+
+@pytest.mark.parametrize(("course", "seed"), [(c, s) for c, seeds in SEEDS.items() for s in seeds])
+def test_the_course_is_walked_with_every_landing_on_its_block(runs, course, seed) -> None:
+    r = runs[(course, seed)]
+    assert r["result"] == "completed", failure_cause(r)
+    assert r["failure"] is None, failure_cause(r)
+    assert all(st["block"] is not None and st["edge_margin_m"] >= 0 for st in r["steps"])
