@@ -264,6 +264,18 @@ def print_summary(s: dict) -> None:
             f"  loop {loop.get('rate_hz')} Hz: period p50 {pm.get('p50', 0):.3f} p99 {pm.get('p99', 0):.3f} ms, "
             f"compute p50 {cm.get('p50', 0):.3f} p99 {cm.get('p99', 0):.3f} ms, overruns {loop.get('overruns')} / {loop.get('ticks')}"
         )
+    cpu = s.get("cpu") or {}
+    if s.get("wall_s") is not None and cpu:
+        shares = ", ".join(
+            f"{n} {cpu[n]['core_share']:.2f}" if cpu.get(n) else f"{n} -"
+            for n in ("motion", "vision", "camera")
+        )
+        total = cpu.get("total_core_share")
+        rtf = s.get("sim_time_s", 0) / s["wall_s"] if s["wall_s"] > 0 else 0.0
+        print(
+            f"  cpu: {shares} cores; total {total if total is not None else '-'} of "
+            f"{os.cpu_count()} over {s['wall_s']:.1f} s wall ({rtf:.2f}x real time)"
+        )
     host = s.get("host")
     if host:
         policies = {x.get("sentinel", {}).get("policy", "?") for x in host.get("sentinels", [])}

@@ -62,6 +62,7 @@ from shared.bus import (
     topic_mailbox,
     topic_publisher,
 )
+from shared.cpu_usage import cpu_section, process_cpu_s
 from shared.messages import (
     BlockPose,
     Footstep,
@@ -167,6 +168,7 @@ REJECT_KINDS = (
 SIM_EPS_S = 1e-6  # [s] sim-time comparisons
 SUPPORT_DZ_M = 0.01  # [m] a top this close to a landed sole's height holds what of it lies on it
 RTT_SLACK_NS = 1_000_000  # [ns] clock-rate / rounding slack of "held longer than the round trip"
+CPU_PEERS = ("vision", "camera")  # the processes whose CPU over the walk the summary gives
 
 
 class MotionNode:
@@ -1044,7 +1046,11 @@ class MotionNode:
         )
         if self.logger:
             self.logger.log_event("start", f"{self.course.name} seed {self.ns.seed} {self.ns.mode}")
+        peers = {n: st.pid for n, (st, _) in self.board.latest().items() if n in CPU_PEERS}
+        cpu0, wall0 = self._cpu(peers), time.monotonic()
         result = lp.run(self.done, self.max_sim_s)
+        wall_s = time.monotonic() - wall0
+        cpu = cpu_section(wall_s, cpu0, self._cpu(peers))
         if result == "completed":
             result = "completed" if self.goal_reached else "stopped"
         st = lp.stats
@@ -1101,8 +1107,18 @@ class MotionNode:
                     "last_plan_failure": self.last_plan_failure,
                 },
                 "failure": self._failure(result),
+                "wall_s": round(wall_s, 4),
+                "cpu": cpu,
             },
         )
+
+    @staticmethod
+    def _cpu(peers: dict[str, int]) -> dict[str, float | None]:
+        """CPU seconds so far of motion and of each peer on this host (None elsewhere)."""
+        out: dict[str, float | None] = {"motion": process_cpu_s()}
+        for name in CPU_PEERS:
+            out[name] = process_cpu_s(peers[name], name) if name in peers else None
+        return out
 
     def _failure(self, result: str) -> dict | None:
         """Why the run did not complete, for `stepstone eval`: the kind, the reason, where the feet

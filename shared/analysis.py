@@ -290,6 +290,8 @@ def analyze_run(run: RunData) -> dict[str, Any]:
         "maps": len(run.map_summaries),
         "events": run.events,
         "result": (run.summary or {}).get("result"),
+        "wall_s": (run.summary or {}).get("wall_s"),
+        "cpu": (run.summary or {}).get("cpu"),
         "summary": run.summary,
     }
     if run.summary is not None:
@@ -308,6 +310,21 @@ def _fmt(v: Any, nd: int = 3) -> str:
     if isinstance(v, float):
         return f"{v:.{nd}f}"
     return str(v)
+
+
+def _cpu_lines(wall_s: float | None, cpu: dict | None) -> list[str]:
+    """The summary's `wall_s` and `cpu` (user + system CPU over the walk, per process)."""
+    if wall_s is None or not cpu:
+        return []
+    lines = [
+        f"cpu over the walk ({wall_s:.2f} s wall): total {_fmt(cpu.get('total_core_share'))} cores"
+    ]
+    for name, c in cpu.items():
+        if isinstance(c, dict):
+            lines.append(f"  {name:8s} {c['cpu_s']:8.2f} s  {c['core_share']:.3f} cores")
+        elif c is None:
+            lines.append(f"  {name:8s} not measured (another host)")
+    return lines
 
 
 def format_report(r: dict[str, Any]) -> str:
@@ -343,6 +360,7 @@ def format_report(r: dict[str, Any]) -> str:
     for key in ("period_ms", "compute_ms", "slack_ms"):
         s = lp[key]
         lines.append(f"  {key:12s} p50 {s['p50']:.3f}  p99 {s['p99']:.3f}  max {s['max']:.3f}")
+    lines.extend(_cpu_lines(r.get("wall_s"), r.get("cpu")))
     ms = r["mid_swing"]
     lines.append(
         f"mid-swing landing changes: {ms['n']}"

@@ -92,6 +92,8 @@ def _bench(ns: argparse.Namespace) -> int:
         kwargs = {"seed": ns.seed}
         if ns.n:
             kwargs["n"] = ns.n
+        if name == "mapping" and ns.reference:
+            kwargs["reference"] = True
         if not ns.json:
             print(f"bench {name} ...", file=sys.stderr, flush=True)
         out[name] = getattr(importlib.import_module(mod), fn)(**kwargs)
@@ -350,6 +352,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("-n", type=int, default=None, help="samples (default: each benchmark's own)")
+    s.add_argument(
+        "--reference",
+        action="store_true",
+        help="mapping: also run the plain open3d pipeline on the same frames, and the ratio",
+    )
     s.set_defaults(func=_bench)
     return p
 

@@ -110,3 +110,14 @@ def test_bench_loop_json(capsys):
     d = json.loads(capsys.readouterr().out)
     e = d["loop"]
     assert e["n"] == 400 and 0 < e["p50_ms"] <= e["p99_ms"]
+
+
+def test_bench_mapping_reference_times_both_pipelines_on_the_same_frames(capsys):
+    """Issue 16.5: `bench mapping --reference` gives the open3d pipeline's p50 and the ratio."""
+    assert cli_main(["bench", "mapping", "--reference", "--json", "-n", "3"]) == 0
+    e = json.loads(capsys.readouterr().out)["mapping"]
+    assert e["n"] == 3 and e["reference_p50_ms"] > 0 and "segment_plane" in e["reference"]
+    assert e["ratio_to_reference"] == round(e["p50_ms"] / e["reference_p50_ms"], 4)
+    # without the flag the reference is not run
+    assert cli_main(["bench", "mapping", "--json", "-n", "2"]) == 0
+    assert "reference_p50_ms" not in json.loads(capsys.readouterr().out)["mapping"]

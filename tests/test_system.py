@@ -241,6 +241,17 @@ def _walk(tmp_path, course: str, seed: int) -> dict:
     return doc
 
 
+def assert_cpu_section(doc: dict) -> None:
+    """Issue 16.1: the walk's wall time and each process's CPU over it, all three on this host."""
+    wall, cpu = doc["wall_s"], doc["cpu"]
+    assert wall > 0 and cpu["measured"] == ["motion", "vision", "camera"]
+    for name in cpu["measured"]:
+        c = cpu[name]
+        assert c["cpu_s"] > 0 and c["core_share"] == pytest.approx(c["cpu_s"] / wall, abs=1e-4)
+    total = sum(cpu[n]["cpu_s"] for n in cpu["measured"])
+    assert cpu["total_core_share"] == pytest.approx(total / wall, abs=1e-3)
+
+
 def test_stepping_stones_completes_with_every_sole_on_a_stone(tmp_path):
     """Paper VII-A in the closed loop: 3 m of stones, 0.3 m apart per footstep, >= 0.3 m/s."""
     doc = _walk(tmp_path, "stepping-stones", 0)
@@ -253,6 +264,7 @@ def test_stepping_stones_completes_with_every_sole_on_a_stone(tmp_path):
     # one host, one clock: the link is each answer's own way, measured, not half a round trip
     link = doc["motion"]["link"]
     assert link["method"] == "one_clock" and link["one_clock_n"] == doc["latency_ms"]["link"]["n"]
+    assert_cpu_section(doc)
 
 
 def test_a_realtime_run_reports_its_latencies_and_the_hosts_stalls(tmp_path):
@@ -280,6 +292,8 @@ def test_a_realtime_run_reports_its_latencies_and_the_hosts_stalls(tmp_path):
         assert set(model) == {"link", "replan"}
         assert all(math.isfinite(v) and v >= 0 for v in model.values())
     assert "host: stalled" in p.stdout
+    assert_cpu_section(doc)
+    assert "  cpu: motion " in p.stdout
 
 
 def _can_shift_the_clock() -> str | None:

@@ -149,6 +149,10 @@ def test_main_json_and_text(walk: tuple[Path, dict], capsys: pytest.CaptureFixtu
     assert main(_ns(walk[0])) == 0
     text = capsys.readouterr().out
     assert "mid-swing landing changes: 1" in text and "agrees with /summary: yes" in text
+    # issue 16.1: the walk's wall time and CPU per process, as the summary gives them
+    assert out["wall_s"] == 2.0 and out["cpu"]["total_core_share"] == 0.625
+    assert "cpu over the walk (2.00 s wall): total 0.625 cores" in text
+    assert "vision       0.75 s  0.375 cores" in text and "camera   not measured" in text
 
 
 def test_plots_are_produced(walk: tuple[Path, dict], tmp_path: Path) -> None:

@@ -281,6 +281,14 @@ def write_fake_walk(
             "ticks": n_ticks,
         },
         "log": str(path),
+        "wall_s": 2.0,
+        "cpu": {
+            "motion": {"cpu_s": 0.5, "core_share": 0.25},
+            "vision": {"cpu_s": 0.75, "core_share": 0.375},
+            "camera": None,
+            "total_core_share": 0.625,
+            "measured": ["motion", "vision"],
+        },
     }
     lg.log_summary(summary, sim_time_s=duration_s)
     stats = lg.close()

@@ -1,0 +1,54 @@
+"""CPU seconds of the pipeline's processes over a walk, and the summary's `cpu` section (issue 16).
+
+A process's user + system CPU seconds come from `time.process_time()` for itself and from
+`/proc/<pid>/stat` for a peer on the same host (its heartbeat names its pid); a peer on another
+host, or whose pid no longer shows its role, is `None`."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Mapping
+from pathlib import Path
+
+_CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def process_cpu_s(pid: int | None = None, role: str | None = None) -> float | None:
+    """User + system CPU seconds of `pid` (None: this process). With `role`, None unless the
+    pid's command line names it (a pid on another host's numbering, or reused, is not counted)."""
+    if pid is None:
+        return time.process_time()
+    if pid <= 0:
+        return None
+    try:
+        if role is not None:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            if role.encode() not in argv:
+                return None
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = stat.rsplit(")", 1)[1].split()  # after the command name, which may hold spaces
+    return (int(fields[11]) + int(fields[12])) / _CLK_TCK  # utime, stime: fields 14 and 15
+
+
+def cpu_section(
+    wall_s: float, start: Mapping[str, float | None], end: Mapping[str, float | None]
+) -> dict:
+    """{"<process>": {"cpu_s", "core_share"} or None, ..., "total_core_share"}: each process's CPU
+    seconds between `start` and `end` over the walk's wall time; the total counts the processes
+    measured (`"measured"` lists them)."""
+    out: dict = {}
+    measured: list[str] = []
+    for name in start:
+        a, b = start[name], end.get(name)
+        if a is None or b is None or b < a or wall_s <= 0:
+            out[name] = None
+            continue
+        out[name] = {"cpu_s": round(b - a, 4), "core_share": round((b - a) / wall_s, 4)}
+        measured.append(name)
+    total = sum(out[n]["cpu_s"] for n in measured)
+    out["total_core_share"] = round(total / wall_s, 4) if wall_s > 0 and measured else None
+    out["measured"] = measured
+    return out

@@ -1,0 +1,53 @@
+"""shared/cpu_usage.py: CPU seconds of this process and of a peer named by its pid and role."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from shared.cpu_usage import cpu_section, process_cpu_s
+
+SPIN = "import sys\nx = 0\nfor i in range(3_000_000): x += i\nprint('done', flush=True)\nsys.stdin.read()"
+
+
+def test_a_peer_is_counted_only_under_its_role():
+    p = subprocess.Popen(
+        [sys.executable, "-c", SPIN, "vision"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert p.stdout.readline().strip() == "done"  # it has spent CPU on its loop
+        used = process_cpu_s(p.pid, "vision")
+        assert used is not None and used > 0
+        assert process_cpu_s(p.pid) >= used  # without a role: any pid
+        assert process_cpu_s(p.pid, "camera") is None  # that pid is not a camera
+    finally:
+        p.communicate("")
+    assert process_cpu_s(p.pid, "vision") is None  # gone
+    assert process_cpu_s(0) is None and process_cpu_s(-4) is None
+
+
+def test_this_process_counts_its_own_work():
+    a = process_cpu_s()
+    sum(i * i for i in range(2_000_000))
+    assert process_cpu_s() > a
+
+
+def test_cpu_section_divides_by_the_walls_time_and_skips_the_unmeasured():
+    s = cpu_section(
+        4.0,
+        {"motion": 1.0, "vision": 10.0, "camera": None},
+        {"motion": 2.0, "vision": 12.0, "camera": 3.0},
+    )
+    assert s["motion"] == {"cpu_s": 1.0, "core_share": 0.25}
+    assert s["vision"] == {"cpu_s": 2.0, "core_share": 0.5}
+    assert s["camera"] is None and s["measured"] == ["motion", "vision"]
+    assert s["total_core_share"] == pytest.approx(0.75)
+    # a pid whose counter went backwards (reused) is not a measurement
+    s = cpu_section(4.0, {"motion": 5.0}, {"motion": 1.0})
+    assert s["motion"] is None and s["total_core_share"] is None
+    assert cpu_section(0.0, {"motion": 1.0}, {"motion": 2.0})["motion"] is None
