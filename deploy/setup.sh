@@ -14,7 +14,7 @@ if [ ! -x .venv/bin/python ]; then
   $PY -m venv .venv
 fi
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e '.[dev]'
+.venv/bin/python -m pip install -q -e '.[dev,cluster]'
 .venv/bin/python -c "import open3d, mujoco, zenoh, osqp, mcap, msgpack, numba" \
   || { echo "setup: an installed package does not import" >&2; exit 1; }
 touch .venv/.installed
