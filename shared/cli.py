@@ -277,6 +277,12 @@ def build_parser() -> argparse.ArgumentParser:
     bus_args(s)
     s.set_defaults(func=_lazy("sim.camera_node"))
 
+    s = sub.add_parser("stop", help="an operator's stop: motion finishes its step and stands")
+    s.add_argument("--reason", default="operator stop", help="logged with the stop")
+    s.add_argument("--sender", default=None, help="the name logged (default operator@user@host)")
+    bus_args(s)
+    s.set_defaults(func=_lazy("deploy.operator"))
+
     s = sub.add_parser("soak", help="long realtime walk: memory growth, overrun rate, log rotation")
     s.add_argument("--minutes", type=float, default=10.0, help="wall-clock walking time [min]")
     s.add_argument(

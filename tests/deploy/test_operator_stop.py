@@ -103,9 +103,17 @@ def test_an_operator_stop_mid_walk_stands_the_robot_and_names_the_sender(tmp_pat
                 break
             time.sleep(0.2)
         assert stepped is not None, logs["motion"].read_text()[-2000:]
-        for k in range(3):  # DROP congestion control: say it three times
-            ctl.put(_control(k + 1, "operator-test"))
-            time.sleep(0.05)
+        # the operator's command line (deploy/operator.py), linked to motion's listener
+        stop = subprocess.run(
+            [*CLI, "stop", "--connect", f"tcp/127.0.0.1:{ports['motion']}", "--robot", robot]
+            + ["--sender", "operator-test", "--reason", "test"],
+            capture_output=True,
+            text=True,
+            env=ENV,
+            cwd=ROOT,
+            timeout=60,
+        )
+        assert stop.returncode == 0 and "sent a stop" in stop.stdout, stop.stderr[-2000:]
         rc = procs["motion"].wait(120)
         # the stop is motion's: vision and camera wait for a shutdown
         alive = {n: procs[n].poll() is None for n in ("vision", "camera")}
