@@ -51,6 +51,7 @@ from sim.camera_node import (
 from sim.course import Block, Course, load_course, sole_corners
 from vision_pc.alignment import FrameAlignment, alignment_from_frame
 from vision_pc.depth import pose_matrix
+from vision_pc.grid import ground_truth_map
 from vision_pc.node import (
     MapEntry,
     PlanTimings,
@@ -65,6 +66,7 @@ from vision_pc.node import (
     plan_request_from_msg,
     planner_seed,
     target_hidden_by_swing,
+    target_unobserved,
 )
 from vision_pc.planner import Footstep as PlanFootstep
 from vision_pc.planner import Plan
@@ -460,6 +462,56 @@ def test_a_target_hidden_by_the_swing_foot_is_trusted_only_if_the_rest_is_ground
     assert not target_hidden_by_swing(moved, pose, tuple(foot))
     # a foot far from the line of sight hides nothing
     assert not target_hidden_by_swing(near, pose, (x - 0.6, y + 0.3, z + 0.05))
+
+
+def test_a_target_partly_out_of_view_is_trusted_only_while_what_is_seen_of_it_holds(
+    rendered: dict,
+) -> None:
+    """Trust the hidden, believe the visible: a landing the camera sees only in part (here the
+    image ends across its sole) is kept while the part in view still lies on its stone, and not
+    once that part shows the stone moved; one seen whole is the map's to judge."""
+    course, cfg, frames = rendered["course"], rendered["cfg"], rendered["frames"]
+    near = map_frame(frames[1], cfg.mapping, time.monotonic_ns)  # s5 in place
+    moved = map_frame(frames[2], cfg.mapping, time.monotonic_ns)  # s5 shifted 8 cm
+    _, x, y, z, yaw = course.footholds[4]  # the landing on s5
+    pose = (x, y, z, yaw)
+    assert not target_unobserved(near, pose, None)  # seen whole: the map judges it
+    # the image cut so that its border crosses the sole: some of it unseen, the rest on s5
+    k = near.intrinsics
+    R, t = near.T_world_cam[:3, :3], near.T_world_cam[:3, 3]
+    toe_heel = np.array([[x + d * math.cos(yaw), y + d * math.sin(yaw), z] for d in (-0.11, 0.11)])
+    pc = (toe_heel - t) @ R
+    v = k.fy * pc[:, 1] / pc[:, 2] + k.cy  # image rows of heel and toe
+    cut = dataclasses.replace(k, height=int(round(v.mean())))
+    cut_near = dataclasses.replace(near, intrinsics=cut)
+    cut_moved = dataclasses.replace(moved, intrinsics=cut)
+    assert target_unobserved(cut_near, pose, None)
+    assert not target_unobserved(cut_moved, pose, None)  # what is seen shows the stone moved
+    # wholly out of view (the image ends above it): nothing seen contradicts it
+    gone = dataclasses.replace(near, intrinsics=dataclasses.replace(k, height=int(min(v)) - 20))
+    assert target_unobserved(gone, pose, None)
+
+
+def test_a_partly_seen_target_at_the_very_edge_of_its_stone_is_not_trusted(rendered: dict) -> None:
+    """What is seen of a trusted target must hold a centimetre beyond its sole: a stone that moved
+    under it so that the sole's seen side now ends at the stone's edge is re-planned (a random
+    moving stone's landing, kept so, was measured 0.7 mm over the edge)."""
+    course, cfg, frames = rendered["course"], rendered["cfg"], rendered["frames"]
+    near = map_frame(frames[1], cfg.mapping, time.monotonic_ns)
+    _, x, y, z, _ = course.footholds[4]
+    stone = Block("st", (x, y, z - 0.05), (0.30, 0.25, 0.1), 0.0)
+    grid = ground_truth_map([stone], (x - 0.5, y, 0.0), (0.0, 1.0), (-0.5, 0.5), 0.01)
+    k = near.intrinsics
+    R, t = near.T_world_cam[:3, :3], near.T_world_cam[:3, 3]
+    v = k.fy * ((np.array([x, y, z]) - t) @ R)[1] / ((np.array([x, y, z]) - t) @ R)[2] + k.cy
+    entry = dataclasses.replace(
+        near, grid=grid, intrinsics=dataclasses.replace(k, height=int(round(v)))
+    )  # the image ends across the stone's middle: a centred sole is half seen
+    room = (0.25 - 0.13) / 2  # from the sole's side to the stone's, centred
+    assert target_unobserved(entry, (x, y, z, 0.0), None)
+    assert target_unobserved(entry, (x, y + room - 0.02, z, 0.0), None)  # 2 cm to the edge
+    assert not target_unobserved(entry, (x, y + room - 0.004, z, 0.0), None)  # 4 mm
+    assert not target_unobserved(entry, (x, y + room + 0.01, z, 0.0), None)  # over it
 
 
 # ---------------------------------------------------------------------------------------------

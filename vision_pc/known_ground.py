@@ -87,9 +87,12 @@ def _extended_back(grid: SteppableMap, soles: Sequence[Sequence[float]]) -> Step
     )
 
 
-def with_soles(grid: SteppableMap, soles: Sequence[Sequence[float]]) -> SteppableMap:
+def with_soles(
+    grid: SteppableMap, soles: Sequence[Sequence[float]], grow_m: float = 0.0
+) -> SteppableMap:
     """`grid` with the soles (x, y, z, yaw) on it (a new map, grown behind its near edge to hold
-    them where needed; `grid` itself when they add nothing)."""
+    them where needed; `grid` itself when they add nothing). `grow_m` fills each sole that much
+    larger: a foothold to plan on again must pass the validity test's margins where it is known."""
     if grid.region.size == 0 or not soles:
         return grid
     grid = _extended_back(grid, soles)
@@ -98,7 +101,7 @@ def with_soles(grid: SteppableMap, soles: Sequence[Sequence[float]]) -> Steppabl
     normals = {r.id: r.normal for r in grid.regions}
     changed = False
     for x, y, z, yaw in soles:
-        cells = _sole_mask(grid, x, y, yaw, 0.0) & (region < 0)
+        cells = _sole_mask(grid, x, y, yaw, grow_m) & (region < 0)
         if not cells.any():
             continue
         ring = _sole_mask(grid, x, y, yaw, JOIN_RING_M)
@@ -106,7 +109,7 @@ def with_soles(grid: SteppableMap, soles: Sequence[Sequence[float]]) -> Steppabl
         if near.any():
             ids, counts = np.unique(region[near], return_counts=True)
             rid = int(ids[np.argmax(counts)])
-            cells = _hull_mask(grid, (x, y, yaw), region == rid) & (region < 0)
+            cells = (_hull_mask(grid, (x, y, yaw), region == rid) | cells) & (region < 0)
         else:
             rid, next_id = next_id, next_id + 1
             normals[rid] = (0.0, 0.0, 1.0)

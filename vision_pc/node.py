@@ -38,7 +38,7 @@ import numpy as np
 
 from shared import messages as msgs
 from shared.config import load
-from sim.course import Course
+from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M, Course
 from vision_pc.alignment import (
     FrameAlignment,
     alignment_from_frame,
@@ -54,6 +54,8 @@ from vision_pc.planner import warm_up as planner_warm_up
 
 PROCESS = "vision"
 DEPTH_SCALE_M = 0.001  # DepthFrame.depth is uint16 millimetres
+TRUST_MARGIN_M = 0.01  # [m] a trusted target's visible part must hold this far beyond its sole
+KNOWN_GROW_M = 0.025  # [m] a known foothold is filled this much larger: the validity margins (2 cm)
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
 
@@ -406,6 +408,57 @@ def _sole_points(
     return np.stack([x + c * uu - s_ * vv, y + s_ * uu + c * vv, np.full(uu.shape, z)], -1)
 
 
+def _hidden_by_foot(
+    entry: MapEntry,
+    pts: np.ndarray,
+    yaw: float,
+    swing_pos: tuple[float, float, float],
+    foot_half_m: tuple[float, float, float],
+) -> np.ndarray:
+    """Which of `pts` the swing foot (a box at `swing_pos`, turned by `yaw`) hides from the camera."""
+    sx, sy, sz = (float(v) for v in swing_pos)
+    cam = entry.T_world_cam[:3, 3]
+    # the segment camera -> point in the foot box's frame (axes along the target's yaw)
+    c, s_ = math.cos(yaw), math.sin(yaw)
+    rot = np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]])
+    hx, hy, hz = foot_half_m
+    centre = np.array([sx, sy, sz + hz])
+    o = rot @ (cam - centre)
+    d = (pts - cam) @ rot.T
+    half = np.array([hx, hy, hz])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t0 = (-half - o) / d
+        t1 = (half - o) / d
+    lo = np.nanmax(np.minimum(t0, t1), axis=1)
+    hi = np.nanmin(np.maximum(t0, t1), axis=1)
+    return (lo <= hi) & (hi > 0.0) & (lo < 0.98)
+
+
+def _in_image(entry: MapEntry, pts: np.ndarray, margin_px: float) -> np.ndarray:
+    """Which of `pts` project into the map's image at least `margin_px` inside its border."""
+    R, t = entry.T_world_cam[:3, :3], entry.T_world_cam[:3, 3]
+    pc = (pts - t) @ R  # world -> optical frame (x right, y down, z forward)
+    k = entry.intrinsics
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = k.fx * pc[:, 0] / pc[:, 2] + k.cx
+        v = k.fy * pc[:, 1] / pc[:, 2] + k.cy
+    return (
+        (pc[:, 2] > 0.05)
+        & (u >= margin_px)
+        & (u <= k.width - 1 - margin_px)
+        & (v >= margin_px)
+        & (v <= k.height - 1 - margin_px)
+    )
+
+
+def _visible_part_holds(entry: MapEntry, pts: np.ndarray, z: float) -> bool:
+    """Every one of `pts` (seen by the camera) lies on one steppable region at height `z`."""
+    if len(pts) == 0:
+        return True
+    rid, h, _ = entry.grid.query(pts[:, :2])
+    return bool((rid >= 0).all() and (rid == rid[0]).all() and np.all(np.abs(h - z) < 0.03))
+
+
 def target_hidden_by_swing(
     entry: MapEntry,
     target: tuple[float, float, float, float],
@@ -427,30 +480,35 @@ def target_hidden_by_swing(
     if entry.T_world_cam is None or entry.intrinsics is None:
         return False
     x, y, z, yaw = (float(v) for v in target)
-    sx, sy, sz = (float(v) for v in swing_pos)
     pts = _sole_points(x, y, z, yaw)
-    cam = entry.T_world_cam[:3, 3]
-    # the segment camera -> point in the foot box's frame (axes along the target's yaw)
-    c, s_ = math.cos(yaw), math.sin(yaw)
-    rot = np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]])
-    hx, hy, hz = foot_half_m
-    centre = np.array([sx, sy, sz + hz])
-    o = rot @ (cam - centre)
-    d = (pts - cam) @ rot.T
-    half = np.array([hx, hy, hz])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t0 = (-half - o) / d
-        t1 = (half - o) / d
-    lo = np.nanmax(np.minimum(t0, t1), axis=1)
-    hi = np.nanmin(np.maximum(t0, t1), axis=1)
-    hidden = (lo <= hi) & (hi > 0.0) & (lo < 0.98)
-    if not hidden.any():
+    hidden = _hidden_by_foot(entry, pts, yaw, swing_pos, foot_half_m)
+    return bool(hidden.any()) and _visible_part_holds(entry, pts[~hidden], z)
+
+
+def target_unobserved(
+    entry: MapEntry,
+    target: tuple[float, float, float, float],
+    swing_pos: tuple[float, float, float] | None,
+    *,
+    border_px: float = 6.0,
+    foot_half_m: tuple[float, float, float] = (0.15, 0.10, 0.08),
+) -> bool:
+    """Whether the planner should trust the landing target rather than this map: part of its sole
+    is unobserved (outside the image, or within `border_px` of its border where the raster thins,
+    or hidden by the swing foot) and every part the camera does see still lies on one steppable
+    region at the target's height. Trust the hidden, believe the visible: a stone that moved while
+    the target was leaving the view (late in a swing the camera loses the ground just ahead of the
+    torso) shows its shifted edge on the part still in view, and is not trusted."""
+    if entry.T_world_cam is None or entry.intrinsics is None:
         return False
-    vis = pts[~hidden]
-    if len(vis) == 0:
-        return True
-    rid, h, _ = entry.grid.query(vis[:, :2])
-    return bool((rid >= 0).all() and (rid == rid[0]).all() and np.all(np.abs(h - z) < 0.03))
+    x, y, z, yaw = (float(v) for v in target)
+    # the sole a margin larger: a visible part at the stone's very edge already shows it moved
+    sole = (SOLE_LENGTH_M + 2 * TRUST_MARGIN_M, SOLE_WIDTH_M + 2 * TRUST_MARGIN_M)
+    pts = _sole_points(x, y, z, yaw, nx=9, ny=5, sole=sole)
+    unseen = ~_in_image(entry, pts, border_px)
+    if swing_pos is not None:
+        unseen |= _hidden_by_foot(entry, pts, yaw, swing_pos, foot_half_m)
+    return bool(unseen.any()) and _visible_part_holds(entry, pts[~unseen], z)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -634,14 +692,20 @@ class VisionCore:
             return None
         return max(0.0, (self.pending.deadline_ns - self._clock()) * 1e-9)
 
-    def _grid_with_soles(self, entry: MapEntry, mreq: msgs.PlanRequest) -> SteppableMap:
-        """The entry's map with the soles on the ground in it (vision_pc/known_ground.py), once
-        per map and stance."""
+    def _grid_with_soles(
+        self, entry: MapEntry, mreq: msgs.PlanRequest, known: tuple = ()
+    ) -> SteppableMap:
+        """The entry's map with the soles on the ground in it and the `known` footholds (x, y, z,
+        yaw) added where it cannot see (vision_pc/known_ground.py), once per map and stance."""
         feet = [mreq.stance] + ([mreq.other_foot] if mreq.other_foot is not None else [])
-        soles = tuple((f.x, f.y, f.z, f.yaw) for f in feet)
+        soles = tuple((f.x, f.y, f.z, f.yaw) for f in feet) + tuple(known)
         if self._soled and self._soled[0] is entry and self._soled[1] == soles:
             return self._soled[2]
-        grid = with_soles(entry.grid, soles)
+        # the known footholds first: a sole the camera cannot see join to then finds its plane
+        grid = (
+            with_soles(entry.grid, soles[len(feet) :], grow_m=KNOWN_GROW_M) if known else entry.grid
+        )
+        grid = with_soles(grid, soles[: len(feet)])
         self._soled = (entry, soles, grid)
         return grid
 
@@ -662,32 +726,35 @@ class VisionCore:
                 if (
                     preq.swing is not None
                     and t is not None
-                    and (
-                        not footprint_in_view(entry, t.x, t.y, t.z, t.yaw)
-                        or (
-                            mreq.swing_pos is not None
-                            and target_hidden_by_swing(
-                                entry, (t.x, t.y, t.z, t.yaw), mreq.swing_pos
-                            )
-                        )
-                    )
+                    and target_unobserved(entry, (t.x, t.y, t.z, t.yaw), mreq.swing_pos)
                 ):
                     preq = dataclasses.replace(
                         preq, swing=dataclasses.replace(preq.swing, trusted=True)
                     )
-                grid = self._grid_with_soles(entry, mreq)
+                hinted = plan_hint(self._last_plan, preq)
+                # footholds planned on earlier maps that this one cannot see all of, while what
+                # it does see of them still holds: ground known from before (trust the hidden,
+                # believe the visible), so a plan keeps a way it found when it comes close
+                known = tuple(
+                    h[1:5]
+                    for h in hinted.hint
+                    if target_unobserved(entry, tuple(h[1:5]), mreq.swing_pos)
+                )
+                grid = self._grid_with_soles(entry, mreq, known)
                 memo = self._memo
                 if memo is not None and memo[0] is grid and memo[1] == preq:
                     plan = memo[2]  # the same question on the same map: the same answer
                 else:
-                    plan = self.planner.plan(grid, plan_hint(self._last_plan, preq))
+                    plan = self.planner.plan(grid, hinted)
                     self._memo = (grid, preq, plan)
                 if plan.found:
                     self._last_plan = plan
                 dump_dir = os.environ.get("STEPSTONE_DUMP_FAILED")
-                if plan.reason and dump_dir:
+                if dump_dir and (
+                    plan.reason or len(plan.footsteps) < self.planner_cfg.max_footsteps
+                ):
                     with open(f"{dump_dir}/fail-{req.seq}.pkl", "wb") as fh:
-                        pickle.dump((req, preq, entry), fh)
+                        pickle.dump((req, hinted, entry), fh)
                 self.frame_offset_m = entry.align.offset_m
                 plan = plan_to_motion(plan, entry.align, req.target)
             except Exception as e:  # noqa: BLE001 - never let one request kill the process

@@ -88,6 +88,24 @@ def test_what_the_camera_sees_is_never_overwritten_and_nothing_added_is_a_no_op(
     assert with_soles(grid, ()) is grid
 
 
+def test_a_known_foothold_the_camera_sees_only_in_part_stays_steppable():
+    """Close to a stone the camera keeps only its far 0.17 m: too short for a 0.22 m sole. The
+    foothold planned on it from further back, filled onto the map as known ground a validity
+    margin larger, joins the stone's plane, and a landing there is valid again."""
+    stone = slab("s", 0.12, 0.0, 0.30, 0.25, top=0.05)
+    grid = camera_view([PLATFORM, stone], (0.0, 0.0, 0.0))
+    x, y, yaw = np.array([0.12]), np.array([0.0]), np.array([0.0])
+    assert not footprints(prepare_map(grid), x, y, yaw)[0][0]
+    bare = with_soles(grid, ((0.12, 0.0, 0.05, 0.0),))  # the sole alone fails the margins
+    assert not footprints(prepare_map(bare), x, y, yaw)[0][0]
+    known = with_soles(grid, ((0.12, 0.0, 0.05, 0.0),), grow_m=0.025)
+    ok, rid, z, _ = footprints(prepare_map(known), x, y, yaw)
+    seen, _, _ = grid.query(np.array([[0.2, 0.0]]))
+    assert ok[0] and z[0] == pytest.approx(0.05) and rid[0] == seen[0]
+    pit, _, _ = known.query(np.array([[-0.06, 0.0]]))  # beyond the grown sole nothing is added
+    assert pit[0] == -1
+
+
 # ---------------------------------------------------------------------------------------------
 # hints: a re-plan keeps the way it found
 
