@@ -15,12 +15,12 @@ from deploy.evaluate import Task, failure_cause, run_local
 pytestmark = pytest.mark.slow
 
 SEEDS: dict[str, tuple[int, int]] = {
-    "random-stones": (1, 4),  # before: stopped at step 0, no valid footstep off the platform
-    "random-moving": (9, 0),  # before: landed 8 mm off the stone that moved
+    "random-stones": (1, 4),  # before: stopped at step 2, no valid footstep off the platform
+    "random-moving": (9, 2),  # before: stopped at step 0, no valid footstep off the platform
     "random-narrow": (2, 3),  # before: stopped at step 0, no valid footstep onto the beam
-    "random-stairs": (1, 2),  # before: stopped at step 0
-    "random-turn": (0, 5),  # before: stopped at step 3, no valid footstep onto the beam
-    "random-mixed": (3, 7),  # before: stopped on the first platform
+    "random-stairs": (0, 1),  # before: stopped at step 0, no valid footstep
+    "random-turn": (0, 5),  # before: stopped at step 0, no valid footstep
+    "random-mixed": (3, 7),  # before: stopped at step 17, 4.6 m in, no valid footstep
 }
 
 

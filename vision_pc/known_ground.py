@@ -6,8 +6,8 @@ Beyond the paper (§IV maps each frame on its own): the head camera sees the gro
 and the only footsteps the map offers are a jump past the edge. The soles on the ground are
 steppable for certain, and a plane the camera sees right in front of a sole at the sole's height
 is the plane it stands on: `with_soles` fills the convex hull of the sole and the cells of that
-region within `JOIN_REACH_M` of it (the plane continues between them), or the sole alone when no
-visible region continues it. Each sole joins only its own region, so a gap between two stones
+region within `JOIN_REACH_M` of it (the plane continues between them) as far as `JOIN_RING_M`
+around the sole, or the sole alone when no visible region continues it. Each sole joins only its own region, so a gap between two stones
 the feet stand on is never bridged. Only cells the frame left unknown are filled: what the camera
 sees always wins.
 """
@@ -109,7 +109,10 @@ def with_soles(
         if near.any():
             ids, counts = np.unique(region[near], return_counts=True)
             rid = int(ids[np.argmax(counts)])
-            cells = (_hull_mask(grid, (x, y, yaw), region == rid) | cells) & (region < 0)
+            # the hull only as far as the ring: the plane is joined where it touches the sole,
+            # never across a gap to another stone that moved (or shows noise) next to it
+            hull = _hull_mask(grid, (x, y, yaw), region == rid) & ring
+            cells = (hull | cells) & (region < 0)
         else:
             rid, next_id = next_id, next_id + 1
             normals[rid] = (0.0, 0.0, 1.0)

@@ -76,6 +76,29 @@ def test_a_gap_between_the_stones_under_each_foot_is_never_bridged():
     assert list(gap) == [-1, -1, -1]
 
 
+def test_a_stone_next_to_the_stance_sole_is_joined_only_where_it_touches():
+    """The stance stone out of view, the next stone 5 cm ahead at nearly its height, and a few noisy
+    cells of it within the join ring (a moved stone's blurred back edge): the sole joins that region
+    only within the ring, so the rest of the gap stays unknown and a landing over it stays invalid
+    (the hull to the stone's far cells once bridged it: moving-stone-12 seed 4 landed 1.5 cm over)."""
+    b = slab("b", 0.40, 0.0, 0.30, 0.25, top=0.007)  # x 0.25..0.55
+    grid = ground_truth_map([b], (0.0, 0.0, 0.0), (0.0, 1.0), (-0.5, 0.5), 0.01)
+    noise = grid.world_to_map(np.array([[0.225, y] for y in np.arange(-0.09, -0.02, 0.01)]))
+    region, height = grid.region.copy(), grid.height.copy()
+    for u, v in noise:  # map-frame metres -> cells
+        i, j = int((v - grid.y_min_m) / 0.01), int((u - grid.x_min_m) / 0.01)
+        region[i, j], height[i, j] = region[grid.region >= 0][0], 0.007
+    grid = type(grid).from_labels(region, height, 0.01, grid.pose_world, grid.x_min_m, grid.y_min_m)
+    stance = (0.09, -0.06, 0.0, 0.0)  # front edge at x = 0.20
+    known = with_soles(grid, (stance,))
+    gap, _, _ = known.query(np.array([[0.24, -0.06], [0.245, 0.0]]))
+    assert list(gap) == [-1, -1]
+    landing = footprints(prepare_map(known), np.array([0.345]), np.array([-0.03]), np.array([0.0]))
+    assert not landing[0][0]  # its heel at 0.235, over the gap
+    inside = footprints(prepare_map(known), np.array([0.40]), np.array([0.0]), np.array([0.0]))
+    assert inside[0][0]
+
+
 def test_what_the_camera_sees_is_never_overwritten_and_nothing_added_is_a_no_op():
     stone = slab("s", 0.3, 0.0, 0.3, 0.25, top=0.05)
     grid = camera_view([PLATFORM, stone], (-0.26, 0.0, 0.0))
