@@ -16,7 +16,7 @@ pytestmark = pytest.mark.slow
 
 SEEDS: dict[str, tuple[int, int]] = {
     "random-stones": (1, 4),  # before: stopped at step 2, no valid footstep off the platform
-    "random-moving": (9, 2),  # before: stopped at step 0, no valid footstep off the platform
+    "random-moving": (9, 3),  # before: stopped at step 0, no valid footstep off the platform
     "random-narrow": (2, 3),  # before: stopped at step 0, no valid footstep onto the beam
     "random-stairs": (0, 1),  # before: stopped at step 0, no valid footstep
     "random-turn": (0, 5),  # before: stopped at step 0, no valid footstep
