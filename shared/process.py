@@ -32,6 +32,7 @@ starts any process.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import math
@@ -42,7 +43,7 @@ import tempfile
 import threading
 import time
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -263,6 +264,20 @@ class ProcessShell:
         self.request_stop(signal.Signals(signum).name)
         if self._starting:
             self._starting = False  # once: a second signal while leaving only sets `stop`
+            raise StartupInterrupted(self.stop_reason)
+
+    @contextlib.contextmanager
+    def uninterrupted(self) -> Iterator[None]:
+        """A start-up step a signal must not cut short: bus declarations start native threads, and
+        StartupInterrupted raised into `Thread.start` leaves one half-started (a traceback at exit).
+        A signal inside only sets `stop`; StartupInterrupted is raised once the step is done."""
+        starting, self._starting = self._starting, False
+        try:
+            yield
+        finally:
+            self._starting = starting
+        if starting and self.stop.is_set():
+            self._starting = False
             raise StartupInterrupted(self.stop_reason)
 
     def request_stop(self, reason: str) -> None:

@@ -159,11 +159,12 @@ def main(ns: argparse.Namespace) -> int:
         camera = None
         try:  # SIGTERM/SIGINT until "ready" (GL context, first render) leave at once
             # lockstep: every world state wakes the loop; realtime: the clock paces it
-            worlds = topic_mailbox(
-                session, keys, "world_state", wake=shell.wake if lockstep else None
-            )
-            shell.watch("world_state", worlds)
-            frames_out = topic_publisher(session, keys, "depth_frame")
+            with shell.uninterrupted():
+                worlds = topic_mailbox(
+                    session, keys, "world_state", wake=shell.wake if lockstep else None
+                )
+                shell.watch("world_state", worlds)
+                frames_out = topic_publisher(session, keys, "depth_frame")
             camera = DepthCamera(course, cfg)
             core = CameraCore(camera, lockstep=lockstep, seed=ns.seed)
             x, y, yaw = course.start  # first render (GL context, caches) before "ready"

@@ -857,12 +857,13 @@ def main(ns: argparse.Namespace) -> int:
     with session:
         shell = ProcessShell(session, keys, PROCESS, interrupt_startup=True)
         try:  # SIGTERM/SIGINT until "ready" (the planner's compilation) leave at once
-            frames = topic_mailbox(session, keys, "depth_frame", wake=shell.wake)
-            requests = topic_mailbox(session, keys, "plan_request", wake=shell.wake)
-            shell.watch("depth_frame", frames)
-            shell.watch("plan_request", requests)
-            steps_out = topic_publisher(session, keys, "footsteps")
-            summary_out = topic_publisher(session, keys, "map_summary")
+            with shell.uninterrupted():
+                frames = topic_mailbox(session, keys, "depth_frame", wake=shell.wake)
+                requests = topic_mailbox(session, keys, "plan_request", wake=shell.wake)
+                shell.watch("depth_frame", frames)
+                shell.watch("plan_request", requests)
+                steps_out = topic_publisher(session, keys, "footsteps")
+                summary_out = topic_publisher(session, keys, "map_summary")
             core = VisionCore(
                 cfg, course, mode=ns.mode, seed=ns.seed, replan=not ns.no_replan, log=shell.log
             )
