@@ -37,12 +37,14 @@ def chunks(data: bytes) -> list[tuple[int, int]]:
 
 
 def chunk_at_middle(data: bytes) -> tuple[int, int]:
-    """The chunk record holding the file's middle byte (offset, body length)."""
+    """The chunk record holding the file's middle byte, or the one nearest it (the middle can fall
+    on a message index between chunks, depending on the fake walk's sizes) (offset, body length)."""
     mid = len(data) // 2
-    for pos, n in chunks(data):
-        if pos <= mid < pos + 9 + n:
-            return pos, n
-    raise AssertionError("the middle of the log is not in a chunk")
+    found = chunks(data)
+    assert found, "the log has no chunk"
+    return min(
+        found, key=lambda c: 0 if c[0] <= mid < c[0] + 9 + c[1] else abs(c[0] + c[1] // 2 - mid)
+    )
 
 
 def flipped(data: bytes, at: int) -> bytes:
