@@ -352,45 +352,6 @@ def plan_hint(last: Plan | None, req: PlanRequest, near_m: float = 0.05) -> Plan
     return dataclasses.replace(req, hint=tuple((f.side, f.x, f.y, f.z, f.yaw) for f in out))
 
 
-def footprint_in_view(
-    entry: MapEntry,
-    x: float,
-    y: float,
-    z: float,
-    yaw: float,
-    margin_px: float = 2.0,
-    sole: tuple[float, float] = (0.22, 0.13),
-) -> bool:
-    """Whether the sole at (x, y, z, yaw) lies wholly inside the image the map was built from.
-
-    A per-frame local map (paper §IV) knows nothing of ground outside the camera's view: a landing
-    target that has slipped out of view (below/behind the camera late in a swing) is *unobserved*,
-    not unsafe, and the planner is told to trust it rather than abandon it.
-    """
-    if entry.T_world_cam is None or entry.intrinsics is None:
-        return True
-    hx, hy = sole[0] / 2, sole[1] / 2
-    c, s_ = math.cos(yaw), math.sin(yaw)
-    pts = np.array(
-        [[x + c * dx - s_ * dy, y + s_ * dx + c * dy, z] for dx in (-hx, hx) for dy in (-hy, hy)]
-    )
-    R, t = entry.T_world_cam[:3, :3], entry.T_world_cam[:3, 3]
-    pc = (pts - t) @ R  # world -> optical frame (x right, y down, z forward)
-    if (pc[:, 2] <= 0.05).any():
-        return False
-    k = entry.intrinsics
-    u = k.fx * pc[:, 0] / pc[:, 2] + k.cx
-    v = k.fy * pc[:, 1] / pc[:, 2] + k.cy
-    return bool(
-        (
-            (u >= margin_px)
-            & (u <= k.width - 1 - margin_px)
-            & (v >= margin_px)
-            & (v <= k.height - 1 - margin_px)
-        ).all()
-    )
-
-
 def _sole_points(
     x: float,
     y: float,
@@ -398,7 +359,7 @@ def _sole_points(
     yaw: float,
     nx: int = 7,
     ny: int = 4,
-    sole: tuple[float, float] = (0.22, 0.13),
+    sole: tuple[float, float] = (SOLE_LENGTH_M, SOLE_WIDTH_M),
 ) -> np.ndarray:
     """(nx * ny, 3) points spread over a sole's rectangle (edges included), world frame."""
     u = np.linspace(-sole[0] / 2, sole[0] / 2, nx)
