@@ -37,8 +37,9 @@ def chunks(data: bytes) -> list[tuple[int, int]]:
 
 
 def chunk_at_middle(data: bytes) -> tuple[int, int]:
-    """The chunk record holding the file's middle byte, or the one nearest it (the middle can fall
-    on a message index between chunks, depending on the fake walk's sizes) (offset, body length)."""
+    """The chunk record holding the file's middle byte, or the one nearest it (offset, body
+    length). The middle byte itself can fall on a message index between chunks: the fake walk's
+    sizes follow its clock stamps, so the damage is always placed by the chunks, never by offset."""
     mid = len(data) // 2
     found = chunks(data)
     assert found, "the log has no chunk"
@@ -74,7 +75,7 @@ def variants(good: Path, tmp_path: Path) -> dict[str, Path]:
     pos, n = chunk_at_middle(data)
     out = {
         "truncated": data[: pos + 9 + n // 2],  # cut in the middle of a chunk
-        "flipped": flipped(data, len(data) // 2),
+        "flipped": flipped(data, pos + 9 + n // 2),  # in that chunk's body
         "junk": MCAP_MAGIC + bytes(np.random.default_rng(1).integers(0, 256, 4000, np.uint8)),
         "text_junk": MCAP_MAGIC + b"garbage, not a log" * 50,
         "magic_only": MCAP_MAGIC,
