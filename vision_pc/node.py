@@ -47,19 +47,15 @@ from vision_pc.alignment import (
 )
 from vision_pc.depth import Intrinsics, base_pose_of, pose_matrix
 from vision_pc.grid import SteppableMap, ground_truth_map
-from vision_pc.known_ground import with_soles, with_standing_patch
+from vision_pc.known_ground import with_soles
 from vision_pc.mapping import MappingConfig, build_map
 from vision_pc.planner import FootstepPlanner, Plan, PlannerConfig, PlanRequest, SwingState
 from vision_pc.planner import warm_up as planner_warm_up
-from vision_pc.remembered_ground import recall
 
 PROCESS = "vision"
 DEPTH_SCALE_M = 0.001  # DepthFrame.depth is uint16 millimetres
 TRUST_MARGIN_M = 0.01  # [m] a trusted target's visible part must hold this far beyond its sole
 KNOWN_GROW_M = 0.025  # [m] a known foothold is filled this much larger: the validity margins (2 cm)
-RECALL_BORDER_PX = (
-    6.0  # [px] remembered ground this close to the image border counts as unseen (the raster thins)
-)
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
 
@@ -305,7 +301,6 @@ def map_frame(frame: msgs.DepthFrame, cfg: MappingConfig, clock: Callable[[], in
     ready = clock()
     dump_dir = os.environ.get("STEPSTONE_DUMP_FAILED")
     if dump_dir:  # README "Development": mapping inputs for offline reproduction
-        os.makedirs(dump_dir, exist_ok=True)
         with open(f"{dump_dir}/frame-{frame.seq}.pkl", "wb") as fh:
             pickle.dump((depth, k, T_world_cam, base), fh)
     total = grid.timings_ms.get("total")
@@ -516,11 +511,6 @@ class VisionCore:
         self._last_plan: Plan | None = None  # the newest plan, map frame (the next one's hint)
         self._memo: tuple | None = None  # (grid, request, plan) of the newest plan
         self._soled: tuple = ()  # (map entry, soles, the map with them): known_ground.with_soles
-        # the last map planned on, with the soles (vision_pc/remembered_ground.py), its entry,
-        # and (entry, the regions recalled, the entry's map with them)
-        self._memory: SteppableMap | None = None
-        self._memory_entry: MapEntry | None = None
-        self._recalled: tuple = ()
         self.goal = (float(course.goal[0]), float(course.goal[1])) if course is not None else None
         self._clock = clock
         # stamps are on a clock motion may share (one host) only when this is time.monotonic_ns
@@ -666,60 +656,19 @@ class VisionCore:
     def _grid_with_soles(
         self, entry: MapEntry, mreq: msgs.PlanRequest, known: tuple = ()
     ) -> SteppableMap:
-        """The entry's map with the ground seen before that it cannot see, the soles on the ground
-        and the `known` footholds (x, y, z, yaw) added (vision_pc/remembered_ground.py,
-        vision_pc/known_ground.py), once per map and stance."""
+        """The entry's map with the soles on the ground in it and the `known` footholds (x, y, z,
+        yaw) added where it cannot see (vision_pc/known_ground.py), once per map and stance."""
         feet = [mreq.stance] + ([mreq.other_foot] if mreq.other_foot is not None else [])
         soles = tuple((f.x, f.y, f.z, f.yaw) for f in feet) + tuple(known)
         if self._soled and self._soled[0] is entry and self._soled[1] == soles:
             return self._soled[2]
-        t = mreq.target if mreq.swing_pos is not None else None
-        base = self._with_memory(entry, soles[: len(feet)], None if t is None else (t.x, t.y))
         # the known footholds first: a sole the camera cannot see join to then finds its plane
-        grid = with_soles(base, soles[len(feet) :], grow_m=KNOWN_GROW_M) if known else base
+        grid = (
+            with_soles(entry.grid, soles[len(feet) :], grow_m=KNOWN_GROW_M) if known else entry.grid
+        )
         grid = with_soles(grid, soles[: len(feet)])
         self._soled = (entry, soles, grid)
         return grid
-
-    def _with_memory(
-        self, entry: MapEntry, feet: tuple, target: tuple[float, float] | None = None
-    ) -> SteppableMap:
-        """The entry's map with the remembered ground in it (the standing patch on the first map
-        planned on); the memory moves on to it, soles included, when the entry is a newer one.
-
-        Remembered: the surface under both soles (a platform, a beam: its extent beside and
-        behind them is room to turn and to change the leading foot; stones hold one sole each),
-        and the stone of the swing's landing target, found again where it moved."""
-        first = self._memory is None
-        wanted: list[int] = []
-        if not first:
-            rid = self._memory.query(np.array([[f[0], f[1]] for f in feet]))[0]
-            if len(feet) == 2 and rid[0] >= 0 and rid[0] == rid[1]:
-                wanted.append(int(rid[0]))
-            if target is not None:
-                t = int(self._memory.query(np.array([target[:2]]))[0][0])
-                if t >= 0 and t not in wanted:
-                    wanted.append(t)
-        key = tuple(wanted)
-        if self._recalled and self._recalled[0] is entry and self._recalled[1] == key:
-            return self._recalled[2]
-        if entry.T_world_cam is not None and entry.intrinsics is not None:
-
-            def in_view(pts: np.ndarray) -> np.ndarray:
-                return _in_image(entry, pts, RECALL_BORDER_PX)
-
-        else:  # no camera pose: nothing is known to be in view
-
-            def in_view(pts: np.ndarray) -> np.ndarray:
-                return np.zeros(len(pts), bool)
-
-        base = recall(self._memory, entry.grid, in_view, wanted) if wanted else entry.grid
-        if first:
-            base = with_standing_patch(base, feet)
-        self._recalled = (entry, key, base)
-        if self._memory_entry is None or entry.frame_seq > self._memory_entry.frame_seq:
-            self._memory, self._memory_entry = with_soles(base, feet), entry
-        return base
 
     def _answer(
         self, req: msgs.PlanRequest, received_ns: int, entry: MapEntry | None
@@ -765,9 +714,8 @@ class VisionCore:
                 if dump_dir and (
                     plan.reason or len(plan.footsteps) < self.planner_cfg.max_footsteps
                 ):
-                    os.makedirs(dump_dir, exist_ok=True)
                     with open(f"{dump_dir}/fail-{req.seq}.pkl", "wb") as fh:
-                        pickle.dump((req, hinted, entry, grid), fh)
+                        pickle.dump((req, hinted, entry), fh)
                 self.frame_offset_m = entry.align.offset_m
                 plan = plan_to_motion(plan, entry.align, req.target)
             except Exception as e:  # noqa: BLE001 - never let one request kill the process
