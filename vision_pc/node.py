@@ -301,6 +301,7 @@ def map_frame(frame: msgs.DepthFrame, cfg: MappingConfig, clock: Callable[[], in
     ready = clock()
     dump_dir = os.environ.get("STEPSTONE_DUMP_FAILED")
     if dump_dir:  # README "Development": mapping inputs for offline reproduction
+        os.makedirs(dump_dir, exist_ok=True)
         with open(f"{dump_dir}/frame-{frame.seq}.pkl", "wb") as fh:
             pickle.dump((depth, k, T_world_cam, base), fh)
     total = grid.timings_ms.get("total")
@@ -714,6 +715,7 @@ class VisionCore:
                 if dump_dir and (
                     plan.reason or len(plan.footsteps) < self.planner_cfg.max_footsteps
                 ):
+                    os.makedirs(dump_dir, exist_ok=True)
                     with open(f"{dump_dir}/fail-{req.seq}.pkl", "wb") as fh:
                         pickle.dump((req, hinted, entry), fh)
                 self.frame_offset_m = entry.align.offset_m
