@@ -10,7 +10,8 @@ and publishes it as a `DepthFrame` (bulk priority) with the VIO's camera and tor
   state received (none yet, or none for `WORLD_STATE_MAX_AGE_S`: no frame);
   `DepthFrame.stamp_ns` = capture time on this host's monotonic clock.
 - lockstep: one frame for every world state received, no pacing; its depth noise is seeded by
-  (run seed, world seq), so the frame of a world state does not depend on timing.
+  (run seed, world seq), and a world state received again gets the same frame again, so the frame
+  of a world state does not depend on timing.
 The VIO runs on the world state's simulation time in both modes.
 """
 
@@ -89,6 +90,7 @@ class CameraCore:
         self.seq = 0
         self.unknown_blocks: set[str] = set()
         self.render_ms: collections.deque[float] = collections.deque(maxlen=300)
+        self._last: tuple | None = None  # ((world seq, sim time), its frame): lockstep re-sends
 
     def apply_world(self, ws: msgs.WorldState) -> None:
         """Move the movable blocks to the world state's poses (others are static in the model)."""
@@ -102,7 +104,11 @@ class CameraCore:
         return any(b.id == block_id for b in self.camera.course.blocks)
 
     def render(self, ws: msgs.WorldState) -> msgs.DepthFrame:
-        """The depth frame seen from the world state's torso pose (paper §III camera + VIO)."""
+        """The depth frame seen from the world state's torso pose (paper §III camera + VIO).
+        Lockstep: a world state received again (a re-sent sample) gets the same frame again; a
+        second render would advance the VIO's noise, and every later frame with it."""
+        if self.lockstep and self._last is not None and self._last[0] == (ws.seq, ws.sim_time_s):
+            return self._last[1]
         self.apply_world(ws)
         if self.lockstep:
             self.camera.reseed_noise((self.seed & 0xFFFFFFFFFFFFFFFF, ws.seq))
@@ -121,6 +127,7 @@ class CameraCore:
             odom_base=ws.odom_torso,
         )
         self.render_ms.append((time.perf_counter() - t0) * 1e3)
+        self._last = ((ws.seq, ws.sim_time_s), frame)
         return frame
 
     def progress(self) -> str:

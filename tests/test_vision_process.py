@@ -302,6 +302,27 @@ def test_camera_core_is_deterministic_in_lockstep(rendered: dict) -> None:
     assert np.count_nonzero(a.depth) > 0.9 * a.depth.size  # stones, start block and the pit floor
 
 
+def test_a_world_state_received_twice_changes_no_later_frame_in_lockstep() -> None:
+    """A world state re-sent (a test's retry, a bus duplicate) gets its frame again and leaves the
+    VIO's noise where it was: the next frame is the one a camera that saw it once renders. Before,
+    the second render drew the VIO's noise again, and a lockstep pair's footsteps moved 2 mm with
+    the timing of a retry (fresh-clone run 10 of issue 14)."""
+    course = load_course("stepping-stones", SEED)
+    ws1 = world_state(1, 0.0, (*course.start[:2], 0.8))
+    ws2 = world_state(2, 0.5, (course.start[0] + 0.1, course.start[1], 0.8))
+    frames = []
+    for sent in ([ws1, ws1, ws2], [ws1, ws2]):
+        core = CameraCore(
+            DepthCamera(course, load_camera_config(None, SEED)), lockstep=True, seed=SEED
+        )
+        frames.append([core.render(ws) for ws in sent])
+        core.camera.close()
+    (a1, a1_again, a2), (b1, b2) = frames
+    assert a1_again is a1
+    assert a2.camera == b2.camera and a2.base == b2.base and np.array_equal(a2.depth, b2.depth)
+    assert a2.seq == b2.seq == 2
+
+
 def test_map_summary_of_a_frame(rendered: dict) -> None:
     course = rendered["course"]
     entry = map_frame(rendered["frames"][0], rendered["cfg"].mapping, time.monotonic_ns)
