@@ -3,7 +3,8 @@
 `stepstone eval`'s own task runner. Each must complete with every landing on its block.
 
 Per family, the first seed failed on the code before issue 15 (the cause that code gave is noted
-beside it, from `docs/2026-12-20-unseen-terrain.md`) and the second is one more.
+beside it, from `docs/2026-12-20-unseen-terrain.md`) and the second is one more; later seeds
+failed on the code before a later fix (noted beside them).
 """
 
 from __future__ import annotations
@@ -14,9 +15,12 @@ from deploy.evaluate import Task, failure_cause, run_local
 
 pytestmark = pytest.mark.slow
 
-SEEDS: dict[str, tuple[int, int]] = {
+SEEDS: dict[str, tuple[int, ...]] = {
     "random-stones": (1, 4),  # before: stopped at step 2, no valid footstep off the platform
-    "random-moving": (9, 3),  # before: stopped at step 0, no valid footstep off the platform
+    # 9, 3: before: stopped at step 0, no valid footstep off the platform; on 8aa0539 (before
+    # the remembered ground), 25: the stone moved back under the torso, landed 3.4 cm over its
+    # edge; 10: stopped at step 0, no room on the start platform to turn
+    "random-moving": (9, 3, 25, 10),
     "random-narrow": (2, 3),  # before: stopped at step 0, no valid footstep onto the beam
     "random-stairs": (0, 1),  # before: stopped at step 0, no valid footstep
     "random-turn": (0, 5),  # before: stopped at step 0, no valid footstep

@@ -26,6 +26,7 @@ from vision_pc.grid import SteppableMap
 JOIN_DZ_M = 0.02  # [m] a visible region this close in height next to a sole is the one it stands on
 JOIN_RING_M = 0.03  # [m] how far around the sole that region is looked for
 JOIN_REACH_M = 0.35  # [m] cells of that region this close to the sole centre shape the hull
+STAND_GROW_M = 0.05  # [m] the standing patch reaches this far behind and beside the soles
 
 
 def _sole_mask(grid: SteppableMap, x: float, y: float, yaw: float, grow_m: float) -> np.ndarray:
@@ -63,10 +64,15 @@ def _hull_mask(grid: SteppableMap, sole: Sequence[float], own: np.ndarray) -> np
 
 def _extended_back(grid: SteppableMap, soles: Sequence[Sequence[float]]) -> SteppableMap:
     """`grid`, grown behind its near edge (empty cells) far enough to hold the soles."""
-    r = grid.resolution_m
     half = math.hypot(SOLE_LENGTH_M, SOLE_WIDTH_M) / 2 + JOIN_RING_M
     xs = grid.world_to_map(np.array([[f[0], f[1]] for f in soles]))[:, 0]
-    need = grid.x_min_m - float(xs.min() - half)
+    return grown_back(grid, float(xs.min() - half))
+
+
+def grown_back(grid: SteppableMap, x_min_m: float) -> SteppableMap:
+    """`grid` with empty cells added behind its near edge as far as map-frame x = `x_min_m`."""
+    r = grid.resolution_m
+    need = grid.x_min_m - x_min_m
     if need <= 0:
         return grid
     k = int(math.ceil(need / r))
@@ -121,6 +127,62 @@ def with_soles(
         changed = True
     if not changed:
         return grid
+    return SteppableMap.from_labels(
+        region,
+        height,
+        grid.resolution_m,
+        grid.pose_world,
+        grid.x_min_m,
+        grid.y_min_m,
+        normals,
+        frame_seq=grid.frame_seq,
+        stamp_ns=grid.stamp_ns,
+        timings_ms=dict(grid.timings_ms),
+    )
+
+
+def with_standing_patch(grid: SteppableMap, soles: Sequence[Sequence[float]]) -> SteppableMap:
+    """`grid` with the ground the robot starts on: the hull of both soles (x, y, z, yaw) grown
+    `STAND_GROW_M` behind and beside them, at their height, where the map is unknown. Never ahead
+    of the toes, where the camera's blind strip may hide the edge the robot stands at. Assumed
+    once, before the first step (the area under a standing robot has never been in view): a
+    robot turning or changing its leading foot there needs more room than its soles."""
+    if grid.region.size == 0 or len(soles) != 2:
+        return grid
+    (x1, y1, z1, yaw1), (x2, y2, z2, yaw2) = (tuple(float(v) for v in s) for s in soles)
+    if abs(z1 - z2) >= JOIN_DZ_M:
+        return grid
+    grid = _extended_back(grid, soles)
+    corners = []
+    for x, y, yaw in ((x1, y1, yaw1), (x2, y2, yaw2)):
+        c, s = math.cos(yaw), math.sin(yaw)
+        for a in (-SOLE_LENGTH_M / 2 - STAND_GROW_M, SOLE_LENGTH_M / 2):
+            for b in (-SOLE_WIDTH_M / 2 - STAND_GROW_M, SOLE_WIDTH_M / 2 + STAND_GROW_M):
+                corners.append([x + c * a - s * b, y + s * a + c * b])
+    try:
+        eq = ConvexHull(np.array(corners)).equations
+    except QhullError:
+        return grid
+    ny, nx = grid.region.shape
+    gi, gj = np.mgrid[0:ny, 0:nx]
+    cw = grid.cells_to_world(gi, gj)
+    cells = np.all(cw @ eq[:, :2].T + eq[:, 2] <= 1e-9, axis=-1) & (grid.region < 0)
+    if not cells.any():
+        return grid
+    region, height = grid.region.copy(), grid.height.copy()
+    z = 0.5 * (z1 + z2)
+    # the region the soles' own plane already has in view, else a new one
+    near = np.all(cw @ eq[:, :2].T + eq[:, 2] <= JOIN_RING_M, axis=-1)
+    near &= (region >= 0) & (np.abs(height - z) < JOIN_DZ_M)
+    if near.any():
+        ids, counts = np.unique(region[near], return_counts=True)
+        rid = int(ids[np.argmax(counts)])
+    else:
+        rid = max([int(region.max())] + [r.id for r in grid.regions]) + 1
+    region[cells] = rid
+    height[cells] = z
+    normals = {r.id: r.normal for r in grid.regions}
+    normals.setdefault(rid, (0.0, 0.0, 1.0))
     return SteppableMap.from_labels(
         region,
         height,

@@ -47,15 +47,19 @@ from vision_pc.alignment import (
 )
 from vision_pc.depth import Intrinsics, base_pose_of, pose_matrix
 from vision_pc.grid import SteppableMap, ground_truth_map
-from vision_pc.known_ground import with_soles
+from vision_pc.known_ground import with_soles, with_standing_patch
 from vision_pc.mapping import MappingConfig, build_map
 from vision_pc.planner import FootstepPlanner, Plan, PlannerConfig, PlanRequest, SwingState
 from vision_pc.planner import warm_up as planner_warm_up
+from vision_pc.remembered_ground import recall
 
 PROCESS = "vision"
 DEPTH_SCALE_M = 0.001  # DepthFrame.depth is uint16 millimetres
 TRUST_MARGIN_M = 0.01  # [m] a trusted target's visible part must hold this far beyond its sole
 KNOWN_GROW_M = 0.025  # [m] a known foothold is filled this much larger: the validity margins (2 cm)
+RECALL_BORDER_PX = (
+    6.0  # [px] remembered ground this close to the image border counts as unseen (the raster thins)
+)
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
 
@@ -512,6 +516,11 @@ class VisionCore:
         self._last_plan: Plan | None = None  # the newest plan, map frame (the next one's hint)
         self._memo: tuple | None = None  # (grid, request, plan) of the newest plan
         self._soled: tuple = ()  # (map entry, soles, the map with them): known_ground.with_soles
+        # the last map planned on, with the soles (vision_pc/remembered_ground.py), its entry,
+        # and (entry, the regions recalled, the entry's map with them)
+        self._memory: SteppableMap | None = None
+        self._memory_entry: MapEntry | None = None
+        self._recalled: tuple = ()
         self.goal = (float(course.goal[0]), float(course.goal[1])) if course is not None else None
         self._clock = clock
         # stamps are on a clock motion may share (one host) only when this is time.monotonic_ns
@@ -657,19 +666,54 @@ class VisionCore:
     def _grid_with_soles(
         self, entry: MapEntry, mreq: msgs.PlanRequest, known: tuple = ()
     ) -> SteppableMap:
-        """The entry's map with the soles on the ground in it and the `known` footholds (x, y, z,
-        yaw) added where it cannot see (vision_pc/known_ground.py), once per map and stance."""
+        """The entry's map with the ground seen before that it cannot see, the soles on the ground
+        and the `known` footholds (x, y, z, yaw) added (vision_pc/remembered_ground.py,
+        vision_pc/known_ground.py), once per map and stance."""
         feet = [mreq.stance] + ([mreq.other_foot] if mreq.other_foot is not None else [])
         soles = tuple((f.x, f.y, f.z, f.yaw) for f in feet) + tuple(known)
         if self._soled and self._soled[0] is entry and self._soled[1] == soles:
             return self._soled[2]
+        t = mreq.target if mreq.swing_pos is not None else None
+        base = self._with_memory(entry, soles[: len(feet)], None if t is None else (t.x, t.y))
         # the known footholds first: a sole the camera cannot see join to then finds its plane
-        grid = (
-            with_soles(entry.grid, soles[len(feet) :], grow_m=KNOWN_GROW_M) if known else entry.grid
-        )
+        grid = with_soles(base, soles[len(feet) :], grow_m=KNOWN_GROW_M) if known else base
         grid = with_soles(grid, soles[: len(feet)])
         self._soled = (entry, soles, grid)
         return grid
+
+    def _with_memory(
+        self, entry: MapEntry, feet: tuple, target: tuple[float, float] | None = None
+    ) -> SteppableMap:
+        """The entry's map with the remembered ground in it (the standing patch on the first map
+        planned on); the memory moves on to it, soles included, when the entry is a newer one.
+
+        Remembered: the stone of the swing's landing target, found again where it moved."""
+        first = self._memory is None
+        wanted: list[int] = []
+        if not first and target is not None:
+            t = int(self._memory.query(np.array([target[:2]]))[0][0])
+            if t >= 0:
+                wanted.append(t)
+        key = tuple(wanted)
+        if self._recalled and self._recalled[0] is entry and self._recalled[1] == key:
+            return self._recalled[2]
+        if entry.T_world_cam is not None and entry.intrinsics is not None:
+
+            def in_view(pts: np.ndarray) -> np.ndarray:
+                return _in_image(entry, pts, RECALL_BORDER_PX)
+
+        else:  # no camera pose: nothing is known to be in view
+
+            def in_view(pts: np.ndarray) -> np.ndarray:
+                return np.zeros(len(pts), bool)
+
+        base = recall(self._memory, entry.grid, in_view, wanted, wanted) if wanted else entry.grid
+        if first:
+            base = with_standing_patch(base, feet)
+        self._recalled = (entry, key, base)
+        if self._memory_entry is None or entry.frame_seq > self._memory_entry.frame_seq:
+            self._memory, self._memory_entry = with_soles(base, feet), entry
+        return base
 
     def _answer(
         self, req: msgs.PlanRequest, received_ns: int, entry: MapEntry | None
@@ -717,7 +761,7 @@ class VisionCore:
                 ):
                     os.makedirs(dump_dir, exist_ok=True)
                     with open(f"{dump_dir}/fail-{req.seq}.pkl", "wb") as fh:
-                        pickle.dump((req, hinted, entry), fh)
+                        pickle.dump((req, hinted, entry, grid), fh)
                 self.frame_offset_m = entry.align.offset_m
                 plan = plan_to_motion(plan, entry.align, req.target)
             except Exception as e:  # noqa: BLE001 - never let one request kill the process
