@@ -1,13 +1,14 @@
 """Ground seen before: cells of an earlier map that this frame cannot see, kept while they hold.
 
-Beyond the paper (§IV maps each frame on its own): the head camera never sees the ground under
-and just around the feet, so a platform the robot walks across shrinks in each new map to a strip
-at its far edge, and the planner finds no room to turn or to change the leading foot before a
-stone (measured: 5 of the 18 failures of the random sweep, stopped "no_valid_sample" on a platform
-that the camera had seen a step earlier). `recall` fills the cells of a new map that lie outside
-its view with the steppable cells of the map planned on before. Trust the hidden, believe the
-visible: a region of the earlier map whose cells in view no longer lie on steppable ground at
-their height has moved (a shifted stone) and is dropped whole; what the camera sees always wins.
+Beyond the paper (§IV maps each frame on its own): late in a swing the head camera loses the
+ground just ahead of the torso, so the stone under the landing is half out of view; when that
+stone moves then (random-moving: 5-12 cm, mid-swing), the part in view is too short for a sole and
+no valid landing is left on the map (6 of the 10 random-moving failures before this module).
+`recall` fills the cells of a new map that lie outside its view with the steppable cells of the
+map planned on before. Trust the hidden, believe the visible: a region whose cells in view no
+longer hold, or (a movable one) that no longer covers what the camera sees of it, has moved, and
+is looked for where it went (`track_shift`); what the camera sees always wins.
+docs/2026-12-20-remembered-ground.md has the measurements, and the variants not kept.
 """
 
 from __future__ import annotations
