@@ -102,6 +102,26 @@ class SteppableMap:
         m.regions = m._describe_regions(normals or {})
         return m
 
+    def relabelled(
+        self,
+        region: np.ndarray,
+        height: np.ndarray,
+        normals: dict[int, tuple[float, float, float]] | None = None,
+    ) -> SteppableMap:
+        """This map's frame, extent and stamps with new labels and heights (regions recomputed)."""
+        return SteppableMap.from_labels(
+            region,
+            height,
+            self.resolution_m,
+            self.pose_world,
+            self.x_min_m,
+            self.y_min_m,
+            normals,
+            frame_seq=self.frame_seq,
+            stamp_ns=self.stamp_ns,
+            timings_ms=dict(self.timings_ms),
+        )
+
     def _describe_regions(
         self, normals: dict[int, tuple[float, float, float]]
     ) -> tuple[Region, ...]:

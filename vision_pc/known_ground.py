@@ -127,18 +127,7 @@ def with_soles(
         changed = True
     if not changed:
         return grid
-    return SteppableMap.from_labels(
-        region,
-        height,
-        grid.resolution_m,
-        grid.pose_world,
-        grid.x_min_m,
-        grid.y_min_m,
-        normals,
-        frame_seq=grid.frame_seq,
-        stamp_ns=grid.stamp_ns,
-        timings_ms=dict(grid.timings_ms),
-    )
+    return grid.relabelled(region, height, normals)
 
 
 def with_standing_patch(grid: SteppableMap, soles: Sequence[Sequence[float]]) -> SteppableMap:
@@ -183,15 +172,4 @@ def with_standing_patch(grid: SteppableMap, soles: Sequence[Sequence[float]]) ->
     height[cells] = z
     normals = {r.id: r.normal for r in grid.regions}
     normals.setdefault(rid, (0.0, 0.0, 1.0))
-    return SteppableMap.from_labels(
-        region,
-        height,
-        grid.resolution_m,
-        grid.pose_world,
-        grid.x_min_m,
-        grid.y_min_m,
-        normals,
-        frame_seq=grid.frame_seq,
-        stamp_ns=grid.stamp_ns,
-        timings_ms=dict(grid.timings_ms),
-    )
+    return grid.relabelled(region, height, normals)

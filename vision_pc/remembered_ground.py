@@ -168,15 +168,4 @@ def recall(
     region, height = grid.region.copy(), grid.height.copy()
     region[i[use], j[use]] = target[lab[use]]
     height[i[use], j[use]] = h[use]
-    return SteppableMap.from_labels(
-        region,
-        height,
-        grid.resolution_m,
-        grid.pose_world,
-        grid.x_min_m,
-        grid.y_min_m,
-        normals,
-        frame_seq=grid.frame_seq,
-        stamp_ns=grid.stamp_ns,
-        timings_ms=dict(grid.timings_ms),
-    )
+    return grid.relabelled(region, height, normals)
