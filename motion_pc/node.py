@@ -54,6 +54,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from motion_pc.controller import LIFTOFF, SINGLE, STANDING, TOUCHDOWN, Controller, ControllerConfig
+from motion_pc.deadband import snap_to_held
 from motion_pc.loop import Loop, LoopConfig
 from motion_pc.walk import SIDE_INDEX, start_poses
 from shared import config as shared_config
@@ -637,29 +638,15 @@ class MotionNode:
             rows[i] = (SIDE_INDEX[f.side], f.x, f.y, f.z, f.yaw, self.t_single, self.t_double)
         if single_now and sdb.n_steps > 0:
             rows[0, 5:7] = sdb.peek(0)[5:7]  # the swing under way keeps its timing
-        # deadband: a footstep that moved less than this is map noise, not a terrain change; every
-        # change of the queue moves the preview's ZMP reference (and mid-swing, the swing), so the
-        # held footsteps are kept unless the plan really differs
         planned = rows.copy()  # as vision planned them (each reachable from the one before it)
-        same = 0
-        for i in range(min(n, sdb.n_steps)):
-            cur = sdb.peek(i)
-            # the swing under way ignores yaw-only changes (a late turn of the foot costs balance and
-            # buys no safety: the planner found the held place valid to within the deadband)
-            yaw_ok = (i == 0 and single_now) or abs(
-                rows[i, 4] - cur[4]
-            ) < self.cfg.retarget_deadband_rad
-            if (
-                int(cur[0]) == int(rows[i, 0])
-                and math.hypot(rows[i, 1] - cur[1], rows[i, 2] - cur[2])
-                < self.cfg.retarget_deadband_m
-                and abs(rows[i, 3] - cur[3]) < self.cfg.retarget_deadband_m
-                and yaw_ok
-            ):
-                rows[i, 1:5] = cur[1:5]
-                same += 1 if same == i else 0
-            else:
-                break  # later footsteps were planned from this one: take them as they are
+        same = snap_to_held(
+            rows,
+            sdb,
+            swinging=single_now,
+            deadband_m=self.cfg.retarget_deadband_m,
+            deadband_rad=self.cfg.retarget_deadband_rad,
+            target_invalid=msg.target_invalid,
+        )
         if same == n and n <= sdb.n_steps:
             self.last_plan_ok_s = self.world.t_s  # the plan confirms what the robot holds
             self._note_frame(msg)

@@ -907,7 +907,7 @@ class DepthFrame(Message):
         return None
 
 
-@message("footsteps", version=2)
+@message("footsteps", version=3)
 class FootstepArray(Message):
     """Vision -> motion: the planned footsteps answering one PlanRequest (paper §V, Alg. 1).
 
@@ -920,6 +920,8 @@ class FootstepArray(Message):
     clock, which is the vision host's: the camera process runs beside vision (paper Fig. 2).
     `clock_domain` (v2) names vision's clock (`clock_domain()`): where it is motion's own,
     `stamp_ns` and motion's receive stamp are on one clock and the link is measured one-way.
+    `target_invalid` (v3): the swing's landing target of the request is not valid on this map
+    (it was tested, not trusted as unobserved), so `footsteps[0]` replaces it however close it is.
     """
 
     seq: int = SEQ
@@ -941,6 +943,8 @@ class FootstepArray(Message):
     status: str = Text(16, choices=PLAN_STATUSES)
     reason: str = Text(MAX_TEXT_LEN, default="")  # why partial / failed
     clock_domain: str = Text(MAX_NAME_LEN * 2, default="")  # vision's clock; "" = unknown
+    # the request's landing target failed the validity test on this map (v3): not map noise
+    target_invalid: bool = Bool(default=False)
 
     def _invariant(self) -> str | None:
         if len(self.safety) != len(self.footsteps):

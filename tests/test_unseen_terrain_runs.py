@@ -19,8 +19,10 @@ SEEDS: dict[str, tuple[int, ...]] = {
     "random-stones": (1, 4),  # before: stopped at step 2, no valid footstep off the platform
     # 9, 3: before: stopped at step 0, no valid footstep off the platform; on 8aa0539 (before
     # the remembered ground), 25: the stone moved back under the torso, landed 3.4 cm over its
-    # edge; 10: stopped at step 0, no room on the start platform to turn
-    "random-moving": (9, 3, 25, 10),
+    # edge; 10: stopped at step 0, no room on the start platform to turn; on bc08bdd, 29: the
+    # old target kept (trusted where the swing foot hid the moved stone's edge), landed 2 cm over
+    # it; 12: the re-target 2.9 cm away held back by motion's deadband, landed 0.4 cm over
+    "random-moving": (9, 3, 25, 10, 29, 12),
     "random-narrow": (2, 3),  # before: stopped at step 0, no valid footstep onto the beam
     "random-stairs": (0, 1),  # before: stopped at step 0, no valid footstep
     "random-turn": (0, 5),  # before: stopped at step 0, no valid footstep

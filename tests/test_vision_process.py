@@ -259,6 +259,10 @@ def test_footstep_array_conversion() -> None:
         dataclasses.replace(plan, footsteps=steps[:2], safety=(0.9, 0.8)), req, t, seq=4
     )
     assert part.status == "partial" and part.reason == "2 of 4 footsteps"
+    assert not arr.target_invalid  # out of a swing, and a swing target that held: False
+    for valid, flag in ((None, False), (True, False), (False, True)):
+        a = footstep_array_from_plan(dataclasses.replace(plan, target_valid=valid), req, t, seq=6)
+        assert a.target_invalid is flag and m.FootstepArray.decode(a.encode()) == a
     fail = footstep_array_from_plan(
         failed_plan("no_map: none yet"), req, PlanTimings(5, 4, 0), seq=5
     )

@@ -51,11 +51,14 @@ from vision_pc.known_ground import with_soles, with_standing_patch
 from vision_pc.mapping import MappingConfig, build_map
 from vision_pc.planner import FootstepPlanner, Plan, PlannerConfig, PlanRequest, SwingState
 from vision_pc.planner import warm_up as planner_warm_up
-from vision_pc.remembered_ground import recall
+from vision_pc.remembered_ground import recall_tracked
 
 PROCESS = "vision"
 DEPTH_SCALE_M = 0.001  # DepthFrame.depth is uint16 millimetres
 TRUST_MARGIN_M = 0.01  # [m] a trusted target's visible part must hold this far beyond its sole
+# [m] the landing stone found this far from where the swing's plans first saw it has moved: its
+# target is tested on the map again, however little of it is in view (the tracking steps 1 cm)
+LANDING_MOVED_M = 0.02
 KNOWN_GROW_M = 0.025  # [m] a known foothold is filled this much larger: the validity margins (2 cm)
 RECALL_BORDER_PX = (
     6.0  # [px] remembered ground this close to the image border counts as unseen (the raster thins)
@@ -219,6 +222,7 @@ def footstep_array_from_plan(
         status=status,
         reason=reason[: msgs.MAX_TEXT_LEN],
         clock_domain=clock_domain,
+        target_invalid=bool(steps) and plan.target_valid is False,
     )
 
 
@@ -521,6 +525,8 @@ class VisionCore:
         self._memory: SteppableMap | None = None
         self._memory_entry: MapEntry | None = None
         self._recalled: tuple = ()
+        # (step index, frame seq, dx, dy): how far the swing's landing stone has moved, summed
+        self._landing_shift: tuple[int, int, float, float] = (-1, -1, 0.0, 0.0)
         self.goal = (float(course.goal[0]), float(course.goal[1])) if course is not None else None
         self._clock = clock
         # stamps are on a clock motion may share (one host) only when this is time.monotonic_ns
@@ -673,21 +679,38 @@ class VisionCore:
         soles = tuple((f.x, f.y, f.z, f.yaw) for f in feet) + tuple(known)
         if self._soled and self._soled[0] is entry and self._soled[1] == soles:
             return self._soled[2]
-        t = mreq.target if mreq.swing_pos is not None else None
-        base = self._with_memory(entry, soles[: len(feet)], None if t is None else (t.x, t.y))
+        base = self._with_memory(entry, soles[: len(feet)], *self._landing(mreq))
         # the known footholds first: a sole the camera cannot see join to then finds its plane
         grid = with_soles(base, soles[len(feet) :], grow_m=KNOWN_GROW_M) if known else base
         grid = with_soles(grid, soles[: len(feet)])
         self._soled = (entry, soles, grid)
         return grid
 
+    @staticmethod
+    def _landing(mreq: msgs.PlanRequest) -> tuple[tuple[float, float] | None, int]:
+        """The swing's landing target (x, y) in the map frame (None out of a swing), its step."""
+        t = mreq.target if mreq.swing_pos is not None else None
+        return (None if t is None else (t.x, t.y)), mreq.step_index
+
+    def _landing_moved(self, entry: MapEntry, mreq: msgs.PlanRequest) -> bool:
+        """Whether the swing's landing stone was found moved since the swing's first map."""
+        feet = [mreq.stance] + ([mreq.other_foot] if mreq.other_foot is not None else [])
+        self._with_memory(entry, tuple((f.x, f.y, f.z, f.yaw) for f in feet), *self._landing(mreq))
+        step, _, dx, dy = self._landing_shift
+        return step == mreq.step_index and math.hypot(dx, dy) >= LANDING_MOVED_M
+
     def _with_memory(
-        self, entry: MapEntry, feet: tuple, target: tuple[float, float] | None = None
+        self,
+        entry: MapEntry,
+        feet: tuple,
+        target: tuple[float, float] | None = None,
+        step: int = -1,
     ) -> SteppableMap:
         """The entry's map with the remembered ground in it (the standing patch on the first map
         planned on); the memory moves on to it, soles included, when the entry is a newer one.
 
-        Remembered: the stone of the swing's landing target, found again where it moved."""
+        Remembered: the stone of the swing's landing target, found again where it moved (the
+        shifts found, summed over the swing's maps, are `_landing_shift`)."""
         first = self._memory is None
         wanted: list[int] = []
         if not first and target is not None:
@@ -707,7 +730,18 @@ class VisionCore:
             def in_view(pts: np.ndarray) -> np.ndarray:
                 return np.zeros(len(pts), bool)
 
-        base = recall(self._memory, entry.grid, in_view, wanted, wanted) if wanted else entry.grid
+        base, moved = (
+            recall_tracked(self._memory, entry.grid, in_view, wanted, wanted)
+            if wanted
+            else (entry.grid, {})
+        )
+        step0, seq0, dx, dy = self._landing_shift
+        if step0 != step:
+            step0, seq0, dx, dy = step, -1, 0.0, 0.0
+        if wanted and entry.frame_seq > seq0:  # each map's shift counted once
+            sx, sy = moved.get(wanted[0], (0.0, 0.0))
+            step0, seq0, dx, dy = step, entry.frame_seq, dx + sx, dy + sy
+        self._landing_shift = (step0, seq0, dx, dy)
         if first:
             base = with_standing_patch(base, feet)
         self._recalled = (entry, key, base)
@@ -732,6 +766,7 @@ class VisionCore:
                 if (
                     preq.swing is not None
                     and t is not None
+                    and not self._landing_moved(entry, mreq)
                     and target_unobserved(entry, (t.x, t.y, t.z, t.yaw), mreq.swing_pos)
                 ):
                     preq = dataclasses.replace(
@@ -757,7 +792,9 @@ class VisionCore:
                     self._last_plan = plan
                 dump_dir = os.environ.get("STEPSTONE_DUMP_FAILED")
                 if dump_dir and (
-                    plan.reason or len(plan.footsteps) < self.planner_cfg.max_footsteps
+                    plan.reason
+                    or len(plan.footsteps) < self.planner_cfg.max_footsteps
+                    or os.environ.get("STEPSTONE_DUMP_ALL")
                 ):
                     os.makedirs(dump_dir, exist_ok=True)
                     with open(f"{dump_dir}/fail-{req.seq}.pkl", "wb") as fh:

@@ -242,6 +242,9 @@ class Plan:
     kept_target: bool = False  # the first footstep is the swing's current landing target
     regions: tuple[int, ...] = ()  # map region id under each footstep
     wide: bool = False  # planned within the controller's step limits, not the planner's own
+    # mid-swing: whether the landing target passed the validity test here (or was trusted); None
+    # out of a swing
+    target_valid: bool | None = None
 
     @property
     def found(self) -> bool:
@@ -1137,6 +1140,7 @@ class FootstepPlanner:
         _prepare_node(T, 0, q)
         n, drawn, keep = 1, 0, -1
         sw = req.swing
+        target_valid = None
         if sw is not None:
             drawn += 1
             tx, ty, _, tyaw = (float(v) for v in sw.target)
@@ -1148,6 +1152,7 @@ class FootstepPlanner:
                 if not ok:
                     z, rid = float(sw.target[2]), -1
                 ok, score = True, safe
+            target_valid = bool(ok)
             locked = sw.remaining_s < rc.retarget_lock_s
             if locked and not ok:
                 return self._fail(
@@ -1282,6 +1287,7 @@ class FootstepPlanner:
             float(T[best, _CUM]),
             keep > 0 and path[0] == keep,
             tuple(int(I[j, _REGION]) for j in path),
+            target_valid=target_valid,
         )
 
 

@@ -88,11 +88,23 @@ def recall(
     `STONE_MAX_M`) must also cover what this frame sees of it, and is looked for where it moved
     (`track_shift`); a larger one is not recalled. `grid` itself
     when nothing is added."""
+    return recall_tracked(memory, grid, in_view, regions, movable)[0]
+
+
+def recall_tracked(
+    memory: SteppableMap | None,
+    grid: SteppableMap,
+    in_view: Callable[[np.ndarray], np.ndarray],
+    regions: Sequence[int] | None = None,
+    movable: Sequence[int] = (),
+) -> tuple[SteppableMap, dict[int, tuple[float, float]]]:
+    """`recall`, and the shift (dx, dy) [m] each region of `memory` was found moved by."""
+    moved: dict[int, tuple[float, float]] = {}
     if memory is None or memory.region.size == 0 or grid.region.size == 0:
-        return grid
+        return grid, moved
     mi, mj = np.nonzero(memory.region >= 0)
     if mi.size == 0:
-        return grid
+        return grid, moved
     w = memory.cells_to_world(mi, mj)
     h = memory.height[mi, mj].astype(float)
     lab = memory.region[mi, mj].astype(np.int64)
@@ -133,6 +145,7 @@ def recall(
         shift = track_shift(w[cells], h[cells], grid, in_view, cover)
         if shift is None:
             continue
+        moved[int(L)] = shift
         w[cells] += shift
         seen[cells] = np.asarray(in_view(np.column_stack([w[cells], h[cells]])), bool)
         rid_l, h_l, _ = grid.query(w[cells])
@@ -142,7 +155,7 @@ def recall(
     kept &= wanted
     use = ~seen & kept[lab]
     if not use.any():
-        return grid
+        return grid, moved
     # room behind the near edge for what was walked over
     xs = grid.world_to_map(w[use])[:, 0]
     grid = grown_back(grid, max(float(xs.min()), grid.x_min_m - BEHIND_M))
@@ -150,7 +163,7 @@ def recall(
     use &= inside
     use &= grid.region[i, j] < 0
     if not use.any():
-        return grid
+        return grid, moved
     # a remembered region continues the region of this map it still agrees with, if any
     ids = {r.id for r in grid.regions}
     next_id = max([int(grid.region.max())] + list(ids)) + 1
@@ -168,4 +181,4 @@ def recall(
     region, height = grid.region.copy(), grid.height.copy()
     region[i[use], j[use]] = target[lab[use]]
     height[i[use], j[use]] = h[use]
-    return grid.relabelled(region, height, normals)
+    return grid.relabelled(region, height, normals), moved

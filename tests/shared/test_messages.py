@@ -181,7 +181,8 @@ def test_reference_round_trip(make) -> None:
     obj = msgpack.unpackb(raw, raw=False)
     # v2: WorldState.odom_torso and DepthFrame.odom_base (motion's own torso estimate),
     # FootstepArray.clock_domain (vision's clock), PlanRequest.other_foot (the other sole)
-    want = {"world_state": 2, "depth_frame": 2, "footsteps": 2, "plan_request": 2}.get(msg.TYPE, 1)
+    # v3: FootstepArray.target_invalid (the held landing target failed on the map)
+    want = {"world_state": 2, "depth_frame": 2, "footsteps": 3, "plan_request": 2}.get(msg.TYPE, 1)
     assert obj["_t"] == msg.TYPE and obj["_v"] == msg.SCHEMA_VERSION == want
 
 
@@ -335,7 +336,7 @@ def test_truncated_and_padded_payloads() -> None:
 
 def test_wrong_message_type_and_version() -> None:
     reject(FootstepArray, ref_world().encode(), "wrong message type", "world_state")
-    reject(FootstepArray, mutated(ref_footsteps(), _v=1), "schema version 1")
+    reject(FootstepArray, mutated(ref_footsteps(), _v=2), "schema version 2")
     reject(FootstepArray, mutated(ref_footsteps(), _v="1"), "schema version")
     reject(FootstepArray, mutated(ref_footsteps(), _v=DELETE), "schema version")
     with pytest.raises(DecodeError, match="unknown message type"):

@@ -423,6 +423,18 @@ def test_locked_target_that_became_invalid_fails_with_a_reason():
     assert not plan.found and plan.failure == FAIL_LOCKED_TARGET and plan.footsteps == ()
 
 
+def test_a_plan_says_whether_the_swing_target_held_on_its_map():
+    """`Plan.target_valid` becomes `FootstepArray.target_invalid`: motion then replaces a held
+    landing however close the new one is (motion_pc/deadband.py)."""
+    _, grid = stones_map(11)
+    f0 = plan_footsteps(grid, req(0)).footsteps[0]
+    assert plan_footsteps(grid, req(0)).target_valid is None  # no swing: nothing to say
+    held = plan_footsteps(grid, swing_request((f0.x, f0.y, f0.z, f0.yaw), 0.3))
+    assert held.found and held.target_valid is True
+    stale = plan_footsteps(grid, swing_request((0.05, 0.45, 0.0, 0.0), 0.3))  # off every stone
+    assert stale.target_valid is False
+
+
 def test_retargets_only_within_the_swing_speed_limit():
     _, grid = stones_map(12)
     lim = StepLimits()

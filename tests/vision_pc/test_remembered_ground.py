@@ -10,7 +10,7 @@ import pytest
 from sim.course import Block
 from vision_pc.grid import SteppableMap, ground_truth_map
 from vision_pc.known_ground import with_standing_patch
-from vision_pc.remembered_ground import recall, track_shift
+from vision_pc.remembered_ground import recall, recall_tracked, track_shift
 
 
 def slab(bid, cx, cy, sx, sy, top=0.0, yaw=0.0):
@@ -127,3 +127,19 @@ def test_the_standing_patch_gives_room_beside_and_behind_the_feet_but_never_ahea
     assert steppable(got, (-0.50, 0.0), (-0.26, 0.30)) == [False, False]
     # feet at different heights stand on different surfaces: no patch
     assert with_standing_patch(grid, (FEET[0], (-0.26, -0.10, 0.05, 0.0))) is grid
+
+
+def test_the_shift_a_moved_stone_was_found_by_is_reported():
+    """The vision node sums these over a swing: a landing stone found moved is no longer trusted
+    where the camera cannot see it (random-moving 29: the old target, 2 cm over the moved stone's
+    hidden edge, was kept because the swing foot hid that edge)."""
+    old = slab("s", 0.40, 0.0, 0.30, 0.25)
+    new = slab("s", 0.46, -0.04, 0.30, 0.25)
+    before, _ = seen_from([old], 0.0, 0.0)
+    now, in_view = seen_from([new], 0.0, 0.40)
+    (rid,) = before.query(np.array([[0.4, 0.0]]))[0]
+    got, moved = recall_tracked(before, now, in_view, [rid], movable=[rid])
+    assert moved[int(rid)] == pytest.approx((0.06, -0.04), abs=0.011)
+    assert steppable(got, (0.35, -0.04)) == [True]
+    _, moved = recall_tracked(before, before, lambda p: np.ones(len(p), bool), [rid], [rid])
+    assert moved == {}  # where it was: no shift
