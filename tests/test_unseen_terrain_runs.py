@@ -24,7 +24,9 @@ SEEDS: dict[str, tuple[int, ...]] = {
     # it; 12: the re-target 2.9 cm away held back by motion's deadband, landed 0.4 cm over
     "random-moving": (9, 3, 25, 10, 29, 12),
     "random-narrow": (2, 3),  # before: stopped at step 0, no valid footstep onto the beam
-    "random-stairs": (0, 1),  # before: stopped at step 0, no valid footstep
+    # 0, 1: before: stopped at step 0, no valid footstep; on cb6545b, 23: fell after a 32 cm
+    # mid-swing re-target for a better objective
+    "random-stairs": (0, 1, 23),
     "random-turn": (0, 5),  # before: stopped at step 0, no valid footstep
     "random-mixed": (3, 7),  # before: stopped at step 17, 4.6 m in, no valid footstep
 }

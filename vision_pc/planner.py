@@ -65,7 +65,10 @@ one must lie within `retarget_speed_max_mps * remaining_s` of the swing foot, an
 `retarget_lock_s` left the current target is kept whatever happens (the plan fails if it is no
 longer valid). The current target, when still valid and at least `keep_min_safety` safe, gets
 `keep_bonus` on its paths' objective (hysteresis): re-planning every frame does not make it jitter,
-but when its stone moved it becomes invalid or unsafe and the target moves.
+and a better objective alone must beat it by about one and a half footsteps of full progress and
+safety before the swing re-targets (a 32 cm re-target for +2.5 late in a swing tipped the robot
+over: docs/2026-12-21-moved-stone-landing.md); when its stone moved it becomes invalid or unsafe and
+the target moves.
 
 Deterministic for a given map, request (its `seed`) and config when `time_budget_ms` is 0; each
 round draws its random numbers in fixed-size blocks, so a larger sample budget extends the same tree
@@ -160,7 +163,9 @@ class PlannerConfig:
     # ones are planned again on newer maps)
     first_safety_weight: float = 1.0
     # mid-swing hysteresis
-    keep_bonus: float = 0.5  # added to the objective of paths that keep the current target
+    keep_bonus: float = (
+        3.0  # added to the objective of paths that keep the current target (was 0.5)
+    )
     keep_min_safety: float = 0.4  # ... if the current target's own safety score is at least this
     # mid-swing, when no landing is found within `reach` with at least this long to go, plan again
     # within the controller's own step limits (StepLimits, which the Step Data Buffer enforces
