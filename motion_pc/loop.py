@@ -35,7 +35,9 @@ from sim.world import World
 @dataclass(frozen=True)
 class LoopConfig:
     mode: str = "lockstep"  # "lockstep" or "realtime"
-    spin_s: float = 0.0004  # [s] realtime: busy-wait this long before each deadline
+    # [s] realtime: busy-wait this long before each deadline; 0: sleep only (a 0.4 ms spin cost the
+    # motion process 0.05-0.1 core for the same period p99: docs/2026-12-21-realtime-cpu.md)
+    spin_s: float = 0.0
     max_ticks: int = 60_000  # preallocated tick records (120 s of sim time at 500 Hz)
 
     def __post_init__(self) -> None:

@@ -1,5 +1,6 @@
 """Simulated time-of-flight depth camera and visual-inertial odometry (paper §III: Azure Kinect at
-30 Hz on the torso, Intel T265 VIO at 200 Hz).
+30 Hz on the torso, mapped at up to 15 Hz, Intel T265 VIO at 200 Hz); realtime frames come at the
+mapping rate.
 
 `DepthCamera(course, cfg)` holds a MuJoCo model of the course only (no robot). It renders from a world
 state handed to it (`set_block_pose` for the movable blocks, `render(torso_pose_world)` for the robot),
@@ -93,7 +94,9 @@ class CameraConfig:
     height_px: int = 288
     fov_h_deg: float = 75.0
     fov_v_deg: float = 65.0
-    rate_hz: float = 30.0
+    # realtime frame rate: the paper maps at up to 15 Hz (§III), so frames nobody maps are not
+    # rendered (30 Hz: camera + vision 1.05 cores of the 2, 15 Hz: 0.65; lockstep renders per request)
+    rate_hz: float = 15.0
     min_range_m: float = 0.25  # nearer returns are dropped
     max_range_m: float = 5.0  # farther returns are dropped (NFOV binned: 5.46 m)
     # mount: optical centre in the torso frame [m] and pitch below the torso's horizontal [deg].

@@ -6,7 +6,7 @@ It holds a MuJoCo model of the course only (`sim.camera.DepthCamera`), moves the
 the camera to the poses of the newest `WorldState` from the motion process, renders a depth frame
 and publishes it as a `DepthFrame` (bulk priority) with the VIO's camera and torso poses.
 
-- realtime: frames at `CameraConfig.rate_hz` (30 Hz) by the wall clock, each from the newest world
+- realtime: frames at `CameraConfig.rate_hz` (15 Hz, the paper's mapping rate) by the wall clock, each from the newest world
   state received (none yet, or none for `WORLD_STATE_MAX_AGE_S`: no frame);
   `DepthFrame.stamp_ns` = capture time on this host's monotonic clock.
 - lockstep: one frame for every world state received, no pacing; its depth noise is seeded by

@@ -605,7 +605,7 @@ class VisionCore:
         change the landing (paper §VI: re-plan on each new map during the swing, not only when asked).
 
         Planning on every new map rather than waiting for the next request takes up to one request
-        period (1/30 s) off the capture -> SDB latency. None in lockstep (requests name their frame),
+        period off the capture -> SDB latency. None in lockstep (requests name their frame),
         without replanning, in double support, and for a request older than `live_request_s`."""
         if self._live is None or self.mode != "realtime" or not self.replan:
             return None

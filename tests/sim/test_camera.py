@@ -51,7 +51,7 @@ def ideal_cam():
 def test_defaults_are_kinect_nfov_binned():
     cfg = CameraConfig()
     k = cfg.intrinsics
-    assert (k.width, k.height) == (320, 288) and cfg.rate_hz == 30.0 and cfg.vio.rate_hz == 200.0
+    assert (k.width, k.height) == (320, 288) and cfg.rate_hz == 15.0 and cfg.vio.rate_hz == 200.0
     assert math.degrees(2 * math.atan(k.width / 2 / k.fx)) == pytest.approx(75.0)
     assert math.degrees(2 * math.atan(k.height / 2 / k.fy)) == pytest.approx(65.0)
     assert cfg.noise.enabled and not CameraConfig.ideal().noise.enabled
