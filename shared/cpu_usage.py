@@ -12,6 +12,9 @@ from collections.abc import Mapping
 from pathlib import Path
 
 _CLK_TCK = os.sysconf("SC_CLK_TCK")
+# [s] shorter walks get no shares: CPU seconds come in 1/CLK_TCK steps (10 ms), so a run stopped
+# before walking read 21.9 cores over its 1 ms (a fresh-clone test log)
+MIN_WALL_S = 100.0 / _CLK_TCK
 
 
 def process_cpu_s(pid: int | None = None, role: str | None = None) -> float | None:
@@ -37,18 +40,18 @@ def cpu_section(
     wall_s: float, start: Mapping[str, float | None], end: Mapping[str, float | None]
 ) -> dict:
     """{"<process>": {"cpu_s", "core_share"} or None, ..., "total_core_share"}: each process's CPU
-    seconds between `start` and `end` over the walk's wall time; the total counts the processes
-    measured (`"measured"` lists them)."""
+    seconds between `start` and `end` over the walk's wall time (None for a walk shorter than
+    `MIN_WALL_S`); the total counts the processes measured (`"measured"` lists them)."""
     out: dict = {}
     measured: list[str] = []
     for name in start:
         a, b = start[name], end.get(name)
-        if a is None or b is None or b < a or wall_s <= 0:
+        if a is None or b is None or b < a or wall_s < MIN_WALL_S:
             out[name] = None
             continue
         out[name] = {"cpu_s": round(b - a, 4), "core_share": round((b - a) / wall_s, 4)}
         measured.append(name)
     total = sum(out[n]["cpu_s"] for n in measured)
-    out["total_core_share"] = round(total / wall_s, 4) if wall_s > 0 and measured else None
+    out["total_core_share"] = round(total / wall_s, 4) if measured else None
     out["measured"] = measured
     return out

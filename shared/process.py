@@ -252,11 +252,15 @@ class ProcessShell:
         self.bad_inputs = 0  # malformed messages of every kind, decode failures included
         # until a state other than "starting": a signal raises StartupInterrupted (module doc)
         self._interrupt_startup = self._starting = interrupt_startup
+        self._interrupt_lost = False  # a StartupInterrupted swallowed by a native callback
         self._stops_seen = 0
         self.watch("control", self._control)
         if install_signals:
             for sig in (signal.SIGTERM, signal.SIGINT):
                 signal.signal(sig, self._on_signal)
+            if interrupt_startup:
+                self._unraisable = sys.unraisablehook
+                sys.unraisablehook = self._on_unraisable
         self.set_state("starting")
 
     # ---- stopping --------------------------------------------------------------------------
@@ -265,6 +269,15 @@ class ProcessShell:
         if self._starting:
             self._starting = False  # once: a second signal while leaving only sets `stop`
             raise StartupInterrupted(self.stop_reason)
+
+    def _on_unraisable(self, unraisable: Any) -> None:
+        # a signal's StartupInterrupted raised inside a native callback (numba's object cache,
+        # called through ctypes) is swallowed there: the stop is already requested, and
+        # `set_state` ends the start-up with it; nothing to print
+        if isinstance(unraisable.exc_value, StartupInterrupted):
+            self._interrupt_lost = True
+            return
+        self._unraisable(unraisable)
 
     @contextlib.contextmanager
     def uninterrupted(self) -> Iterator[None]:
@@ -301,7 +314,12 @@ class ProcessShell:
         self, state: str, detail: str | None = None, sim_time_s: float | None = None
     ) -> None:
         """Publish a Status now (and keep repeating it every `status_period_s` in `tick`). Any
-        state but "starting" ends the start-up (signals only set `stop` from then on)."""
+        state but "starting" ends the start-up (signals only set `stop` from then on); a stop
+        requested while starting whose StartupInterrupted was lost (`_on_unraisable`) is raised
+        here instead."""
+        if self._interrupt_lost and state != "starting":
+            self._interrupt_lost = self._interrupt_startup = self._starting = False
+            raise StartupInterrupted(self.stop_reason)
         self._starting = self._interrupt_startup and state == "starting"
         self._state = state
         if detail is not None:

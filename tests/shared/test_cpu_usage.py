@@ -51,3 +51,6 @@ def test_cpu_section_divides_by_the_walls_time_and_skips_the_unmeasured():
     s = cpu_section(4.0, {"motion": 5.0}, {"motion": 1.0})
     assert s["motion"] is None and s["total_core_share"] is None
     assert cpu_section(0.0, {"motion": 1.0}, {"motion": 2.0})["motion"] is None
+    # a run stopped before it walked: 20 ms of CPU over 1 ms of walk is not 20 cores
+    s = cpu_section(0.001, {"motion": 1.0}, {"motion": 1.02})
+    assert s["motion"] is None and s["total_core_share"] is None

@@ -59,3 +59,24 @@ def test_an_uninterrupted_step_without_a_signal_changes_nothing(shell) -> None:
     os.kill(os.getpid(), signal.SIGINT)  # ready: only `stop`
     signal.pthread_sigmask(signal.SIG_BLOCK, [])
     assert shell.stop_reason == "SIGTERM" and shell.stop.is_set()
+
+
+def test_a_signal_whose_interruption_a_native_callback_swallows_ends_the_start_up_later(
+    shell, capsys
+) -> None:
+    """A fresh-clone `make test` sent SIGTERM while vision's numba start-up was inside llvmlite's
+    object-cache callback (ctypes): the StartupInterrupted raised there was printed as an ignored
+    exception, with a traceback, and the start-up went on. Now nothing is printed, and leaving
+    "starting" raises it."""
+    import ctypes
+
+    @ctypes.CFUNCTYPE(None)
+    def native_callback() -> None:
+        os.kill(os.getpid(), signal.SIGTERM)
+        signal.pthread_sigmask(signal.SIG_BLOCK, [])  # the handler runs here, inside the callback
+
+    native_callback()  # returns: ctypes swallowed the StartupInterrupted
+    assert shell.stop.is_set() and "Traceback" not in capsys.readouterr().err
+    with pytest.raises(StartupInterrupted, match="SIGTERM"):
+        shell.set_state("ready")
+    shell.set_state("ready")  # raised once
