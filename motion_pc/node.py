@@ -97,9 +97,8 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 @dataclass(frozen=True)
 class MotionNodeConfig:
     world_state_every_ticks: int = 8  # realtime world-state rate = 500 / 8 = 62.5 Hz
-    refresh_period_s: float = (
-        1.0 / 30.0
-    )  # [s] plan refresh during single support (lockstep: one frame each)
+    # [s] plan refresh during single support (lockstep: one frame each)
+    refresh_period_s: float = 1.0 / 30.0
     plan_timeout_s: float = 1.0  # [s] sim: a step starts only with a plan accepted this recently
     stop_timeout_s: float = 3.0  # [s] sim: standing this long without an accepted plan -> "stopped"
     standing_request_period_s: float = 0.25  # [s] sim: requests while standing without footsteps

@@ -675,16 +675,22 @@ class VisionCore:
         """The entry's map with the ground seen before that it cannot see, the soles on the ground
         and the `known` footholds (x, y, z, yaw) added (vision_pc/remembered_ground.py,
         vision_pc/known_ground.py), once per map and stance."""
-        feet = [mreq.stance] + ([mreq.other_foot] if mreq.other_foot is not None else [])
-        soles = tuple((f.x, f.y, f.z, f.yaw) for f in feet) + tuple(known)
+        feet = self._feet(mreq)
+        soles = feet + tuple(known)
         if self._soled and self._soled[0] is entry and self._soled[1] == soles:
             return self._soled[2]
-        base = self._with_memory(entry, soles[: len(feet)], *self._landing(mreq))
+        base = self._with_memory(entry, feet, *self._landing(mreq))
         # the known footholds first: a sole the camera cannot see join to then finds its plane
         grid = with_soles(base, soles[len(feet) :], grow_m=KNOWN_GROW_M) if known else base
-        grid = with_soles(grid, soles[: len(feet)])
+        grid = with_soles(grid, feet)
         self._soled = (entry, soles, grid)
         return grid
+
+    @staticmethod
+    def _feet(mreq: msgs.PlanRequest) -> tuple:
+        """The soles on the ground (x, y, z, yaw): the stance foot, and the other one if it stands."""
+        feet = [mreq.stance] + ([mreq.other_foot] if mreq.other_foot is not None else [])
+        return tuple((f.x, f.y, f.z, f.yaw) for f in feet)
 
     @staticmethod
     def _landing(mreq: msgs.PlanRequest) -> tuple[tuple[float, float] | None, int]:
@@ -694,8 +700,7 @@ class VisionCore:
 
     def _landing_moved(self, entry: MapEntry, mreq: msgs.PlanRequest) -> bool:
         """Whether the swing's landing stone was found moved since the swing's first map."""
-        feet = [mreq.stance] + ([mreq.other_foot] if mreq.other_foot is not None else [])
-        self._with_memory(entry, tuple((f.x, f.y, f.z, f.yaw) for f in feet), *self._landing(mreq))
+        self._with_memory(entry, self._feet(mreq), *self._landing(mreq))
         step, _, dx, dy = self._landing_shift
         return step == mreq.step_index and math.hypot(dx, dy) >= LANDING_MOVED_M
 
