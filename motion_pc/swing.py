@@ -114,6 +114,27 @@ def _crossing(c: _Coeffs, d: float, level: float) -> float | None:
     return 0.5 * (lo + hi)
 
 
+_FLOOR_SAMPLES = 12
+_FLOOR_TOL_M = 1e-4  # [m] how far below the landing height a descent may dip (numerics)
+
+
+def _floor_ok(c: _Coeffs, d: float, floor: float) -> bool:
+    """Whether the segment stays at or above `floor` on [0, d] (sampled)."""
+    lo = floor - _FLOOR_TOL_M
+    return all(_eval(c, d * k / _FLOOR_SAMPLES)[0] >= lo for k in range(1, _FLOOR_SAMPLES))
+
+
+def _settle_s(
+    z: float, v: float, a: float, z_end: float, floor: float, d_max: float, d_min: float
+) -> float:
+    """The longest of d_max, d_max/2, ... (not below d_min) over which the quintic from (z, v, a)
+    to rest at `z_end` stays above `floor`: a foot moving down fast needs a short, firm stop."""
+    d = max(d_max, d_min)
+    while d > d_min and not _floor_ok(quintic(z, v, a, z_end, 0.0, 0.0, d), d, floor):
+        d = max(0.5 * d, d_min)
+    return d
+
+
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -360,16 +381,30 @@ class SwingTrajectory:
                 (z_apex, 0.0, 0.0, 0.0, 0.0, 0.0),
                 quintic(z_apex, 0.0, 0.0, z1, vt, 0.0, T - t_D),
             ]
-        elif z >= level:  # descending, still above the new edge level
-            v_t0, v_d, v_c = [t_s], [R], [quintic(z, vz, az, z1, vt, 0.0, R)]
-        else:  # descending below the new edge level (target moved up late): rise again, then land
-            h = 0.5 * R
-            v_t0 = [t_s, t_s + h]
-            v_d = [h, R - h]
-            v_c = [
-                quintic(z, vz, az, z_top, 0.0, 0.0, h),
-                quintic(z_top, 0.0, 0.0, z1, vt, 0.0, R - h),
-            ]
+        else:
+            # descending: the edge that matters now is the new target's own (the foot is past the
+            # stance sole); a lengthened swing must not carry the foot's downward speed into the
+            # ground (a quintic over the longer time dips below the landing and lifts the robot)
+            level = z1 + cfg.edge_margin_m
+            direct = quintic(z, vz, az, z1, vt, 0.0, R)
+            if z >= level and _floor_ok(direct, R, z1):
+                v_t0, v_d, v_c = [t_s], [R], [direct]
+            elif z >= level:  # slow down onto the edge level, then land from rest
+                h = _settle_s(z, vz, az, level, z1, R - ms, ms)
+                v_t0 = [t_s, t_s + h]
+                v_d = [h, R - h]
+                v_c = [
+                    quintic(z, vz, az, level, 0.0, 0.0, h),
+                    quintic(level, 0.0, 0.0, z1, vt, 0.0, R - h),
+                ]
+            else:  # below the new edge level (target moved up late): rise again, then land
+                h = _settle_s(z, vz, az, z_top, min(z, z1), 0.5 * R, ms)
+                v_t0 = [t_s, t_s + h]
+                v_d = [h, R - h]
+                v_c = [
+                    quintic(z, vz, az, z_top, 0.0, 0.0, h),
+                    quintic(z_top, 0.0, 0.0, z1, vt, 0.0, R - h),
+                ]
         # horizontal: starts now if already travelling, else when the new rise passes the edge level
         if t_s > self._h_t0 or vx != 0.0 or vy != 0.0 or vyaw != 0.0:
             h_t0 = t_s

@@ -51,7 +51,7 @@ from vision_pc.known_ground import with_soles, with_standing_patch
 from vision_pc.mapping import MappingConfig, build_map
 from vision_pc.planner import FootstepPlanner, Plan, PlannerConfig, PlanRequest, SwingState
 from vision_pc.planner import warm_up as planner_warm_up
-from vision_pc.remembered_ground import recall_tracked
+from vision_pc.remembered_ground import LandingMemory, recall_tracked
 
 PROCESS = "vision"
 DEPTH_SCALE_M = 0.001  # DepthFrame.depth is uint16 millimetres
@@ -525,8 +525,10 @@ class VisionCore:
         self._memory: SteppableMap | None = None
         self._memory_entry: MapEntry | None = None
         self._recalled: tuple = ()
-        # (step index, frame seq, dx, dy): how far the swing's landing stone has moved, summed
+        # (step index, frame seq, dx, dy): how far the swing's landing stone has moved since the
+        # swing's first map, which `_landing_memory` keeps
         self._landing_shift: tuple[int, int, float, float] = (-1, -1, 0.0, 0.0)
+        self._landing_memory = LandingMemory()
         self.goal = (float(course.goal[0]), float(course.goal[1])) if course is not None else None
         self._clock = clock
         # stamps are on a clock motion may share (one host) only when this is time.monotonic_ns
@@ -714,15 +716,16 @@ class VisionCore:
         """The entry's map with the remembered ground in it (the standing patch on the first map
         planned on); the memory moves on to it, soles included, when the entry is a newer one.
 
-        Remembered: the stone of the swing's landing target, found again where it moved (the
-        shifts found, summed over the swing's maps, are `_landing_shift`)."""
+        Remembered: the stone of the swing's landing target as the swing's first map knew it
+        (`LandingMemory`), found again where it moved (that shift is `_landing_shift`)."""
         first = self._memory is None
         wanted: list[int] = []
+        ref = None
         if not first and target is not None:
-            t = int(self._memory.query(np.array([target[:2]]))[0][0])
-            if t >= 0:
-                wanted.append(t)
-        key = tuple(wanted)
+            ref, region = self._landing_memory.region_for(step, self._memory, target)
+            if region >= 0:
+                wanted.append(region)
+        key = (id(ref), tuple(wanted))
         if self._recalled and self._recalled[0] is entry and self._recalled[1] == key:
             return self._recalled[2]
         if entry.T_world_cam is not None and entry.intrinsics is not None:
@@ -736,17 +739,12 @@ class VisionCore:
                 return np.zeros(len(pts), bool)
 
         base, moved = (
-            recall_tracked(self._memory, entry.grid, in_view, wanted, wanted)
-            if wanted
-            else (entry.grid, {})
+            recall_tracked(ref, entry.grid, in_view, wanted, wanted) if wanted else (entry.grid, {})
         )
-        step0, seq0, dx, dy = self._landing_shift
-        if step0 != step:
-            step0, seq0, dx, dy = step, -1, 0.0, 0.0
-        if wanted and entry.frame_seq > seq0:  # each map's shift counted once
-            sx, sy = moved.get(wanted[0], (0.0, 0.0))
-            step0, seq0, dx, dy = step, entry.frame_seq, dx + sx, dy + sy
-        self._landing_shift = (step0, seq0, dx, dy)
+        if self._landing_shift[0] != step:
+            self._landing_shift = (step, -1, 0.0, 0.0)
+        if wanted and wanted[0] in moved:  # else held where it was, or not found: as before
+            self._landing_shift = (step, entry.frame_seq, *moved[wanted[0]])
         if first:
             base = with_standing_patch(base, feet)
         self._recalled = (entry, key, base)

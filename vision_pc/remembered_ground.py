@@ -27,8 +27,17 @@ BEHIND_M = 0.6  # [m] remembered ground is kept this far behind the new map's ne
 TRACK_M = 0.16  # [m] a moved region is looked for this far from where it was
 TRACK_STEP_M = 0.01  # [m] the finest step of that search
 # [m] a movable region is a stone: its outline fits in the view (a top of 0.34 m square has a 0.48 m
-# diagonal); a tread, beam or platform is larger, is never all in view, and is not recalled as one
-STONE_MAX_M = 0.5
+# diagonal, plus a cell of segmentation either side); a tread, beam or platform is larger, is
+# never all in view, and is not recalled as one
+STONE_MAX_M = 0.52
+_DIRECTIONS = np.stack([np.cos(np.arange(12) * np.pi / 12), np.sin(np.arange(12) * np.pi / 12)])
+
+
+def diameter(pts: np.ndarray) -> float:
+    """The largest extent [m] of points (N, 2) over 12 directions (within 1 % of their diameter):
+    the same for a stone at any yaw (an axis-aligned box's diagonal grows by up to 40 % with it)."""
+    proj = pts @ _DIRECTIONS
+    return float((proj.max(axis=0) - proj.min(axis=0)).max()) if len(pts) else 0.0
 
 
 def _fit(shifts, pts, z, grid: SteppableMap, in_view, cover) -> tuple[np.ndarray, np.ndarray]:
@@ -125,8 +134,7 @@ def recall_tracked(
         cells = lab == L
         cover = None
         if L in movable:
-            lo_l, hi_l = w[cells].min(axis=0), w[cells].max(axis=0)
-            if float(np.hypot(*(hi_l - lo_l))) > STONE_MAX_M:
+            if diameter(w[cells]) > STONE_MAX_M:
                 kept[L] = False
                 continue
             ids = np.unique(rid[holds & cells])
@@ -182,3 +190,29 @@ def recall_tracked(
     region[i[use], j[use]] = target[lab[use]]
     height[i[use], j[use]] = h[use]
     return grid.relabelled(region, height, normals), moved
+
+
+class LandingMemory:
+    """The swing's landing stone as the swing's first map knew it: every later map of the swing is
+    fitted against that one map, not against the map before. A frame taken while the stone moves
+    finds part of the move and the next frame the rest (fitted against the map before, the
+    half-moved stone of such a frame left a smeared memory that no later frame fitted:
+    random-moving 18 landed 1.1 cm over the moved stone's edge)."""
+
+    def __init__(self) -> None:
+        self.step = -1
+        self.reference: SteppableMap | None = None
+        self.region = -1
+
+    def region_for(
+        self, step: int, memory: SteppableMap, target_xy: Sequence[float]
+    ) -> tuple[SteppableMap, int]:
+        """The reference map of swing `step` (`memory` on the swing's first call) and its region
+        under the landing target: the first one found, or another one the target moved onto (a
+        target that followed its stone off the stone's old outline keeps the stone)."""
+        if step != self.step or self.reference is None:
+            self.step, self.reference, self.region = step, memory, -1
+        t = int(self.reference.query(np.array([target_xy[:2]], float))[0][0])
+        if t >= 0:
+            self.region = t
+        return self.reference, self.region

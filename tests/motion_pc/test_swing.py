@@ -301,3 +301,25 @@ def test_touchdown_speed_meets_the_ground_moving_down():
     p, v = sw.sample(T)
     np.testing.assert_allclose(p, P1, atol=1e-12)
     np.testing.assert_allclose(v, 0.0)
+
+
+@pytest.mark.parametrize("t_now", [0.45, 0.5, 0.55, 0.6])
+@pytest.mark.parametrize("z_pass", [0.03, -math.inf])
+def test_a_swing_lengthened_while_descending_never_dips_below_its_landing(t_now, z_pass):
+    """A late retarget that lengthens the swing by 0.2 s while the foot comes down at up to 1 m/s
+    (random-moving seed 10): the foot slows and lands at the new touchdown; it never goes below the
+    landing height on the way (a quintic over the longer time from that speed dipped 13 mm into
+    the stone and pushed the robot up for 0.2 s before touchdown)."""
+    sw = SwingTrajectory()
+    sw.start((1.02, 0.19, -0.057, 0.0), (1.43, 0.22, -0.047, 0.0), 0.67, z_pass=z_pass)
+    sw.sample(t_now)
+    assert sw.vel[2] < 0.0  # on the way down
+    sw.retarget((1.447, 0.217, -0.047, 0.028), t_now, 0.87)
+    _, pos, vel = samples(sw, t_now, dt=1e-3)
+    assert pos[:, 2].min() >= -0.047 - 1e-4
+    np.testing.assert_allclose(pos[-1], (1.447, 0.217, -0.047, 0.028), atol=1e-9)
+    assert sw.touchdown_s == pytest.approx(0.87)
+    # the horizontal travel is over before the sole is within the edge margin of the landing
+    t_b = sw.travel_window_s[1]
+    sw.sample(t_b)
+    assert sw.pos[2] >= -0.047 + sw.cfg.edge_margin_m - 1e-6

@@ -10,7 +10,7 @@ import pytest
 from sim.course import Block
 from vision_pc.grid import SteppableMap, ground_truth_map
 from vision_pc.known_ground import with_standing_patch
-from vision_pc.remembered_ground import recall, recall_tracked, track_shift
+from vision_pc.remembered_ground import LandingMemory, recall, recall_tracked, track_shift
 
 
 def slab(bid, cx, cy, sx, sy, top=0.0, yaw=0.0):
@@ -130,7 +130,7 @@ def test_the_standing_patch_gives_room_beside_and_behind_the_feet_but_never_ahea
 
 
 def test_the_shift_a_moved_stone_was_found_by_is_reported():
-    """The vision node sums these over a swing: a landing stone found moved is no longer trusted
+    """The vision node fits each map of a swing against its first: a landing stone found moved is no longer trusted
     where the camera cannot see it (random-moving 29: the old target, 2 cm over the moved stone's
     hidden edge, was kept because the swing foot hid that edge)."""
     old = slab("s", 0.40, 0.0, 0.30, 0.25)
@@ -143,3 +143,43 @@ def test_the_shift_a_moved_stone_was_found_by_is_reported():
     assert steppable(got, (0.35, -0.04)) == [True]
     _, moved = recall_tracked(before, before, lambda p: np.ones(len(p), bool), [rid], [rid])
     assert moved == {}  # where it was: no shift
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.35])
+def test_the_largest_stone_at_any_yaw_is_tracked_as_a_stone(yaw):
+    """A 0.34 m square top turned 0.35 rad (random-moving 18's s7 was 0.30 m at 0.29 rad): its
+    axis-aligned box has a 0.62 m diagonal, more than a stone's, but the stone is no larger for
+    being turned; it moved 8 cm toward the robot and is found where it went."""
+    old = slab("s", 0.45, 0.0, 0.34, 0.34, yaw=yaw)
+    new = slab("s", 0.37, 0.0, 0.34, 0.34, yaw=yaw)
+    before, _ = seen_from([old], 0.0, 0.0)
+    now, in_view = seen_from([new], 0.0, 0.40)
+    (rid,) = before.query(np.array([[0.45, 0.0]]))[0]
+    got, moved = recall_tracked(before, now, in_view, [rid], movable=[rid])
+    assert moved[int(rid)] == pytest.approx((-0.08, 0.0), abs=0.011)
+    assert steppable(got, (0.26, 0.0)) == [True]  # its hidden near part, where it went
+
+
+def test_a_stone_caught_mid_move_is_found_whole_on_the_next_map():
+    """The swing's maps are fitted against its first (LandingMemory). A frame that sees only a strip
+    of the stone half-way through its move takes it as held and recalls its old near part beside
+    the strip: a smeared stone. Fitted against that map, the next frame found nothing and the
+    hidden near part was lost (random-moving 18); fitted against the first, it finds the move."""
+    old = slab("s", 0.45, 0.0, 0.30, 0.30, yaw=0.29)
+    mid = slab("s", 0.40, -0.01, 0.30, 0.30, yaw=0.29)
+    new = slab("s", 0.35, -0.03, 0.30, 0.30, yaw=0.29)
+    first, _ = seen_from([old], 0.0, 0.0)
+    landing = LandingMemory()
+    ref, rid = landing.region_for(7, first, (0.45, 0.0))
+    assert ref is first and rid >= 0
+    strip, in_view = seen_from([mid], 0.0, 0.52)
+    smeared = recall(ref, strip, in_view, [rid], [rid])
+    # the rolling memory (that map, stone recalled) is not the swing's reference
+    ref2, rid2 = landing.region_for(7, smeared, (0.40, -0.01))
+    assert ref2 is first and rid2 == rid
+    now, in_view = seen_from([new], 0.0, 0.40)
+    got, moved = recall_tracked(ref2, now, in_view, [rid2], [rid2])
+    assert moved[rid] == pytest.approx((-0.10, -0.03), abs=0.011)
+    assert steppable(got, (0.25, -0.03)) == [True]  # its hidden near part, where it went
+    # the next swing starts from the memory it is given
+    assert landing.region_for(8, got, (0.35, -0.03))[0] is got
