@@ -21,8 +21,11 @@ SEEDS: dict[str, tuple[int, ...]] = {
     # the remembered ground), 25: the stone moved back under the torso, landed 3.4 cm over its
     # edge; 10: stopped at step 0, no room on the start platform to turn; on bc08bdd, 29: the
     # old target kept (trusted where the swing foot hid the moved stone's edge), landed 2 cm over
-    # it; 12: the re-target 2.9 cm away held back by motion's deadband, landed 0.4 cm over
-    "random-moving": (9, 3, 25, 10, 29, 12),
+    # it; 12: the re-target 2.9 cm away held back by motion's deadband, landed 0.4 cm over; on
+    # fadec15, 24: s8 moved back at the reach limit, landed 2.2 cm over it (the end platform came
+    # within reach as unseen footholds crept forward); walks with the stone fitted against the
+    # swing's first map (LandingMemory)
+    "random-moving": (9, 3, 25, 10, 29, 12, 24),
     "random-narrow": (2, 3),  # before: stopped at step 0, no valid footstep onto the beam
     # 0, 1: before: stopped at step 0, no valid footstep; on cb6545b, 23: fell after a 32 cm
     # mid-swing re-target for a better objective
