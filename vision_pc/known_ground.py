@@ -29,22 +29,46 @@ JOIN_REACH_M = 0.35  # [m] cells of that region this close to the sole centre sh
 STAND_GROW_M = 0.05  # [m] the standing patch reaches this far behind and beside the soles
 
 
+def _window(grid: SteppableMap, x: float, y: float, radius_m: float) -> tuple[slice, slice]:
+    """Rows and columns of the cells within `radius_m` of world (x, y) (a square, clipped): the
+    masks below are computed there only (the whole grid per sole was a tenth of vision's CPU)."""
+    m = grid.world_to_map(np.array([x, y], float))
+    r, (ny, nx) = grid.resolution_m, grid.region.shape
+    j0 = max(int(math.floor((m[0] - radius_m - grid.x_min_m) / r)) - 1, 0)
+    j1 = min(int(math.ceil((m[0] + radius_m - grid.x_min_m) / r)) + 1, nx)
+    i0 = max(int(math.floor((m[1] - radius_m - grid.y_min_m) / r)) - 1, 0)
+    i1 = min(int(math.ceil((m[1] + radius_m - grid.y_min_m) / r)) + 1, ny)
+    return slice(i0, max(i0, i1)), slice(j0, max(j0, j1))
+
+
+def _cells(grid: SteppableMap, win: tuple[slice, slice]) -> np.ndarray:
+    """World centres (h, w, 2) of the cells of a window."""
+    ii, jj = np.mgrid[win[0], win[1]]
+    return grid.cells_to_world(ii, jj)
+
+
 def _sole_mask(grid: SteppableMap, x: float, y: float, yaw: float, grow_m: float) -> np.ndarray:
     """Cells whose centres lie inside the sole at (x, y, yaw) grown by `grow_m`."""
-    ny, nx = grid.region.shape
-    ii, jj = np.mgrid[0:ny, 0:nx]
-    w = grid.cells_to_world(ii, jj)
+    hl, hw = SOLE_LENGTH_M / 2 + grow_m, SOLE_WIDTH_M / 2 + grow_m
+    out = np.zeros(grid.region.shape, bool)
+    win = _window(grid, x, y, math.hypot(hl, hw))
+    w = _cells(grid, win)
     c, s = math.cos(yaw), math.sin(yaw)
     dx, dy = w[..., 0] - x, w[..., 1] - y
     u, v = c * dx + s * dy, -s * dx + c * dy
-    return (np.abs(u) <= SOLE_LENGTH_M / 2 + grow_m) & (np.abs(v) <= SOLE_WIDTH_M / 2 + grow_m)
+    out[win] = (np.abs(u) <= hl) & (np.abs(v) <= hw)
+    return out
 
 
-def _hull_mask(grid: SteppableMap, sole: Sequence[float], own: np.ndarray) -> np.ndarray:
-    """Cells inside the convex hull of the sole and the cells of `own` near it."""
+def _hull_mask(
+    grid: SteppableMap, sole: Sequence[float], own: np.ndarray, within_m: float = JOIN_REACH_M
+) -> np.ndarray:
+    """Cells inside the convex hull of the sole and the cells of `own` near it, as far as
+    `within_m` from the sole centre (the hull reaches no further than `JOIN_REACH_M`)."""
     x, y, yaw = sole
-    ii, jj = np.nonzero(own)
-    w = grid.cells_to_world(ii, jj)
+    near = _window(grid, x, y, JOIN_REACH_M)
+    ii, jj = np.nonzero(own[near])
+    w = grid.cells_to_world(ii + near[0].start, jj + near[1].start)
     w = w[np.hypot(w[:, 0] - x, w[:, 1] - y) <= JOIN_REACH_M]
     c, s = math.cos(yaw), math.sin(yaw)
     hx, hy = SOLE_LENGTH_M / 2, SOLE_WIDTH_M / 2
@@ -56,10 +80,10 @@ def _hull_mask(grid: SteppableMap, sole: Sequence[float], own: np.ndarray) -> np
         eq = ConvexHull(pts).equations
     except QhullError:
         return _sole_mask(grid, x, y, yaw, 0.0)
-    ny, nx = grid.region.shape
-    gi, gj = np.mgrid[0:ny, 0:nx]
-    cw = grid.cells_to_world(gi, gj)
-    return np.all(cw @ eq[:, :2].T + eq[:, 2] <= 1e-9, axis=-1)
+    out = np.zeros(grid.region.shape, bool)
+    win = _window(grid, x, y, within_m)
+    out[win] = np.all(_cells(grid, win) @ eq[:, :2].T + eq[:, 2] <= 1e-9, axis=-1)
+    return out
 
 
 def _extended_back(grid: SteppableMap, soles: Sequence[Sequence[float]]) -> SteppableMap:
@@ -117,7 +141,8 @@ def with_soles(
             rid = int(ids[np.argmax(counts)])
             # the hull only as far as the ring: the plane is joined where it touches the sole,
             # never across a gap to another stone that moved (or shows noise) next to it
-            hull = _hull_mask(grid, (x, y, yaw), region == rid) & ring
+            reach = math.hypot(SOLE_LENGTH_M / 2 + JOIN_RING_M, SOLE_WIDTH_M / 2 + JOIN_RING_M)
+            hull = _hull_mask(grid, (x, y, yaw), region == rid, reach) & ring
             cells = (hull | cells) & (region < 0)
         else:
             rid, next_id = next_id, next_id + 1

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from sim.course import Block
+from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M, Block
 from vision_pc.grid import ground_truth_map
 from vision_pc.known_ground import with_soles
 from vision_pc.node import plan_hint
@@ -48,6 +48,31 @@ def camera_view(blocks, pose):
 
 # ---------------------------------------------------------------------------------------------
 # known ground
+
+
+@pytest.mark.parametrize("map_yaw", [0.0, 0.4])
+def test_the_sole_masks_are_those_of_the_whole_grid(map_yaw):
+    """`with_soles` computes each sole's cells in a window around it only: the same cells as the
+    definition over the whole grid, for soles at any yaw, at the map's border and off it."""
+    from vision_pc import known_ground as kg
+
+    grid = ground_truth_map([PLATFORM], (0.1, 0.2, map_yaw), (-0.3, 1.2), (-0.5, 0.5), 0.01)
+    w = grid.cells_to_world(*np.mgrid[0 : grid.region.shape[0], 0 : grid.region.shape[1]])
+    rng = np.random.default_rng(3)
+    for x, y, yaw in [(0.1, 0.2, 0.0), (-0.2, 0.7, 1.0), (1.3, -0.3, -0.5)] + [
+        tuple(v) for v in rng.uniform((-0.4, -0.4, -3.0), (1.4, 0.8, 3.0), (20, 3))
+    ]:
+        for grow in (0.0, 0.025, kg.JOIN_RING_M):
+            c, s = math.cos(yaw), math.sin(yaw)
+            u = c * (w[..., 0] - x) + s * (w[..., 1] - y)
+            v = -s * (w[..., 0] - x) + c * (w[..., 1] - y)
+            want = (np.abs(u) <= SOLE_LENGTH_M / 2 + grow) & (np.abs(v) <= SOLE_WIDTH_M / 2 + grow)
+            assert np.array_equal(kg._sole_mask(grid, x, y, yaw, grow), want)
+        own = grid.region >= 0
+        full = kg._hull_mask(grid, (x, y, yaw), own, within_m=10.0)
+        near = kg._hull_mask(grid, (x, y, yaw), own, within_m=0.2)
+        disc = np.hypot(w[..., 0] - x, w[..., 1] - y) <= 0.2
+        assert not (full & disc & ~near).any() and not (near & ~full).any()
 
 
 def test_the_soles_and_the_plane_they_continue_become_steppable():
