@@ -420,9 +420,13 @@ def test_topic_qos_travels_with_the_samples(pair) -> None:
     steps = topic_publisher(a, keys, "footsteps")
     depth = topic_publisher(a, keys, "depth_frame")
     assert steps.wait_matched(WAIT_S) and depth.wait_matched(WAIT_S)
-    depth.put(depth_frame(1))
-    steps.put(footsteps(1))
-    assert done.wait(WAIT_S)
+    # both topics drop under congestion by design (a 184 kB frame can be): sent again until seen
+    deadline = time.monotonic() + WAIT_S
+    while not done.is_set() and time.monotonic() < deadline:
+        depth.put(depth_frame(1))
+        steps.put(footsteps(1))
+        done.wait(0.2)
+    assert done.is_set()
     assert seen[keys.footsteps] == (
         zenoh.Priority.INTERACTIVE_HIGH,
         True,
