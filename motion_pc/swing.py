@@ -386,24 +386,21 @@ class SwingTrajectory:
             # stance sole); a lengthened swing must not carry the foot's downward speed into the
             # ground (a quintic over the longer time dips below the landing and lifts the robot)
             level = z1 + cfg.edge_margin_m
-            direct = quintic(z, vz, az, z1, vt, 0.0, R)
-            if z >= level and _floor_ok(direct, R, z1):
+            direct = quintic(z, vz, az, z1, vt, 0.0, R) if z >= level else None
+            if direct is not None and _floor_ok(direct, R, z1):
                 v_t0, v_d, v_c = [t_s], [R], [direct]
-            elif z >= level:  # slow down onto the edge level, then land from rest
-                h = _settle_s(z, vz, az, level, z1, R - ms, ms)
+            else:
+                # above the edge level: slow down onto it, then land from rest; below it (the
+                # target moved up late): rise again, then land
+                z_via, floor, d_max = (
+                    (level, z1, R - ms) if direct is not None else (z_top, min(z, z1), 0.5 * R)
+                )
+                h = _settle_s(z, vz, az, z_via, floor, d_max, ms)
                 v_t0 = [t_s, t_s + h]
                 v_d = [h, R - h]
                 v_c = [
-                    quintic(z, vz, az, level, 0.0, 0.0, h),
-                    quintic(level, 0.0, 0.0, z1, vt, 0.0, R - h),
-                ]
-            else:  # below the new edge level (target moved up late): rise again, then land
-                h = _settle_s(z, vz, az, z_top, min(z, z1), 0.5 * R, ms)
-                v_t0 = [t_s, t_s + h]
-                v_d = [h, R - h]
-                v_c = [
-                    quintic(z, vz, az, z_top, 0.0, 0.0, h),
-                    quintic(z_top, 0.0, 0.0, z1, vt, 0.0, R - h),
+                    quintic(z, vz, az, z_via, 0.0, 0.0, h),
+                    quintic(z_via, 0.0, 0.0, z1, vt, 0.0, R - h),
                 ]
         # horizontal: starts now if already travelling, else when the new rise passes the edge level
         if t_s > self._h_t0 or vx != 0.0 or vy != 0.0 or vyaw != 0.0:

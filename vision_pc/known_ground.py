@@ -27,6 +27,8 @@ JOIN_DZ_M = 0.02  # [m] a visible region this close in height next to a sole is 
 JOIN_RING_M = 0.03  # [m] how far around the sole that region is looked for
 JOIN_REACH_M = 0.35  # [m] cells of that region this close to the sole centre shape the hull
 STAND_GROW_M = 0.05  # [m] the standing patch reaches this far behind and beside the soles
+# [m] the farthest a cell of the ring around a sole lies from its centre
+_RING_REACH_M = math.hypot(SOLE_LENGTH_M / 2 + JOIN_RING_M, SOLE_WIDTH_M / 2 + JOIN_RING_M)
 
 
 def _window(grid: SteppableMap, x: float, y: float, radius_m: float) -> tuple[slice, slice]:
@@ -141,8 +143,7 @@ def with_soles(
             rid = int(ids[np.argmax(counts)])
             # the hull only as far as the ring: the plane is joined where it touches the sole,
             # never across a gap to another stone that moved (or shows noise) next to it
-            reach = math.hypot(SOLE_LENGTH_M / 2 + JOIN_RING_M, SOLE_WIDTH_M / 2 + JOIN_RING_M)
-            hull = _hull_mask(grid, (x, y, yaw), region == rid, reach) & ring
+            hull = _hull_mask(grid, (x, y, yaw), region == rid, _RING_REACH_M) & ring
             cells = (hull | cells) & (region < 0)
         else:
             rid, next_id = next_id, next_id + 1

@@ -525,9 +525,7 @@ class VisionCore:
         self._memory: SteppableMap | None = None
         self._memory_entry: MapEntry | None = None
         self._recalled: tuple = ()
-        # (step index, frame seq, dx, dy): how far the swing's landing stone has moved since the
-        # swing's first map, which `_landing_memory` keeps
-        self._landing_shift: tuple[int, int, float, float] = (-1, -1, 0.0, 0.0)
+        # the swing's landing stone as its first map knew it, and how far it was found moved
         self._landing_memory = LandingMemory()
         self.goal = (float(course.goal[0]), float(course.goal[1])) if course is not None else None
         self._clock = clock
@@ -703,8 +701,8 @@ class VisionCore:
     def _landing_moved(self, entry: MapEntry, mreq: msgs.PlanRequest) -> bool:
         """Whether the swing's landing stone was found moved since the swing's first map."""
         self._with_memory(entry, self._feet(mreq), *self._landing(mreq))
-        step, _, dx, dy = self._landing_shift
-        return step == mreq.step_index and math.hypot(dx, dy) >= LANDING_MOVED_M
+        lm = self._landing_memory
+        return lm.step == mreq.step_index and math.hypot(*lm.shift) >= LANDING_MOVED_M
 
     def _with_memory(
         self,
@@ -716,8 +714,8 @@ class VisionCore:
         """The entry's map with the remembered ground in it (the standing patch on the first map
         planned on); the memory moves on to it, soles included, when the entry is a newer one.
 
-        Remembered: the stone of the swing's landing target as the swing's first map knew it
-        (`LandingMemory`), found again where it moved (that shift is `_landing_shift`)."""
+        Remembered: the stone of the swing's landing target as the swing's first map knew it,
+        found again where it moved (`LandingMemory`, which keeps that shift)."""
         first = self._memory is None
         wanted: list[int] = []
         ref = None
@@ -725,7 +723,7 @@ class VisionCore:
             ref, region = self._landing_memory.region_for(step, self._memory, target)
             if region >= 0:
                 wanted.append(region)
-        key = (id(ref), tuple(wanted))
+        key = (step if ref is not None else None, tuple(wanted))  # one reference per swing
         if self._recalled and self._recalled[0] is entry and self._recalled[1] == key:
             return self._recalled[2]
         if entry.T_world_cam is not None and entry.intrinsics is not None:
@@ -741,10 +739,8 @@ class VisionCore:
         base, moved = (
             recall_tracked(ref, entry.grid, in_view, wanted, wanted) if wanted else (entry.grid, {})
         )
-        if self._landing_shift[0] != step:
-            self._landing_shift = (step, -1, 0.0, 0.0)
-        if wanted and wanted[0] in moved:  # else held where it was, or not found: as before
-            self._landing_shift = (step, entry.frame_seq, *moved[wanted[0]])
+        if wanted:
+            self._landing_memory.found(moved)
         if first:
             base = with_standing_patch(base, feet)
         self._recalled = (entry, key, base)

@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from scipy.spatial.distance import pdist
 
 from vision_pc.grid import SteppableMap
 from vision_pc.known_ground import grown_back
@@ -27,17 +28,19 @@ BEHIND_M = 0.6  # [m] remembered ground is kept this far behind the new map's ne
 TRACK_M = 0.16  # [m] a moved region is looked for this far from where it was
 TRACK_STEP_M = 0.01  # [m] the finest step of that search
 # [m] a movable region is a stone: its outline fits in the view (a top of 0.34 m square has a 0.48 m
-# diagonal, plus a cell of segmentation either side); a tread, beam or platform is larger, is
-# never all in view, and is not recalled as one
-STONE_MAX_M = 0.52
-_DIRECTIONS = np.stack([np.cos(np.arange(12) * np.pi / 12), np.sin(np.arange(12) * np.pi / 12)])
+# diagonal, plus a cell of segmentation either side and the cells' squares, half a cell more each
+# side than their centres); a tread, beam or platform is larger, is never all in view, and is not
+# recalled as one
+STONE_MAX_M = 0.535
 
 
-def diameter(pts: np.ndarray) -> float:
-    """The largest extent [m] of points (N, 2) over 12 directions (within 1 % of their diameter):
-    the same for a stone at any yaw (an axis-aligned box's diagonal grows by up to 40 % with it)."""
-    proj = pts @ _DIRECTIONS
-    return float((proj.max(axis=0) - proj.min(axis=0)).max()) if len(pts) else 0.0
+def _diameter(grid: SteppableMap, region: int) -> float:
+    """Largest distance [m] across a region's outline (`Region.outline_xy`, its cells' hull): the
+    same for a stone at any yaw (the diagonal of an axis-aligned box grows by up to 40 % with it)."""
+    outline = next((r.outline_xy for r in grid.regions if r.id == region), None)
+    if outline is None or len(outline) < 2:
+        return 0.0
+    return float(pdist(np.asarray(outline, float)).max())
 
 
 def _fit(shifts, pts, z, grid: SteppableMap, in_view, cover) -> tuple[np.ndarray, np.ndarray]:
@@ -134,7 +137,7 @@ def recall_tracked(
         cells = lab == L
         cover = None
         if L in movable:
-            if diameter(w[cells]) > STONE_MAX_M:
+            if _diameter(memory, int(L)) > STONE_MAX_M:
                 kept[L] = False
                 continue
             ids = np.unique(rid[holds & cells])
@@ -197,12 +200,14 @@ class LandingMemory:
     fitted against that one map, not against the map before. A frame taken while the stone moves
     finds part of the move and the next frame the rest (fitted against the map before, the
     half-moved stone of such a frame left a smeared memory that no later frame fitted:
-    random-moving 18 landed 1.1 cm over the moved stone's edge)."""
+    random-moving 18 landed 1.1 cm over the moved stone's edge). `shift` (dx, dy) [m] is how far
+    the stone was last found from where that map had it."""
 
     def __init__(self) -> None:
         self.step = -1
         self.reference: SteppableMap | None = None
         self.region = -1
+        self.shift = (0.0, 0.0)
 
     def region_for(
         self, step: int, memory: SteppableMap, target_xy: Sequence[float]
@@ -211,8 +216,14 @@ class LandingMemory:
         under the landing target: the first one found, or another one the target moved onto (a
         target that followed its stone off the stone's old outline keeps the stone)."""
         if step != self.step or self.reference is None:
-            self.step, self.reference, self.region = step, memory, -1
+            self.step, self.reference, self.region, self.shift = step, memory, -1, (0.0, 0.0)
         t = int(self.reference.query(np.array([target_xy[:2]], float))[0][0])
         if t >= 0:
             self.region = t
         return self.reference, self.region
+
+    def found(self, moved: dict[int, tuple[float, float]]) -> None:
+        """Take the shift `recall_tracked` found the region at; a map where it was held where it
+        was, or not found, leaves the last one (a stone once seen moved stays moved)."""
+        if self.region in moved:
+            self.shift = moved[self.region]
