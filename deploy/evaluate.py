@@ -20,17 +20,34 @@ import dataclasses
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
+from deploy.launcher import child_preexec
 from sim.course import CourseError, load_course
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+STOP_WAIT_S = 15.0  # how long the runs in flight get to stop after eval is interrupted
+
+# the run processes of this host's tasks in flight, and whether eval is stopping (`interrupt`)
+_LIVE: set[subprocess.Popen] = set()
+_LIVE_LOCK = threading.Lock()
+_STOPPING = threading.Event()
+
+
+class Interrupted(Exception):
+    """SIGTERM or SIGINT during `evaluate`: the runs in flight were stopped."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,24 +75,63 @@ def run_task(task: Task, workdir: str | None = None) -> dict[str, Any]:
         if task.config is not None:
             cmd += ["--config", task.config]
         t0 = time.monotonic()
-        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if _STOPPING.is_set():
+            return _record(task, "interrupted before it started", 0.0, None)
+        # the run gets SIGTERM if eval dies, even by SIGKILL: no run is left walking on its own
+        proc = subprocess.Popen(
+            cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            preexec_fn=child_preexec(None, "eval"),
+        )
+        with _LIVE_LOCK:
+            _LIVE.add(proc)
+        try:
+            out, err = proc.communicate()
+        finally:
+            with _LIVE_LOCK:
+                _LIVE.discard(proc)
         wall = time.monotonic() - t0
         try:
             s = json.loads(summary.read_text())
         except (OSError, json.JSONDecodeError):
-            tail = (proc.stdout + proc.stderr).strip().splitlines()[-5:]
-            s = {
-                "course": task.course,
-                "seed": task.seed,
-                "result": "error",
-                "steps": [],
-                "mean_speed_mps": 0.0,
-                "failure": {"kind": "error", "reason": " | ".join(tail)[-500:] or "no summary"},
-            }
+            tail = (out + err).strip().splitlines()[-5:]
+            return _record(task, " | ".join(tail)[-500:] or "no summary", wall, proc.returncode)
     s["task_course"] = task.course
     s["wall_time_s"] = round(wall, 2)
     s["exit_code"] = proc.returncode
     return s
+
+
+def _record(task: Task, reason: str, wall: float, code: int | None) -> dict[str, Any]:
+    """The record of a run that left no summary: result "error", the reason."""
+    return {
+        "course": task.course,
+        "seed": task.seed,
+        "result": "error",
+        "steps": [],
+        "mean_speed_mps": 0.0,
+        "failure": {"kind": "error", "reason": reason},
+        "task_course": task.course,
+        "wall_time_s": round(wall, 2),
+        "exit_code": code,
+    }
+
+
+def interrupt(signum: int, _frame: Any = None) -> None:
+    """Signal handler: stop the runs in flight (SIGTERM: each run stops its three processes),
+    start no more, and raise `Interrupted` in the main thread, so that `evaluate` reports the runs
+    done so far."""
+    if _STOPPING.is_set():
+        return  # already stopping: the first signal's stop goes on
+    _STOPPING.set()
+    with _LIVE_LOCK:
+        live = list(_LIVE)
+    for p in live:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    raise Interrupted(signum)
 
 
 def failure_cause(run: dict[str, Any]) -> str | None:
@@ -192,15 +248,36 @@ def _mmss(s: float) -> str:
 def run_local(
     tasks: list[Task], jobs: int, on_done: Callable[[dict[str, Any]], Any]
 ) -> list[dict[str, Any]]:
-    """`jobs` runs at a time on this host; results in task order."""
+    """`jobs` runs at a time on this host; results in task order. On `Interrupted`, the runs
+    finished before it, with the exception's `rows`."""
     out: list[dict[str, Any] | None] = [None] * len(tasks)
-    with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
-        futs = {pool.submit(run_task, t): i for i, t in enumerate(tasks)}
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=jobs)
+    futs = {pool.submit(run_task, t): i for i, t in enumerate(tasks)}
+    try:
         for fut in concurrent.futures.as_completed(futs):
             r = fut.result()
             out[futs[fut]] = r
             on_done(r)
+    except Interrupted as e:  # `interrupt` stopped the runs in flight; queued ones do not start
+        _wait_live(STOP_WAIT_S)
+        e.rows = [r for r in out if r is not None]  # type: ignore[attr-defined]
+        raise
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
     return [r for r in out if r is not None]
+
+
+def _wait_live(timeout_s: float) -> None:
+    """Wait for the runs in flight to exit; SIGKILL (of the run and so, by its death signal, of
+    its processes) any still there after `timeout_s`."""
+    end = time.monotonic() + timeout_s
+    with _LIVE_LOCK:
+        live = list(_LIVE)
+    for p in live:
+        try:
+            p.wait(max(end - time.monotonic(), 0.01))
+        except subprocess.TimeoutExpired:
+            p.kill()
 
 
 def run_cluster(
@@ -241,10 +318,14 @@ def evaluate(
     tasks = [Task(c, s, timeout_s, config) for c in courses for s in seeds]
     prog = Progress(len(tasks), progress_out)
     t0 = time.monotonic()
-    if cluster:
-        rows = run_cluster(tasks, cluster, prog.update)
-    else:
-        rows = run_local(tasks, jobs, prog.update)
+    interrupted = None
+    try:
+        if cluster:
+            rows = run_cluster(tasks, cluster, prog.update)
+        else:
+            rows = run_local(tasks, jobs, prog.update)
+    except Interrupted as e:
+        rows, interrupted = getattr(e, "rows", []), signal.Signals(e.signum).name
     families = {c: family_table([r for r in rows if r["task_course"] == c]) for c in courses}
     rep = {
         "courses": courses,
@@ -254,6 +335,8 @@ def evaluate(
         "wall_s": round(time.monotonic() - t0, 2),
         "families": families,
         "runs": [run_row(r) for r in rows],
+        # the signal that stopped the sweep early (its report holds the runs done), else None
+        "interrupted": interrupted,
     }
     if len(courses) == 1:  # the single-course shape of earlier versions
         rep["course"], rep["table"] = courses[0], families[courses[0]]
@@ -282,6 +365,10 @@ def markdown_report(rep: dict[str, Any]) -> str:
         "",
         f"Lockstep, {span}, {how}, {rep['wall_s']:.0f} s wall.",
         "",
+    ]
+    if rep.get("interrupted"):
+        out += [f"**Interrupted** ({rep['interrupted']}): the {len(rep['runs'])} runs done.", ""]
+    out += [
         "| course | success | fell | stopped | timeout | error | mean speed | worst edge margin |",
         "|---|---|---|---|---|---|---|---|",
     ]
@@ -365,9 +452,19 @@ def main(ns: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     seeds = list(range(ns.first_seed, ns.first_seed + ns.seeds))
     cfg = os.path.abspath(ns.config) if getattr(ns, "config", None) else None
-    rep = evaluate(
-        courses, seeds, jobs=ns.jobs, cluster=ns.cluster, timeout_s=ns.timeout, config=cfg
-    )
+    _STOPPING.clear()
+    old = {s: signal.signal(s, interrupt) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        rep = evaluate(
+            courses, seeds, jobs=ns.jobs, cluster=ns.cluster, timeout_s=ns.timeout, config=cfg
+        )
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    if rep["interrupted"]:
+        done = len(rep["runs"])
+        total = len(courses) * len(seeds)
+        print(f"[eval] {rep['interrupted']}: stopped after {done}/{total} runs", file=sys.stderr)
     if ns.report:
         for p in write_report(rep, ns.report):
             print(f"[eval] wrote {p}", file=sys.stderr)
@@ -375,5 +472,7 @@ def main(ns: argparse.Namespace) -> int:
         print(json.dumps(rep, indent=1))
     else:
         print(text_report(rep))
+    if rep["interrupted"]:
+        return 128 + int(signal.Signals[rep["interrupted"]])
     ok = all(t["success"] == t["runs"] for t in rep["families"].values())
     return EXIT_OK if ok else EXIT_FAILED

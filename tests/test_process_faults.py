@@ -497,3 +497,75 @@ def test_motion_refuses_bad_log_flags_itself(tmp_path):
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-v"]))
+
+
+def _eval_markers(first_seed: int, n: int) -> list[str]:
+    return [f"--seed {s} " for s in range(first_seed, first_seed + n)]
+
+
+def _left(markers: list[str], within_s: float) -> list[int]:
+    end = time.monotonic() + within_s
+    while True:
+        left = [pid for m in markers for pid in _processes_with(m)]
+        if not left or time.monotonic() > end:
+            return left
+        time.sleep(0.2)
+
+
+def _eval_with_runs_in_flight(tmp_path, first_seed: int) -> subprocess.Popen:
+    """`stepstone eval` of 4 runs, 2 at a time, of a 40 m walk (longer than any wait below: a run
+    left behind is still there), once a run's three processes are up."""
+    course = tmp_path / "long.json"
+    ground = {"id": "ground", "center": [20.0, 0.0, -0.05], "size": [42.0, 2.0, 0.1], "yaw": 0.0}
+    course.write_text(json.dumps({"name": "long", "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
+                                  "goal": {"x": 40.0, "y": 0.0}, "blocks": [ground]}))  # fmt: skip
+    p = subprocess.Popen(
+        [*CLI, "eval", "--course", str(course), "--seeds", "4", "--first-seed", str(first_seed),
+         "--jobs", "2", "--report", str(tmp_path / "rep"), "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+    )  # fmt: skip
+    markers = _eval_markers(first_seed, 4)
+    end = time.monotonic() + 120
+    while time.monotonic() < end and p.poll() is None:
+        if sum(len(_processes_with(m)) for m in markers) >= 4:  # a run and its children
+            return p
+        time.sleep(0.2)
+    p.kill()
+    raise AssertionError(f"no run of the eval came up (exit {p.poll()})")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_an_interrupted_eval_stops_its_runs_and_reports_the_runs_done(tmp_path, sig):
+    first = 41000 + os.getpid() % 1000 * 8
+    markers = _eval_markers(first, 4)
+    p = _eval_with_runs_in_flight(tmp_path, first)
+    try:
+        p.send_signal(sig)
+        out, err = p.communicate(timeout=90)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        left = _left(markers, 30)
+        for pid in left:
+            os.kill(pid, signal.SIGKILL)
+    assert p.returncode == 128 + sig, err[-2000:]
+    assert not left, f"processes of the eval's runs left: {left}"
+    assert "Traceback" not in err, err[-3000:]
+    assert f"{sig.name}: stopped after" in err
+    rep = json.loads(out)
+    assert rep["interrupted"] == sig.name and len(rep["runs"]) < 4
+    saved = json.loads((tmp_path / "rep" / "eval.json").read_text())
+    assert saved["interrupted"] == sig.name
+    assert "Interrupted" in (tmp_path / "rep" / "eval.md").read_text()
+
+
+def test_a_killed_eval_leaves_no_run_behind(tmp_path):
+    first = 42000 + os.getpid() % 1000 * 8
+    markers = _eval_markers(first, 4)
+    p = _eval_with_runs_in_flight(tmp_path, first)
+    p.kill()  # SIGKILL: no handler runs; each run's death signal stops it and its processes
+    p.communicate(timeout=30)
+    left = _left(markers, 30)
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    assert not left, f"processes of the eval's runs left: {left}"

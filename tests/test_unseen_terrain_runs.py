@@ -30,7 +30,10 @@ SEEDS: dict[str, tuple[int, ...]] = {
     # 0, 1: before: stopped at step 0, no valid footstep; on cb6545b, 23: fell after a 32 cm
     # mid-swing re-target for a better objective
     "random-stairs": (0, 1, 23),
-    "random-turn": (0, 5),  # before: stopped at step 0, no valid footstep
+    # 0, 5: before: stopped at step 0, no valid footstep; on cff4a7e, 23: a dead end on a 0.25 m
+    # beam (a foot on its middle: the region proposals' 3 cm margin left no room beside it), then
+    # fell standing; walks with the margin across strips that gives way (`_strip_margins`)
+    "random-turn": (0, 5, 23),
     "random-mixed": (3, 7),  # before: stopped at step 17, 4.6 m in, no valid footstep
 }
 

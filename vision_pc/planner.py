@@ -150,6 +150,10 @@ class PlannerConfig:
     region_margin_m: float = (
         0.03  # sole half-extents grown by this when fitting into a region's box
     )
+    strip_margin_min_m: float = (
+        0.012  # the margin across a strip walked along gives way down to this
+    )
+    strip_slack_m: float = 0.008  # so that its room holds two soles lateral_min_m + 2 x this apart
     region_blend_max_slack_m: float = 0.15  # blend toward the box centre only along tighter axes
     region_choice_sigma_m: float = 0.12  # regions are chosen by distance from the nominal point
     # objective
@@ -192,6 +196,10 @@ class PlannerConfig:
             raise ValueError("depth_bias must be > 0 and time_budget_ms >= 0")
         if min(self.sigma_dx_m, self.sigma_lateral_m, self.sigma_dyaw_rad) <= 0:
             raise ValueError("sigma_* must be > 0")
+        if not 0 <= self.strip_margin_min_m <= self.region_margin_m or self.strip_slack_m < 0:
+            raise ValueError(
+                "need 0 <= strip_margin_min_m <= region_margin_m and strip_slack_m >= 0"
+            )
 
 
 @dataclass(frozen=True)
@@ -410,6 +418,7 @@ def prepare_map(grid: SteppableMap, cfg: PlannerConfig | None = None) -> Prepare
     for it; `plan_footsteps` calls it anyway.
     """
     cfg = cfg or PlannerConfig()
+    rc = cfg.reach
     key = (
         cfg.safety,
         cfg.reach.sole_length_m,
@@ -417,6 +426,9 @@ def prepare_map(grid: SteppableMap, cfg: PlannerConfig | None = None) -> Prepare
         cfg.p_region > 0 or cfg.p_reach > 0,
         cfg.region_margin_m,
         cfg.reach_margin_m,
+        cfg.strip_margin_min_m,
+        cfg.strip_slack_m,
+        rc.lateral_min_m,
     )
     store = getattr(grid, "__dict__", None)
     cached = store.get("_planner_prepared") if store is not None else None
@@ -436,7 +448,6 @@ def prepare_map(grid: SteppableMap, cfg: PlannerConfig | None = None) -> Prepare
     label = ev.centre_label(sc.sole_width_m / 2 + sc.inflation_m - ev.res)
     reg, deep, grade, height, geo = ev.tables()
     lx, ly, _, n_cover, w_ring, w_centre = layout
-    rc = cfg.reach
     boxes = (
         region_boxes(grid, rc.sole_length_m * rc.sole_width_m)
         if cfg.p_region > 0 or cfg.p_reach > 0
@@ -448,9 +459,11 @@ def prepare_map(grid: SteppableMap, cfg: PlannerConfig | None = None) -> Prepare
     box_row = np.full(max(max_id, 0) + 2, -1, np.intp)  # every region id of the map + 1 is an index
     if len(boxes):
         box_row[boxes[:, 5].astype(np.intp) + 1] = np.arange(len(boxes))
-    l2, w2 = rc.sole_length_m / 2 + cfg.region_margin_m, rc.sole_width_m / 2 + cfg.region_margin_m
+    l2 = rc.sole_length_m / 2 + cfg.region_margin_m
     bx, by, th, hu, hv = boxes[:, :5].T
-    room = np.maximum(np.stack([hu - l2, hv - w2, hu - w2, hv - l2]), 0.0)
+    mu, mv = _strip_margins(hu, hv, cfg)
+    w2 = rc.sole_width_m / 2
+    room = np.maximum(np.stack([hu - l2, hv - w2 - mv, hu - w2 - mu, hv - l2]), 0.0)
     l1, w1 = rc.sole_length_m / 2 + cfg.reach_margin_m, rc.sole_width_m / 2 + cfg.reach_margin_m
     room_reach = np.stack([hu - l1, hv - w1, hu - w1, hv - l1])
     proposal = np.ascontiguousarray(
@@ -485,6 +498,21 @@ def prepare_map(grid: SteppableMap, cfg: PlannerConfig | None = None) -> Prepare
     if store is not None:
         store["_planner_prepared"] = (key, grid.regions, grid.region, pm)
     return pm
+
+
+def _strip_margins(hu: np.ndarray, hv: np.ndarray, cfg: PlannerConfig) -> tuple[np.ndarray, ...]:
+    """The region proposals' margins across each box's u and v, for a sole along the other axis.
+
+    `region_margin_m`, except across a strip longer than two soles (both feet walk along it, a beam):
+    there the margin gives way, down to `strip_margin_min_m`, until the room holds two soles
+    `lateral_min_m` apart, so that the feet can alternate either side of the strip's middle.
+    """
+    rc = cfg.reach
+    need = rc.sole_width_m / 2 + rc.lateral_min_m / 2 + cfg.strip_slack_m
+    lo, hi = cfg.strip_margin_min_m, cfg.region_margin_m
+    mu = np.where(hv >= rc.sole_length_m, np.clip(hu - need, lo, hi), hi)
+    mv = np.where(hu >= rc.sole_length_m, np.clip(hv - need, lo, hi), hi)
+    return mu, mv
 
 
 _LAYOUTS: dict[SafetyConfig, tuple] = {}

@@ -22,6 +22,7 @@ from vision_pc.planner import (
     PlannerConfig,
     PlanRequest,
     SwingState,
+    _strip_margins,
     footprints,
     plan_footsteps,
     prepare_map,
@@ -316,6 +317,47 @@ def test_every_planned_sole_on_the_beam_lies_inside_it(course_seed):
         for f in plan.footsteps:
             assert beam.contains_xy(sole_corners(f.x, f.y, f.yaw)).all(), f
             assert abs(beam.to_local(np.array([[f.x, f.y]]))[0, 1]) < 0.15 - 0.065
+
+
+@pytest.mark.parametrize("width_m", [0.23, 0.24])
+def test_region_proposals_alone_alternate_the_feet_along_a_beam(width_m):
+    # a 0.25 m beam looks 0.23-0.24 m wide in a camera's map: with the region proposals' plain
+    # 3 cm margin their room across it (+-2-2.5 cm) cannot hold two soles 8 cm apart
+    grid = ground_truth_map(
+        [slab("beam", 1.0, 0.0, 2.6, width_m)], (0, 0, 0), (-0.4, 2.4), (-0.5, 0.5), 0.01
+    )
+    only_regions = {"p_region": 1.0, "p_uniform": 0.0, "p_reach": 0.0}
+    full = {}
+    for give in (True, False):
+        cfg = PlannerConfig(**only_regions, strip_margin_min_m=0.012 if give else 0.03)
+        planner = FootstepPlanner(cfg)
+        plans = [
+            planner.plan(grid, PlanRequest("left", (0.2, 0.045, 0.0, 0.0), goal=(3.0, 0.0), seed=k))
+            for k in range(20)
+        ]
+        full[give] = sum(len(p.footsteps) == 4 for p in plans)
+        if give:
+            for p in plans:
+                for f in p.footsteps:
+                    assert abs(f.y) + 0.065 <= width_m / 2, f  # each sole inside the beam
+    assert full[True] == 20
+    assert full[False] <= 10  # the scene needs the give: without it most plans stop short
+
+
+def test_a_strip_margin_gives_way_only_across_strips_walked_along():
+    cfg = PlannerConfig()
+    # half extents (u, v): a beam along u, a beam along v, a stone, a platform, a stair tread
+    hu = np.array([1.3, 0.115, 0.17, 0.40, 0.15])
+    hv = np.array([0.115, 1.3, 0.12, 0.40, 0.50])
+    mu, mv = _strip_margins(hu, hv, cfg)
+    assert mv[0] == mu[1] == pytest.approx(cfg.strip_margin_min_m)
+    assert mu[0] == mv[1] == cfg.region_margin_m  # along a beam, the plain margin
+    assert (mu[2:] == cfg.region_margin_m).all() and (mv[2:] == cfg.region_margin_m).all()
+    # a wider beam gives way only as far as two soles lateral_min_m apart need
+    mu, mv = _strip_margins(np.array([1.3]), np.array([0.13]), cfg)
+    rc = cfg.reach
+    room = 0.13 - rc.sole_width_m / 2 - mv[0]
+    assert room == pytest.approx(rc.lateral_min_m / 2 + cfg.strip_slack_m)
 
 
 def test_walks_from_the_platform_onto_the_beam():
