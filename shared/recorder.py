@@ -223,6 +223,8 @@ class Recorder:
     available).
     GIL etiquette: the writer thread holds the GIL for at most about `max_hold_s` [s] of writing,
     then sleeps `yield_s` [s], so a real-time thread waiting for the GIL gets it within that time.
+    Idle, it looks for messages every `poll_s` [s] (sooner when a flush is due): every wake-up
+    costs CPU, and a message waits at most `poll_s + flush_interval_s` before it is on disk.
     Rotation (module doc): `max_file_bytes` [bytes] and/or `max_file_s` [s, wall] per file,
     `max_files` files kept at most (None: no bound); `files` lists the parts on disk.
     Write errors (a full disk, an I/O error): the first one is kept in `write_error` and passed to
@@ -244,7 +246,7 @@ class Recorder:
         metadata: Mapping[str, str] | None = None,
         max_hold_s: float = 5e-5,
         yield_s: float = 1e-4,
-        poll_s: float = 0.005,
+        poll_s: float = 0.05,
         max_file_bytes: int | None = None,
         max_file_s: float | None = None,
         max_files: int | None = None,
@@ -538,8 +540,11 @@ class Recorder:
                 time.sleep(self._yield_s)  # hand the GIL to a waiting real-time thread
             elif self._closing:
                 return
-            else:
-                time.sleep(self._poll_s)
+            else:  # idle: until the next poll, or the flush due sooner
+                wait = self._poll_s
+                if dirty:
+                    wait = min(wait, max(next_flush - time.monotonic(), 0.0))
+                time.sleep(wait)
 
     # -- shutdown -------------------------------------------------------------------------------
 
