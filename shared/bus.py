@@ -145,13 +145,8 @@ class BusConfig:
         return " ".join(parts)
 
 
-# Zenoh's async work on one runtime (its "net" one) instead of five thread pools (app, acc, tx, rx,
-# net): the thread that sees a socket ready also reads the message and runs its callback, so every
-# received sample costs one thread wake-up fewer, and a woken thread is what waits longest for a CPU
-# on a loaded 2-vCPU host (`perf sched timehist`: the net thread's scheduling delay p99 8.7 ms).
-# Measured, 12 interleaved pairs of realtime stepping-stones runs (README "Results"): link p50
-# 0.38 -> 0.32 ms, samples over 2 ms 3.7 -> 2.5 %, p99 5.6 -> 4.1 ms, replan p99 116 -> 96 ms.
-# A ZENOH_RUNTIME already in the environment (Zenoh's own RON syntax) is left as it is.
+# Zenoh's async work on its "net" runtime instead of five thread pools: one thread wake-up fewer per
+# received sample (measured: docs/architecture.md); a ZENOH_RUNTIME in the environment wins.
 ZENOH_RUNTIME_DEFAULT = (
     "(rx: (handover: net), tx: (handover: net), acc: (handover: net), app: (handover: net))"
 )

@@ -876,9 +876,6 @@ class PlanRequest(Message):
         return None
 
 
-GaitEvent = PlanRequest  # the paper's "gait event" and the plan request are one message
-
-
 @message("depth_frame", version=2)
 class DepthFrame(Message):
     """Camera -> vision (same host): one depth image with the simulated VIO poses at capture.
@@ -1001,9 +998,6 @@ class Status(Message):
     detail: str = Text(MAX_TEXT_LEN, default="")
 
 
-Heartbeat = Status
-
-
 @message("control", version=1)
 class Control(Message):
     """Any -> all: "stop" (safe stop of the walk) or "shutdown" (exit cleanly)."""
@@ -1091,9 +1085,7 @@ __all__ = [
     "EncodeError",
     "Footstep",
     "FootstepArray",
-    "GaitEvent",
     "Goal",
-    "Heartbeat",
     "Intrinsics",
     "MESSAGE_TYPES",
     "MapSummary",

@@ -188,7 +188,6 @@ def test_reference_round_trip(make) -> None:
 
 def test_every_message_type_is_registered_and_covered() -> None:
     assert set(MESSAGE_TYPES) == {f().TYPE for f in REFERENCES}
-    assert m.GaitEvent is PlanRequest and m.Heartbeat is Status
 
 
 def test_wire_form_of_a_footstep_array() -> None:
