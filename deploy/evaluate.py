@@ -48,6 +48,7 @@ class Interrupted(Exception):
     def __init__(self, signum: int):
         super().__init__(signal.Signals(signum).name)
         self.signum = signum
+        self.rows: list[dict[str, Any]] = []  # the runs finished before it (`run_local`)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -260,7 +261,7 @@ def run_local(
             on_done(r)
     except Interrupted as e:  # `interrupt` stopped the runs in flight; queued ones do not start
         _wait_live(STOP_WAIT_S)
-        e.rows = [r for r in out if r is not None]  # type: ignore[attr-defined]
+        e.rows = [r for r in out if r is not None]
         raise
     finally:
         pool.shutdown(wait=False, cancel_futures=True)
@@ -325,7 +326,7 @@ def evaluate(
         else:
             rows = run_local(tasks, jobs, prog.update)
     except Interrupted as e:
-        rows, interrupted = getattr(e, "rows", []), signal.Signals(e.signum).name
+        rows, interrupted = e.rows, signal.Signals(e.signum).name
     families = {c: family_table([r for r in rows if r["task_course"] == c]) for c in courses}
     rep = {
         "courses": courses,
