@@ -106,6 +106,9 @@ class CameraConfig:
     mount_pitch_deg: float = 59.0
     backend: str = "auto"  # "auto" | "egl" | "raycast"
     seed: int = 0  # noise generator seed
+    # > 0: another draw of the depth noise for the same course and run seed (a check that a result
+    # does not hang on one draw); 0: the run seed's own
+    noise_draw: int = 0
     noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
     vio: VioConfig = field(default_factory=VioConfig)
 
@@ -114,6 +117,8 @@ class CameraConfig:
             raise ValueError(f"backend must be auto, egl or raycast, got {self.backend!r}")
         if self.width_px < 1 or self.height_px < 1:
             raise ValueError("image size must be positive")
+        if self.noise_draw < 0:
+            raise ValueError("noise_draw must be >= 0")
 
     @classmethod
     def ideal(cls, **kw: object) -> CameraConfig:
@@ -304,7 +309,8 @@ class DepthCamera:
         mujoco.mj_kinematics(self.model, self.data)
         self._rig_mocap = int(self.model.body_mocapid[self._body_id("camera_rig")])
         self._cam_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "depth")
-        self._rng = np.random.default_rng(self.cfg.seed)
+        draw = (self.cfg.noise_draw,) if self.cfg.noise_draw else ()
+        self._rng = np.random.default_rng((self.cfg.seed, *draw))
         self.vio = SimulatedVio(self.cfg.vio)
         self._seq = 0
         self._renderer = None

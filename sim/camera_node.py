@@ -111,7 +111,10 @@ class CameraCore:
             return self._last[1]
         self.apply_world(ws)
         if self.lockstep:
-            self.camera.reseed_noise((self.seed & 0xFFFFFFFFFFFFFFFF, ws.seq))
+            draw = self.camera.cfg.noise_draw
+            self.camera.reseed_noise(
+                (self.seed & 0xFFFFFFFFFFFFFFFF, ws.seq) + ((draw,) if draw else ())
+            )
         T_torso = pose_matrix(ws.torso.pos, ws.torso.quat)
         capture_ns = time.monotonic_ns()
         t0 = time.perf_counter()

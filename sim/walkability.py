@@ -57,6 +57,20 @@ class WalkLimits:
     sole_width_m: float = SOLE_WIDTH_M
 
 
+# the controller's own limits (= vision_pc's `StepLimits`, which the Step Data Buffer enforces;
+# tests check they agree): a walk that goes on from a moved stone may need them
+CONTROLLER_LIMITS = WalkLimits(
+    dx_min_m=-0.25,
+    dx_max_m=0.45,
+    lateral_min_m=0.07,
+    lateral_max_m=0.40,
+    dyaw_max_rad=0.45,
+    dz_max_m=0.20,
+    distance_max_m=0.50,
+    sole_clearance_m=0.01,
+)
+
+
 @dataclass(frozen=True)
 class SearchConfig:
     """Sampling and search settings of the proof."""
@@ -423,12 +437,15 @@ def prove_walkable(
     end_block: str | None = None,
     limits: WalkLimits = WalkLimits(),  # noqa: B008 - frozen
     cfg: SearchConfig = SearchConfig(),  # noqa: B008 - frozen
+    stance: Foothold | None = None,
+    first_block: str | None = None,
 ) -> Proof | None:
     """Search footsteps from the start stance to the goal on `end_block`; the path, or None.
 
     `line`: the walking line (K, 2) the course was drawn along (progress and headings); default the
     straight line from the start to the goal. `end_block`: the block the walk must end on; default
-    the one under the goal.
+    the one under the goal. `stance`: walk on from this sole instead, the other foot stepping first,
+    onto `first_block` if one is named (a walk that goes on from where a moved stone found it).
     """
     x0, y0, _ = course.start
     gx, gy = course.goal
@@ -438,11 +455,12 @@ def prove_walkable(
         end_block = under.id if under is not None else "end"
     end_k = next((k for k, b in enumerate(course.blocks) if b.id == end_block), -1)
     p = sample_sole_poses(course, ln if line is not None else None, cfg, limits)
-    under0 = course.block_under(x0, y0)
-    for f in start_stance(course):  # the start stance's two soles are the last two poses
+    feet = start_stance(course) if stance is None else (stance, stance)
+    for f in feet:  # the start stance's two soles are the last two poses
+        under = course.block_under(f[1], f[2])
         for key, v in zip(("x", "y", "z", "yaw"), f[1:], strict=True):
             p[key] = np.append(p[key], v)
-        p["blk"] = np.append(p["blk"], course.blocks.index(under0) if under0 else -1)
+        p["blk"] = np.append(p["blk"], course.blocks.index(under) if under else -1)
         p["margin"] = np.append(p["margin"], cfg.comfort_margin_m)
     n = p["x"].size
     s_node = ln.query(np.c_[p["x"], p["y"]])[0]
@@ -454,7 +472,10 @@ def prove_walkable(
     parent = np.full(2 * n, -1, np.intp)
     closed = np.zeros(2 * n, bool)
     heap = [(float(h[n - 2]), 2 * (n - 2) + 1), (float(h[n - 1]), 2 * (n - 1))]
-    g[[2 * (n - 2) + 1, 2 * (n - 1)]] = 0.0
+    if stance is not None:  # state: the pose of the foot last placed, and whether it is the left
+        heap = [heap[0] if stance[0] == "left" else heap[1]]
+    g[[st for _, st in heap]] = 0.0
+    first_k = next((k for k, b in enumerate(course.blocks) if b.id == first_block), -2)
     expansions = 0
     while heap and expansions < cfg.max_expansions:
         batch: list[int] = []  # the best open states, more at once the longer the search takes
@@ -469,6 +490,9 @@ def prove_walkable(
         sts = np.array(batch)
         i, new = sts // 2, np.where(sts % 2 == 1, -1, 1)
         a, j, cost = steps.from_poses(i, new)
+        if first_block is not None:  # from the stance, only onto `first_block`
+            k = np.flatnonzero((i[a] < n - 2) | (p["blk"][j] == first_k))
+            a, j, cost = a[k], j[k], cost[k]
         ia, nw = i[a], new[a]
         mx, my = (p["x"][ia] + p["x"][j]) / 2, (p["y"][ia] + p["y"][j]) / 2
         rule = (mx > gx) & (np.abs(my - gy) <= cfg.goal_lateral_m)
@@ -480,7 +504,9 @@ def prove_walkable(
             last = 2 * int(j[k]) + (nw[k] > 0)
             parent[last] = sts[a[k]]
             proof = _proof(course, p, parent, last, n, expansions)
-            bad = path_violations(course, proof.footholds, end_block, limits, cfg.edge_margin_m)
+            bad = path_violations(
+                course, proof.footholds, end_block, limits, cfg.edge_margin_m, stance=stance
+            )
             if bad:  # the search and the independent check disagree: a bug, not a layout
                 raise AssertionError(f"proved walk fails its check: {bad}")
             return proof
@@ -563,14 +589,19 @@ def path_violations(
     limits: WalkLimits = WalkLimits(),  # noqa: B008 - frozen
     margin_m: float = 0.01,
     goal_lateral_m: float = 0.5,
+    stance: Foothold | None = None,
 ) -> list[str]:
-    """Why `footholds` (after the start stance) is not a walk of `course` ending on `end_block`:
-    sides, limits, soles on tops, the completion rule only at the last touchdown (empty: it is)."""
+    """Why `footholds` (after the start stance, or after the sole `stance`) is not a walk of
+    `course` ending on `end_block`: sides, limits, soles on tops, the completion rule only at the
+    last touchdown (empty: it is)."""
     out: list[str] = []
     if not footholds:
         return ["no footsteps"]
-    stance = {f[0]: f for f in start_stance(course)}
-    prev = stance["right" if footholds[0][0] == "left" else "left"]
+    if stance is None:
+        feet = {f[0]: f for f in start_stance(course)}
+        prev = feet["right" if footholds[0][0] == "left" else "left"]
+    else:
+        prev = stance
     gx, gy = course.goal
     for k, f in enumerate(footholds):
         if f[0] == prev[0]:

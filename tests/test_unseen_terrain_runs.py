@@ -5,6 +5,11 @@
 Per family, the first seed failed on the code before issue 15 (the cause that code gave is noted
 beside it, from `docs/2026-12-20-unseen-terrain.md`) and the second is one more; later seeds
 failed on the code before a later fix (noted beside them).
+
+Every seed here walks under other draws of the depth noise too (`[camera] noise_draw` 1 and 2):
+lockstep is deterministic on one machine, but another machine's floating point differs in the last
+bits, and a seed that only some draws walk passes or fails by the machine, not by the code
+(`docs/2026-12-21-knife-edge-seeds.md`: random-turn 23 stops in 3 of 9 draws, and is left out).
 """
 
 from __future__ import annotations
@@ -22,18 +27,18 @@ SEEDS: dict[str, tuple[int, ...]] = {
     # edge; 10: stopped at step 0, no room on the start platform to turn; on bc08bdd, 29: the
     # old target kept (trusted where the swing foot hid the moved stone's edge), landed 2 cm over
     # it; 12: the re-target 2.9 cm away held back by motion's deadband, landed 0.4 cm over; on
-    # fadec15, 24: s8 moved back at the reach limit, landed 2.2 cm over it (the end platform came
-    # within reach as unseen footholds crept forward); walks with the stone fitted against the
-    # swing's first map (LandingMemory)
-    "random-moving": (9, 3, 25, 10, 29, 12, 24),
+    # fadec15, 24 (since redrawn: its stone moved into a dead end, docs/courses.md) landed over
+    # the moved stone's edge; walks with the stone fitted against the swing's first map
+    # (LandingMemory, also pinned by tests/vision_pc/test_remembered_ground.py)
+    "random-moving": (9, 3, 25, 10, 29, 12),
     "random-narrow": (2, 3),  # before: stopped at step 0, no valid footstep onto the beam
     # 0, 1: before: stopped at step 0, no valid footstep; on cb6545b, 23: fell after a 32 cm
     # mid-swing re-target for a better objective
     "random-stairs": (0, 1, 23),
-    # 0, 5: before: stopped at step 0, no valid footstep; on cff4a7e, 23: a dead end on a 0.25 m
-    # beam (a foot on its middle: the region proposals' 3 cm margin left no room beside it), then
-    # fell standing; walks with the margin across strips that gives way (`_strip_margins`)
-    "random-turn": (0, 5, 23),
+    # 0, 5: before: stopped at step 0, no valid footstep (23, which pinned the beam lanes of
+    # `_strip_margins`, walks in 6 of 9 noise draws only; the lanes are pinned by
+    # tests/vision_pc/test_planner.py)
+    "random-turn": (0, 5),
     "random-mixed": (3, 7),  # before: stopped at step 17, 4.6 m in, no valid footstep
 }
 

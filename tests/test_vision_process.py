@@ -306,6 +306,26 @@ def test_camera_core_is_deterministic_in_lockstep(rendered: dict) -> None:
     assert np.count_nonzero(a.depth) > 0.9 * a.depth.size  # stones, start block and the pit floor
 
 
+def test_another_noise_draw_is_another_frame_of_the_same_scene() -> None:
+    """`[camera] noise_draw` redraws the depth noise alone: the same draw twice is the same frame,
+    another draw a different one of the same pose (a robustness check of a lockstep result)."""
+    course = load_course("stepping-stones", SEED)
+    ws = world_state(1, 0.0, (*course.start[:2], 0.8))
+    depth = {}
+    for draw in (0, 3, 3):
+        cfg = dataclasses.replace(load_camera_config(None, SEED), noise_draw=draw)
+        core = CameraCore(DepthCamera(course, cfg), lockstep=True, seed=SEED)
+        f = core.render(ws)
+        core.camera.close()
+        if draw in depth:
+            assert np.array_equal(f.depth, depth[draw])
+        depth[draw] = f.depth
+    a, b = depth[0].astype(float), depth[3].astype(float)
+    both = (a > 0) & (b > 0)
+    assert both.mean() > 0.9 and not np.array_equal(a, b)
+    assert np.median(np.abs(a - b)[both]) < 0.05 * np.median(a[both])  # the same scene
+
+
 def test_a_world_state_received_twice_changes_no_later_frame_in_lockstep() -> None:
     """A world state re-sent (a test's retry, a bus duplicate) gets its frame again and leaves the
     VIO's noise where it was: the next frame is the one a camera that saw it once renders. Before,

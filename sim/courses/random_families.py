@@ -40,6 +40,7 @@ from sim.course import (
     sole_corners,
 )
 from sim.walkability import (
+    CONTROLLER_LIMITS,
     Proof,
     flush_violations,
     goal_rule_violations,
@@ -447,7 +448,11 @@ def _add_shift(
 ) -> tuple[Course, Proof]:
     """One stone of `candidates` that the walk steps on becomes movable and shifts 5-12 cm in a
     random direction, 0.05-0.2 s after the swing onto it lifts off; >= 3 cm clear of the others,
-    walkable in its shifted place."""
+    walkable in its shifted place, and walkable on from where the move finds the walk: from the
+    proof's footstep before the stone, onto the stone in its new place, within the controller's own
+    limits (a stone that moves back out of reach of the platform after it leaves a dead end there:
+    random-moving 24 before, where only landings within a centimetre of its edge and steps within
+    5 mm of the controller's limits walked on)."""
     used = [b for b in candidates if b in proof.blocks]
     if not used:
         raise _Redraw("the walk steps on no stone after the third")
@@ -465,7 +470,14 @@ def _add_shift(
         if goal_rule_violations(moved, "end"):
             continue
         sp = prove_walkable(moved, line, end_block="end")
-        if sp is not None:
+        if sp is None:
+            continue
+        k = proof.blocks.index(bid)
+        stance = proof.footholds[k - 1] if k else None
+        on = prove_walkable(
+            moved, line, end_block="end", limits=CONTROLLER_LIMITS, stance=stance, first_block=bid
+        )
+        if on is not None:
             return moving, sp
     raise _Redraw("no shift of a stone keeps the course walkable")
 

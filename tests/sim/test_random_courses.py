@@ -22,6 +22,7 @@ from sim.course import (
 from sim.courses import BUILTIN, RANDOM_FAMILIES
 from sim.courses.random_families import FLOOR_Z, ID_OK, SEGMENTS, draw_course
 from sim.walkability import (
+    CONTROLLER_LIMITS,
     WalkLimits,
     block_gaps,
     goal_rule_violations,
@@ -30,7 +31,7 @@ from sim.walkability import (
     shifted,
     start_stance,
 )
-from vision_pc.reachability import ReachabilityConfig, step_violations
+from vision_pc.reachability import ReachabilityConfig, StepLimits, step_violations
 
 FAMILIES = list(RANDOM_FAMILIES)
 SEEDS = range(30)
@@ -68,6 +69,11 @@ def test_walk_limits_are_the_planners_reachable_region():
     lim, cfg = WalkLimits(), ReachabilityConfig()
     for f in fields(WalkLimits):
         assert getattr(lim, f.name) == getattr(cfg, f.name), f.name
+
+
+def test_controller_limits_are_the_step_data_buffers():
+    for f in fields(WalkLimits):
+        assert getattr(CONTROLLER_LIMITS, f.name) == getattr(StepLimits(), f.name), f.name
 
 
 # ---------------------------------------------------------------------------------------------
@@ -280,6 +286,20 @@ def test_moving_stone(name, seed):
     assert min(gap(moved, o) for o in shifted(c).blocks if o.id != ev.block) >= 0.03 - EPS
     assert d.shifted_proof is not None
     _check_walk(shifted(c), d.shifted_proof.footholds)
+    # and the walk goes on from where the move finds it: the proof's footstep before the stone,
+    # onto the stone in its new place, within the controller's limits
+    k = d.proof.blocks.index(ev.block)
+    stance = d.proof.footholds[k - 1]
+    on = prove_walkable(
+        shifted(c),
+        d.line,
+        end_block="end",
+        limits=CONTROLLER_LIMITS,
+        stance=stance,
+        first_block=ev.block,
+    )
+    assert on is not None and on.blocks[0] == ev.block and on.footholds[0][0] != stance[0]
+    assert path_violations(shifted(c), on.footholds, "end", CONTROLLER_LIMITS, stance=stance) == []
 
 
 def _check_walk(c: Course, footholds) -> None:
@@ -379,6 +399,18 @@ def test_proof_needs_a_stone_the_sole_fits_on():
     proof = prove_walkable(_course(ends[0], big, ends[1], goal_x=0.75))
     assert proof is not None and "s1" in proof.blocks
     assert prove_walkable(_course(ends[0], small, ends[1], goal_x=0.75)) is None
+
+
+def test_proof_goes_on_from_a_stance_onto_a_named_block():
+    s1 = Block("s1", (0.25, 0.0, -0.05), (0.30, 0.30, 0.1))
+    c = _course(_slab("start", -0.8, 0.0), s1, _slab("end", 0.5, 1.3), goal_x=0.75)
+    stance = ("right", -0.1, -0.1, 0.0, 0.0)
+    assert prove_walkable(c, stance=stance) is not None
+    proof = prove_walkable(c, stance=stance, first_block="s1")
+    assert proof is not None and proof.blocks[0] == "s1" and proof.footholds[0][0] == "left"
+    assert path_violations(c, proof.footholds, "end", stance=stance) == []
+    # the end platform is out of reach of the first footstep from that stance
+    assert prove_walkable(c, stance=stance, first_block="end") is None
 
 
 def test_goal_rule_flags_earlier_tops_near_the_goal():
