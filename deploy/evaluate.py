@@ -60,6 +60,7 @@ class Task:
     timeout_s: float | None = None
     config: str | None = None
     mode: str = "lockstep"  # eval's own runs are lockstep; tests also run realtime ones
+    noise_draw: int = 0  # > 0: another draw of the depth noise (`stepstone run --noise-draw`)
 
 
 def run_task(task: Task, workdir: str | None = None) -> dict[str, Any]:
@@ -75,6 +76,8 @@ def run_task(task: Task, workdir: str | None = None) -> dict[str, Any]:
             cmd += ["--timeout", str(task.timeout_s)]
         if task.config is not None:
             cmd += ["--config", task.config]
+        if task.noise_draw:
+            cmd += ["--noise-draw", str(task.noise_draw)]
         t0 = time.monotonic()
         if _STOPPING.is_set():
             return _record(task, "interrupted before it started", 0.0, None)
@@ -100,6 +103,7 @@ def run_task(task: Task, workdir: str | None = None) -> dict[str, Any]:
             tail = (out + err).strip().splitlines()[-5:]
             return _record(task, " | ".join(tail)[-500:] or "no summary", wall, proc.returncode)
     s["task_course"] = task.course
+    s["noise_draw"] = task.noise_draw
     s["wall_time_s"] = round(wall, 2)
     s["exit_code"] = proc.returncode
     return s
@@ -115,6 +119,7 @@ def _record(task: Task, reason: str, wall: float, code: int | None) -> dict[str,
         "mean_speed_mps": 0.0,
         "failure": {"kind": "error", "reason": reason},
         "task_course": task.course,
+        "noise_draw": task.noise_draw,
         "wall_time_s": round(wall, 2),
         "exit_code": code,
     }
@@ -180,6 +185,8 @@ def family_table(runs: list[dict[str, Any]]) -> dict[str, Any]:
         counts[r["result"] if r["result"] in counts else "error"] += 1
     done = [r for r in runs if r["result"] == "completed"]
     clean = [r for r in done if failure_cause(r) is None]
+    seeds = sorted({r["seed"] for r in runs})
+    failed = {r["seed"] for r in runs if failure_cause(r) is not None}
     return {
         "runs": len(runs),
         **counts,
@@ -197,15 +204,20 @@ def family_table(runs: list[dict[str, Any]]) -> dict[str, Any]:
         "worst_edge_margin_m": _worst_margin(runs),
         "failures": [
             {"seed": r["seed"], "result": r["result"], "cause": failure_cause(r)}
+            | ({"noise_draw": r["noise_draw"]} if r.get("noise_draw") else {})
             for r in runs
             if failure_cause(r) is not None
         ],
+        # every draw of the depth noise each seed was run with (one without --noise-draws)
+        "seeds": len(seeds),
+        "seeds_clean_in_every_draw": len(seeds) - len(failed),
     }
 
 
 def run_row(r: dict[str, Any]) -> dict[str, Any]:
     """What the report keeps of one run."""
-    keys = ("seed", "result", "mean_speed_mps", "distance_m", "sim_time_s", "wall_time_s")
+    keys = ("seed", "noise_draw", "result", "mean_speed_mps", "distance_m", "sim_time_s")
+    keys += ("wall_time_s",)
     steps = r.get("steps", [])
     return {k: r.get(k) for k in keys} | {
         "course": r.get("task_course", r.get("course")),
@@ -235,7 +247,8 @@ class Progress:
         verdict = "ok" if cause is None else cause
         line = (
             f"[eval] {self.done}/{self.total} done, {self.failed} failed, {eta} | "
-            f"{r.get('task_course', r.get('course'))} seed {r.get('seed')}: {verdict}"
+            f"{r.get('task_course', r.get('course'))} seed {r.get('seed')}"
+            f"{f' draw {d}' if (d := r.get('noise_draw')) else ''}: {verdict}"
         )
         print(line, file=self._out or sys.stderr, flush=True)
         return line
@@ -314,9 +327,16 @@ def evaluate(
     timeout_s: float | None = None,
     config: str | None = None,
     progress_out: Any = None,
+    noise_draws: int = 1,
 ) -> dict[str, Any]:
-    """Run every course x seed; the report: per family tables, every run, how it was run."""
-    tasks = [Task(c, s, timeout_s, config) for c in courses for s in seeds]
+    """Run every course x seed (x noise draw 0..`noise_draws`-1); the report: per family tables,
+    every run, how it was run."""
+    tasks = [
+        Task(c, s, timeout_s, config, noise_draw=d)
+        for d in range(noise_draws)
+        for c in courses
+        for s in seeds
+    ]
     prog = Progress(len(tasks), progress_out)
     t0 = time.monotonic()
     interrupted = None
@@ -331,6 +351,7 @@ def evaluate(
     rep = {
         "courses": courses,
         "seeds": seeds,
+        "noise_draws": noise_draws,
         "jobs": jobs if not cluster else None,
         "cluster": cluster,
         "wall_s": round(time.monotonic() - t0, 2),
@@ -353,8 +374,17 @@ def text_report(rep: dict[str, Any]) -> str:
             f"{t['mean_speed_mps']:.2f} m/s; worst edge margin {t['worst_edge_margin_m']} m; "
             f"mid-swing replans {t['mid_swing_replans']} (in {t['runs_with_mid_swing_replan']} runs)"
         )
-        lines += [f"  seed {f['seed']}: {f['cause']}" for f in t["failures"]]
+        if rep.get("noise_draws", 1) > 1:
+            lines.append(
+                f"  {t['seeds_clean_in_every_draw']}/{t['seeds']} seeds completed cleanly in every "
+                f"one of {rep['noise_draws']} noise draws"
+            )
+        lines += [f"  seed {f['seed']}{_draw(f)}: {f['cause']}" for f in t["failures"]]
     return "\n".join(lines)
+
+
+def _draw(f: dict[str, Any]) -> str:
+    return f" (noise draw {f['noise_draw']})" if f.get("noise_draw") else ""
 
 
 def markdown_report(rep: dict[str, Any]) -> str:
@@ -379,8 +409,15 @@ def markdown_report(rep: dict[str, Any]) -> str:
             f"| {t['error']} | {t['mean_speed_mps']:.3f} m/s | {t['worst_edge_margin_m']} m |"
         )
     fails = [(c, f) for c, t in rep["families"].items() for f in t["failures"]]
+    if rep.get("noise_draws", 1) > 1:
+        out += ["", f"Every seed with {rep['noise_draws']} draws of the depth noise; seeds that "
+                "completed cleanly in every draw:", ""]  # fmt: skip
+        out += [
+            f"- {c}: {t['seeds_clean_in_every_draw']}/{t['seeds']}"
+            for c, t in rep["families"].items()
+        ]
     out += ["", "## Failures", ""]
-    out += [f"- {c} seed {f['seed']}: {f['cause']}" for c, f in fails] or ["None."]
+    out += [f"- {c} seed {f['seed']}{_draw(f)}: {f['cause']}" for c, f in fails] or ["None."]
     return "\n".join(out) + "\n"
 
 
@@ -425,6 +462,8 @@ def _check(ns: argparse.Namespace) -> tuple[list[str], str | None]:
         return [], f"--first-seed must be >= 0, got {ns.first_seed}"
     if ns.jobs < 1:
         return [], f"--jobs must be >= 1, got {ns.jobs}"
+    if getattr(ns, "noise_draws", 1) < 1:
+        return [], f"--noise-draws must be >= 1, got {ns.noise_draws}"
     if ns.timeout is not None and not (math.isfinite(ns.timeout) and ns.timeout > 0):
         return [], f"--timeout must be > 0 s, got {ns.timeout}"
     for c in courses:
@@ -457,14 +496,20 @@ def main(ns: argparse.Namespace) -> int:
     old = {s: signal.signal(s, interrupt) for s in (signal.SIGTERM, signal.SIGINT)}
     try:
         rep = evaluate(
-            courses, seeds, jobs=ns.jobs, cluster=ns.cluster, timeout_s=ns.timeout, config=cfg
+            courses,
+            seeds,
+            jobs=ns.jobs,
+            cluster=ns.cluster,
+            timeout_s=ns.timeout,
+            config=cfg,
+            noise_draws=getattr(ns, "noise_draws", 1),
         )
     finally:
         for s, h in old.items():
             signal.signal(s, h)
     if rep["interrupted"]:
         done = len(rep["runs"])
-        total = len(courses) * len(seeds)
+        total = len(courses) * len(seeds) * rep["noise_draws"]
         print(f"[eval] {rep['interrupted']}: stopped after {done}/{total} runs", file=sys.stderr)
     if ns.report:
         for p in write_report(rep, ns.report):

@@ -140,6 +140,8 @@ def process_commands(ns: argparse.Namespace, summary: str, log: str | None) -> d
     ]
     if getattr(ns, "config", None):
         common += ["--config", ns.config]
+    if getattr(ns, "noise_draw", 0):
+        common += ["--noise-draw", str(ns.noise_draw)]
     cmds: dict[str, list[str]] = {}
     for name, port in ports.items():
         bus = ["--listen", f"tcp/127.0.0.1:{port}"]

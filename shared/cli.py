@@ -204,6 +204,13 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--mode", choices=["realtime", "lockstep"], default=default_mode)
         sp.add_argument("--seed", type=int, default=0)
         sp.add_argument("--config", default=None, help="config TOML")
+        sp.add_argument(
+            "--noise-draw",
+            type=int,
+            default=0,
+            metavar="K",
+            help="another draw of the camera's depth noise, K > 0 (0: the seed's own)",
+        )
 
     s = sub.add_parser(
         "run", help="motion, vision and camera processes on this host, walking a course"
@@ -329,6 +336,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--seeds", type=int, default=5)
     s.add_argument("--first-seed", type=int, default=0)
+    s.add_argument(
+        "--noise-draws",
+        type=int,
+        default=1,
+        metavar="K",
+        help="run every seed with K draws of the depth noise (0..K-1) and count the seeds that "
+        "walk in all of them",
+    )
     s.add_argument("--jobs", type=int, default=1, help="runs at once on this host")
     s.add_argument(
         "--cluster",

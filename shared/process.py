@@ -133,6 +133,9 @@ def check_args(ns: Any) -> str | None:
     seed = getattr(ns, "seed", 0)
     if seed is not None and seed < 0:
         return f"--seed must be >= 0, got {seed}"
+    draw = getattr(ns, "noise_draw", 0)
+    if draw is not None and draw < 0:
+        return f"--noise-draw must be >= 0, got {draw}"
     timeout = getattr(ns, "timeout", None)
     if timeout is not None and not _positive(timeout):
         return f"--timeout must be > 0 s, got {timeout}"

@@ -138,10 +138,12 @@ class CameraCore:
         return f"frames {self.seq}, p50 render {p50} ms ({self.camera.backend})"
 
 
-def load_camera_config(source: str | None, seed: int) -> CameraConfig:
-    """Section [camera] of the run's config TOML; the run seed seeds noise and VIO."""
+def load_camera_config(source: str | None, seed: int, noise_draw: int = 0) -> CameraConfig:
+    """Section [camera] of the run's config TOML; the run seed seeds noise and VIO, and a
+    `noise_draw` > 0 (`--noise-draw`) replaces the file's."""
     cfg = load(CameraConfig, source, section="camera") if source else CameraConfig()
-    return dataclasses.replace(cfg, seed=seed, vio=dataclasses.replace(cfg.vio, seed=seed))
+    cfg = dataclasses.replace(cfg, seed=seed, vio=dataclasses.replace(cfg.vio, seed=seed))
+    return dataclasses.replace(cfg, noise_draw=noise_draw) if noise_draw else cfg
 
 
 def main(ns: argparse.Namespace) -> int:
@@ -159,7 +161,7 @@ def main(ns: argparse.Namespace) -> int:
     lockstep = ns.mode == "lockstep"
     try:  # a bad course raises CourseError -> exit 2 in shared.cli
         cfg, course, keys, session, bus_cfg = start_process(
-            ns, lambda path: load_camera_config(path, ns.seed)
+            ns, lambda path: load_camera_config(path, ns.seed, getattr(ns, "noise_draw", 0))
         )
     except StartupError as e:
         print(f"[{PROCESS}] {e}", flush=True)

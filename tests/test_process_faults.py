@@ -344,6 +344,7 @@ def test_a_bad_config_is_refused_before_any_process_starts(tmp_path, case):
         (["--log-keep", "1"], "--log-keep"),
         (["--log-depth", "-2"], "--log-depth"),
         (["--seed", "-1"], "--seed"),
+        (["--noise-draw", "-1"], "--noise-draw"),
         (["--log", "{tmp}"], "--log {tmp}"),
         (["--log", "{tmp}/exists.mcap"], "--log {tmp}/exists.mcap"),
     ],
