@@ -457,7 +457,7 @@ def prove_walkable(
     p = sample_sole_poses(course, ln if line is not None else None, cfg, limits)
     feet = start_stance(course) if stance is None else (stance, stance)
     for f in feet:  # the start stance's two soles are the last two poses
-        under = course.block_under(f[1], f[2])
+        under = course.block_under(*((x0, y0) if stance is None else f[1:3]))
         for key, v in zip(("x", "y", "z", "yaw"), f[1:], strict=True):
             p[key] = np.append(p[key], v)
         p["blk"] = np.append(p["blk"], course.blocks.index(under) if under else -1)

@@ -451,8 +451,7 @@ def _add_shift(
     walkable in its shifted place, and walkable on from where the move finds the walk: from the
     proof's footstep before the stone, onto the stone in its new place, within the controller's own
     limits (a stone that moves back out of reach of the platform after it leaves a dead end there:
-    random-moving 24 before, where only landings within a centimetre of its edge and steps within
-    5 mm of the controller's limits walked on)."""
+    docs/2026-12-21-knife-edge-seeds.md)."""
     used = [b for b in candidates if b in proof.blocks]
     if not used:
         raise _Redraw("the walk steps on no stone after the third")
