@@ -31,7 +31,8 @@ from pathlib import Path
 from typing import Any
 
 from deploy.launcher import child_preexec
-from sim.course import CourseError, load_course
+from sim.catalog import load_course
+from sim.course import CourseError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 STOP_WAIT_S = 15.0  # how long the runs in flight get to stop after eval is interrupted

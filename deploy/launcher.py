@@ -54,7 +54,7 @@ from shared.bus import free_tcp_port
 from shared.host_stalls import Sentinel, Stalls, host_section
 from shared.process import check_args, check_config, write_json_file
 from shared.summary import write_summary
-from sim.course import load_course
+from sim.catalog import load_course
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 MAX_SENTINELS = 8  # realtime: stall sentinels, one per CPU this process may use, up to this many

@@ -352,7 +352,7 @@ def main(ns: argparse.Namespace) -> int:
     course = soak_course(ns.minutes, ns.seed, terrain=getattr(ns, "terrain", "stones"))
     course_path = out / "soak-course.json"
     course_path.write_text(json.dumps(course, indent=1))
-    from sim.course import load_course
+    from sim.catalog import load_course
 
     load_course(str(course_path), ns.seed)  # refuse a bad course before anything starts
     config = ns.config

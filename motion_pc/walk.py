@@ -30,7 +30,8 @@ from shared.summary import (
     touchdown_mids,
     write_summary,
 )
-from sim.course import Course, load_course
+from sim.catalog import load_course
+from sim.course import Course
 from sim.courses import footholds_from_geometry
 from sim.world import World
 

@@ -1,4 +1,4 @@
-"""`stepstone analyze LOG.mcap [--json] [--plots DIR]`: latency and gait analysis of a run log.
+"""Latency and gait analysis of a run log (the data behind `stepstone analyze`, deploy/analyze.py).
 
 Reads a log written through `shared.recorder.RunLogger` (also a truncated one, see
 `shared.recorder.read_log`, and a rotated set given by its first file: every part is read, in
@@ -8,28 +8,19 @@ figures agree exactly), the end-to-end replan latency distribution (paper §VII:
 replans within 0.12 s), the motion loop's period and compute histograms with overruns, the
 mid-swing landing changes (paper §VII-B, Fig. 9 and 10), landing errors and edge margins per
 step, and the run's result from `/summary`.
-
-Exit codes: 0 a whole log; 1 a damaged or truncated log, analysed as far as it could be read (an
-`INCOMPLETE: ...` line says what was lost: chunks, messages where the file says how many, the log
-time ranges of the lost chunks; on stderr with `--json`, whose JSON has it under `incomplete`);
-2 an unreadable log (missing, not MCAP, nothing readable after the magic) or a bad `--plots`.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from shared.recorder import LogError, LogReader, json_safe
+from shared.recorder import LogError, LogReader
 from shared.stats import summarize_ms
 
-EXIT_OK, EXIT_INCOMPLETE, EXIT_BAD_LOG = 0, 1, 2
 LATENCY_KINDS = ("mapping", "planning", "link", "replan")
 NOMINAL_PERIOD_MS = 2.0  # the motion loop's 500 Hz period
 HIST_BINS = 40
@@ -400,53 +391,3 @@ def format_report(r: dict[str, Any]) -> str:
         for d in ag["differences"][:10]:
             lines.append(f"  {d['what']}: log {d['log']} vs summary {d['summary']}")
     return "\n".join(lines)
-
-
-def _plots_dir_problem(d: str) -> str | None:
-    """Why `--plots d` cannot be written into, or None."""
-    p = Path(d)
-    for q in (p, *p.parents):
-        if q.exists():
-            if not q.is_dir():
-                return f"{q} is not a directory" if q == p else f"{q} is a file, not a directory"
-            return None
-    return None
-
-
-def main(ns: argparse.Namespace) -> int:
-    """`stepstone analyze`: 0; 1 when the log is damaged or truncated (analysed as far as it
-    could be read; an `INCOMPLETE:` line says what was lost); 2 with a message for a missing /
-    unreadable log or a bad `--plots` folder."""
-    path = Path(ns.log)
-    plots = getattr(ns, "plots", None)
-    if plots:
-        why = _plots_dir_problem(plots)
-        if why:
-            print(f"stepstone analyze: --plots: {why}", file=sys.stderr)
-            return EXIT_BAD_LOG
-    try:
-        run = load_run(path)
-        report = analyze_run(run)
-    except LogError as e:
-        print(f"stepstone analyze: cannot read log: {e}", file=sys.stderr)
-        return EXIT_BAD_LOG
-    except Exception as e:  # noqa: BLE001 - a damaged log must give a message, not a traceback
-        print(f"stepstone analyze: unreadable log {path}: {type(e).__name__}: {e}", file=sys.stderr)
-        return EXIT_BAD_LOG
-    if plots:
-        from shared.plots import make_plots
-
-        try:
-            report["plots"] = [str(p) for p in make_plots(path, plots, run=run)]
-        except OSError as e:
-            print(f"stepstone analyze: --plots: cannot write into {plots}: {e}", file=sys.stderr)
-            return EXIT_BAD_LOG
-    if getattr(ns, "json", False):
-        print(json.dumps(json_safe(report), indent=1, allow_nan=False))
-        if run.incomplete_line:  # stdout stays JSON
-            print(f"stepstone analyze: {run.incomplete_line}", file=sys.stderr)
-    else:
-        print(format_report(report))
-        if report.get("plots"):
-            print("plots: " + ", ".join(report["plots"]))
-    return EXIT_INCOMPLETE if run.incomplete_line else EXIT_OK

@@ -17,7 +17,8 @@ def _courses(ns: argparse.Namespace) -> int:
     """List the built-in courses and random families; with --course/--out, write one as JSON."""
     from pathlib import Path
 
-    from sim.course import Course, load_course
+    from sim.catalog import load_course
+    from sim.course import Course
     from sim.courses import BUILTIN, RANDOM_FAMILIES
     from sim.courses.random_families import DESCRIPTIONS
 
@@ -361,7 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("log")
     s.add_argument("--json", action="store_true")
     s.add_argument("--plots", default=None, help="write PNG plots into this folder")
-    s.set_defaults(func=_lazy("shared.analysis"))
+    s.set_defaults(func=_lazy("deploy.analyze"))
 
     s = sub.add_parser("replay", help="re-run the vision pipeline on a log's depth frames")
     s.add_argument("log")

@@ -62,7 +62,8 @@ from shared.bus import (
 from shared.config import ConfigError, in_toml_terms
 from shared.keys import KeyExprError, Keys
 from shared.messages import Status
-from sim.course import Course, load_course
+from sim.catalog import load_course
+from sim.course import Course
 
 # The interpreter hands the GIL to a waiting thread after this long (CPython's default: 5 ms). A
 # Zenoh callback that stamps a message's arrival waits for the GIL while the main thread computes

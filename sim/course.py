@@ -1,7 +1,7 @@
 """Course format (INTERFACES.md §2): blocks, pit floor, start, goal, events; validating loader.
 
-A course is pure data. `load_course` accepts a built-in name (see `sim.courses`) or a JSON file and
-refuses anything malformed with `CourseError`, whose message names the offending field.
+A course is pure data. `parse_course` refuses anything malformed with `CourseError`, whose message
+names the offending field; `sim.catalog.load_course` finds a course by name or file.
 """
 
 from __future__ import annotations
@@ -10,7 +10,6 @@ import json
 import math
 import re
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -171,7 +170,7 @@ MAX_COORD_M = 10_000.0  # [m] |x|, |y|, |z| of any position (centres, start, goa
 ECHO_CHARS = 80  # at most this much of a user value is repeated in a message
 
 
-def _clip(text: str, limit: int = ECHO_CHARS, tail: int = 15) -> str:
+def clip_text(text: str, limit: int = ECHO_CHARS, tail: int = 15) -> str:
     """`text`, or its head and `tail` characters around an ellipsis when longer than `limit`."""
     if len(text) <= limit:
         return text
@@ -181,14 +180,16 @@ def _clip(text: str, limit: int = ECHO_CHARS, tail: int = 15) -> str:
 def _show(v: Any) -> str:
     """A user value for a message: its JSON, clipped (never the whole of a huge or deep value)."""
     if isinstance(v, str):
-        return json.dumps(_clip(v, ECHO_CHARS - 2)) if len(v) > ECHO_CHARS - 2 else json.dumps(v)
+        return (
+            json.dumps(clip_text(v, ECHO_CHARS - 2)) if len(v) > ECHO_CHARS - 2 else json.dumps(v)
+        )
     if isinstance(v, list | dict) and len(v) > ECHO_CHARS:
         return f"an {'array' if isinstance(v, list) else 'object'} of {len(v)} items"
     try:
         text = json.dumps(v)
     except (RecursionError, TypeError, ValueError):
         text = f"a nested {type(v).__name__}"
-    return _clip(text)
+    return clip_text(text)
 
 
 def _num(
@@ -240,7 +241,7 @@ def _keys(d: Any, where: str, allowed: set[str], required: set[str]) -> dict[str
         raise CourseError(where or "course", f"expected an object, got {_show(d)}")
     for k in d:
         if k not in allowed:
-            k = _clip(str(k), 40)
+            k = clip_text(str(k), 40)
             raise CourseError(f"{where}.{k}" if where else k, "unknown field")
     for k in required:
         if k not in d:
@@ -396,43 +397,3 @@ def sole_corners(
     loc = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
     c, s = math.cos(yaw), math.sin(yaw)
     return loc @ np.array([[c, -s], [s, c]]).T + np.array([x, y])
-
-
-def load_course(name_or_path: str | Path, seed: int = 0) -> Course:
-    """A built-in course or random family by name (randomised by `seed` >= 0) or a JSON file."""
-    from sim import courses
-
-    s = str(name_or_path)
-    named = courses.BUILTIN.get(s) or courses.RANDOM_FAMILIES.get(s)
-    if named is not None:
-        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-            raise CourseError("seed", f"must be an integer >= 0, got {seed!r}")
-        return named(seed)
-    p = Path(s)
-    shown = _clip(s, 120, tail=40)  # a path: a little more than other values, file name last
-    try:
-        exists = p.exists()
-    except (OSError, ValueError):  # e.g. a name too long for the file system
-        exists = False
-    if not exists:
-        raise CourseError(
-            "course",
-            f"{shown!r} is neither a built-in course ({', '.join(courses.BUILTIN)}), a random "
-            f"family ({', '.join(courses.RANDOM_FAMILIES)}) nor a file",
-        )
-    try:
-        data = json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError) as e:
-        raise CourseError("course", f"cannot read {shown}: {_clip(str(e), 160)}") from None
-    except json.JSONDecodeError as e:
-        raise CourseError("course", f"{shown} is not valid JSON: {_clip(str(e), 160)}") from None
-    except RecursionError:
-        raise CourseError(
-            "course", f"{shown}: arrays/objects nested too deeply to be a course"
-        ) from None
-    try:
-        return parse_course(data)
-    except RecursionError:  # nesting the decoder took but a check could not walk
-        raise CourseError(
-            "course", f"{shown}: arrays/objects nested too deeply to be a course"
-        ) from None

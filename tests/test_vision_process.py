@@ -48,7 +48,8 @@ from sim.camera_node import (
     depth_m_to_u16,
     load_camera_config,
 )
-from sim.course import Block, Course, load_course, sole_corners
+from sim.catalog import load_course
+from sim.course import Block, Course, sole_corners
 from vision_pc.alignment import FrameAlignment, alignment_from_frame
 from vision_pc.depth import pose_matrix
 from vision_pc.grid import ground_truth_map

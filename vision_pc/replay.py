@@ -48,7 +48,8 @@ from shared.foxglove import decode_png16
 from shared.recorder import LogError, LogReader, json_safe
 from shared.stats import summarize_ms
 from sim.camera import CameraConfig
-from sim.course import CourseError, load_course, parse_course
+from sim.catalog import load_course
+from sim.course import CourseError, parse_course
 from vision_pc.alignment import FrameAlignment, base4_of
 from vision_pc.depth import Intrinsics, base_pose_of, pose_matrix
 from vision_pc.grid import SteppableMap

@@ -8,7 +8,8 @@ from collections.abc import Callable
 from motion_pc.controller import Controller, ControllerConfig
 from motion_pc.loop import Loop, LoopConfig
 from motion_pc.walk import FootstepFeed, footstep_rows, start_poses, straight_footholds
-from sim.course import Course, load_course
+from sim.catalog import load_course
+from sim.course import Course
 from sim.courses import footholds_from_geometry
 from sim.world import World
 

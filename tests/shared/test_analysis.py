@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 from test_recorder import MOVE_DY_M, write_fake_walk
 
-from shared.analysis import analyze, histogram, main
+from deploy.analyze import main
+from shared.analysis import analyze, histogram
 from shared.plots import make_plots
 from shared.stats import summarize_ms
 

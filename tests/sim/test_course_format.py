@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from shared.cli import main as cli_main
-from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M, CourseError, load_course, parse_course
+from sim.catalog import load_course
+from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M, CourseError, parse_course
 from sim.courses import BUILTIN, _obb_gap, footholds_from_geometry
 
 EXAMPLE = {

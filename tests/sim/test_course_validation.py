@@ -10,7 +10,8 @@ import json
 import pytest
 
 from shared.cli import main as cli_main
-from sim.course import CourseError, load_course, parse_course
+from sim.catalog import load_course
+from sim.course import CourseError, parse_course
 
 DOC = {
     "name": "t",

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from shared.cli import main as cli_main
+from sim.catalog import load_course
 from sim.course import (
     DEFAULT_STEP_TIME_S,
     SOLE_LENGTH_M,
     Block,
     Course,
-    load_course,
     parse_course,
     sole_corners,
 )

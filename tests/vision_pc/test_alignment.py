@@ -17,7 +17,7 @@ from shared import messages as m
 from shared.config import load
 from sim.camera import DepthCamera
 from sim.camera_node import CameraCore, load_camera_config
-from sim.course import load_course
+from sim.catalog import load_course
 from vision_pc.alignment import FrameAlignment, alignment_from_frame, plan_to_motion, request_to_map
 from vision_pc.node import VisionConfig, VisionCore
 from vision_pc.planner import Footstep, Plan
