@@ -43,6 +43,17 @@ def _processes_with(marker: str) -> list[int]:
     return pids
 
 
+def _all_running(commands: list[str], robot: str) -> bool:
+    """Whether, for each of `commands`, a process of `robot` runs whose command line holds it."""
+    lines = []
+    for pid in _processes_with(f"--robot {robot}"):
+        try:
+            lines.append(Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode())
+        except OSError:
+            continue
+    return all(any(c in ln for ln in lines) for c in commands)
+
+
 def _gone(marker: str, within_s: float) -> list[int]:
     """The processes whose command line holds `marker`, after waiting (bounded) for none to be left."""
     end = time.monotonic() + within_s
@@ -273,9 +284,12 @@ def test_sigterm_to_the_launcher_early_leaves_no_process(tmp_path, when):
     reader.start()
     try:
         end = time.monotonic() + 120
-        while len(_processes_with(f"--robot {robot}")) < 4 and time.monotonic() < end:
+        # each child past its exec: a child between fork and exec shows the launcher's command
+        # line, and one in the middle of exec none (a bare count of 4 caught that and saw 3)
+        children = [f"shared.cli {name} " for name in ("camera", "vision", "motion")]
+        while not (started := _all_running(children, robot)) and time.monotonic() < end:
             time.sleep(0.05)
-        assert len(_processes_with(f"--robot {robot}")) == 4, "".join(lines)[-2000:]
+        assert started, "".join(lines)[-2000:]
         while when == "motion-waiting" and time.monotonic() < end:
             if any(ln.startswith("[motion] waiting") for ln in list(lines)):
                 break
