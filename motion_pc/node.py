@@ -182,17 +182,19 @@ class MotionNode:
         self.ns, self.cfg, self.course = ns, cfg, course
         self.lockstep = ns.mode == "lockstep"
         self.session, self.keys, self.logger = session, keys, logger
-        self.pub_world = topic_publisher(session, keys, "world_state")
-        self.pub_request = topic_publisher(session, keys, "plan_request")
+        self.pub_world = topic_publisher(session, keys, "world_state", lockstep=self.lockstep)
+        self.pub_request = topic_publisher(session, keys, "plan_request", lockstep=self.lockstep)
         self.pub_status = topic_publisher(session, keys, "status", process="motion")
         self.steps_in = topic_mailbox(session, keys, "footsteps")
         self.control_in = topic_mailbox(session, keys, "control")  # an operator's stop / shutdown
         self.board = StatusBoard(session, keys)
         # the flight recorder also keeps what the vision side produced (map summaries, depth frames)
         self.maps_in = topic_mailbox(session, keys, "map_summary") if logger else None
-        self.depth_in = (
-            topic_mailbox(session, keys, "depth_frame") if logger and ns.log_depth else None
-        )
+        # lockstep: declared once the chain is linked (`link_chain`), so that the camera's wait for
+        # a depth-frame subscriber is vision's, not this recorder's
+        self.depth_in = None
+        if logger and ns.log_depth and not self.lockstep:
+            self.depth_in = topic_mailbox(session, keys, "depth_frame")
         self._n_depth = 0
         left, right = start_poses(course)
         self.world = World(course)
@@ -1015,6 +1017,22 @@ class MotionNode:
         )
 
     # ------------------------------------------------------------------ run
+    def link_chain(self, timeout_s: float) -> bool:
+        """Lockstep, once the peers are ready: wait (bounded) until camera and vision subscribe to
+        the world state and the requests, since one sample put before the match goes nowhere and
+        its answer is awaited; then declare the recorder's depth-frame subscriber. True if linked
+        (realtime: at once)."""
+        if not self.lockstep:
+            return True
+        deadline = time.monotonic() + timeout_s
+        ok = all(
+            pub.wait_matched(max(0.0, deadline - time.monotonic()), stop=self.poll_control)
+            for pub in (self.pub_world, self.pub_request)
+        )
+        if self.logger and self.ns.log_depth:
+            self.depth_in = topic_mailbox(self.session, self.keys, "depth_frame")
+        return ok
+
     def run(self) -> dict:
         lp = self.loop
         lp.reset()
@@ -1334,7 +1352,15 @@ def _run_motion(ns, cfg: MotionNodeConfig, course: Course, keys, session, pendin
             f"[motion] vision/camera not ready after {ns.wait_peers:.0f} s; walking starts only with plans",
             flush=True,
         )
-    elif ok:
+        node.link_chain(0.0)  # no wait now; the recorder's subscriber is declared
+    elif not node.link_chain(max(1.0, ns.wait_peers - (time.monotonic() - t0))):
+        if not node.stop_requested:
+            print(
+                "[motion] vision/camera ready but not subscribed to the world state and the "
+                "requests; the first requests may go unanswered",
+                flush=True,
+            )
+    else:
         print(f"[motion] peers ready after {time.monotonic() - t0:.1f} s", flush=True)
     try:
         summary = node.run()

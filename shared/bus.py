@@ -8,8 +8,8 @@
         requests.put(PlanRequest(...))
         msg, received_ns = steps_in.take()           # never blocks; (None, 0) when nothing new
 
-Real-time rules (ARCHITECTURE.md): a publisher never blocks (congestion control DROP everywhere), a
-subscriber callback only decodes and swaps one slot under a lock, and small urgent topics (footsteps,
+Real-time rules (ARCHITECTURE.md): a publisher never blocks (congestion control DROP; in lockstep,
+which has no deadline, its chain of awaited samples blocks instead: `topic_qos`), a subscriber callback only decodes and swaps one slot under a lock, and small urgent topics (footsteps,
 plan requests, control) travel at a higher Zenoh priority than bulk depth frames, so a 180 kB frame
 never delays a footstep array queued behind it.
 """
@@ -324,6 +324,18 @@ TOPIC_MESSAGE: dict[str, type[Message]] = {
 if not set(TOPIC_QOS) == set(TOPICS) == set(TOPIC_MESSAGE):
     raise RuntimeError("shared.bus: TOPIC_QOS / TOPIC_MESSAGE out of step with shared.keys.TOPICS")
 
+# lockstep's chain: each sample is awaited by the next process, so a dropped one is a different run
+LOCKSTEP_CHAIN = ("world_state", "plan_request", "depth_frame", "footsteps")
+
+
+def topic_qos(topic: str, *, lockstep: bool = False) -> QoS:
+    """The QoS of `topic`: `TOPIC_QOS`, except that lockstep's chain blocks instead of dropping
+    (lockstep has no deadline; a sample dropped under load cost a 15 s wait and a different run)."""
+    qos = TOPIC_QOS[topic]
+    if lockstep and topic in LOCKSTEP_CHAIN:
+        return QoS(qos.priority, qos.express, zenoh.CongestionControl.BLOCK)
+    return qos
+
 
 # ---------------------------------------------------------------------------------------------
 # Publisher and Mailbox
@@ -333,8 +345,8 @@ if not set(TOPIC_QOS) == set(TOPICS) == set(TOPIC_MESSAGE):
 class Publisher(Generic[M]):
     """A declared Zenoh publisher of one message class with fixed QoS.
 
-    `put` encodes (an invalid message raises `EncodeError`: a bug at the sender) and never blocks;
-    a transport error is counted (`errors`, `last_error`) instead of raised, so a control loop
+    `put` encodes (an invalid message raises `EncodeError`: a bug at the sender) and never blocks
+    unless its QoS is BLOCK (lockstep's chain, `topic_qos`); a transport error is counted (`errors`, `last_error`) instead of raised, so a control loop
     survives a dying peer.
     """
 
@@ -378,11 +390,14 @@ class Publisher(Generic[M]):
         """Whether a subscriber matching this key is known right now."""
         return bool(self._pub.matching_status.matching)
 
-    def wait_matched(self, timeout_s: float) -> bool:
-        """Wait (bounded) until a matching subscriber is known."""
-        deadline = time.monotonic() + timeout_s
+    def wait_matched(
+        self, timeout_s: float | None, stop: Callable[[], object] | None = None
+    ) -> bool:
+        """Wait until a matching subscriber is known: True; False after `timeout_s` (None: no
+        bound) or once `stop()` is true. A sample put before the match goes nowhere."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while not self.matched():
-            if time.monotonic() >= deadline:
+            if (deadline is not None and time.monotonic() >= deadline) or (stop and stop()):
                 return False
             time.sleep(0.005)
         return True
@@ -585,9 +600,15 @@ class StatusBoard:
 
 
 def topic_publisher(
-    session: zenoh.Session, keys: Keys, topic: str, *, process: str | None = None
+    session: zenoh.Session,
+    keys: Keys,
+    topic: str,
+    *,
+    process: str | None = None,
+    lockstep: bool = False,
 ) -> Publisher[Any]:
-    """The publisher of a topic (one of `shared.keys.TOPICS`) with its message class and QoS.
+    """The publisher of a topic (one of `shared.keys.TOPICS`) with its message class and QoS
+    (`topic_qos`: with `lockstep`, the chain's topics block instead of dropping).
 
     "status" needs `process` (it publishes on P/status/<process>)."""
     if topic == "status":
@@ -596,7 +617,7 @@ def topic_publisher(
         key = keys.status_of(process)
     else:
         key = keys.topic(topic)
-    return Publisher(session, key, TOPIC_MESSAGE[topic], TOPIC_QOS[topic])
+    return Publisher(session, key, TOPIC_MESSAGE[topic], topic_qos(topic, lockstep=lockstep))
 
 
 def topic_mailbox(

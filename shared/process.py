@@ -53,6 +53,7 @@ from shared.bus import (
     BusConfig,
     BusError,
     Mailbox,
+    Publisher,
     bus_config_from_args,
     keys_from_args,
     open_session,
@@ -407,6 +408,22 @@ class ProcessShell:
             self.set_state(state)
         elif now >= self._next_beat:
             self._beat()
+
+    def await_subscriber(self, pub: Publisher[Any], who: str) -> None:
+        """Start-up: stay "starting" until `pub` has a subscriber (`who` reads it), with the
+        heartbeat going. Lockstep's first samples are awaited downstream, and one put before the
+        match goes nowhere (a 15 s wait and a different run). StartupInterrupted on a stop."""
+        if pub.matched():
+            return
+        self.log(f"waiting for {who} to subscribe to {pub.key_expr}")
+        self.set_state("starting", detail=f"waiting for {who}")
+        while True:
+            self.tick()  # control (a shutdown) and the heartbeat
+            if self.stop.is_set():
+                self._starting = False
+                raise StartupInterrupted(self.stop_reason)
+            if pub.wait_matched(self._status_period_s, stop=self.stop.is_set):
+                return
 
     def finish(self) -> None:
         """Publish Status("stopped") and give it a moment on the wire."""

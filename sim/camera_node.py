@@ -176,12 +176,14 @@ def main(ns: argparse.Namespace) -> int:
                     session, keys, "world_state", wake=shell.wake if lockstep else None
                 )
                 shell.watch("world_state", worlds)
-                frames_out = topic_publisher(session, keys, "depth_frame")
+                frames_out = topic_publisher(session, keys, "depth_frame", lockstep=lockstep)
             camera = DepthCamera(course, cfg)
             core = CameraCore(camera, lockstep=lockstep, seed=ns.seed)
             x, y, yaw = course.start  # first render (GL context, caches) before "ready"
             camera.render(pose_matrix((x, y, 0.8), (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))))
             camera.vio.reset()  # the VIO starts at the first world state, as if just switched on
+            if lockstep:  # motion's first world state, once camera is ready, asks for a frame
+                shell.await_subscriber(frames_out, "vision")
             shell.log(
                 f"ready: {course.name} seed {ns.seed}, {ns.mode}, {cfg.width_px}x{cfg.height_px} "
                 f"@ {cfg.rate_hz:g} Hz, backend {camera.backend}, {bus_cfg.describe()}"

@@ -578,6 +578,7 @@ class Pair:
     depth: Mailbox
     pub_ws: object
     pub_req: object
+    waited: dict[str, str] = dataclasses.field(default_factory=dict)  # lockstep: start-up waits
 
     def log_text(self, name: str) -> str:
         return self.logs[name].read_text(errors="replace")
@@ -652,19 +653,45 @@ def pair(tmp: Path, course_name: str, mode: str = "lockstep", seed: int = SEED) 
     links = {"camera": ["--connect", ep["test"]], "vision": ["--connect", ep["test"], "--connect", ep["camera"]]}  # fmt: skip
     procs: dict[str, subprocess.Popen] = {}
     logs = {n: tmp / f"{n}.log" for n in ("camera", "vision")}
+    lockstep = mode == "lockstep"
     with open_session(BusConfig(mode="peer", listen=(ep["test"],))) as session:
         board = StatusBoard(session, keys)
+        waited: dict[str, str] = {}
+
+        def start(name: str) -> None:
+            cmd = [sys.executable, "-m", "shared.cli", name, *common, "--listen", ep[name], *links[name]]  # fmt: skip
+            with open(logs[name], "w") as out:
+                procs[name] = subprocess.Popen(
+                    cmd, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT
+                )
+
+        def await_wait(name: str) -> None:
+            """Lockstep: `name` says whom it waits for, and is not ready before that reader is."""
+
+            def says() -> str:
+                st = board.latest().get(name)
+                return st[0].detail if st and st[0].state == "starting" else ""
+
+            assert until(lambda: says().startswith("waiting for"), 60.0), diagnose()
+            waited[name] = says()
+
+        def diagnose() -> str:
+            return "\n".join(
+                f"--- {n}:\n{logs[n].read_text(errors='replace')[-3000:]}" for n in procs
+            )
+
         try:
-            for name in ("camera", "vision"):
-                cmd = [sys.executable, "-m", "shared.cli", name, *common, "--listen", ep[name], *links[name]]  # fmt: skip
-                with open(logs[name], "w") as out:
-                    procs[name] = subprocess.Popen(
-                        cmd, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT
-                    )
+            start("camera")
+            if lockstep:  # no depth-frame reader yet: the camera must wait for one
+                await_wait("camera")
+            start("vision")
+            if lockstep:  # the camera's reader came; the footsteps have none yet
+                await_wait("vision")
             p = Pair(
                 load_course(course_name, seed), keys, session, procs, logs, board,
                 topic_mailbox(session, keys, "footsteps"), topic_mailbox(session, keys, "depth_frame"),
-                topic_publisher(session, keys, "world_state"), topic_publisher(session, keys, "plan_request"),
+                topic_publisher(session, keys, "world_state", lockstep=lockstep),
+                topic_publisher(session, keys, "plan_request", lockstep=lockstep), waited,
             )  # fmt: skip
             ok = board.wait_for(["camera", "vision"], ["ready"], 60.0)
             assert ok, p.diagnose()
@@ -706,6 +733,14 @@ def test_first_footstep_lands_on_the_first_stone(
     assert [f.side for f in arr.footsteps] == ["left", "right", "left", "right"][
         : len(arr.footsteps)
     ]
+
+
+def test_lockstep_processes_are_ready_only_once_their_readers_subscribed(stones: Pair) -> None:
+    """A sample put before its reader subscribed goes nowhere, and lockstep awaits every one: the
+    camera waits for vision's depth-frame subscriber, vision for motion's footsteps subscriber."""
+    assert stones.waited == {"camera": "waiting for vision", "vision": "waiting for motion"}
+    assert "waiting for vision to subscribe" in stones.log_text("camera")
+    assert "waiting for motion to subscribe" in stones.log_text("vision")
 
 
 def test_same_request_twice_gives_identical_footsteps(

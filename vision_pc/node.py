@@ -905,12 +905,15 @@ def main(ns: argparse.Namespace) -> int:
                 requests = topic_mailbox(session, keys, "plan_request", wake=shell.wake)
                 shell.watch("depth_frame", frames)
                 shell.watch("plan_request", requests)
-                steps_out = topic_publisher(session, keys, "footsteps")
+                lockstep = ns.mode == "lockstep"
+                steps_out = topic_publisher(session, keys, "footsteps", lockstep=lockstep)
                 summary_out = topic_publisher(session, keys, "map_summary")
             core = VisionCore(
                 cfg, course, mode=ns.mode, seed=ns.seed, replan=not ns.no_replan, log=shell.log
             )
             core.warm_up(course)
+            if lockstep:  # motion awaits the answer to its first request
+                shell.await_subscriber(steps_out, "motion")
             shell.log(
                 f"ready: {course.name} seed {ns.seed}, {ns.mode}, replan {'off' if ns.no_replan else 'on'}"
                 f", {bus_cfg.describe()}"

@@ -227,7 +227,7 @@ def test_an_observer_linked_to_vision_cannot_feed_it_depth_frames(creds, tmp_pat
     vision_ep = f"tcp/127.0.0.1:{pv}"
     out = tmp_path / "vision.out"
     vision = subprocess.Popen(
-        [*CLI, "vision", "--course", "flat", "--mode", "lockstep", "--robot", robot,
+        [*CLI, "vision", "--course", "flat", "--mode", "realtime", "--robot", robot,
          "--zenoh-config", str(d / "auth-vision-connect.json5"),
          "--connect", f"tcp/127.0.0.1:{free_tcp_port()}", "--listen", vision_ep],
         stdout=out.open("w"), stderr=subprocess.STDOUT, env=ENV, cwd=ROOT,

@@ -35,6 +35,7 @@ from shared.bus import (
     open_session,
     topic_mailbox,
     topic_publisher,
+    topic_qos,
     wait_for_peers,
 )
 from shared.keys import DEFAULT_PREFIX, TOPICS, KeyExprError, Keys
@@ -149,12 +150,24 @@ def test_keys_refuse_bad_process_and_topic_names() -> None:
 
 def test_every_topic_has_a_message_class_and_a_never_blocking_qos() -> None:
     assert set(TOPIC_QOS) == set(TOPIC_MESSAGE) == set(TOPICS)
-    for qos in TOPIC_QOS.values():
+    for topic, qos in TOPIC_QOS.items():
         assert qos.congestion_control == zenoh.CongestionControl.DROP
+        assert topic_qos(topic) == qos
     # small urgent topics outrank bulk depth frames (lower enum value = higher priority in Zenoh)
     assert TOPIC_QOS["footsteps"].express and TOPIC_QOS["plan_request"].express
     assert int(TOPIC_QOS["footsteps"].priority) < int(TOPIC_QOS["depth_frame"].priority)
     assert TOPIC_QOS["depth_frame"].priority in (zenoh.Priority.DATA_LOW, zenoh.Priority.BACKGROUND)
+
+
+def test_lockstep_blocks_on_its_chain_of_awaited_samples_and_drops_nothing_else() -> None:
+    """Lockstep awaits every world state, request, depth frame and answer: one dropped under load is
+    a 15 s wait and a different run. Status, control and map summaries still never block."""
+    chain = {"world_state", "plan_request", "depth_frame", "footsteps"}
+    for topic in TOPICS:
+        qos, rt = topic_qos(topic, lockstep=True), TOPIC_QOS[topic]
+        want = zenoh.CongestionControl.BLOCK if topic in chain else zenoh.CongestionControl.DROP
+        assert qos.congestion_control == want, topic
+        assert (qos.priority, qos.express) == (rt.priority, rt.express), topic
 
 
 # ---------------------------------------------------------------------------------------------
@@ -433,6 +446,29 @@ def test_topic_qos_travels_with_the_samples(pair) -> None:
         zenoh.CongestionControl.DROP,
     )
     assert seen[keys.depth_frame] == (QOS_BULK.priority, False, zenoh.CongestionControl.DROP)
+    sub.undeclare()
+
+
+def test_a_lockstep_burst_of_depth_frames_arrives_whole_and_in_order(pair) -> None:
+    """Lockstep's chain blocks rather than drops: 40 frames of 184 kB put back to back, 7 MB
+    faster than the link drains, all arrive, each marked BLOCK."""
+    a, b = pair
+    keys = Keys("test/lockstep-burst")
+    got: list[tuple[int, zenoh.CongestionControl]] = []
+    done = threading.Event()
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        got.append((DepthFrame.decode(sample.payload.to_bytes()).seq, sample.congestion_control))
+        if len(got) == 40:
+            done.set()
+
+    sub = b.declare_subscriber(keys.depth_frame, on_sample)
+    depth = topic_publisher(a, keys, "depth_frame", lockstep=True)
+    assert depth.wait_matched(WAIT_S)
+    for seq in range(1, 41):
+        depth.put(depth_frame(seq))
+    assert done.wait(WAIT_S), f"{len(got)} of 40 frames arrived"
+    assert got == [(seq, zenoh.CongestionControl.BLOCK) for seq in range(1, 41)]
     sub.undeclare()
 
 
