@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from deploy.launcher import child_preexec
+from shared.process import check_config
 from sim.catalog import load_course
 from sim.course import CourseError
 
@@ -70,7 +71,7 @@ def run_task(task: Task, workdir: str | None = None) -> dict[str, Any]:
     calls it: a thread of this process, or a Ray worker."""
     with tempfile.TemporaryDirectory(prefix="stepstone-eval-", dir=workdir) as d:
         summary = Path(d) / "summary.json"
-        cmd = [sys.executable, "-m", "shared.cli", "run", "--course", task.course]
+        cmd = [sys.executable, "-m", "deploy.cli", "run", "--course", task.course]
         cmd += ["--seed", str(task.seed), "--mode", task.mode, "--summary", str(summary)]
         cmd += ["--no-log", "--quiet"]
         if task.timeout_s is not None:
@@ -473,8 +474,6 @@ def _check(ns: argparse.Namespace) -> tuple[list[str], str | None]:
         except CourseError as e:
             return [], f"--course {c}: {e}"
     if getattr(ns, "config", None):  # what every run's processes would refuse, refused now
-        from shared.process import check_config
-
         why = check_config(ns.config, ns.first_seed)
         if why:
             return [], f"--config {ns.config}: {why}"

@@ -127,7 +127,7 @@ def stop_all(
 def process_commands(ns: argparse.Namespace, summary: str, log: str | None) -> dict[str, list[str]]:
     """The three command lines, wired to each other on free loopback ports."""
     ports = {name: free_tcp_port() for name in ("motion", "vision", "camera")}
-    exe = [sys.executable, "-m", "shared.cli"]
+    exe = [sys.executable, "-m", "deploy.cli"]
     common = [
         "--course",
         str(ns.course),
@@ -331,7 +331,7 @@ def default_log_path(course: str, seed: int) -> str:
 def precheck(ns: argparse.Namespace) -> str | None:
     """Why `stepstone run` refuses these settings (one line naming the flag or the config field),
     or None; before any process starts. The flags with the check every process makes of them
-    (`shared.process.check_args`), the course (a bad one raises CourseError: exit 2 in shared.cli),
+    (`shared.process.check_args`), the course (a bad one raises CourseError: exit 2 in deploy.cli),
     the `--config` file with the three processes' own loaders (`shared.process.check_config`), and
     an explicit `--log` that exists already (a run never overwrites a log)."""
     why = check_args(ns)

@@ -22,6 +22,7 @@ leaves 5 % of the core to other tasks, so a runaway FIFO loop cannot lock the ma
 
 from __future__ import annotations
 
+import argparse
 import ctypes
 import ctypes.util
 import errno
@@ -159,4 +160,43 @@ def current_realtime() -> dict[str, Any]:
         "reset_on_fork": bool(policy & os.SCHED_RESET_ON_FORK),
         "priority": os.sched_getparam(0).sched_priority,
         "locked_kb": locked_kb,
+    }
+
+
+def apply_realtime_flags(ns: argparse.Namespace) -> dict:
+    """`stepstone motion --core --fifo --no-mlock` for the calling thread (the loop's).
+
+    Every setting that is impossible or not permitted becomes one `[motion] warning: ...` line,
+    never an error; returns what the process then runs with (affinity, policy, locked memory) and
+    the warnings, for the summary. Nothing is changed without --core or --fifo."""
+    core, fifo = getattr(ns, "core", None), getattr(ns, "fifo", None)
+    if core is None and fifo is None:
+        return {}
+    warnings: list[str] = []
+    if core is not None and core < 0:
+        warnings.append(f"--core {core}: must be >= 0; not pinned")
+        core = None
+    lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+    if fifo is not None and not lo <= fifo <= hi:
+        warnings.append(
+            f"--fifo {fifo}: SCHED_FIFO priorities are {lo}..{hi}; the loop stays SCHED_OTHER"
+        )
+        fifo = None
+    lock = False if getattr(ns, "no_mlock", False) else None
+    try:
+        warnings += apply_realtime(core, fifo, lock_memory_pages=lock)
+    except (ValueError, OSError) as e:  # belt and braces: never fail for a realtime setting
+        warnings.append(f"realtime settings not applied: {e}")
+    for w in warnings:
+        print(f"[motion] warning: {w}", flush=True)
+    state = current_realtime()
+    print(
+        f"[motion] realtime: affinity {state['affinity']}, {state['policy']} priority {state['priority']}, "
+        f"{state['locked_kb']} kB locked",
+        flush=True,
+    )
+    return {
+        **state,
+        "requested": {"core": getattr(ns, "core", None), "fifo": getattr(ns, "fifo", None)},
+        "warnings": warnings,
     }

@@ -37,6 +37,10 @@ from typing import Any
 import numpy as np
 
 from deploy.launcher import STOP_GRACE_S, child_env, process_commands, start_processes
+from shared.bus import BusConfig, StatusBoard, open_session
+from shared.keys import Keys
+from shared.recorder import PART_RE
+from sim.catalog import load_course
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 NOMINAL_SPEED_MPS = 0.375  # 0.30 m per footstep, 0.8 s per step
@@ -130,8 +134,6 @@ def rss_kb(pid: int) -> int | None:
 
 def log_files(first: Path) -> list[Path]:
     """The rotated set of `first` on disk, in order (first file, then its numbered parts)."""
-    from shared.recorder import PART_RE
-
     if not first.exists():
         return []
     parts = []
@@ -156,9 +158,6 @@ class MotionWatch:
     """The motion process's newest Status detail (ticks, overruns, steps, ...) over the bus."""
 
     def __init__(self, ports: dict[str, int], robot: str):
-        from shared.bus import BusConfig, StatusBoard, open_session
-        from shared.keys import Keys
-
         eps = tuple(f"tcp/127.0.0.1:{p}" for p in ports.values())
         self.session = open_session(
             BusConfig(mode="peer", connect=eps, listen=("tcp/127.0.0.1:0",))
@@ -343,7 +342,7 @@ def _stop(proc: subprocess.Popen, sig: int) -> int | None:
 
 
 def main(ns: argparse.Namespace) -> int:
-    """Entry point of `stepstone soak` (arguments: shared/cli.py)."""
+    """Entry point of `stepstone soak` (arguments: deploy/cli.py)."""
     if not (ns.minutes > 0 and math.isfinite(ns.minutes)) or ns.sample_s <= 0:
         print("stepstone soak: --minutes and --sample-s must be > 0", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -352,8 +351,6 @@ def main(ns: argparse.Namespace) -> int:
     course = soak_course(ns.minutes, ns.seed, terrain=getattr(ns, "terrain", "stones"))
     course_path = out / "soak-course.json"
     course_path.write_text(json.dumps(course, indent=1))
-    from sim.catalog import load_course
-
     load_course(str(course_path), ns.seed)  # refuse a bad course before anything starts
     config = ns.config
     if config is None and getattr(ns, "no_vio_drift", False):

@@ -36,25 +36,18 @@ from typing import Any
 
 import numpy as np
 
+import robot
 from motion_pc import kinematics as kin
 from motion_pc.estimator import Estimator, EstimatorConfig
 from motion_pc.gait import FALLEN, LIFTOFF, NO_EVENT, STOPPED, TOUCHDOWN, Gait, GaitConfig
 from motion_pc.preview import PreviewConfig, PreviewController
-from motion_pc.sdb import (
-    F_X,
-    F_YAW,
-    NO_SIDE,
-    SdbConfig,
-    StepDataBuffer,
-    SwingState,
-    WriteResult,
-    wrap_angle,
-)
+from motion_pc.sdb import F_X, F_YAW, SdbConfig, StepDataBuffer, SwingState, WriteResult
 from motion_pc.stabilizer import Stabilizer, StabilizerConfig
 from motion_pc.swing import SwingConfig, SwingTrajectory
 from motion_pc.swing_zmp import SwingZmp, SwingZmpConfig
 from motion_pc.zmp_reference import DOUBLE, SINGLE, STANDING, ZmpReference, ZmpReferenceConfig
-from sim import robot
+from robot.geometry import wrap_angle, yaw_of
+from robot.side import NO_SIDE
 
 __all__ = [
     "Controller",
@@ -265,7 +258,7 @@ class Controller:
             k = gait.swing_side
             est = self.estimator
             p, R = est.p_sole[k], est.R_sole[k]
-            landed = (float(p[0]), float(p[1]), float(p[2]), kin.yaw_of(R))
+            landed = (float(p[0]), float(p[1]), float(p[2]), yaw_of(R))
             self.last_target[:] = self._swing_target
             self.last_replanned = self.replanned_this_swing
             self.last_landed[:] = landed
@@ -366,7 +359,7 @@ class Controller:
 
     def _ankle_torque_set_points(self, obs: Any) -> None:
         """Torque mode of the stabiliser: each loaded sole's ankle pitch/roll set point becomes
-        q* = q + (tau + (k_v + d) q') / k_p (the position servo of `sim.robot` then applies tau),
+        q* = q + (tau + (k_v + d) q') / k_p (the position servo of `robot` then applies tau),
         blended with the IK set point by `ankle_tau_weight`."""
         st = self.stabilizer
         for k in range(2):
@@ -455,7 +448,7 @@ class Controller:
             if self.cfg.remeasure_landing:
                 est = self.estimator
                 p, pose = est.p_sole[k], self.last_landed
-                pose[0], pose[1], pose[2], pose[3] = p[0], p[1], p[2], kin.yaw_of(est.R_sole[k])
+                pose[0], pose[1], pose[2], pose[3] = p[0], p[1], p[2], yaw_of(est.R_sole[k])
                 self.sdb.set_pose(k, pose)
             self.landed_side = k
             self._settling = NO_SIDE

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+import robot
 from motion_pc import kinematics as kin
-from sim import robot
 
 
 @dataclass(frozen=True)

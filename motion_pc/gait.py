@@ -20,8 +20,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from motion_pc.sdb import F_SIDE, NO_SIDE, StepDataBuffer
+from motion_pc.sdb import F_SIDE, StepDataBuffer
 from motion_pc.zmp_reference import DOUBLE, SINGLE, STANDING, ZmpReference
+from robot.side import NO_SIDE
 
 FALLEN = 3
 PHASE_NAMES = ("standing", "double", "single", "fallen")

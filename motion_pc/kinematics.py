@@ -1,4 +1,4 @@
-"""Leg kinematics of the biped (sim/robot.py): analytic IK, FK and the whole-body CoM model.
+"""Leg kinematics of the biped (robot/__init__.py): analytic IK, FK and the whole-body CoM model.
 
 Pure functions of joint angles and poses in the torso frame (x forward, y left, z up). Joint order
 per leg: hip yaw (z), hip roll (x), hip pitch (y), knee (y), ankle pitch (y), ankle roll (x); the hip
@@ -14,7 +14,8 @@ import math
 
 import numpy as np
 
-from sim import robot
+import robot
+from robot.geometry import rot_x, rot_y, rot_z
 
 A = robot.THIGH_LENGTH_M
 B = robot.SHANK_LENGTH_M
@@ -22,31 +23,6 @@ H = robot.ANKLE_HEIGHT_M
 MAX_REACH_M = A + B  # hip -> ankle when the knee is straight
 _LIMITS = {s: np.array(robot.JOINT_LIMITS[s], dtype=float) for s in robot.SIDES}
 _HIP = {s: robot.HIP_OFFSET_M[s] for s in robot.SIDES}
-
-
-def rot_x(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def rot_y(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def rot_z(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
-
-
-def yaw_of(R: np.ndarray) -> float:
-    """Heading of a rotation matrix (angle of its x axis in the world xy plane) [rad]."""
-    return math.atan2(R[1, 0], R[0, 0])
 
 
 def leg_ik(

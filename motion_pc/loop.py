@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+import robot
 from motion_pc.controller import LIFTOFF, STANDING, STOPPED, TOUCHDOWN, Controller
-from sim import robot
 from sim.world import World
 
 

@@ -24,8 +24,8 @@ A thin shell around `motion_pc.loop.Loop` (the stages live in their own files). 
   (rate-limited) and logged as `footsteps_rejected` events; payloads that do not decode (random
   bytes, wrong schema version, missing fields, NaN, too many footsteps, oversize) are counted and
   logged as `bad_input` events. The motion loop never stops for any of them;
-- `--core N --fifo PRIO [--no-mlock]`: `deploy.realtime.apply_realtime` from the loop's thread,
-  warnings (never an error) where not permitted;
+- `--core N --fifo PRIO [--no-mlock]`: the `apply_realtime` hook that `main` is given (the CLI's:
+  `deploy.realtime.apply_realtime_flags`) runs in the loop's thread once the bus is open;
 - Control on P/control: "stop" (an operator's; the shipped ACL lets only the operator user send
   it) makes the robot finish the step under way and stand in double support, then the run ends
   `stopped` with the sender in `motion.stop_reason`; "shutdown", SIGTERM and SIGINT end it at once,
@@ -49,14 +49,18 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+import robot
 from motion_pc.controller import LIFTOFF, SINGLE, STANDING, TOUCHDOWN, Controller, ControllerConfig
 from motion_pc.deadband import snap_to_held
 from motion_pc.loop import Loop, LoopConfig
-from motion_pc.walk import SIDE_INDEX, start_poses
+from motion_pc.walk import start_poses
+from robot.side import SIDE_INDEX
+from robot.sole import sole_corners
 from shared import config as shared_config
 from shared.bus import (
     StatusBoard,
@@ -78,7 +82,7 @@ from shared.messages import (
     link_one_way_ns,
     replan_latency_ns,
 )
-from shared.process import StartupError, start_process
+from shared.process import StartupError, start_process, write_json_file
 from shared.summary import (
     build_summary,
     latency_block,
@@ -87,8 +91,7 @@ from shared.summary import (
     path_length_m,
     touchdown_mids,
 )
-from sim import robot
-from sim.course import Course, sole_corners
+from sim.course import Course
 from sim.world import World
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -1167,47 +1170,6 @@ class MotionNode:
         }
 
 
-def apply_realtime_flags(ns: argparse.Namespace) -> dict:
-    """`--core`, `--fifo`, `--no-mlock` for the calling thread (the loop's): `deploy.realtime`.
-
-    Every setting that is impossible or not permitted becomes one `[motion] warning: ...` line,
-    never an error; returns what the process then runs with (affinity, policy, locked memory) and
-    the warnings, for the summary. Nothing is changed without --core or --fifo."""
-    core, fifo = getattr(ns, "core", None), getattr(ns, "fifo", None)
-    if core is None and fifo is None:
-        return {}
-    from deploy.realtime import apply_realtime, current_realtime
-
-    warnings: list[str] = []
-    if core is not None and core < 0:
-        warnings.append(f"--core {core}: must be >= 0; not pinned")
-        core = None
-    lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
-    if fifo is not None and not lo <= fifo <= hi:
-        warnings.append(
-            f"--fifo {fifo}: SCHED_FIFO priorities are {lo}..{hi}; the loop stays SCHED_OTHER"
-        )
-        fifo = None
-    lock = False if getattr(ns, "no_mlock", False) else None
-    try:
-        warnings += apply_realtime(core, fifo, lock_memory_pages=lock)
-    except (ValueError, OSError) as e:  # belt and braces: never fail for a realtime setting
-        warnings.append(f"realtime settings not applied: {e}")
-    for w in warnings:
-        print(f"[motion] warning: {w}", flush=True)
-    state = current_realtime()
-    print(
-        f"[motion] realtime: affinity {state['affinity']}, {state['policy']} priority {state['priority']}, "
-        f"{state['locked_kb']} kB locked",
-        flush=True,
-    )
-    return {
-        **state,
-        "requested": {"core": getattr(ns, "core", None), "fifo": getattr(ns, "fifo", None)},
-        "warnings": warnings,
-    }
-
-
 class _TolerantStream:
     """stdout/stderr that never raise: the launcher may be gone (its pipe closed, SIGKILL) while
     this process still has a summary and a log to finish. Lines that cannot be written are lost."""
@@ -1239,8 +1201,6 @@ def _write_summary_or_stderr(path: str, summary: dict) -> bool:
     """The summary to `path` (atomically: never a partial or empty file); if that fails (a full
     disk), one message naming the path and why, then the summary JSON on one line, on stderr.
     True if written."""
-    from shared.process import write_json_file
-
     why = write_json_file(path, summary)
     if why is None:
         return True
@@ -1257,8 +1217,12 @@ def _write_summary_or_stderr(path: str, summary: dict) -> bool:
     return False
 
 
-def main(ns: argparse.Namespace) -> int:
-    """Entry point of `stepstone motion` (arguments: shared/cli.py).
+def main(
+    ns: argparse.Namespace, apply_realtime: Callable[[argparse.Namespace], dict] | None = None
+) -> int:
+    """Entry point of `stepstone motion` (arguments: deploy/cli.py). `apply_realtime(ns)` sets
+    the loop thread's affinity, policy and locked memory once the bus threads exist; what it
+    returns goes to the summary's `motion.realtime`.
 
     SIGTERM / SIGINT in every phase: before the node exists the signal is remembered and the run
     ends at once when it does; while waiting for the peers, the wait ends within 0.1 s; walking,
@@ -1276,13 +1240,13 @@ def main(ns: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    try:  # bad flags or config -> 2; a bad course raises CourseError -> exit 2 in shared.cli
+    try:  # bad flags or config -> 2; a bad course raises CourseError -> exit 2 in deploy.cli
         cfg, course, keys, session, _ = start_process(ns, load_motion_config)
     except StartupError as e:
         print(f"stepstone motion: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
-        return _run_motion(ns, cfg, course, keys, session, pending)
+        return _run_motion(ns, cfg, course, keys, session, pending, apply_realtime)
     finally:
         try:
             session.close()
@@ -1293,7 +1257,7 @@ def main(ns: argparse.Namespace) -> int:
 def _open_log(ns: argparse.Namespace, cfg: MotionNodeConfig, course: Course):
     """The run's MCAP logger, or None (a log that cannot be opened is a warning: the run goes
     on without one, and the summary says why in `motion.log_error`)."""
-    from shared.recorder import open_run_log
+    from shared.recorder import open_run_log  # lazy: 0.19 s of MCAP imports that --no-log skips
 
     def on_write_error(why: str) -> None:  # the recorder's thread, once
         print(
@@ -1328,14 +1292,17 @@ def _open_log(ns: argparse.Namespace, cfg: MotionNodeConfig, course: Course):
     return logger, None
 
 
-def _run_motion(ns, cfg: MotionNodeConfig, course: Course, keys, session, pending: dict) -> int:
+def _run_motion(
+    ns, cfg: MotionNodeConfig, course: Course, keys, session, pending: dict, apply_realtime=None
+) -> int:
     logger, log_error = _open_log(ns, cfg, course) if ns.log else (None, None)
     node = MotionNode(ns, cfg, course, session, keys, logger)
     pending["node"] = node
     if pending["reason"]:  # a signal while starting
         node.request_stop(pending["reason"])
     node._status("starting")
-    node.realtime = apply_realtime_flags(ns)  # this (main) thread runs the 500 Hz loop
+    # this (main) thread runs the 500 Hz loop; after the session, whose threads must not inherit it
+    node.realtime = apply_realtime(ns) if apply_realtime is not None else {}
     t0 = time.monotonic()
     if not node.stop_requested:
         print(f"[motion] waiting up to {ns.wait_peers:g} s for vision and camera", flush=True)

@@ -25,12 +25,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M
-
-LEFT = 0
-RIGHT = 1
-NO_SIDE = -1
-SIDE_NAMES = ("left", "right")
+from robot import SOLE_LENGTH_M, SOLE_WIDTH_M
+from robot.geometry import wrap_angle
+from robot.side import LEFT, NO_SIDE, RIGHT, SIDE_NAMES
 
 # footstep row columns
 F_SIDE, F_X, F_Y, F_Z, F_YAW, F_T_SINGLE, F_T_DOUBLE = range(7)
@@ -63,11 +60,6 @@ def side_name(side: int) -> str:
 def opposite(side: int) -> int:
     """The other foot."""
     return 1 - side
-
-
-def wrap_angle(a: float) -> float:
-    """Angle wrapped to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class Footstep(NamedTuple):

@@ -40,9 +40,9 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from sim import robot
+import robot
+from robot.side import LEFT, RIGHT
 
-LEFT, RIGHT = 0, 1
 ANKLE_MODES = ("admittance", "torque")
 _SOLVED = (osqp.SolverStatus.OSQP_SOLVED,)
 

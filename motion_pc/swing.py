@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robot.geometry import wrap_angle
+
 _Coeffs = tuple[float, float, float, float, float, float]
 
 
@@ -133,10 +135,6 @@ def _settle_s(
     while d > d_min and not _floor_ok(quintic(z, v, a, z_end, 0.0, 0.0, d), d, floor):
         d = max(0.5 * d, d_min)
     return d
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _pose(p: Sequence[float], name: str) -> tuple[float, float, float, float]:
@@ -317,7 +315,7 @@ class SwingTrajectory:
         tb = _crossing(fall, T - t_d, level)
         t_a = ta if ta is not None else 0.0
         t_b = t_d + tb if tb is not None else T
-        yaw1 = a[3] + _wrap(b[3] - a[3])
+        yaw1 = a[3] + wrap_angle(b[3] - a[3])
         self.target[:] = (b[0], b[1], z1, yaw1)
         self._h_t0 = t_a
         self._h_d = max(t_b - t_a, cfg.min_segment_s)
@@ -417,7 +415,7 @@ class SwingTrajectory:
         t_b = v_t0[-1] + tb if tb is not None and v_c[-1][0] >= level else t_end
         t_b = max(t_b, h_t0 + ms)
         t_end = max(t_end, t_b)
-        yaw1 = yaw + _wrap(b[3] - yaw)
+        yaw1 = yaw + wrap_angle(b[3] - yaw)
         goal = (b[0], b[1], yaw1)
         h_d = t_b - h_t0
         self._h_t0 = h_t0

@@ -28,14 +28,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+import robot
 from motion_pc.sdb import F_SIDE, F_T_DOUBLE, F_T_SINGLE, F_X, F_Y, F_Z, StepDataBuffer
 from motion_pc.swing import SwingTrajectory
 from motion_pc.zmp_reference import SINGLE, STANDING, ZmpReference
-from sim import robot
 
 
 def swing_leg_gain_s2(com_height_m: float, hip_height_m: float) -> float:
-    """k_s = sum_i m_i (z_c - z_i) f_i / (M g) [s^2] of one leg of `sim.robot` hanging straight
+    """k_s = sum_i m_i (z_c - z_i) f_i / (M g) [s^2] of one leg of `robot` hanging straight
     below a hip at `hip_height_m` above the sole, link i at height z_i moving with the fraction
     f_i = (z_hip - z_i) / z_hip of the foot's horizontal acceleration; plus the links' own
     rotational inertia about the hip pitch axis (I_i theta'', theta'' = a_foot / z_hip)."""
@@ -51,7 +51,7 @@ def swing_leg_gain_s2(com_height_m: float, hip_height_m: float) -> float:
     s = 0.0
     for m, z in links:
         s += m * (zc - z) * (zh - z) / zh
-    # link inertias about their own pitch axes (sim/models/biped.xml: thigh 0.010, shank 0.0055)
+    # link inertias about their own pitch axes (robot/biped.xml: thigh 0.010, shank 0.0055)
     s += (0.010 + 0.0055) / zh
     return s / (robot.TOTAL_MASS_KG * robot.GRAVITY_MPS2)
 

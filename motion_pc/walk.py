@@ -21,6 +21,7 @@ import numpy as np
 
 from motion_pc.controller import Controller, ControllerConfig
 from motion_pc.loop import Loop, LoopConfig
+from robot.side import SIDE_INDEX, alternate_side
 from shared import config as shared_config
 from shared.summary import (
     build_summary,
@@ -36,7 +37,6 @@ from sim.courses import footholds_from_geometry
 from sim.world import World
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
-SIDE_INDEX = {"left": 0, "right": 1}
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ def straight_footholds(
     c, s = math.cos(yaw), math.sin(yaw)
     out = []
     for i in range(n):
-        side = "left" if i % 2 == 0 else "right"
+        side = alternate_side(i)
         along = stride * (i + 1) if (i < n - 1 or n == 1) else stride * (n - 1)
         lat = h if side == "left" else -h
         x, y = x0 + along * c - lat * s, y0 + along * s + lat * c
@@ -126,12 +126,12 @@ def _bad(msg: str) -> int:
 
 
 def main(ns: argparse.Namespace) -> int:
-    """Entry point of `stepstone walk` (arguments: shared/cli.py)."""
+    """Entry point of `stepstone walk` (arguments: deploy/cli.py)."""
     try:
         cfg = shared_config.load(WalkConfig, ns.config)
     except (shared_config.ConfigError, OSError) as e:
         return _bad(f"bad config: {e}")
-    course = load_course(ns.course, ns.seed)  # CourseError -> exit 2 in shared.cli
+    course = load_course(ns.course, ns.seed)  # CourseError -> exit 2 in deploy.cli
     step_time = ns.step_time if ns.step_time is not None else course.step_time_s
     stride = ns.stride if ns.stride is not None else course.stride_m
     # name where a bad value came from: the flag, or the course's hint when no flag was given

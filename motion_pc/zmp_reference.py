@@ -27,16 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion_pc.sdb import (
-    F_SIDE,
-    F_T_DOUBLE,
-    F_T_SINGLE,
-    F_X,
-    F_Y,
-    F_Z,
-    NO_SIDE,
-    StepDataBuffer,
-)
+from motion_pc.sdb import F_SIDE, F_T_DOUBLE, F_T_SINGLE, F_X, F_Y, F_Z, StepDataBuffer
+from robot.side import NO_SIDE
 
 STANDING = 0
 DOUBLE = 1

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from robot.side import alternate_side
 from shared.bus import (
     QOS_BULK,
     QOS_CONTROL,
@@ -68,7 +69,7 @@ def footstep_payload(rng: np.random.Generator, seq: int, n_steps: int = 4) -> by
     x = float(rng.uniform(0.0, 2.0))
     for i in range(n_steps):
         x += float(rng.uniform(0.2, 0.35))
-        side = "left" if i % 2 == 0 else "right"
+        side = alternate_side(i)
         y = (0.1 if side == "left" else -0.1) + float(rng.normal(0.0, 0.02))
         steps.append(
             Footstep(

@@ -22,8 +22,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
+from robot import SOLE_LENGTH_M, SOLE_WIDTH_M  # noqa: E402
 from shared.analysis import LATENCY_KINDS, NOMINAL_PERIOD_MS, RunData, load_run  # noqa: E402
-from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M  # noqa: E402
 
 C_COM, C_ZMP, C_CP = "tab:blue", "tab:red", "tab:green"
 C_LEFT, C_RIGHT = "tab:blue", "tab:orange"

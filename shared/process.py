@@ -202,7 +202,7 @@ def start_process(
     """Config (from --config via `load_config`), course, keys, an open Zenoh session and the bus config.
 
     Raises `StartupError` with a one-line reason for bad config or bus flags; a bad course raises
-    `CourseError`, which shared.cli turns into exit code 2."""
+    `CourseError`, which deploy.cli turns into exit code 2."""
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     why = check_args(ns)
     if why:

@@ -73,8 +73,10 @@ from mcap.records import (
 from mcap.stream_reader import MAGIC_SIZE, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
+from robot import SOLE_LENGTH_M, SOLE_WIDTH_M
+from robot.side import LEFT
 from shared import foxglove as fg
-from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M
+from shared.stats import summarize_ms
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 PROFILE = ""  # no ROS profile: JSON messages with JSON-schema schemas
@@ -551,8 +553,6 @@ class Recorder:
     def writer_busy_ms(self) -> dict[str, float | int]:
         """p50/p99/max of the writer thread's last (up to 4096) busy stretches [ms]: how long a
         real-time thread could have waited for the GIL because of the recorder (an upper bound)."""
-        from shared.stats import summarize_ms
-
         return summarize_ms(self._holds_ms[: min(self._n_holds, self._holds_ms.size)])
 
     def stats(self) -> dict[str, Any]:
@@ -1593,7 +1593,7 @@ def schema_of(topic: str) -> dict[str, Any]:
 def _side_name(s: Any) -> str:
     if isinstance(s, str):
         return "left" if s.lower().startswith("l") else "right"
-    return "left" if int(s) == 0 else "right"  # motion_pc.sdb: LEFT = 0, RIGHT = 1
+    return "left" if int(s) == LEFT else "right"
 
 
 def footstep_rows(steps: Any) -> list[list[Any]]:
@@ -2302,8 +2302,6 @@ def bench_logging_overhead(
     `added_p99_ms` are the differences, which include the writer thread's GIL interference.
     """
     import tempfile
-
-    from shared.stats import summarize_ms
 
     rng = np.random.default_rng(seed)
     a = rng.standard_normal((12, 12))

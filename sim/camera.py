@@ -23,10 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.course import Course
-from sim.scene import add_course, block_body_name
-from vision_pc.depth import (
-    Intrinsics,
+from robot.geometry import (
     as_pose_matrix,
     base_pose_of,
     matrix_to_quat,
@@ -35,6 +32,9 @@ from vision_pc.depth import (
     rot_y,
     rot_z,
 )
+from robot.pinhole import Intrinsics
+from sim.course import Course
+from sim.scene import add_course, block_body_name
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the first `import mujoco` to take effect
 import mujoco  # noqa: E402

@@ -25,10 +25,18 @@ import time
 
 import numpy as np
 
+from robot.geometry import matrix_to_quat, pose_matrix
 from shared import messages as msgs
+from shared.bus import topic_mailbox, topic_publisher
 from shared.config import load
+from shared.process import (
+    ProcessShell,
+    RateLimiter,
+    StartupError,
+    StartupInterrupted,
+    start_process,
+)
 from sim.camera import CameraConfig, DepthCamera, DepthImage
-from vision_pc.depth import matrix_to_quat, pose_matrix
 
 PROCESS = "camera"
 DEPTH_SCALE_M = 0.001  # DepthFrame.depth is uint16 millimetres
@@ -149,17 +157,8 @@ def load_camera_config(source: str | None, seed: int, noise_draw: int = 0) -> Ca
 def main(ns: argparse.Namespace) -> int:
     """Run the camera process until SIGTERM/SIGINT or Control("shutdown"); 0 then, 2 on bad
     configuration."""
-    from shared.bus import topic_mailbox, topic_publisher
-    from shared.process import (
-        ProcessShell,
-        RateLimiter,
-        StartupError,
-        StartupInterrupted,
-        start_process,
-    )
-
     lockstep = ns.mode == "lockstep"
-    try:  # a bad course raises CourseError -> exit 2 in shared.cli
+    try:  # a bad course raises CourseError -> exit 2 in deploy.cli
         cfg, course, keys, session, bus_cfg = start_process(
             ns, lambda path: load_camera_config(path, ns.seed, getattr(ns, "noise_draw", 0))
         )

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-SOLE_LENGTH_M = 0.22  # sole size along the foot's x
-SOLE_WIDTH_M = 0.13  # sole size along the foot's y
+from robot.sole import sole_corners
+
 DEFAULT_STEP_TIME_S = 0.8
 NOMINAL_STEP_WIDTH_M = (
     0.20  # lateral distance between the feet's centres when standing (hip spacing)
@@ -387,13 +387,3 @@ def _check_start(course: Course) -> None:
     pts = np.vstack([sole_corners(cxl, cyl, yaw), sole_corners(cxr, cyr, yaw)])
     if not any(b.contains_xy(pts).all() for b in course.blocks):
         raise CourseError("start", "both soles must fit on one block")
-
-
-def sole_corners(
-    x: float, y: float, yaw: float, length: float = SOLE_LENGTH_M, width: float = SOLE_WIDTH_M
-) -> np.ndarray:
-    """(4, 2) world corners of a sole centred at (x, y) with heading `yaw`."""
-    hx, hy = length / 2, width / 2
-    loc = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
-    c, s = math.cos(yaw), math.sin(yaw)
-    return loc @ np.array([[c, -s], [s, c]]).T + np.array([x, y])

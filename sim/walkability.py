@@ -26,18 +26,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from sim.course import (
-    NOMINAL_STEP_WIDTH_M,
-    SOLE_LENGTH_M,
-    SOLE_WIDTH_M,
-    Block,
-    Course,
-    sole_corners,
-)
+from robot import SOLE_LENGTH_M, SOLE_WIDTH_M
+from robot.geometry import wrap_angle
+from robot.side import SIDE_OF_SIGN, SIDE_SIGN, other_side
+from robot.sole import sole_corners
+from sim.course import NOMINAL_STEP_WIDTH_M, Block, Course
 
 Foothold = tuple[str, float, float, float, float]  # side, x, y, z, yaw
-SIGN = {"left": 1, "right": -1}
-NAME = {1: "left", -1: "right"}
 
 
 @dataclass(frozen=True)
@@ -103,11 +98,6 @@ class Proof:
 
 # ---------------------------------------------------------------------------------------------
 # Geometry
-
-
-def wrap(a: np.ndarray | float) -> np.ndarray | float:
-    """Angle(s) wrapped to [-pi, pi)."""
-    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
 
 
 def rect_gap(a_xy, a_yaw, a_half, b_xy, b_yaw, b_half) -> np.ndarray:
@@ -547,7 +537,7 @@ def _proof(course: Course, p, parent: np.ndarray, last: int, n: int, expansions:
     chain.reverse()
     feet = tuple(
         (
-            NAME[1 if c % 2 else -1],
+            SIDE_OF_SIGN[1 if c % 2 else -1],
             float(p["x"][c // 2]),
             float(p["y"][c // 2]),
             float(p["z"][c // 2]),
@@ -599,7 +589,7 @@ def path_violations(
         return ["no footsteps"]
     if stance is None:
         feet = {f[0]: f for f in start_stance(course)}
-        prev = feet["right" if footholds[0][0] == "left" else "left"]
+        prev = feet[other_side(footholds[0][0])]
     else:
         prev = stance
     gx, gy = course.goal
@@ -609,8 +599,8 @@ def path_violations(
         c, s = math.cos(prev[4]), math.sin(prev[4])
         ex, ey = f[1] - prev[1], f[2] - prev[2]
         dx, dy = c * ex + s * ey, -s * ex + c * ey
-        dyaw, dz = float(wrap(f[4] - prev[4])), f[3] - prev[3]
-        if not _step_ok(np.r_[dx], np.r_[dy], np.r_[dyaw], np.r_[dz], SIGN[f[0]], limits)[0]:
+        dyaw, dz = float(wrap_angle(f[4] - prev[4])), f[3] - prev[3]
+        if not _step_ok(np.r_[dx], np.r_[dy], np.r_[dyaw], np.r_[dz], SIDE_SIGN[f[0]], limits)[0]:
             out.append(
                 f"footstep {k}: outside the limits (dx={dx:.3f}, dy={dy:.3f}, dyaw={dyaw:.3f}, dz={dz:.3f})"
             )

@@ -1,4 +1,4 @@
-"""The physics world: the biped (sim/models/biped.xml) on a course, stepped once per 2 ms tick.
+"""The physics world: the biped (robot/biped.xml) on a course, stepped once per 2 ms tick.
 
 Small interface in the manner of upkie's backends: `reset(q_joints) -> Observation`,
 `step(joint_targets) -> Observation`, `close()`. What the controller may use (joint encoders, IMU,
@@ -21,13 +21,15 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from sim import robot
-from sim.course import Block, Course, sole_corners
+import robot
+from robot.geometry import yaw_of
+from robot.sole import sole_corners
+from sim.course import Block, Course
 from sim.scene import add_course, block_body_name
 
 
 def build_spec(course: Course) -> mujoco.MjSpec:
-    """The robot (sim/models/biped.xml) with the course's blocks and pit floor, as an `MjSpec`.
+    """The robot (robot/biped.xml) with the course's blocks and pit floor, as an `MjSpec`.
 
     The course goes in through the MjSpec API only (`sim.scene.add_course`), never as XML text.
     Element order is the one the model always had (the course's world geoms, reversed, then the
@@ -121,10 +123,6 @@ class _Shift:
     duration: float
     start: np.ndarray
     delta: np.ndarray
-
-
-def _yaw_of_mat(R: np.ndarray) -> float:
-    return math.atan2(R[1, 0], R[0, 0])
 
 
 class World:
@@ -368,7 +366,7 @@ class World:
         sid = self._sole_site[k]
         p = self.data.site_xpos[sid]
         R = self.data.site_xmat[sid].reshape(3, 3)
-        return (float(p[0]), float(p[1]), float(p[2]), _yaw_of_mat(R))
+        return (float(p[0]), float(p[1]), float(p[2]), yaw_of(R))
 
     def landing(self, side: str) -> Landing:
         """The `side` sole's pose now, the block under its centre and its edge margin."""

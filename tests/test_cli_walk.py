@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from shared.cli import main as cli_main
+from deploy.cli import main as cli_main
 
 pytestmark = pytest.mark.slow
 

@@ -286,7 +286,7 @@ def test_sigterm_to_the_launcher_early_leaves_no_process(tmp_path, when):
         end = time.monotonic() + 120
         # each child past its exec: a child between fork and exec shows the launcher's command
         # line, and one in the middle of exec none (a bare count of 4 caught that and saw 3)
-        children = [f"shared.cli {name} " for name in ("camera", "vision", "motion")]
+        children = [f"deploy.cli {name} " for name in ("camera", "vision", "motion")]
         while not (started := _all_running(children, robot)) and time.monotonic() < end:
             time.sleep(0.05)
         assert started, "".join(lines)[-2000:]
@@ -429,7 +429,7 @@ def test_a_process_dying_early_ends_the_run_and_is_named(tmp_path):
         for line in launcher.stdout:
             lines.append(line)
             if line.startswith("[vision] ready") and not killed.is_set():
-                for pid in _processes_with("shared.cli vision --course stepping-stones"):
+                for pid in _processes_with("deploy.cli vision --course stepping-stones"):
                     if f"--robot {robot}" in " ".join(_cmdline(pid)):
                         os.kill(pid, signal.SIGKILL)
                         killed.set()

@@ -1,6 +1,6 @@
 """The Vision PC's processes (`stepstone camera`, `stepstone vision`, issue 5, README "Two-process behaviour").
 
-Cross-process tests start both as real OS processes (`python -m shared.cli camera|vision ...`) on
+Cross-process tests start both as real OS processes (`python -m deploy.cli camera|vision ...`) on
 free loopback ports under a private key prefix; this test process is a real Zenoh peer that plays
 the motion process (publishes WorldState and PlanRequest, reads FootstepArray). No mocks. Before
 them: the pure conversions, `VisionCore` (the protocol's state machine) and `stepstone replay` on a
@@ -27,6 +27,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from deploy.cli import main as cli_main
+from robot.geometry import pose_matrix
+from robot.sole import sole_corners
 from shared import messages as m
 from shared.bus import (
     BusConfig,
@@ -37,7 +40,6 @@ from shared.bus import (
     topic_mailbox,
     topic_publisher,
 )
-from shared.cli import main as cli_main
 from shared.config import load
 from shared.keys import Keys
 from shared.recorder import open_run_log
@@ -49,11 +51,9 @@ from sim.camera_node import (
     load_camera_config,
 )
 from sim.catalog import load_course
-from sim.course import Block, Course, sole_corners
+from sim.course import Block, Course
 from vision_pc.alignment import FrameAlignment, alignment_from_frame
-from vision_pc.depth import pose_matrix
-from vision_pc.grid import ground_truth_map
-from vision_pc.node import (
+from vision_pc.core import (
     MapEntry,
     PlanTimings,
     VisionConfig,
@@ -69,6 +69,7 @@ from vision_pc.node import (
     target_hidden_by_swing,
     target_unobserved,
 )
+from vision_pc.grid import ground_truth_map
 from vision_pc.planner import Footstep as PlanFootstep
 from vision_pc.planner import Plan
 
@@ -659,7 +660,7 @@ def pair(tmp: Path, course_name: str, mode: str = "lockstep", seed: int = SEED) 
         waited: dict[str, str] = {}
 
         def start(name: str) -> None:
-            cmd = [sys.executable, "-m", "shared.cli", name, *common, "--listen", ep[name], *links[name]]  # fmt: skip
+            cmd = [sys.executable, "-m", "deploy.cli", name, *common, "--listen", ep[name], *links[name]]  # fmt: skip
             with open(logs[name], "w") as out:
                 procs[name] = subprocess.Popen(
                     cmd, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT

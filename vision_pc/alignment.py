@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robot.geometry import pose_matrix, yaw_of
 from shared import messages as msgs
-from vision_pc.depth import pose_matrix, yaw_of
 from vision_pc.planner import Footstep, Plan
 
 __all__ = [
@@ -39,6 +39,7 @@ __all__ = [
 
 
 def _wrap(a: float) -> float:
+    # not robot.geometry.wrap_angle: atan2 keeps a drift of 1e-17 rad exact, where the % form rounds
     return math.atan2(math.sin(a), math.cos(a))
 
 

@@ -1,6 +1,7 @@
 """Depth image -> 3D points in the gravity-aligned map frame (paper §IV, Fig. 3 left).
 
-Frames (all 4x4 homogeneous, right-handed):
+Frames (all 4x4 homogeneous, right-handed; the pose helpers are `robot.geometry`, the pinhole
+model `robot.pinhole`):
 - world: x forward, y left, z up (gravity-aligned; VIO keeps roll and pitch observable from gravity).
 - camera (optical, as the Azure Kinect and OpenCV): x right, y down, z forward along the optical axis.
   `T_world_cam` maps camera coordinates to world coordinates.
@@ -21,150 +22,7 @@ from functools import lru_cache
 
 import numpy as np
 
-
-@dataclass(frozen=True)
-class Intrinsics:
-    """Pinhole intrinsics of a depth image of `height` x `width` pixels [px]."""
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-
-    @classmethod
-    def from_fov(cls, width: int, height: int, fov_h_deg: float, fov_v_deg: float) -> Intrinsics:
-        """Centred principal point; the FOV spans the outer edges of the outer pixels."""
-        fx = (width / 2.0) / math.tan(math.radians(fov_h_deg) / 2.0)
-        fy = (height / 2.0) / math.tan(math.radians(fov_v_deg) / 2.0)
-        return cls(int(width), int(height), fx, fy, (width - 1) / 2.0, (height - 1) / 2.0)
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        return (self.height, self.width)
-
-    def is_sane(self) -> bool:
-        v = (self.fx, self.fy, self.cx, self.cy)
-        return (
-            self.width > 0
-            and self.height > 0
-            and all(math.isfinite(x) for x in v)
-            and self.fx > 0
-            and self.fy > 0
-        )
-
-    def rays(self) -> np.ndarray:
-        """(H*W, 3) float32 rays (x/z, y/z, 1) of the pixels in row-major order (cached, read-only)."""
-        return _rays(self)
-
-
-@lru_cache(maxsize=8)
-def _rays(k: Intrinsics) -> np.ndarray:
-    u = (np.arange(k.width, dtype=np.float64) - k.cx) / k.fx
-    v = (np.arange(k.height, dtype=np.float64) - k.cy) / k.fy
-    r = np.empty((k.height, k.width, 3), np.float32)
-    r[..., 0] = u[None, :]
-    r[..., 1] = v[:, None]
-    r[..., 2] = 1.0
-    r = r.reshape(-1, 3)
-    r.flags.writeable = False
-    return r
-
-
-# ---- poses ------------------------------------------------------------------------------------
-
-
-def quat_to_matrix(q_wxyz: Sequence[float]) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) -> 3x3 rotation matrix (normalises the input)."""
-    w, x, y, z = (float(v) for v in q_wxyz)
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """3x3 rotation matrix -> unit quaternion (w, x, y, z) with w >= 0."""
-    R = np.asarray(R, dtype=float)
-    t = np.trace(R)
-    if t > 0:
-        s = math.sqrt(t + 1.0) * 2
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = math.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 1e-300)) * 2
-        q = [0.0, 0.0, 0.0, 0.0]
-        q[0] = (R[k, j] - R[j, k]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (R[j, i] + R[i, j]) / s
-        q[1 + k] = (R[k, i] + R[i, k]) / s
-    qa = np.array(q)
-    qa /= np.linalg.norm(qa)
-    return -qa if qa[0] < 0 else qa
-
-
-def rot_x(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def rot_y(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
-
-
-def rot_z(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-
-
-def pose_matrix(pos: Sequence[float], R_or_quat: np.ndarray | Sequence[float]) -> np.ndarray:
-    """4x4 pose from a position and a 3x3 rotation or a (w, x, y, z) quaternion."""
-    R = np.asarray(R_or_quat, dtype=float)
-    if R.shape == (4,):
-        R = quat_to_matrix(R)
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = np.asarray(pos, dtype=float)
-    return T
-
-
-def as_pose_matrix(pose: np.ndarray | Sequence[float]) -> np.ndarray:
-    """A 4x4 pose from a 4x4 matrix or a 7-vector (x, y, z, qw, qx, qy, qz) (MuJoCo free-joint qpos)."""
-    a = np.asarray(pose, dtype=float)
-    if a.shape == (4, 4):
-        return a.copy()
-    if a.shape == (7,):
-        return pose_matrix(a[:3], a[3:])
-    raise ValueError(f"expected a 4x4 pose or a 7-vector (pos, quat wxyz), got shape {a.shape}")
-
-
-def yaw_of(R: np.ndarray) -> float:
-    """Heading of a body's x axis projected on the ground plane [rad]."""
-    return math.atan2(float(R[1, 0]), float(R[0, 0]))
-
-
-def base_pose_of(T_world_body: np.ndarray) -> tuple[float, float, float]:
-    """The gravity-aligned base pose (x, y, yaw) of a body: the map frame of a frame captured there."""
-    return (float(T_world_body[0, 3]), float(T_world_body[1, 3]), yaw_of(T_world_body[:3, :3]))
-
-
-def map_from_world(base_pose_world: Sequence[float]) -> np.ndarray:
-    """4x4 transform world -> map for a base pose (x, y, yaw); z passes through unchanged."""
-    x, y, yaw = (float(v) for v in base_pose_world)
-    T = np.eye(4)
-    R = rot_z(yaw)
-    T[:3, :3] = R.T
-    T[:3, 3] = -R.T @ np.array([x, y, 0.0])
-    return T
-
+from robot.pinhole import Intrinsics
 
 # ---- depth -> points -------------------------------------------------------------------------
 
@@ -252,7 +110,7 @@ def depth_to_points(
 
 @lru_cache(maxsize=8)
 def _ray_xy(k: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
-    r = _rays(k)
+    r = k.rays()
     rx, ry = np.ascontiguousarray(r[:, 0]), np.ascontiguousarray(r[:, 1])
     rx.flags.writeable = False
     ry.flags.writeable = False

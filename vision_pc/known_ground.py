@@ -20,7 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M
+from robot import SOLE_LENGTH_M, SOLE_WIDTH_M
 from vision_pc.grid import SteppableMap
 
 JOIN_DZ_M = 0.02  # [m] a visible region this close in height next to a sole is the one it stands on

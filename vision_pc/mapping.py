@@ -41,7 +41,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
-from vision_pc.depth import Intrinsics, PointCloud, depth_to_points, map_from_world
+from robot.geometry import map_from_world
+from robot.pinhole import Intrinsics
+from vision_pc.depth import PointCloud, depth_to_points
 from vision_pc.grid import SteppableMap
 from vision_pc.segmentation import Plane, SegmentationConfig, height_grid, segment_planes
 

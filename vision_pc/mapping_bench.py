@@ -15,10 +15,10 @@ from dataclasses import replace
 
 import numpy as np
 
+from robot.geometry import pose_matrix, rot_x, rot_y, rot_z
 from shared.stats import bench_entry, summarize_ms
 from sim.camera import CameraConfig, DepthCamera
 from sim.courses import BUILTIN
-from vision_pc.depth import pose_matrix, rot_x, rot_y, rot_z
 from vision_pc.mapping import MappingConfig, map_from_frame
 from vision_pc.reference_mapping import reference_map
 

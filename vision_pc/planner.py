@@ -86,11 +86,10 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from robot.side import SIDE_OF_SIGN, SIDE_SIGN
 from sim.course import Block
 from vision_pc.grid import SteppableMap, ground_truth_map
 from vision_pc.reachability import (
-    SIDE_NAME,
-    SIDE_SIGN,
     ReachabilityConfig,
     StepLimits,
     reachable,
@@ -1306,7 +1305,7 @@ class FootstepPlanner:
         path.reverse()
         P = T[path].tolist()
         steps = tuple(
-            Footstep(SIDE_NAME[int(r[_SIDE])], r[_X], r[_Y], r[_Z], float(_wrap(r[_YAW])))
+            Footstep(SIDE_OF_SIGN[int(r[_SIDE])], r[_X], r[_Y], r[_Z], float(_wrap(r[_YAW])))
             for r in P
         )
         return Plan(

@@ -16,11 +16,12 @@ import time
 
 import numpy as np
 
+from robot.side import SIDE_SIGN
 from shared.stats import bench_entry
 from sim.course import Block
 from vision_pc.grid import SteppableMap, ground_truth_map
 from vision_pc.planner import PlannerConfig, PlanRequest, plan_footsteps, prepare_map
-from vision_pc.reachability import SIDE_SIGN, ReachabilityConfig, reachable, relative_step
+from vision_pc.reachability import ReachabilityConfig, reachable, relative_step
 from vision_pc.safety import SafetyConfig, validity_test
 
 MAP_X_RANGE_M = (-0.30, 1.70)

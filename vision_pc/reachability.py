@@ -23,11 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M
-
-LEFT, RIGHT = 1, -1
-SIDE_SIGN = {"left": LEFT, "right": RIGHT}
-SIDE_NAME = {LEFT: "left", RIGHT: "right"}
+from robot import SOLE_LENGTH_M, SOLE_WIDTH_M
+from robot.geometry import wrap_angle
+from robot.side import SIDE_SIGN
 
 
 @dataclass(frozen=True)
@@ -124,11 +122,6 @@ class ReachabilityConfig:
 
 # ---------------------------------------------------------------------------------------------
 # Vectorised geometry
-
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
-    """Angle(s) wrapped to [-pi, pi)."""
-    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
 
 
 def relative_step(sup_x, sup_y, sup_yaw, x, y, yaw) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

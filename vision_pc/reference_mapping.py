@@ -17,7 +17,9 @@ import math
 import numpy as np
 import open3d as o3d
 
-from vision_pc.depth import Intrinsics, depth_to_points, map_from_world
+from robot.geometry import map_from_world
+from robot.pinhole import Intrinsics
+from vision_pc.depth import depth_to_points
 from vision_pc.mapping import MappingConfig
 
 

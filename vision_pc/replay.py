@@ -43,6 +43,9 @@ from typing import Any
 import numpy as np
 from matplotlib.path import Path as Polygon
 
+from robot.geometry import base_pose_of, pose_matrix
+from robot.pinhole import Intrinsics
+from robot.side import other_side
 from shared.config import ConfigError, load
 from shared.foxglove import decode_png16
 from shared.recorder import LogError, LogReader, json_safe
@@ -51,10 +54,9 @@ from sim.camera import CameraConfig
 from sim.catalog import load_course
 from sim.course import CourseError, parse_course
 from vision_pc.alignment import FrameAlignment, base4_of
-from vision_pc.depth import Intrinsics, base_pose_of, pose_matrix
+from vision_pc.core import VisionConfig, depth_u16_to_m, planner_seed
 from vision_pc.grid import SteppableMap
 from vision_pc.mapping import build_map
-from vision_pc.node import VisionConfig, depth_u16_to_m, planner_seed
 from vision_pc.planner import FootstepPlanner, PlanRequest
 from vision_pc.safety import validity_test
 
@@ -376,7 +378,7 @@ def replay(path: str | Path) -> dict[str, Any]:
         checked_steps += len(steps)
         invalid_steps += int((~ok).sum())
         side0 = steps[0][0]
-        stance_side = "right" if side0 == "left" else "left"
+        stance_side = other_side(side0)
         t_recv = float(r.get("sim_time_s", 0.0))
         stance = _stance_at(stance_side, t_recv, run.landed, start)
         if stance is None:

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M
+from robot import SOLE_LENGTH_M, SOLE_WIDTH_M
 from vision_pc.grid import SteppableMap
 
 

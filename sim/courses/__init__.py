@@ -25,7 +25,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M, Block, Course, Event
+from robot import SOLE_LENGTH_M, SOLE_WIDTH_M
+from robot.side import alternate_side, other_side
+from sim.course import Block, Course, Event
 
 PIT_FLOOR_Z = -0.6
 STONE_Y_M = 0.125  # [m] lateral offset of the stepping stones' centres
@@ -64,7 +66,7 @@ def _stones(
     footholds: list[tuple] = []
     x_first = 0.34
     for i in range(n):
-        side = "left" if i % 2 == 0 else "right"
+        side = alternate_side(i)
         y_nom = STONE_Y_M if side == "left" else -STONE_Y_M
         for _attempt in range(500):
             cx = x_first + spacing * i + rng.uniform(-0.015, 0.015)
@@ -82,8 +84,8 @@ def _stones(
     x_end = x_first + spacing * (n - 1) + 0.22
     blocks.append(_slab("end", x_end, x_end + 0.9, 0.0, 0.8))
     # two footsteps onto the end platform, then feet together
-    nxt = "left" if n % 2 == 0 else "right"
-    other = "right" if nxt == "left" else "left"
+    nxt = alternate_side(n)
+    other = other_side(nxt)
     xf = x_end + SOLE_LENGTH_M / 2 + 0.03  # the sole 3 cm onto the end platform
     footholds.append((nxt, xf, 0.10 if nxt == "left" else -0.10, 0.0, 0.0))
     footholds.append((other, xf, 0.10 if other == "left" else -0.10, 0.0, 0.0))
@@ -166,15 +168,15 @@ def narrow_path(seed: int = 0) -> Course:
     i = 0
     while 0.25 * (i + 1) + SOLE_LENGTH_M / 2 < x0 + length - 0.01:
         along = 0.25 * (i + 1) - cx
-        side = "left" if i % 2 == 0 else "right"
+        side = alternate_side(i)
         lat = half if side == "left" else -half
         px = cx + along * math.cos(yaw) - lat * math.sin(yaw)
         py = off + along * math.sin(yaw) + lat * math.cos(yaw)
         footholds.append((side, float(px), float(py), 0.0, float(yaw)))
         i += 1
     xf = x0 + length + 0.25
-    nxt = "left" if i % 2 == 0 else "right"
-    other = "right" if nxt == "left" else "left"
+    nxt = alternate_side(i)
+    other = other_side(nxt)
     footholds.append((nxt, xf, 0.10 if nxt == "left" else -0.10, 0.0, 0.0))
     footholds.append((other, xf, 0.10 if other == "left" else -0.10, 0.0, 0.0))
     return Course(
@@ -197,12 +199,12 @@ def stairs(seed: int = 0) -> Course:
     for i in range(5):
         top += rng.uniform(0.05, 0.10)
         blocks.append(_slab(f"stair{i + 1}", x0, x0 + tread, 0.0, 1.0, top=top, depth=0.4 + top))
-        side = "left" if i % 2 == 0 else "right"
+        side = alternate_side(i)
         footholds.append((side, x0 + tread / 2, 0.10 if side == "left" else -0.10, float(top), 0.0))
         x0 += tread
     blocks.append(_slab("landing", x0, x0 + 1.2, 0.0, 1.0, top=top, depth=0.4 + top))
-    nxt = "right" if footholds[-1][0] == "left" else "left"
-    other = "left" if nxt == "right" else "right"
+    nxt = other_side(footholds[-1][0])
+    other = other_side(nxt)
     footholds.append((nxt, x0 + 0.2, 0.10 if nxt == "left" else -0.10, top, 0.0))
     footholds.append((other, x0 + 0.2, 0.10 if other == "left" else -0.10, top, 0.0))
     return Course(
@@ -253,7 +255,7 @@ def footholds_from_geometry(
     reach = SOLE_LENGTH_M / 2 + margin_m
     for _ in range(200):
         px, py = pos[side]
-        other = pos["right" if side == "left" else "left"]
+        other = pos[other_side(side)]
         along = (other[0] - x0) * ux + (other[1] - y0) * uy + stride
         nx = x0 + along * ux - (half_w if side == "left" else -half_w) * uy
         ny = y0 + along * uy + (half_w if side == "left" else -half_w) * ux
@@ -278,5 +280,5 @@ def footholds_from_geometry(
         ) * uy
         if mid_along > (course.goal[0] - x0) + 0.05 and len(out) >= 2:
             break
-        side = "right" if side == "left" else "left"
+        side = other_side(side)
     return out

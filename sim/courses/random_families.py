@@ -30,6 +30,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from robot.sole import sole_corners
 from sim.course import (
     NOMINAL_STEP_WIDTH_M,
     Block,
@@ -37,7 +38,6 @@ from sim.course import (
     CourseError,
     Event,
     parse_course,
-    sole_corners,
 )
 from sim.walkability import (
     CONTROLLER_LIMITS,

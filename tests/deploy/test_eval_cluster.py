@@ -38,7 +38,7 @@ ENV = dict(
 
 
 def _eval(*extra: str) -> dict:
-    cmd = [sys.executable, "-m", "shared.cli", "eval", "--course", COURSE, "--seeds", str(SEEDS)]
+    cmd = [sys.executable, "-m", "deploy.cli", "eval", "--course", COURSE, "--seeds", str(SEEDS)]
     p = subprocess.run(
         [*cmd, *extra, "--json"], capture_output=True, text=True, timeout=900, env=ENV
     )

@@ -8,12 +8,12 @@ import json
 import subprocess
 import sys
 
+from deploy.cli import build_parser
 from deploy.evaluate import family_table, markdown_report, run_row, text_report
 from deploy.launcher import process_commands
-from shared.cli import build_parser
 from sim.camera_node import load_camera_config
 
-CLI = [sys.executable, "-m", "shared.cli"]
+CLI = [sys.executable, "-m", "deploy.cli"]
 
 
 def _run(seed: int, draw: int, ok: bool) -> dict:

@@ -48,7 +48,7 @@ def _motion(
     cmd = [
         sys.executable,
         "-m",
-        "shared.cli",
+        "deploy.cli",
         "motion",
         "--course",
         "flat",
@@ -207,8 +207,8 @@ def test_fifo_as_root_makes_the_loop_thread_fifo_and_only_it(tmp_path: Path) -> 
 def test_run_passes_the_core_fifo_and_rotation_flags_through(capsys) -> None:
     import argparse
 
+    from deploy.cli import build_parser
     from deploy.launcher import pin_preexec, process_commands
-    from shared.cli import build_parser
 
     ns = build_parser().parse_args(
         [

@@ -31,7 +31,7 @@ def test_walk_across_an_impaired_link_completes_or_stops_safely(tmp_path):
     side = {"motion": "a", "vision": "b", "camera": "b"}
     common = ["--course", "stepping-stones", "--seed", "1", "--mode", "lockstep"]
     summary = tmp_path / "summary.json"
-    cli = [sys.executable, "-m", "shared.cli"]
+    cli = [sys.executable, "-m", "deploy.cli"]
     with NetnsPair(imp, method="auto") as net:
         procs = {}
         for name in ("camera", "vision", "motion"):

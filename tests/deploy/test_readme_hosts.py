@@ -3,7 +3,7 @@
 The blocks are read from README.md itself. On this one host the Motion PC's address and the
 well-known ports are replaced (192.0.2.10:7447 and 7448 by loopback and free ports, in the
 commands and in the files make_credentials.sh renders; /etc/stepstone/zenoh by a temporary
-directory) and `stepstone` by `python -m shared.cli`; nothing else is changed or added. The motion
+directory) and `stepstone` by `python -m deploy.cli`; nothing else is changed or added. The motion
 process must walk the course to `[motion] result: completed` (exit 0), in realtime, its default.
 """
 
@@ -82,7 +82,7 @@ def _run_block(cmds: list[str], tmp: Path) -> tuple[int, str]:
             name = argv[1]
             outs[name] = tmp / f"{name}.out"
             procs[name] = subprocess.Popen(
-                [sys.executable, "-m", "shared.cli", *argv[1:]],
+                [sys.executable, "-m", "deploy.cli", *argv[1:]],
                 cwd=ROOT,
                 env=ENV,
                 stdout=outs[name].open("w"),

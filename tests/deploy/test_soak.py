@@ -102,7 +102,7 @@ def test_short_soak_rotates_a_bounded_log_and_samples_every_process(tmp_path: Pa
         [
             sys.executable,
             "-m",
-            "shared.cli",
+            "deploy.cli",
             "soak",
             "--minutes",
             "0.4",

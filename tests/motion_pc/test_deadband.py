@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from motion_pc.deadband import snap_to_held
-from motion_pc.sdb import F_X, F_Y, F_YAW, LEFT, RIGHT, Footstep, SdbConfig, StepDataBuffer
+from motion_pc.sdb import F_X, F_Y, F_YAW, Footstep, SdbConfig, StepDataBuffer
+from robot.side import LEFT, RIGHT
 
 TS, TD = 0.6, 0.2
 HELD = [

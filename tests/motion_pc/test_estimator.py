@@ -6,9 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
+import robot
 from motion_pc import kinematics as kin
 from motion_pc.estimator import Estimator, EstimatorConfig, quat_to_matrix, sole_cop
-from sim import robot
+from robot.geometry import rot_y
 from sim.courses import flat
 from sim.world import World
 
@@ -102,7 +103,7 @@ def test_rolling_sole_anchors_at_its_cop():
     R_s, p_s = kin.leg_fk("left", q[:6])
     # the same sole pitched 0.1 rad toes-down about its toe edge, torso unchanged
     toe_t = p_s + R_s @ np.array([robot.SOLE_SIZE_M[0] / 2, 0.0, 0.0])
-    R2 = R_s @ kin.rot_y(0.1)
+    R2 = R_s @ rot_y(0.1)
     p2 = toe_t - R2 @ np.array([robot.SOLE_SIZE_M[0] / 2, 0.0, 0.0])
     q2 = q.copy()
     q2[:6], exact = kin.leg_ik("left", R2, p2)
@@ -116,8 +117,8 @@ def test_rolling_sole_anchors_at_its_cop():
     p_flat = est.p_torso.copy()
     # torso tilted by the same 0.1 rad (the whole robot rolled over the toe)
     quat = np.empty(4)
-    mujoco.mju_mat2Quat(quat, kin.rot_y(-0.1).reshape(9))
+    mujoco.mju_mat2Quat(quat, rot_y(-0.1).reshape(9))
     est.update(q2, quat, ft, anchors, w)
     toe_w_flat = p_flat + toe_t
-    toe_w_now = est.p_torso + kin.rot_y(-0.1) @ toe_t
+    toe_w_now = est.p_torso + rot_y(-0.1) @ toe_t
     assert toe_w_now == pytest.approx(toe_w_flat, abs=2e-3)

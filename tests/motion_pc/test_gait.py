@@ -4,8 +4,9 @@ single -> ... -> stop in double support when the buffer runs out; early touchdow
 import pytest
 
 from motion_pc.gait import FALLEN, LIFTOFF, NO_EVENT, STOPPED, TOUCHDOWN, Gait, GaitConfig
-from motion_pc.sdb import LEFT, RIGHT, SdbConfig, StepDataBuffer
+from motion_pc.sdb import SdbConfig, StepDataBuffer
 from motion_pc.zmp_reference import DOUBLE, SINGLE, STANDING, ZmpReference, ZmpReferenceConfig
+from robot.side import LEFT, RIGHT
 
 DT = 0.002
 

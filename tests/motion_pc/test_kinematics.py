@@ -6,8 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
+import robot
 from motion_pc import kinematics as kin
-from sim import robot
+from robot.geometry import rot_x, rot_y, rot_z, rpy, yaw_of
 
 
 def random_leg_q(rng, side, scale=0.8):
@@ -62,11 +63,11 @@ def test_fk_and_com_match_mujoco(mj):
 def test_ik_reaches_world_targets_in_mujoco(mj):
     """A torso pose and a sole pose in the world -> IK -> MuJoCo puts the sole there."""
     m, d = mj
-    R_t = kin.rpy(0.05, -0.03, 0.4)
+    R_t = rpy(0.05, -0.03, 0.4)
     p_t = np.array([0.2, -0.1, 0.75])
     targets = {
-        "left": (kin.rpy(0.02, 0.1, 0.5), np.array([0.35, 0.12, 0.05])),
-        "right": (kin.rpy(-0.05, 0.0, 0.3), np.array([0.0, -0.25, 0.08])),
+        "left": (rpy(0.02, 0.1, 0.5), np.array([0.35, 0.12, 0.05])),
+        "right": (rpy(-0.05, 0.0, 0.3), np.array([0.0, -0.25, 0.08])),
     }
     q = np.zeros(12)
     for k, s in enumerate(robot.SIDES):
@@ -98,7 +99,7 @@ def test_out_of_reach_straightens_the_knee_and_says_so():
 def test_joint_limits_are_respected():
     rng = np.random.default_rng(7)
     for _ in range(200):
-        R = kin.rpy(*rng.uniform(-1.2, 1.2, 3))
+        R = rpy(*rng.uniform(-1.2, 1.2, 3))
         p = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-0.4, 0.4), rng.uniform(-0.8, -0.3)])
         for s in robot.SIDES:
             q, exact = kin.leg_ik(s, R, p)
@@ -110,7 +111,7 @@ def test_joint_limits_are_respected():
 
 
 def test_rotation_helpers():
-    R = kin.rpy(0.1, -0.2, 0.3)
+    R = rpy(0.1, -0.2, 0.3)
     assert R @ R.T == pytest.approx(np.eye(3), abs=1e-12)
-    assert kin.yaw_of(kin.rot_z(0.7) @ kin.rot_y(0.1)) == pytest.approx(0.7)
-    assert kin.rot_x(math.pi / 2) @ np.array([0, 1, 0]) == pytest.approx([0, 0, 1], abs=1e-12)
+    assert yaw_of(rot_z(0.7) @ rot_y(0.1)) == pytest.approx(0.7)
+    assert rot_x(math.pi / 2) @ np.array([0, 1, 0]) == pytest.approx([0, 0, 1], abs=1e-12)

@@ -8,17 +8,9 @@ import numpy as np
 import pytest
 
 from motion_pc.preview import PreviewConfig, PreviewController, cart_table, preview_gains
-from motion_pc.sdb import (
-    F_SIDE,
-    F_T_SINGLE,
-    LEFT,
-    RIGHT,
-    Footstep,
-    SdbConfig,
-    StepDataBuffer,
-    SwingState,
-)
+from motion_pc.sdb import F_SIDE, F_T_SINGLE, Footstep, SdbConfig, StepDataBuffer, SwingState
 from motion_pc.zmp_reference import DOUBLE, SINGLE, STANDING, ZmpReference, ZmpReferenceConfig
+from robot.side import LEFT, RIGHT
 
 DT = 0.002
 

@@ -11,9 +11,6 @@ from motion_pc.sdb import (
     F_SIDE,
     F_X,
     F_Y,
-    LEFT,
-    NO_SIDE,
-    RIGHT,
     Footstep,
     SdbConfig,
     StepDataBuffer,
@@ -23,8 +20,9 @@ from motion_pc.sdb import (
     side_name,
     sole_gap_m,
 )
+from robot import SOLE_LENGTH_M, SOLE_WIDTH_M
+from robot.side import LEFT, NO_SIDE, RIGHT
 from sim import courses
-from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M
 
 TS, TD = 0.6, 0.2
 LEFT_POSE = (0.0, 0.10, 0.0, 0.0)

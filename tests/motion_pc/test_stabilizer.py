@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
+import robot
 from motion_pc.stabilizer import ForceDistributionQP, Stabilizer, StabilizerConfig, damping_gains
-from sim import robot
 
 OMEGA = math.sqrt(9.81 / 0.66)
 W = robot.TOTAL_MASS_KG * robot.GRAVITY_MPS2

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from motion_pc.swing import SwingConfig, SwingTrajectory, quintic
-from sim.course import SOLE_LENGTH_M
+from robot import SOLE_LENGTH_M
 
 T = 0.6
 P0 = (0.0, 0.1, 0.0, 0.0)

@@ -7,10 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion_pc.sdb import LEFT, RIGHT, Footstep, SdbConfig, StepDataBuffer
+from motion_pc.sdb import Footstep, SdbConfig, StepDataBuffer
 from motion_pc.swing import SwingConfig, SwingTrajectory
 from motion_pc.swing_zmp import SwingZmp, SwingZmpConfig, swing_leg_gain_s2
 from motion_pc.zmp_reference import DOUBLE, SINGLE, STANDING, ZmpReference, ZmpReferenceConfig
+from robot.side import LEFT, RIGHT
 
 DT, TS, TD = 0.002, 0.4, 0.1
 SWING = SwingConfig(edge_margin_m=0.005, descend_fraction=0.3)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from motion_pc.sdb import F_SIDE, LEFT, RIGHT, Footstep, SdbConfig, StepDataBuffer
+from motion_pc.sdb import F_SIDE, Footstep, SdbConfig, StepDataBuffer
 from motion_pc.zmp_reference import (
     DOUBLE,
     SINGLE,
@@ -16,6 +16,7 @@ from motion_pc.zmp_reference import (
     ZmpReferenceConfig,
     reference_point,
 )
+from robot.side import LEFT, RIGHT
 
 TS, TD = 0.6, 0.2
 LEFT_POSE = (0.0, 0.10, 0.0, 0.0)

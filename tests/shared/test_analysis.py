@@ -167,7 +167,7 @@ def test_plots_are_produced(walk: tuple[Path, dict], tmp_path: Path) -> None:
 def test_cli_analyze_with_plots(
     walk: tuple[Path, dict], tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
-    from shared.cli import build_parser
+    from deploy.cli import build_parser
 
     ns = build_parser().parse_args(
         ["analyze", str(walk[0]), "--json", "--plots", str(tmp_path / "p")]

@@ -14,7 +14,7 @@ import pytest
 from mcap.opcode import Opcode
 from test_recorder import write_fake_walk
 
-from shared.cli import main as cli_main
+from deploy.cli import main as cli_main
 from shared.recorder import MCAP_MAGIC, LogReader, open_run_log, recover_log
 
 T0_NS = 1_700_000_000_000_000_000  # write_fake_walk's t0

@@ -11,8 +11,8 @@ import time
 import numpy as np
 import pytest
 
+from deploy.cli import main as cli_main
 from deploy.launcher import add_host_stalls
-from shared.cli import main as cli_main
 from shared.host_stalls import (
     Sentinel,
     Stalls,

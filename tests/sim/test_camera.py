@@ -8,6 +8,8 @@ import math
 import numpy as np
 import pytest
 
+from robot.geometry import base_pose_of, pose_matrix, rot_z
+from robot.pinhole import Intrinsics
 from sim.camera import (
     CameraConfig,
     DepthCamera,
@@ -19,7 +21,7 @@ from sim.camera import (
 )
 from sim.course import parse_course
 from sim.courses import BUILTIN
-from vision_pc.depth import Intrinsics, base_pose_of, pose_matrix, project, rot_z
+from vision_pc.depth import project
 
 FLAT = BUILTIN["flat"](0)
 # a floor wider than the view: every pixel has a return

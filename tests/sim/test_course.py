@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from shared.cli import main as cli_main
+from deploy.cli import main as cli_main
 from sim.catalog import load_course
 from sim.course import CourseError, parse_course
 

@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from shared.cli import main as cli_main
+from deploy.cli import main as cli_main
+from robot import SOLE_LENGTH_M, SOLE_WIDTH_M
 from sim.catalog import load_course
-from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M, CourseError, parse_course
+from sim.course import CourseError, parse_course
 from sim.courses import BUILTIN, _obb_gap, footholds_from_geometry
 
 EXAMPLE = {

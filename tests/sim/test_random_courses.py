@@ -9,16 +9,11 @@ from dataclasses import fields
 import numpy as np
 import pytest
 
-from shared.cli import main as cli_main
+from deploy.cli import main as cli_main
+from robot import SOLE_LENGTH_M
+from robot.sole import sole_corners
 from sim.catalog import load_course
-from sim.course import (
-    DEFAULT_STEP_TIME_S,
-    SOLE_LENGTH_M,
-    Block,
-    Course,
-    parse_course,
-    sole_corners,
-)
+from sim.course import DEFAULT_STEP_TIME_S, Block, Course, parse_course
 from sim.courses import BUILTIN, RANDOM_FAMILIES
 from sim.courses.random_families import FLOOR_Z, ID_OK, SEGMENTS, draw_course
 from sim.walkability import (

@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim import robot
+import robot
 from sim.camera import CameraConfig, DepthCamera
 from sim.course import Block, Course
 from sim.courses import BUILTIN

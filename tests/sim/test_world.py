@@ -1,4 +1,4 @@
-"""The physics world: the MJCF agrees with sim/robot.py, the robot is placed on the start block,
+"""The physics world: the MJCF agrees with robot/__init__.py, the robot is placed on the start block,
 sensors read what physics says, course events move blocks, falls and landings are measured."""
 
 import math
@@ -7,8 +7,8 @@ import mujoco
 import numpy as np
 import pytest
 
+import robot
 from motion_pc import kinematics as kin
-from sim import robot
 from sim.course import Block, Course, Event
 from sim.courses import flat, moving_stone, stepping_stones
 from sim.world import World, build_mjcf

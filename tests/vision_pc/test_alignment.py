@@ -19,7 +19,7 @@ from sim.camera import DepthCamera
 from sim.camera_node import CameraCore, load_camera_config
 from sim.catalog import load_course
 from vision_pc.alignment import FrameAlignment, alignment_from_frame, plan_to_motion, request_to_map
-from vision_pc.node import VisionConfig, VisionCore
+from vision_pc.core import VisionConfig, VisionCore
 from vision_pc.planner import Footstep, Plan
 
 SEED = 3

@@ -7,20 +7,19 @@ import math
 import numpy as np
 import pytest
 
-from vision_pc.depth import (
-    Intrinsics,
+from robot.geometry import (
     as_pose_matrix,
     base_pose_of,
-    depth_to_points,
     map_from_world,
     matrix_to_quat,
     pose_matrix,
-    project,
     quat_to_matrix,
     rot_x,
     rot_y,
     rot_z,
 )
+from robot.pinhole import Intrinsics
+from vision_pc.depth import depth_to_points, project
 
 K = Intrinsics.from_fov(320, 288, 75.0, 65.0)
 

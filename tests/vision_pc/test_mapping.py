@@ -16,10 +16,11 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from robot.pinhole import Intrinsics
 from sim.camera import CameraConfig, DepthCamera, standing_torso_pose
 from sim.course import Block, Course, parse_course
 from sim.courses import BUILTIN
-from vision_pc.depth import Intrinsics, project
+from vision_pc.depth import project
 from vision_pc.grid import SteppableMap, ground_truth_map
 from vision_pc.mapping import MappingConfig, build_map, map_from_frame
 

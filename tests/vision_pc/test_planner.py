@@ -10,7 +10,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sim.course import Block, sole_corners
+from robot.sole import sole_corners
+from sim.course import Block
 from sim.courses import narrow_path
 from vision_pc.grid import SteppableMap, ground_truth_map
 from vision_pc.planner import (

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
+from robot.sole import sole_corners
 from shared.config import ConfigError, load
-from sim.course import sole_corners
 from vision_pc.planner import PlannerConfig
 from vision_pc.reachability import (
     ReachabilityConfig,

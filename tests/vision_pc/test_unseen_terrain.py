@@ -10,10 +10,11 @@ import math
 import numpy as np
 import pytest
 
-from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M, Block
+from robot import SOLE_LENGTH_M, SOLE_WIDTH_M
+from sim.course import Block
+from vision_pc.core import plan_hint
 from vision_pc.grid import ground_truth_map
 from vision_pc.known_ground import with_soles
-from vision_pc.node import plan_hint
 from vision_pc.planner import (
     Footstep,
     FootstepPlanner,

@@ -1,5 +1,8 @@
 """The `stepstone` command line (INTERFACES.md §1). Each subcommand is a thin shell over a package.
 
+Every project import here is lazy, inside the subcommand that needs it: `stepstone --help` and a
+bad flag answer without loading MuJoCo or numba.
+
 Exit codes: 0 success, 1 fell / timeout / stopped, 2 bad input.
 """
 
@@ -103,6 +106,14 @@ def _bench(ns: argparse.Namespace) -> int:
     if ns.json:
         print(json.dumps(out, indent=1))
     return EXIT_OK
+
+
+def _motion(ns: argparse.Namespace) -> int:
+    """`stepstone motion`, given the realtime hook for its loop thread (motion imports no deploy)."""
+    from deploy.realtime import apply_realtime_flags
+    from motion_pc.node import main
+
+    return main(ns, apply_realtime=apply_realtime_flags)
 
 
 def _lazy(module: str, func: str = "main") -> Callable[[argparse.Namespace], int]:
@@ -272,7 +283,7 @@ def build_parser() -> argparse.ArgumentParser:
     log_rotation_args(s)
     realtime_args(s)
     bus_args(s)
-    s.set_defaults(func=_lazy("motion_pc.node"))
+    s.set_defaults(func=_motion)
 
     s = sub.add_parser("vision", help="the Vision PC process: depth -> map -> footstep planner")
     run_args(s, "realtime")
@@ -405,7 +416,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def entry() -> None:
-    """The `stepstone` executable and `python -m shared.cli`: `main`, then leave the process even if
+    """The `stepstone` executable and `python -m deploy.cli`: `main`, then leave the process even if
     foreign threads linger (`_leave`). In-process callers (tests) call `main` and are not exited."""
     sys.exit(_leave(main()))
 

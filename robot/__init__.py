@@ -1,7 +1,8 @@
-"""The biped's constants (sim/models/biped.xml): names, link lengths, masses, sole size.
+"""The robot model: the biped's constants (robot/biped.xml): names, link lengths, masses, sole size.
 
-One source of truth for everything that reasons about the robot without MuJoCo (IK, CoM model,
-estimator). `tests/sim/test_world.py` checks every number here against the compiled MJCF.
+The bottom layer: sim, motion and vision all import it, and it imports none of them. One source of
+truth for everything that reasons about the robot without MuJoCo (IK, CoM model, estimator, the
+planner's sole). `tests/sim/test_world.py` checks every number here against the compiled MJCF.
 
 Frames: the torso frame's origin is the midpoint between the hip joints (x forward, y left, z up);
 the foot frame's origin is the ankle joint centre (hip yaw/roll/pitch axes intersect at the hip,
@@ -13,9 +14,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from sim.course import SOLE_LENGTH_M, SOLE_WIDTH_M
-
-MODEL_PATH = Path(__file__).with_name("models") / "biped.xml"
+MODEL_PATH = Path(__file__).with_name("biped.xml")  # the MJCF that sim.world builds its scene on
 
 SIDES = ("left", "right")
 PREFIX = {"left": "l_", "right": "r_"}
@@ -45,7 +44,9 @@ HIP_OFFSET_M = {"left": (0.0, 0.10, 0.0), "right": (0.0, -0.10, 0.0)}  # hip joi
 THIGH_LENGTH_M = 0.35  # hip pitch axis -> knee axis
 SHANK_LENGTH_M = 0.35  # knee axis -> ankle axis
 ANKLE_HEIGHT_M = 0.06  # ankle axis -> sole bottom
-SOLE_SIZE_M = (SOLE_LENGTH_M, SOLE_WIDTH_M)  # 0.22 x 0.13, rigid box
+SOLE_LENGTH_M = 0.22  # sole size along the foot's x
+SOLE_WIDTH_M = 0.13  # sole size along the foot's y
+SOLE_SIZE_M = (SOLE_LENGTH_M, SOLE_WIDTH_M)  # rigid box
 SOLE_THICKNESS_M = 0.02
 
 # Mass model [kg], CoM offsets [m] in each link's own frame (origin at its parent joint).
