@@ -75,7 +75,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "mapping": ("vision_pc.mapping_bench", "bench_mapping"),
     "loop": ("motion_pc.loop_bench", "bench_loop"),
     "link": ("shared.link_bench", "bench_link"),
-    "logging": ("shared.recorder", "bench_logging_overhead"),
+    "logging": ("shared.recorder_bench", "bench_logging_overhead"),
     "host": ("shared.host_stalls", "bench_host"),
 }
 

@@ -40,9 +40,10 @@ from shared.bus import (
     open_session,
     wait_for_peers,
 )
+from shared.codec import decode_any
 from shared.keys import TOPICS, Keys
 from shared.link_bench import footstep_payload
-from shared.messages import Status, decode_any
+from shared.messages import Status
 from shared.stats import summarize_ms
 
 PING_TIMEOUT_S = 1.0  # a ping without its echo after this long is lost

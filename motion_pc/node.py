@@ -68,6 +68,7 @@ from shared.bus import (
     topic_publisher,
 )
 from shared.cpu_usage import cpu_section, process_cpu_s
+from shared.latency import clock_domain, link_half_rtt_ns, link_one_way_ns, replan_latency_ns
 from shared.messages import (
     BlockPose,
     Footstep,
@@ -77,10 +78,6 @@ from shared.messages import (
     Pose,
     Status,
     WorldState,
-    clock_domain,
-    link_half_rtt_ns,
-    link_one_way_ns,
-    replan_latency_ns,
 )
 from shared.process import StartupError, start_process, write_json_file
 from shared.summary import (
@@ -1257,7 +1254,7 @@ def main(
 def _open_log(ns: argparse.Namespace, cfg: MotionNodeConfig, course: Course):
     """The run's MCAP logger, or None (a log that cannot be opened is a warning: the run goes
     on without one, and the summary says why in `motion.log_error`)."""
-    from shared.recorder import open_run_log  # lazy: 0.19 s of MCAP imports that --no-log skips
+    from shared.run_logger import open_run_log  # lazy: 0.19 s of MCAP imports that --no-log skips
 
     def on_write_error(why: str) -> None:  # the recorder's thread, once
         print(

@@ -1,7 +1,7 @@
 """Latency and gait analysis of a run log (the data behind `stepstone analyze`, deploy/analyze.py).
 
-Reads a log written through `shared.recorder.RunLogger` (also a truncated one, see
-`shared.recorder.read_log`, and a rotated set given by its first file: every part is read, in
+Reads a log written through `shared.run_logger.RunLogger` (also a truncated one, see
+`shared.log_reader.read_log`, and a rotated set given by its first file: every part is read, in
 order) and reports: per-stage latency percentiles (from `/latency`, with
 `shared.stats.summarize_ms`, the function the run's summary uses on the same samples, so the
 figures agree exactly), the end-to-end replan latency distribution (paper §VII: the pipeline
@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from shared.recorder import LogError, LogReader
+from shared.log_reader import LogReader
+from shared.recorder import LogError
 from shared.stats import summarize_ms
 
 LATENCY_KINDS = ("mapping", "planning", "link", "replan")

@@ -30,14 +30,13 @@ from typing import Any, Generic, TypeVar
 
 import zenoh
 
+from shared.codec import DecodeError, Message
 from shared.keys import DEFAULT_ROBOT, TOPICS, Keys
 from shared.messages import (
     Control,
-    DecodeError,
     DepthFrame,
     FootstepArray,
     MapSummary,
-    Message,
     PlanRequest,
     Status,
     WorldState,

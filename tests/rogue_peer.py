@@ -44,13 +44,8 @@ import msgpack  # noqa: E402
 import zenoh  # noqa: E402
 
 from shared.bus import add_bus_args, bus_config_from_args, keys_from_args, open_session  # noqa: E402
-from shared.messages import (  # noqa: E402
-    MAX_FOOTSTEPS,
-    DecodeError,
-    Footstep,
-    FootstepArray,
-    PlanRequest,
-)
+from shared.codec import DecodeError  # noqa: E402
+from shared.messages import MAX_FOOTSTEPS, Footstep, FootstepArray, PlanRequest  # noqa: E402
 
 MARKER = 10**9  # every array built here has seq >= MARKER
 POST_DELAY_S = 0.010  # post-answer faults: this long after vision's answer arrived

@@ -26,7 +26,7 @@ from pathlib import Path
 import pytest
 
 from shared.bus import free_tcp_port
-from shared.recorder import read_log
+from shared.log_reader import read_log
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]

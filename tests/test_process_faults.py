@@ -21,7 +21,7 @@ import pytest
 
 from shared.bus import BusConfig, StatusBoard, free_tcp_port, open_session
 from shared.keys import Keys
-from shared.recorder import read_log
+from shared.log_reader import read_log
 
 pytestmark = pytest.mark.slow
 from procs import CLI, ENV  # noqa: E402

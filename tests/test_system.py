@@ -20,7 +20,7 @@ import pytest
 
 from shared.analysis import analyze
 from shared.bus import free_tcp_port
-from shared.recorder import read_log
+from shared.log_reader import read_log
 
 pytestmark = pytest.mark.slow
 from procs import CLI, ENV  # noqa: E402

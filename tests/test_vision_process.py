@@ -42,7 +42,7 @@ from shared.bus import (
 )
 from shared.config import load
 from shared.keys import Keys
-from shared.recorder import open_run_log
+from shared.run_logger import open_run_log
 from sim.camera import DepthCamera
 from sim.camera_node import (
     CameraCore,
@@ -70,8 +70,8 @@ from vision_pc.core import (
     target_unobserved,
 )
 from vision_pc.grid import ground_truth_map
-from vision_pc.planner import Footstep as PlanFootstep
-from vision_pc.planner import Plan
+from vision_pc.plan_types import Footstep as PlanFootstep
+from vision_pc.plan_types import Plan
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = 3  # an outward 8 cm shift (seed 2's inward shift: see the issue notes)

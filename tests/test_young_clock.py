@@ -28,7 +28,8 @@ BUILD = textwrap.dedent(
     sys.path.insert(0, sys.argv[1])
     import threading
     from rogue_peer import FAULTS, STALE_BACK, Peer
-    from shared.messages import DecodeError, Footstep, FootstepArray, PlanRequest
+    from shared.codec import DecodeError
+    from shared.messages import Footstep, FootstepArray, PlanRequest
 
     class Injector:  # the fault injector's state without its Zenoh session
         lock = threading.Lock()

@@ -27,7 +27,7 @@ import numpy as np
 
 from robot.geometry import pose_matrix, yaw_of
 from shared import messages as msgs
-from vision_pc.planner import Footstep, Plan
+from vision_pc.plan_types import Footstep, Plan
 
 __all__ = [
     "FrameAlignment",

@@ -36,6 +36,7 @@ import numpy as np
 from robot import SOLE_LENGTH_M, SOLE_WIDTH_M
 from robot.geometry import base_pose_of, pose_matrix
 from robot.pinhole import Intrinsics
+from shared import codec, latency
 from shared import messages as msgs
 from sim.course import Course
 from vision_pc.alignment import (
@@ -47,7 +48,8 @@ from vision_pc.alignment import (
 from vision_pc.grid import SteppableMap, ground_truth_map
 from vision_pc.known_ground import with_soles, with_standing_patch
 from vision_pc.mapping import MappingConfig, build_map
-from vision_pc.planner import FootstepPlanner, Plan, PlannerConfig, PlanRequest, SwingState
+from vision_pc.plan_types import Plan, PlannerConfig, PlanRequest, SwingState
+from vision_pc.planner import FootstepPlanner
 from vision_pc.planner import warm_up as planner_warm_up
 from vision_pc.remembered_ground import LandingMemory, recall_tracked
 
@@ -218,7 +220,7 @@ def footstep_array_from_plan(
         score=score,
         samples=max(0, int(plan.samples)),
         status=status,
-        reason=reason[: msgs.MAX_TEXT_LEN],
+        reason=reason[: codec.MAX_TEXT_LEN],
         clock_domain=clock_domain,
         target_invalid=bool(steps) and plan.target_valid is False,
     )
@@ -278,7 +280,7 @@ def map_summary_from_map(
             )
         )
     stage_ns = {
-        str(k)[: msgs.MAX_NAME_LEN]: max(0, int(round(v * 1e6)))
+        str(k)[: codec.MAX_NAME_LEN]: max(0, int(round(v * 1e6)))
         for k, v in g.timings_ms.items()
         if k != "total" and math.isfinite(v)
     }
@@ -528,7 +530,7 @@ class VisionCore:
         self.goal = (float(course.goal[0]), float(course.goal[1])) if course is not None else None
         self._clock = clock
         # stamps are on a clock motion may share (one host) only when this is time.monotonic_ns
-        self.clock_domain = msgs.clock_domain() if clock is time.monotonic_ns else ""
+        self.clock_domain = latency.clock_domain() if clock is time.monotonic_ns else ""
         self._log = log or (lambda _s: None)
         self.newest: MapEntry | None = None
         self._by_world: collections.OrderedDict[int, MapEntry] = collections.OrderedDict()

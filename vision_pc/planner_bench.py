@@ -20,7 +20,9 @@ from robot.side import SIDE_SIGN
 from shared.stats import bench_entry
 from sim.course import Block
 from vision_pc.grid import SteppableMap, ground_truth_map
-from vision_pc.planner import PlannerConfig, PlanRequest, plan_footsteps, prepare_map
+from vision_pc.plan_types import PlannerConfig, PlanRequest
+from vision_pc.planner import plan_footsteps
+from vision_pc.prepared_map import prepare_map
 from vision_pc.reachability import ReachabilityConfig, reachable, relative_step
 from vision_pc.safety import SafetyConfig, validity_test
 

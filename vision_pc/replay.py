@@ -1,7 +1,7 @@
 """`stepstone replay LOG.mcap [--json]`: re-run the vision pipeline on a run log's depth frames and
 report how the maps and plans differ from the logged ones (INTERFACES.md §1).
 
-Reads the log with `shared.recorder.LogReader` (also a truncated or damaged one: the report then
+Reads the log with `shared.log_reader.LogReader` (also a truncated or damaged one: the report then
 has an `INCOMPLETE: ...` line saying what was lost, and the exit code is 1). Needs the `/depth`
 channel (16-bit PNG, `/depth/info` with the same log time: scale, intrinsics, VIO camera pose); a
 run records it with `--log-depth`. Without it, or for an unreadable log: exit 2.
@@ -48,7 +48,8 @@ from robot.pinhole import Intrinsics
 from robot.side import other_side
 from shared.config import ConfigError, load
 from shared.foxglove import decode_png16
-from shared.recorder import LogError, LogReader, json_safe
+from shared.log_reader import LogReader
+from shared.recorder import LogError, json_safe
 from shared.stats import summarize_ms
 from sim.camera import CameraConfig
 from sim.catalog import load_course
@@ -57,7 +58,8 @@ from vision_pc.alignment import FrameAlignment, base4_of
 from vision_pc.core import VisionConfig, depth_u16_to_m, planner_seed
 from vision_pc.grid import SteppableMap
 from vision_pc.mapping import build_map
-from vision_pc.planner import FootstepPlanner, PlanRequest
+from vision_pc.plan_types import PlanRequest
+from vision_pc.planner import FootstepPlanner
 from vision_pc.safety import validity_test
 
 EXIT_OK, EXIT_INCOMPLETE, EXIT_BAD_INPUT = 0, 1, 2

@@ -22,7 +22,7 @@ makes the centre the best place between two edges. `grade_distance_m = 0` is the
 `validity_test` and `safety_score` are the plain reference implementations on `SteppableMap.query`;
 `FootprintEvaluator` is a batched fast path over the same definitions (tested equal). Its padded
 lookup tables (`tables()`, `centre_label()`) are also what the planner's compiled kernel reads
-(planner.py, its own copy of the footprint loop, tested equal there).
+(planner_kernels.py, its own copy of the footprint loop, tested equal in tests/vision_pc/test_planner.py).
 """
 
 from __future__ import annotations
@@ -266,7 +266,7 @@ class FootprintEvaluator:
         return self._centre_lab
 
     def tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """What a compiled kernel needs to do `footprints` itself (planner.py): the padded flat grids
+        """What a compiled kernel needs to do `footprints` itself (planner_kernels.py): the padded flat grids
         region (int16), deep (int16: region where a cover disc clears the edge, else -2), grade
         (float64: the Eq. 2 indicator grade), height (float32), and `(a00, a01, a10, a11, b0, b1,
         row_width, umax, vmax, map_yaw, 1 / resolution)`: padded cell (u, v) = A @ (x, y) + b,

@@ -19,7 +19,7 @@ import pytest
 from mcap.reader import make_reader
 
 from deploy.soak import build_report, log_files, soak_course
-from shared.recorder import read_log
+from shared.log_reader import read_log
 from sim.course import parse_course
 from sim.courses import MIN_GAP_M, _obb_gap
 

@@ -33,7 +33,7 @@ from pathlib import Path
 import pytest
 
 from shared.bus import free_tcp_port
-from shared.recorder import read_log
+from shared.log_reader import read_log
 
 pytestmark = [
     pytest.mark.slow,

@@ -93,7 +93,7 @@ def test_result_and_agreement_with_the_summary(walk: tuple[Path, dict], report: 
 
 
 def test_agreement_reports_a_summary_that_differs(tmp_path: Path) -> None:
-    from shared.recorder import open_run_log
+    from shared.run_logger import open_run_log
 
     lg = open_run_log(tmp_path / "x.mcap", t0_ns=0)
     for v in (1.0, 2.0, 3.0):

@@ -40,14 +40,7 @@ from shared.bus import (
 )
 from shared.keys import DEFAULT_PREFIX, TOPICS, KeyExprError, Keys
 from shared.link_bench import bench_keys, bench_link, wait_ready
-from shared.messages import (
-    DepthFrame,
-    Footstep,
-    FootstepArray,
-    Intrinsics,
-    Pose,
-    Status,
-)
+from shared.messages import DepthFrame, Footstep, FootstepArray, Intrinsics, Pose, Status
 
 ROOT = Path(__file__).resolve().parents[2]
 ZENOH_DIR = ROOT / "deploy" / "zenoh"

@@ -15,7 +15,9 @@ from mcap.opcode import Opcode
 from test_recorder import write_fake_walk
 
 from deploy.cli import main as cli_main
-from shared.recorder import MCAP_MAGIC, LogReader, open_run_log, recover_log
+from shared.log_reader import LogReader, recover_log
+from shared.recorder import MCAP_MAGIC
+from shared.run_logger import open_run_log
 
 T0_NS = 1_700_000_000_000_000_000  # write_fake_walk's t0
 

@@ -12,14 +12,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from shared import codec
 from shared import messages as m
+from shared.codec import MESSAGE_TYPES, DecodeError, EncodeError, decode_any
+from shared.latency import clock_domain, link_half_rtt_ns, link_one_way_ns, replan_latency_ns
 from shared.messages import (
-    MESSAGE_TYPES,
     BlockPose,
     Control,
-    DecodeError,
     DepthFrame,
-    EncodeError,
     Footstep,
     FootstepArray,
     Goal,
@@ -30,11 +30,6 @@ from shared.messages import (
     Region,
     Status,
     WorldState,
-    clock_domain,
-    decode_any,
-    link_half_rtt_ns,
-    link_one_way_ns,
-    replan_latency_ns,
 )
 
 IDENTITY = Pose(pos=(0.0, 0.0, 0.8), quat=(1.0, 0.0, 0.0, 0.0))
@@ -162,7 +157,7 @@ def ref_control() -> Control:
 REFERENCES = [ref_footsteps, ref_world, ref_request, ref_depth, ref_map, ref_status, ref_control]
 
 
-def wire(msg: m.Message) -> dict:
+def wire(msg: codec.Message) -> dict:
     return msgpack.unpackb(msg.encode(), raw=False)
 
 
@@ -284,7 +279,7 @@ def test_the_clock_domain_names_this_kernels_monotonic_clock() -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-def reject(cls: type[m.Message], raw: object, *words: str) -> str:
+def reject(cls: type[codec.Message], raw: object, *words: str) -> str:
     with pytest.raises(DecodeError) as ei:
         cls.decode(raw)  # type: ignore[arg-type]
     reason = ei.value.reason
@@ -295,7 +290,7 @@ def reject(cls: type[m.Message], raw: object, *words: str) -> str:
     return reason
 
 
-def mutated(msg: m.Message, **changes: object) -> bytes:
+def mutated(msg: codec.Message, **changes: object) -> bytes:
     obj = wire(msg)
     for k, v in changes.items():
         if v is DELETE:
@@ -449,7 +444,7 @@ def test_table_keys_and_values_are_checked() -> None:
 
 
 def test_oversized_payload_is_refused_before_unpacking() -> None:
-    reject(DepthFrame, b"\x00" * (m.MAX_PAYLOAD_BYTES + 1), "at most")
+    reject(DepthFrame, b"\x00" * (codec.MAX_PAYLOAD_BYTES + 1), "at most")
 
 
 def test_encode_refuses_invalid_messages_naming_the_field() -> None:
@@ -487,38 +482,38 @@ def _unit(n: int) -> st.SearchStrategy[tuple[float, ...]]:
     return vec.map(lambda v: tuple(x / math.hypot(*v) for x in v))
 
 
-def strategy(spec: m.Spec) -> st.SearchStrategy:
+def strategy(spec: codec.Spec) -> st.SearchStrategy:
     """Valid values of a spec (invariants of enclosing messages aside)."""
-    if isinstance(spec, m.Opt):
+    if isinstance(spec, codec.Opt):
         return st.none() | strategy(spec.inner)
-    if isinstance(spec, m.Int):
+    if isinstance(spec, codec.Int):
         return st.integers(spec.lo, spec.hi)
-    if isinstance(spec, m.Real):
+    if isinstance(spec, codec.Real):
         return st.floats(
             min_value=spec.lo if math.isfinite(spec.lo) else None,
             max_value=spec.hi if math.isfinite(spec.hi) else None,
             allow_nan=False,
             allow_infinity=False,
         )
-    if isinstance(spec, m.Bool):
+    if isinstance(spec, codec.Bool):
         return st.booleans()
-    if isinstance(spec, m.Text):
+    if isinstance(spec, codec.Text):
         if spec.choices is not None:
             return st.sampled_from(spec.choices)
         return st.text(min_size=1 if spec.nonempty else 0, max_size=min(spec.max_len, 12))
-    if isinstance(spec, m.Vec):
+    if isinstance(spec, codec.Vec):
         if spec.unit:
             return _unit(spec.n)
         return st.tuples(*[st.floats(allow_nan=False, allow_infinity=False)] * spec.n)
-    if isinstance(spec, m.Seq):
+    if isinstance(spec, codec.Seq):
         return st.lists(
             strategy(spec.item), min_size=spec.min_len, max_size=min(spec.max_len, 5)
         ).map(tuple)
-    if isinstance(spec, m.Table):
+    if isinstance(spec, codec.Table):
         return st.dictionaries(
             strategy(spec.key), strategy(spec.value), max_size=min(spec.max_len, 4)
         )
-    if isinstance(spec, m.Array):
+    if isinstance(spec, codec.Array):
         dims = tuple(
             st.integers(spec.min_dim, min(spec.max_dim, 6)) if d is None else st.just(d)
             for d in spec.shape
@@ -530,7 +525,7 @@ def strategy(spec: m.Spec) -> st.SearchStrategy:
         else:
             elems = None
         return hnp.arrays(spec.dtype, st.tuples(*dims), elements=elems)
-    if isinstance(spec, m.Nested):
+    if isinstance(spec, codec.Nested):
         return record_strategy(spec.cls)
     raise AssertionError(f"no strategy for {spec!r}")
 
@@ -552,7 +547,7 @@ def depth_frames(draw: st.DrawFn) -> DepthFrame:
 def footstep_arrays(draw: st.DrawFn) -> FootstepArray:
     n = draw(st.integers(0, m.MAX_FOOTSTEPS))
     steps = draw(st.lists(record_strategy(Footstep), min_size=n, max_size=n).map(tuple))
-    safety = draw(st.lists(strategy(m.Real()), min_size=n, max_size=n).map(tuple))
+    safety = draw(st.lists(strategy(codec.Real()), min_size=n, max_size=n).map(tuple))
     status = draw(st.sampled_from(("partial", "failed") if n == 0 else m.PLAN_STATUSES))
     frame_seq = draw(st.none() | st.integers(0, 10**9))
     age = None if frame_seq is None else draw(st.integers(0, 10**12))
@@ -596,7 +591,7 @@ def test_strategies_cover_every_message_type() -> None:
 
 @FAST
 @given(any_message)
-def test_property_round_trip(msg: m.Message) -> None:
+def test_property_round_trip(msg: codec.Message) -> None:
     raw = msg.encode()
     back = type(msg).decode(raw)
     assert back == msg
@@ -648,7 +643,7 @@ def _slots(obj: object) -> list[tuple[object, object]]:
 
 @FAST
 @given(any_message, st.data())
-def test_fuzz_mutated_valid_payloads(msg: m.Message, data: st.DataObject) -> None:
+def test_fuzz_mutated_valid_payloads(msg: codec.Message, data: st.DataObject) -> None:
     obj = msgpack.unpackb(msg.encode(), raw=False)
     for _ in range(data.draw(st.integers(1, 3))):
         slots = _slots(obj)
@@ -673,7 +668,7 @@ def test_fuzz_mutated_valid_payloads(msg: m.Message, data: st.DataObject) -> Non
 
 @FAST
 @given(any_message, st.data())
-def test_fuzz_flipped_bytes(msg: m.Message, data: st.DataObject) -> None:
+def test_fuzz_flipped_bytes(msg: codec.Message, data: st.DataObject) -> None:
     raw = bytearray(msg.encode())
     for _ in range(data.draw(st.integers(1, 4))):
         i = data.draw(st.integers(0, len(raw) - 1))

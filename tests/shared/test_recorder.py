@@ -22,19 +22,11 @@ import pytest
 from mcap.reader import make_reader
 
 from shared import foxglove as fg
-from shared.recorder import (
-    CHANNELS,
-    LogError,
-    LogReader,
-    Recorder,
-    RunLogger,
-    bench_logging_overhead,
-    encode_json,
-    open_run_log,
-    read_log,
-    recover_log,
-    schema_of,
-)
+from shared.log_reader import LogReader, read_log, recover_log
+from shared.log_schemas import CHANNELS, schema_of
+from shared.recorder import LogError, Recorder, encode_json
+from shared.recorder_bench import bench_logging_overhead
+from shared.run_logger import RunLogger, open_run_log
 from shared.stats import summarize_ms
 
 REPO = Path(__file__).resolve().parents[2]
@@ -498,7 +490,7 @@ def test_recover_log_rewrites_an_indexed_file(walk: tuple[Path, dict], tmp_path:
 
 CHILD = textwrap.dedent("""
     import os, sys, time
-    from shared.recorder import open_run_log
+    from shared.run_logger import open_run_log
     log = open_run_log(sys.argv[1], t0_ns=0)
     fd = os.open(sys.argv[2], os.O_WRONLY | os.O_CREAT, 0o644)
     n, period, t_next = 0, 0.001, time.perf_counter()
@@ -795,7 +787,7 @@ def test_time_based_rotation(tmp_path: Path) -> None:
 
 
 def test_landed_soles_in_the_scene_are_bounded(tmp_path: Path) -> None:
-    from shared.recorder import LANDED_CUBES_MAX
+    from shared.run_logger import LANDED_CUBES_MAX
 
     lg = open_run_log(tmp_path / "many.mcap")
     n = LANDED_CUBES_MAX + 40

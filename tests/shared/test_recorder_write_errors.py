@@ -9,7 +9,7 @@ import threading
 
 import pytest
 
-from shared.recorder import open_run_log
+from shared.run_logger import open_run_log
 
 pytestmark = pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full")
 

@@ -20,7 +20,7 @@ from sim.camera_node import CameraCore, load_camera_config
 from sim.catalog import load_course
 from vision_pc.alignment import FrameAlignment, alignment_from_frame, plan_to_motion, request_to_map
 from vision_pc.core import VisionConfig, VisionCore
-from vision_pc.planner import Footstep, Plan
+from vision_pc.plan_types import Footstep, Plan
 
 SEED = 3
 CONFIG_TOML = None

@@ -14,23 +14,19 @@ from robot.sole import sole_corners
 from sim.course import Block
 from sim.courses import narrow_path
 from vision_pc.grid import SteppableMap, ground_truth_map
-from vision_pc.planner import (
+from vision_pc.plan_types import (
     FAIL_BAD_REQUEST,
     FAIL_EMPTY_MAP,
     FAIL_LOCKED_TARGET,
     FAIL_TIME,
-    FootstepPlanner,
     PlannerConfig,
     PlanRequest,
     SwingState,
-    _strip_margins,
-    footprints,
-    plan_footsteps,
-    prepare_map,
-    warm_up,
 )
+from vision_pc.planner import FootstepPlanner, plan_footsteps, warm_up
 from vision_pc.planner_bench import STANCE, bench_planner, random_stones
 from vision_pc.planner_bench import reference_path as bench_reference_path
+from vision_pc.prepared_map import _strip_margins, footprints, prepare_map
 from vision_pc.reachability import (
     ReachabilityConfig,
     StepLimits,

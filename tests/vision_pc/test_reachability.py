@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from robot.sole import sole_corners
 from shared.config import ConfigError, load
-from vision_pc.planner import PlannerConfig
+from vision_pc.plan_types import PlannerConfig
 from vision_pc.reachability import (
     ReachabilityConfig,
     StepLimits,

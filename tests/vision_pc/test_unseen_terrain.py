@@ -15,16 +15,9 @@ from sim.course import Block
 from vision_pc.core import plan_hint
 from vision_pc.grid import ground_truth_map
 from vision_pc.known_ground import with_soles
-from vision_pc.planner import (
-    Footstep,
-    FootstepPlanner,
-    Plan,
-    PlannerConfig,
-    PlanRequest,
-    SwingState,
-    footprints,
-    prepare_map,
-)
+from vision_pc.plan_types import Footstep, Plan, PlannerConfig, PlanRequest, SwingState
+from vision_pc.planner import FootstepPlanner
+from vision_pc.prepared_map import footprints, prepare_map
 from vision_pc.reachability import ReachabilityConfig, step_violations
 
 
