@@ -14,7 +14,7 @@ A thin shell around `motion_pc.loop.Loop` (the stages live in their own files). 
   sim time after the request;
 - latencies on one clock (link = half the round trip less vision's own time; replan = frame capture →
   applied in the SDB), the summary JSON and the MCAP log;
-- screening of every footstep array before it can reach the SDB (`screen_footsteps`): an answer to a
+- screening of every footstep array before it can reach the SDB (`motion_pc.answer_screen`): an answer to a
   request this process never sent, a request echo that does not match (forged or time-jumped
   stamps), an exact duplicate, an answer older than one already taken (out of order / stale), a
   second answer to one request (unless a re-plan on a newer map), a plan naming no depth frame, and
@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import argparse
 import array
-import collections
 import dataclasses
 import json
 import math
@@ -55,6 +54,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 import robot
+from motion_pc.answer_screen import REJECT_KINDS, AnswerScreen, SentRequest
 from motion_pc.controller import LIFTOFF, SINGLE, STANDING, TOUCHDOWN, Controller, ControllerConfig
 from motion_pc.deadband import snap_to_held
 from motion_pc.loop import Loop, LoopConfig
@@ -144,32 +144,7 @@ def load_motion_config(source: str | None) -> MotionNodeConfig:
     return shared_config.load(MotionNodeConfig, source, section="motion")
 
 
-@dataclass
-class _Request:
-    seq: int
-    sim_time_s: float
-    phase_single: bool
-    liftoffs: int  # lift-offs counted when it was sent
-    stamp_ns: int = 0  # PlanRequest.stamp_ns (motion clock), which the answer must echo
-    answered_by: int | None = None  # FootstepArray.seq of the answer taken
-    answered_frame: tuple[int, float] | None = None  # its (frame_seq, frame sim time), if any
-
-
-# rejection kinds of `MotionNode.screen_footsteps` (summary "footsteps_rejected" keys)
-REJECT_KINDS = (
-    "unknown_request",
-    "echo_mismatch",
-    "duplicate",
-    "out_of_order",
-    "stale",
-    "already_answered",
-    "time_jump",
-    "stale_frame",
-    "no_frame",
-)
-SIM_EPS_S = 1e-6  # [s] sim-time comparisons
 SUPPORT_DZ_M = 0.01  # [m] a top this close to a landed sole's height holds what of it lies on it
-RTT_SLACK_NS = 1_000_000  # [ns] clock-rate / rounding slack of "held longer than the round trip"
 CPU_PEERS = ("vision", "camera")  # the processes whose CPU over the walk the summary gives
 
 
@@ -214,7 +189,8 @@ class MotionNode:
         # bookkeeping
         self.world_seq = 0
         self.req_seq = 0
-        self.requests: dict[int, _Request] = {}
+        max_frame_age_s = cfg.lockstep_reply_timeout_s if self.lockstep else cfg.max_frame_age_s
+        self.screen = AnswerScreen(cfg.max_answer_age_s, max_frame_age_s)
         self.pending: list[
             tuple[float, FootstepArray, int]
         ] = []  # lockstep: (apply at sim t, msg, rx ns)
@@ -252,12 +228,8 @@ class MotionNode:
         self._log_every = (
             max(1, round(1.0 / (cfg.log_state_hz * self.dt))) if cfg.log_state_hz > 0 else 0
         )
-        # screening of footstep arrays (see screen_footsteps)
+        # screening of footstep arrays (motion_pc.answer_screen)
         self.rejected = dict.fromkeys(REJECT_KINDS, 0)
-        self._seen_keys: collections.deque = collections.deque(maxlen=512)
-        self._seen_set: set[tuple[int, int, int]] = set()
-        self._newest_answered = 0  # highest request seq whose answer was taken
-        self._last_frame_sim_s = -math.inf  # frame sim time of the newest plan applied or confirmed
         self._decode_seen = 0
         self.internal_errors = 0
         self.realtime: dict = {}
@@ -379,9 +351,7 @@ class MotionNode:
         self.req_seq += 1
         stamp = time.monotonic_ns()
         sim_t = max(self.world.t_s, 0.0)
-        self.requests[self.req_seq] = _Request(self.req_seq, sim_t, single, self.liftoffs, stamp)
-        for old in [k for k in self.requests if k < self.req_seq - 64]:
-            del self.requests[old]
+        self.screen.sent(SentRequest(self.req_seq, sim_t, single, self.liftoffs, stamp))
         return PlanRequest(
             seq=self.req_seq,
             stamp_ns=stamp,
@@ -448,124 +418,14 @@ class MotionNode:
         return None, 0
 
     # ------------------------------------------------------------------ footsteps in
-    def screen_footsteps(
-        self, msg: FootstepArray, rx_ns: int, awaited: int | None = None
-    ) -> tuple[str, str] | None:
-        """(kind, reason) if `msg` must not reach the SDB, None if it may (it decoded already).
-
-        Checks, first match reported: the request it answers was sent by this process (the last 64
-        are remembered) and its echo (stamp, sim time) matches exactly; it is not an exact
-        duplicate; it is not older than an answer already taken (out of order, or stale when that
-        request is older than `max_answer_age_s` of sim time; lockstep: not the awaited request);
-        the request was not already answered (a re-plan of it on a newer map is taken); a plan
-        with footsteps names its depth frame; its timing is possible (frame sim time not after
-        motion's own, not before the newest applied plan's frame; vision's hold time within the
-        measured round trip; frame age below `max_frame_age_s` in realtime,
-        `lockstep_reply_timeout_s` in lockstep). `stamp_ns` is vision's clock and is never used.
-        """
-        req = self.requests.get(msg.request_seq)
-        if req is None:
-            return "unknown_request", (
-                f"answers request {msg.request_seq}, which this process did not send "
-                f"(newest {self.req_seq}, 64 remembered)"
-            )
-        if (
-            msg.request_stamp_ns != req.stamp_ns
-            or abs(msg.request_sim_time_s - req.sim_time_s) > SIM_EPS_S
-        ):
-            return "echo_mismatch", (
-                f"echo of request {req.seq} does not match: stamp {msg.request_stamp_ns} ns "
-                f"(sent {req.stamp_ns}, {(msg.request_stamp_ns - req.stamp_ns) / 1e9:+.3g} s), "
-                f"sim time {msg.request_sim_time_s:.4f} s (sent {req.sim_time_s:.4f} s)"
-            )
-        key = (msg.seq, msg.request_seq, msg.stamp_ns)
-        if key in self._seen_set:
-            return "duplicate", f"duplicate of array seq {msg.seq} for request {msg.request_seq}"
-        self._seen_set.add(key)
-        if len(self._seen_keys) == self._seen_keys.maxlen:
-            self._seen_set.discard(self._seen_keys[0])
-        self._seen_keys.append(key)
-        age_s = self.world.t_s - req.sim_time_s
-        newest = max(self._newest_answered, awaited or 0)
-        if req.seq < newest:
-            state = "awaited" if awaited == newest else "answered"
-            if age_s > self.cfg.max_answer_age_s + SIM_EPS_S or (
-                req.answered_by is None and awaited is not None
-            ):
-                return "stale", (
-                    f"answers request {req.seq} made {age_s:.3f} s ago (sim) while the newer "
-                    f"request {newest} is {state}"
-                )
-            if req.seq < self._newest_answered:
-                return "out_of_order", (
-                    f"answers request {req.seq} after the answer to the newer request "
-                    f"{self._newest_answered} was taken"
-                )
-        if (
-            req.answered_by is not None
-            and not (
-                msg.frame_seq is not None
-                and req.answered_frame is not None
-                and msg.frame_seq > req.answered_frame[0]
-            )
-        ):  # a second answer is taken only as a re-plan of the request on a newer map (vision does that)
-            return "already_answered", (
-                f"request {req.seq} was already answered by array seq {req.answered_by} "
-                f"and this one is not from a newer map (frame {msg.frame_seq}, "
-                f"answer's {None if req.answered_frame is None else req.answered_frame[0]})"
-            )
-        if age_s > self.cfg.max_answer_age_s + SIM_EPS_S:
-            return (
-                "stale",
-                f"answers request {req.seq} made {age_s:.3f} s ago (sim), over {self.cfg.max_answer_age_s} s",
-            )
-        if msg.frame_seq is None and msg.status != "failed":
-            return (
-                "no_frame",
-                "a plan with footsteps must name the depth frame its map came from (frame_seq is null)",
-            )
-        if msg.frame_seq is not None:
-            if msg.sim_time_s > self.world.t_s + SIM_EPS_S:
-                return "time_jump", (
-                    f"map from sim time {msg.sim_time_s:.4f} s, ahead of the simulation "
-                    f"({self.world.t_s:.4f} s)"
-                )
-            if msg.sim_time_s < self._last_frame_sim_s - SIM_EPS_S:
-                return "time_jump", (
-                    f"frame sim time went backwards: {msg.sim_time_s:.4f} s after a plan "
-                    f"from {self._last_frame_sim_s:.4f} s"
-                )
-        rtt = rx_ns - req.stamp_ns
-        if msg.request_to_publish_ns > rtt + RTT_SLACK_NS + rtt // 100:
-            return "time_jump", (
-                f"vision says it held request {req.seq} for {msg.request_to_publish_ns / 1e6:.1f} ms, "
-                f"longer than the {rtt / 1e6:.1f} ms round trip"
-            )
-        max_age = self.cfg.lockstep_reply_timeout_s if self.lockstep else self.cfg.max_frame_age_s
-        if msg.frame_age_ns is not None and msg.frame_age_ns > max_age * 1e9:
-            return (
-                "stale_frame",
-                f"map from a depth frame {msg.frame_age_ns / 1e9:.3g} s old (limit {max_age} s)",
-            )
-        return None
-
     def take_footsteps(self, msg: FootstepArray, rx_ns: int, awaited: int | None = None) -> bool:
-        """Screen `msg` (see `screen_footsteps`); True if it is taken as the answer to its request.
-        Lockstep passes the `awaited` request seq: only its answer is taken."""
-        verdict = self.screen_footsteps(msg, rx_ns, awaited)
-        if verdict is None and awaited is not None and msg.request_seq != awaited:
-            verdict = (
-                "stale",
-                f"answers request {msg.request_seq} while request {awaited} is awaited",
-            )
+        """Screen `msg` (`motion_pc.answer_screen`); True if it is taken as the answer to its
+        request. Lockstep passes the `awaited` request seq: only its answer is taken."""
+        verdict = self.screen.screen(msg, rx_ns, self.world.t_s, awaited)
         if verdict is not None:
             self._reject(verdict[0], verdict[1], msg)
             return False
-        req = self.requests[msg.request_seq]
-        req.answered_by = msg.seq
-        if msg.frame_seq is not None:
-            req.answered_frame = (msg.frame_seq, msg.sim_time_s)
-        self._newest_answered = max(self._newest_answered, msg.request_seq)
+        self.screen.taken(msg)
         return True
 
     def _reject(self, kind: str, reason: str, msg: FootstepArray) -> None:
@@ -593,7 +453,7 @@ class MotionNode:
     def apply_plan(self, msg: FootstepArray, rx_ns: int) -> None:
         """Footstep array → SDB (validated). Skips footsteps that were landed since the request."""
         c, sdb, lg = self.controller, self.controller.sdb, self.logger
-        req = self.requests.get(msg.request_seq)
+        req = self.screen.requests.get(msg.request_seq)
         self.n_plans += 1
         if msg.mapping_ns is not None:
             self.latency["mapping"].append(msg.mapping_ns / 1e6)
@@ -754,7 +614,7 @@ class MotionNode:
 
     def _note_frame(self, msg: FootstepArray) -> None:
         if msg.frame_seq is not None:
-            self._last_frame_sim_s = max(self._last_frame_sim_s, msg.sim_time_s)
+            self.screen.frame_applied(msg.sim_time_s)
 
     def _truncate(self, why: str) -> None:
         sdb = self.controller.sdb
