@@ -58,9 +58,8 @@ from motion_pc.answer_screen import REJECT_KINDS, AnswerScreen, SentRequest
 from motion_pc.controller import LIFTOFF, SINGLE, STANDING, TOUCHDOWN, Controller, ControllerConfig
 from motion_pc.deadband import snap_to_held
 from motion_pc.loop import Loop, LoopConfig
+from motion_pc.plan_intake import next_liftoff, rows_ahead
 from motion_pc.walk import start_poses
-from robot.side import SIDE_INDEX
-from robot.sole import sole_corners
 from shared import config as shared_config
 from shared.bus import (
     StatusBoard,
@@ -89,6 +88,7 @@ from shared.summary import (
     touchdown_mids,
 )
 from sim.course import Course
+from sim.referee import steps_off_block
 from sim.world import World
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -144,7 +144,6 @@ def load_motion_config(source: str | None) -> MotionNodeConfig:
     return shared_config.load(MotionNodeConfig, source, section="motion")
 
 
-SUPPORT_DZ_M = 0.01  # [m] a top this close to a landed sole's height holds what of it lies on it
 CPU_PEERS = ("vision", "camera")  # the processes whose CPU over the walk the summary gives
 
 
@@ -486,19 +485,17 @@ class MotionNode:
                     )
             return
         single_now = c.gait.phase == SINGLE
-        first_plan = (
-            req.liftoffs if req.phase_single else req.liftoffs + 1
-        )  # lift-off number of footsteps[0]
-        first_now = self.liftoffs if single_now else self.liftoffs + 1
-        skip = first_now - first_plan
-        steps = msg.footsteps[skip:] if skip >= 0 else ()
-        if not steps:
+        n = rows_ahead(
+            msg.footsteps,
+            next_liftoff(req.liftoffs, req.phase_single),
+            next_liftoff(self.liftoffs, single_now),
+            self._rows,
+            self.t_single,
+            self.t_double,
+        )
+        if n == 0:
             return
-        n = min(len(steps), self._rows.shape[0])
         rows = self._rows[:n]
-        for i in range(n):
-            f = steps[i]
-            rows[i] = (SIDE_INDEX[f.side], f.x, f.y, f.z, f.yaw, self.t_single, self.t_double)
         if single_now and sdb.n_steps > 0:
             rows[0, 5:7] = sdb.peek(0)[5:7]  # the swing under way keeps its timing
         planned = rows.copy()  # as vision planned them (each reachable from the one before it)
@@ -990,24 +987,7 @@ class MotionNode:
         """Why the run did not complete, for `stepstone eval`: the kind, the reason, where the feet
         were, which step and phase; the newest planner failure and the landings off their block.
         None when it completed with every landing on a block."""
-        steps = self.loop.steps
-        blocks = self.world.blocks_now()
-
-        def held(s) -> bool:
-            # off its block: the block under its centre does not hold the whole sole and no
-            # other top at the sole's height holds the rest (a sole across two tops that meet
-            # flush at one height, as at the built-in narrow path's ends, stands)
-            if s.block is None:
-                return False
-            if s.edge_margin_m is None or s.edge_margin_m >= 0:
-                return True
-            x, y, z, yaw = s.landed
-            tops = [b for b in blocks if abs(b.top_z - z) <= SUPPORT_DZ_M]
-            return all(
-                any(b.contains_xy(c[None])[0] for b in tops) for c in sole_corners(x, y, yaw)
-            )
-
-        off = [s.index for s in steps if not held(s)]
+        off = steps_off_block(self.loop.steps, self.world.blocks_now())
         if result == "completed" and not off:
             return None
         g = self.controller.gait
