@@ -125,11 +125,7 @@ class MotionNodeConfig:
     max_frame_age_s: float = 1.0  # [s] wall, realtime: a plan from an older depth frame is refused
     rejected_print_first: int = 5  # print the first N rejections of each kind, then every 50th
     rejected_events_max: int = 200  # MCAP events per rejection kind, then every 100th
-    # [s] realtime: busy-wait this long before each tick's deadline (the sleep before it wakes late
-    # by p50 0.05-0.09, p90 0.15 ms here). 0.15 ms instead of 0.4 gives 12 % of a vCPU back: over 10
-    # interleaved pairs of realtime runs on this shared host, per-run link p99 median 5.2 -> 3.9 ms,
-    # replan p99 116 -> 102 ms, overruns 87 -> 74; 0.1 ms measured worse in a busier hour, so the
-    # default stays
+    # [s] realtime: busy-wait before each tick's deadline (docs/architecture.md, "Measured defaults")
     loop_spin_s: float = LoopConfig.spin_s
     controller: ControllerConfig = field(default_factory=ControllerConfig)
 
@@ -204,8 +200,7 @@ class MotionNode:
         # a Control "stop": who asked, then finish the step under way and stand in double support
         self.operator_stop: str | None = None
         self.vision_lost = False
-        # every sample of the run for the summary's percentiles: 8 bytes each (a list of floats
-        # takes 32; at ~35 plans/s that was 2.7 MB of the motion process's growth per 10 minutes)
+        # every sample of the run for the summary's percentiles, 8 bytes each (a float list: 32)
         self.latency: dict[str, array.array] = {
             k: array.array("d") for k in ("mapping", "planning", "link", "replan")
         }

@@ -117,9 +117,8 @@ class BusConfig:
                     "scouting/multicast/enabled", json.dumps(bool(self.multicast_scouting))
                 )
             if no_file:
-                # the urgent priorities' tx queues hold 2 batches by default; with congestion
-                # control DROP, back-to-back footstep arrays were then lost under load (2 of 12
-                # loaded runs; 0 of 12 with 16). A file keeps its own setting.
+                # Zenoh's 2-batch default lost back-to-back footstep arrays under load
+                # (docs/architecture.md, "Measured defaults"); a file keeps its own setting
                 for prio in ("real_time", "interactive_high"):
                     cfg.insert_json5(
                         f"transport/link/tx/queue/size/{prio}", str(URGENT_TX_QUEUE_BATCHES)

@@ -615,9 +615,8 @@ class VisionCore:
         if age_s > self.cfg.live_request_s or remaining < self.planner_cfg.reach.retarget_lock_s:
             self._live = None
             return None
-        # the landing held now is the newest answer's, not the request's: with the request's, the
-        # planner's hysteresis (keep_bonus) pulled a re-plan back to a target motion had already left
-        # (measured: a final step's target flipping 5.8 cm and back within 20 ms of a swing)
+        # the newest answer's landing, not the request's: keep_bonus must not pull a re-plan back to
+        # a target motion already left (docs/architecture.md, "Measured defaults")
         newest = self._newest_landing
         if newest is not None and newest[0] == req.step_index and req.target is not None:
             req = dataclasses.replace(req, target=newest[1])

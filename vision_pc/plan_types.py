@@ -76,7 +76,7 @@ class PlannerConfig:
     # ones are planned again on newer maps)
     first_safety_weight: float = 1.0
     # mid-swing hysteresis
-    # added to the objective of paths that keep the current target (was 0.5)
+    # added to the objective of paths that keep the current target (docs/2026-12-21-moved-stone-landing.md)
     keep_bonus: float = 3.0
     keep_min_safety: float = 0.4  # ... if the current target's own safety score is at least this
     # mid-swing, when no landing is found within `reach` with at least this long to go, plan again
