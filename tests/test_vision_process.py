@@ -53,11 +53,9 @@ from sim.camera_node import (
 from sim.catalog import load_course
 from sim.course import Block, Course
 from vision_pc.alignment import FrameAlignment, alignment_from_frame
-from vision_pc.core import (
+from vision_pc.conversions import (
     MapEntry,
     PlanTimings,
-    VisionConfig,
-    VisionCore,
     depth_u16_to_m,
     failed_plan,
     footstep_array_from_plan,
@@ -66,12 +64,12 @@ from vision_pc.core import (
     mapping_inputs_from_frame,
     plan_request_from_msg,
     planner_seed,
-    target_hidden_by_swing,
-    target_unobserved,
 )
+from vision_pc.core import VisionConfig, VisionCore
 from vision_pc.grid import ground_truth_map
 from vision_pc.plan_types import Footstep as PlanFootstep
 from vision_pc.plan_types import Plan
+from vision_pc.target_trust import target_hidden_by_swing, target_unobserved
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = 3  # an outward 8 cm shift (seed 2's inward shift: see the issue notes)

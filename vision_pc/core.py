@@ -2,11 +2,10 @@
 §IV–V); `vision_pc/node.py` wires it to Zenoh as the README's "Bus: keys and messages" and
 "Two-process behaviour" say.
 
-Two layers, both testable without Zenoh:
-- pure conversions between bus messages and the stages' own types: `mapping_inputs_from_frame`,
-  `plan_request_from_msg`, `footstep_array_from_plan`, `map_summary_from_map`, `planner_seed`;
-- `VisionCore`: the protocol's state machine (newest map, lockstep wait for the frame of
-  `frame_world_seq`, `--no-replan`), messages in, messages out, clock injected.
+`VisionCore` is the protocol's state machine (newest map, lockstep wait for the frame of
+`frame_world_seq`, `--no-replan`): messages in, messages out, clock injected, testable without
+Zenoh. The conversions between bus messages and the stages' own types are `vision_pc/conversions.py`,
+the rules for trusting a landing target the map cannot show `vision_pc/target_trust.py`.
 
 Frames: a request arrives in motion's frame (its SDB, leg odometry); it is planned in the frame of the
 map it uses (VIO) and answered in motion's again, through the torso pose both frames had at that map's
@@ -33,29 +32,33 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot import SOLE_LENGTH_M, SOLE_WIDTH_M
-from robot.geometry import base_pose_of, pose_matrix
-from robot.pinhole import Intrinsics
-from shared import codec, latency
+from shared import latency
 from shared import messages as msgs
 from sim.course import Course
 from vision_pc.alignment import (
-    FrameAlignment,
-    alignment_from_frame,
     plan_to_motion,
     request_to_map,
 )
+from vision_pc.conversions import (
+    MapEntry,
+    PlanTimings,
+    failed_plan,
+    footstep_array_from_plan,
+    map_frame,
+    map_summary_from_map,
+    plan_request_from_msg,
+    planner_seed,
+)
 from vision_pc.grid import SteppableMap, ground_truth_map
 from vision_pc.known_ground import with_soles, with_standing_patch
-from vision_pc.mapping import MappingConfig, build_map
-from vision_pc.plan_types import Plan, PlannerConfig, PlanRequest, SwingState
+from vision_pc.mapping import MappingConfig
+from vision_pc.plan_types import Plan, PlannerConfig, PlanRequest
 from vision_pc.planner import FootstepPlanner
 from vision_pc.planner import warm_up as planner_warm_up
 from vision_pc.remembered_ground import LandingMemory, recall_tracked
+from vision_pc.target_trust import in_image, target_unobserved
 
 PROCESS = "vision"
-DEPTH_SCALE_M = 0.001  # DepthFrame.depth is uint16 millimetres
-TRUST_MARGIN_M = 0.01  # [m] a trusted target's visible part must hold this far beyond its sole
 # [m] the landing stone found this far from where the swing's plans first saw it has moved: its
 # target is tested on the map again, however little of it is in view (the tracking steps 1 cm)
 LANDING_MOVED_M = 0.02
@@ -93,244 +96,6 @@ class VisionConfig:
 # Pure conversions: bus messages <-> stage types
 
 
-def depth_u16_to_m(depth: np.ndarray, scale_m: float = DEPTH_SCALE_M) -> np.ndarray:
-    """uint16 depth counts -> float32 metres (0 stays 0 = no return)."""
-    return np.asarray(depth, dtype=np.float32) * np.float32(scale_m)
-
-
-def intrinsics_from_msg(k: msgs.Intrinsics) -> Intrinsics:
-    return Intrinsics(k.width, k.height, k.fx, k.fy, k.cx, k.cy)
-
-
-def mapping_inputs_from_frame(
-    frame: msgs.DepthFrame,
-) -> tuple[np.ndarray, Intrinsics, np.ndarray, tuple[float, float, float]]:
-    """A DepthFrame as `build_map` inputs: depth [m], intrinsics, 4x4 optical frame in world (VIO)
-    and the base pose (x, y, yaw) of the torso at capture (VIO): the map frame (paper §IV)."""
-    depth = depth_u16_to_m(frame.depth)
-    T_world_cam = pose_matrix(frame.camera.pos, frame.camera.quat)
-    base = base_pose_of(pose_matrix(frame.base.pos, frame.base.quat))
-    return depth, intrinsics_from_msg(frame.intrinsics), T_world_cam, base
-
-
-def planner_seed(run_seed: int, request_seq: int) -> int:
-    """The planner's seed for one request: a hash of (run seed, request seq), >= 0."""
-    ss = np.random.SeedSequence([int(run_seed) & 0xFFFFFFFFFFFFFFFF, int(request_seq)])
-    return int(ss.generate_state(1, np.uint64)[0] & np.uint64(2**63 - 1))
-
-
-def plan_request_from_msg(
-    msg: msgs.PlanRequest, *, seed: int = 0, default_goal: tuple[float, float] | None = None
-) -> PlanRequest:
-    """A bus PlanRequest as the planner's request (paper §III gait event -> Alg. 1 input).
-
-    The stance foot is the tree's root. In single support with a landing target the swing is
-    passed on (first footstep = that swing's landing; `swing_pos` missing: the target's xy).
-    The goal is the request's, else `default_goal` (the course's). `seed` is the planner seed.
-    """
-    st = msg.stance
-    swing = None
-    if msg.phase == "single" and msg.swing_side is not None and msg.target is not None:
-        t = msg.target
-        xy = (msg.swing_pos[0], msg.swing_pos[1]) if msg.swing_pos is not None else (t.x, t.y)
-        swing = SwingState(msg.swing_side, xy, (t.x, t.y, t.z, t.yaw), msg.swing_remaining_s)
-    goal = (msg.goal.x, msg.goal.y) if msg.goal is not None else default_goal
-    return PlanRequest(st.side, (st.x, st.y, st.z, st.yaw), swing, goal, seed)
-
-
-@dataclass(frozen=True)
-class MapEntry:
-    """A built map and where it came from (stamps: monotonic ns of the Vision PC host)."""
-
-    grid: SteppableMap
-    frame_seq: int
-    world_seq: int | None
-    sim_time_s: float
-    capture_ns: int  # DepthFrame.stamp_ns (camera clock = this host's)
-    mapping_ns: int  # compute of the map
-    ready_ns: int  # when the map was done
-    valid_pixels: int
-    T_world_cam: np.ndarray | None = None  # optical frame in world at capture (VIO)
-    intrinsics: Intrinsics | None = None
-    align: FrameAlignment = field(default_factory=FrameAlignment)  # map -> motion's frame
-
-
-@dataclass(frozen=True)
-class PlanTimings:
-    """Stamps of one answer (vision clock, monotonic ns) and the map it used (None: no map)."""
-
-    received_ns: int  # request receipt
-    publish_ns: int
-    planning_ns: int
-    map: MapEntry | None = None
-
-
-def failed_plan(reason: str) -> Plan:
-    """A Plan that carries only why there is none."""
-    return Plan((), (), 0, 0.0, reason=reason)
-
-
-def footstep_array_from_plan(
-    plan: Plan,
-    request: msgs.PlanRequest,
-    timings: PlanTimings,
-    *,
-    seq: int,
-    max_footsteps: int = 4,
-    clock_domain: str = "",
-) -> msgs.FootstepArray:
-    """The bus answer to `request`: the plan's footsteps (paper Alg. 1 output) with the request echo
-    and the vision-clock durations of INTERFACES.md §3 (all clamped at 0).
-
-    status: "ok" (max_footsteps found), "partial" (fewer, still a valid path), "failed" (none;
-    `reason` says why, the footstep list is empty). `clock_domain`: the clock of the stamps
-    (`messages.clock_domain()`; "" when they are not time.monotonic_ns).
-    """
-    m = timings.map
-    steps: tuple[msgs.Footstep, ...] = ()
-    safety: tuple[float, ...] = ()
-    if plan.found and plan.footsteps:
-        steps = tuple(
-            msgs.Footstep(side=f.side, x=f.x, y=f.y, z=f.z, yaw=f.yaw) for f in plan.footsteps
-        )[: msgs.MAX_FOOTSTEPS]
-        safety = tuple(float(s) for s in plan.safety)[: len(steps)]
-        if len(steps) >= max_footsteps:
-            status, reason = "ok", ""
-        else:
-            status, reason = "partial", f"{len(steps)} of {max_footsteps} footsteps"
-    else:
-        status, reason = "failed", plan.reason or "no plan"
-    score = float(plan.objective) if steps and math.isfinite(plan.objective) else 0.0
-    pub = timings.publish_ns
-    return msgs.FootstepArray(
-        seq=seq,
-        stamp_ns=pub,
-        sim_time_s=m.sim_time_s if m is not None else 0.0,
-        request_seq=request.seq,
-        request_stamp_ns=request.stamp_ns,
-        request_sim_time_s=request.sim_time_s,
-        frame_seq=m.frame_seq if m is not None else None,
-        request_to_publish_ns=max(0, pub - timings.received_ns),
-        planning_ns=max(0, timings.planning_ns),
-        mapping_ns=max(0, m.mapping_ns) if m is not None else None,
-        capture_to_map_ns=max(0, m.ready_ns - m.capture_ns) if m is not None else None,
-        frame_age_ns=max(0, pub - m.capture_ns) if m is not None else None,
-        footsteps=steps,
-        safety=safety,
-        score=score,
-        samples=max(0, int(plan.samples)),
-        status=status,
-        reason=reason[: codec.MAX_TEXT_LEN],
-        clock_domain=clock_domain,
-        target_invalid=bool(steps) and plan.target_valid is False,
-    )
-
-
-def _unit(v: tuple[float, float, float]) -> tuple[float, float, float]:
-    n = math.sqrt(sum(x * x for x in v))
-    if not (n > 0 and math.isfinite(n)):
-        return (0.0, 0.0, 1.0)
-    return (v[0] / n, v[1] / n, v[2] / n)
-
-
-def world_height_grid(
-    grid: SteppableMap, resolution_m: float, max_cells: int = 512
-) -> tuple[np.ndarray, tuple[float, float]] | None:
-    """The map's heights resampled on a world-aligned grid (MapSummary.grid_z convention: cell
-    (i, j) centred at origin + ((i + 0.5) r, (j + 0.5) r), NaN = not steppable); None if empty."""
-    if grid.region.size == 0 or resolution_m <= 0:
-        return None
-    ny, nx = grid.region.shape
-    r0 = grid.resolution_m
-    cx = np.array([grid.x_min_m, grid.x_min_m + nx * r0])
-    cy = np.array([grid.y_min_m, grid.y_min_m + ny * r0])
-    corners = grid.map_to_world(np.stack(np.meshgrid(cx, cy), -1).reshape(-1, 2))
-    lo, hi = corners.min(0), corners.max(0)
-    n_x = min(max(int(math.ceil((hi[0] - lo[0]) / resolution_m)), 1), max_cells)
-    n_y = min(max(int(math.ceil((hi[1] - lo[1]) / resolution_m)), 1), max_cells)
-    xs = lo[0] + (np.arange(n_x) + 0.5) * resolution_m
-    ys = lo[1] + (np.arange(n_y) + 0.5) * resolution_m
-    xy = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1)
-    z = grid.height_at(xy).astype(np.float32)
-    return z, (float(lo[0]), float(lo[1]))
-
-
-def map_summary_from_map(
-    entry: MapEntry, *, seq: int, publish_ns: int, grid_resolution_m: float = 0.0
-) -> msgs.MapSummary:
-    """What mapping made of one frame (paper §IV) for the recorder: regions (plane height and
-    normal, convex outline, area), stage timings, and optionally a coarse world-aligned height grid.
-
-    `points` is the number of valid depth pixels of the frame (the mapping stage does not report
-    how many of them survived its region-of-interest crop)."""
-    g = entry.grid
-    res2 = g.resolution_m**2
-    regions = []
-    for r in g.regions[: msgs.MAX_REGIONS]:
-        outline = np.asarray(r.outline_xy, dtype=np.float64).reshape(-1, 2)
-        if len(outline) < 3 or not np.isfinite(outline).all() or not math.isfinite(r.height_m):
-            continue
-        regions.append(
-            msgs.Region(
-                id=int(r.id),
-                height_m=float(r.height_m),
-                normal=_unit(tuple(float(v) for v in r.normal)),  # type: ignore[arg-type]
-                outline=outline[: msgs.MAX_POLYGON_VERTICES],
-                area_m2=float(r.n_cells * res2),
-            )
-        )
-    stage_ns = {
-        str(k)[: codec.MAX_NAME_LEN]: max(0, int(round(v * 1e6)))
-        for k, v in g.timings_ms.items()
-        if k != "total" and math.isfinite(v)
-    }
-    hz = world_height_grid(g, grid_resolution_m) if grid_resolution_m > 0 else None
-    return msgs.MapSummary(
-        seq=seq,
-        stamp_ns=publish_ns,
-        sim_time_s=entry.sim_time_s,
-        frame_seq=entry.frame_seq,
-        capture_stamp_ns=entry.capture_ns,
-        mapping_ns=max(0, entry.mapping_ns),
-        stage_ns=dict(list(stage_ns.items())[:32]),
-        points=entry.valid_pixels,
-        regions=tuple(regions),
-        grid_z=hz[0] if hz is not None else None,
-        grid_origin_xy=hz[1] if hz is not None else (0.0, 0.0),
-        grid_resolution_m=grid_resolution_m if hz is not None else 0.0,
-    )
-
-
-def map_frame(frame: msgs.DepthFrame, cfg: MappingConfig, clock: Callable[[], int]) -> MapEntry:
-    """Build the map of one DepthFrame (paper §IV) and stamp it."""
-    t0 = clock()
-    depth, k, T_world_cam, base = mapping_inputs_from_frame(frame)
-    grid = build_map(depth, k, T_world_cam, base, cfg, frame_seq=frame.seq, stamp_ns=frame.stamp_ns)
-    ready = clock()
-    dump_dir = os.environ.get("STEPSTONE_DUMP_FAILED")
-    if dump_dir:  # README "Development": mapping inputs for offline reproduction
-        os.makedirs(dump_dir, exist_ok=True)
-        with open(f"{dump_dir}/frame-{frame.seq}.pkl", "wb") as fh:
-            pickle.dump((depth, k, T_world_cam, base), fh)
-    total = grid.timings_ms.get("total")
-    mapping_ns = (
-        int(round(total * 1e6)) if total is not None and math.isfinite(total) else ready - t0
-    )
-    return MapEntry(
-        grid,
-        frame.seq,
-        frame.world_seq,
-        frame.sim_time_s,
-        frame.stamp_ns,
-        mapping_ns,
-        ready,
-        int(np.count_nonzero(frame.depth)),
-        T_world_cam,
-        k,
-        alignment_from_frame(frame),
-    )
-
-
 def plan_hint(last: Plan | None, req: PlanRequest, near_m: float = 0.05) -> PlanRequest:
     """`req` with what the previous plan `last` (map frame) says about it: the footsteps that
     should follow its first one (in single support, the ones after the footstep the swing is
@@ -359,130 +124,6 @@ def plan_hint(last: Plan | None, req: PlanRequest, near_m: float = 0.05) -> Plan
         elif steps[0].side != req.stance_side:
             out = tuple(steps)
     return dataclasses.replace(req, hint=tuple((f.side, f.x, f.y, f.z, f.yaw) for f in out))
-
-
-def _sole_points(
-    x: float,
-    y: float,
-    z: float,
-    yaw: float,
-    nx: int = 7,
-    ny: int = 4,
-    sole: tuple[float, float] = (SOLE_LENGTH_M, SOLE_WIDTH_M),
-) -> np.ndarray:
-    """(nx * ny, 3) points spread over a sole's rectangle (edges included), world frame."""
-    u = np.linspace(-sole[0] / 2, sole[0] / 2, nx)
-    v = np.linspace(-sole[1] / 2, sole[1] / 2, ny)
-    uu, vv = (a.ravel() for a in np.meshgrid(u, v))
-    c, s_ = math.cos(yaw), math.sin(yaw)
-    return np.stack([x + c * uu - s_ * vv, y + s_ * uu + c * vv, np.full(uu.shape, z)], -1)
-
-
-def _hidden_by_foot(
-    entry: MapEntry,
-    pts: np.ndarray,
-    yaw: float,
-    swing_pos: tuple[float, float, float],
-    foot_half_m: tuple[float, float, float],
-) -> np.ndarray:
-    """Which of `pts` the swing foot (a box at `swing_pos`, turned by `yaw`) hides from the camera."""
-    sx, sy, sz = (float(v) for v in swing_pos)
-    cam = entry.T_world_cam[:3, 3]
-    # the segment camera -> point in the foot box's frame (axes along the target's yaw)
-    c, s_ = math.cos(yaw), math.sin(yaw)
-    rot = np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]])
-    hx, hy, hz = foot_half_m
-    centre = np.array([sx, sy, sz + hz])
-    o = rot @ (cam - centre)
-    d = (pts - cam) @ rot.T
-    half = np.array([hx, hy, hz])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t0 = (-half - o) / d
-        t1 = (half - o) / d
-    lo = np.nanmax(np.minimum(t0, t1), axis=1)
-    hi = np.nanmin(np.maximum(t0, t1), axis=1)
-    return (lo <= hi) & (hi > 0.0) & (lo < 0.98)
-
-
-def _in_image(entry: MapEntry, pts: np.ndarray, margin_px: float) -> np.ndarray:
-    """Which of `pts` project into the map's image at least `margin_px` inside its border."""
-    R, t = entry.T_world_cam[:3, :3], entry.T_world_cam[:3, 3]
-    pc = (pts - t) @ R  # world -> optical frame (x right, y down, z forward)
-    k = entry.intrinsics
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = k.fx * pc[:, 0] / pc[:, 2] + k.cx
-        v = k.fy * pc[:, 1] / pc[:, 2] + k.cy
-    return (
-        (pc[:, 2] > 0.05)
-        & (u >= margin_px)
-        & (u <= k.width - 1 - margin_px)
-        & (v >= margin_px)
-        & (v <= k.height - 1 - margin_px)
-    )
-
-
-def _visible_part_holds(entry: MapEntry, pts: np.ndarray, z: float) -> bool:
-    """Every one of `pts` (seen by the camera) lies on one steppable region at height `z`."""
-    if len(pts) == 0:
-        return True
-    rid, h, _ = entry.grid.query(pts[:, :2])
-    return bool((rid >= 0).all() and (rid == rid[0]).all() and np.all(np.abs(h - z) < 0.03))
-
-
-def target_hidden_by_swing(
-    entry: MapEntry,
-    target: tuple[float, float, float, float],
-    swing_pos: tuple[float, float, float],
-    *,
-    foot_half_m: tuple[float, float, float] = (0.15, 0.10, 0.08),
-) -> bool:
-    """Whether the landing target fails on this map only where the swing foot hides it.
-
-    Late in a swing the foot passes between the head camera and the ground it is about to land on,
-    so the map has a hole exactly at the target: *unobserved*, not unsafe (like a target out of
-    view). Re-targeting because of it sends the foot elsewhere at the worst moment (measured on
-    narrow-path: 13 cm moves at 65 % of the swing, then falls). Points over the target's sole are
-    tested for a line of sight from the camera through a box around the swing foot (turned like the
-    target, grown for the ankle and the mapping's edge erosion); True when some are hidden and every
-    visible one still lies on one steppable region at the target's height. A stone that really moved
-    leaves visible points off it, so its target is not trusted.
-    """
-    if entry.T_world_cam is None or entry.intrinsics is None:
-        return False
-    x, y, z, yaw = (float(v) for v in target)
-    pts = _sole_points(x, y, z, yaw)
-    hidden = _hidden_by_foot(entry, pts, yaw, swing_pos, foot_half_m)
-    return bool(hidden.any()) and _visible_part_holds(entry, pts[~hidden], z)
-
-
-def target_unobserved(
-    entry: MapEntry,
-    target: tuple[float, float, float, float],
-    swing_pos: tuple[float, float, float] | None,
-    *,
-    border_px: float = 6.0,
-    foot_half_m: tuple[float, float, float] = (0.15, 0.10, 0.08),
-) -> bool:
-    """Whether the planner should trust the landing target rather than this map: part of its sole
-    is unobserved (outside the image, or within `border_px` of its border where the raster thins,
-    or hidden by the swing foot) and every part the camera does see still lies on one steppable
-    region at the target's height. Trust the hidden, believe the visible: a stone that moved while
-    the target was leaving the view (late in a swing the camera loses the ground just ahead of the
-    torso) shows its shifted edge on the part still in view, and is not trusted."""
-    if entry.T_world_cam is None or entry.intrinsics is None:
-        return False
-    x, y, z, yaw = (float(v) for v in target)
-    # the sole a margin larger: a visible part at the stone's very edge already shows it moved
-    sole = (SOLE_LENGTH_M + 2 * TRUST_MARGIN_M, SOLE_WIDTH_M + 2 * TRUST_MARGIN_M)
-    pts = _sole_points(x, y, z, yaw, nx=9, ny=5, sole=sole)
-    unseen = ~_in_image(entry, pts, border_px)
-    if swing_pos is not None:
-        unseen |= _hidden_by_foot(entry, pts, yaw, swing_pos, foot_half_m)
-    return bool(unseen.any()) and _visible_part_holds(entry, pts[~unseen], z)
-
-
-# ---------------------------------------------------------------------------------------------
-# The protocol's state machine, without the bus
 
 
 @dataclass
@@ -728,7 +369,7 @@ class VisionCore:
         if entry.T_world_cam is not None and entry.intrinsics is not None:
 
             def in_view(pts: np.ndarray) -> np.ndarray:
-                return _in_image(entry, pts, RECALL_BORDER_PX)
+                return in_image(entry, pts, RECALL_BORDER_PX)
 
         else:  # no camera pose: nothing is known to be in view
 

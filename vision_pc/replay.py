@@ -55,7 +55,8 @@ from sim.camera import CameraConfig
 from sim.catalog import load_course
 from sim.course import CourseError, parse_course
 from vision_pc.alignment import FrameAlignment, base4_of
-from vision_pc.core import VisionConfig, depth_u16_to_m, planner_seed
+from vision_pc.conversions import depth_u16_to_m, planner_seed
+from vision_pc.core import VisionConfig
 from vision_pc.grid import SteppableMap
 from vision_pc.mapping import build_map
 from vision_pc.plan_types import PlanRequest
