@@ -57,6 +57,7 @@ import robot
 from motion_pc.answer_screen import REJECT_KINDS, AnswerScreen, SentRequest
 from motion_pc.controller import LIFTOFF, SINGLE, STANDING, TOUCHDOWN, Controller, ControllerConfig
 from motion_pc.deadband import snap_to_held
+from motion_pc.log_relay import LogRelay
 from motion_pc.loop import Loop, LoopConfig
 from motion_pc.plan_intake import next_liftoff, rows_ahead
 from motion_pc.walk import start_poses
@@ -165,7 +166,6 @@ class MotionNode:
         self.depth_in = None
         if logger and ns.log_depth and not self.lockstep:
             self.depth_in = topic_mailbox(session, keys, "depth_frame")
-        self._n_depth = 0
         left, right = start_poses(course)
         self.world = World(course)
         self.controller = Controller(cfg.controller, left, right)
@@ -214,14 +214,11 @@ class MotionNode:
         self.midswing_replans = 0
         self._unanswered = False
         self.halted = False  # a safety stop is in progress: plans wait until the robot stands
-        self._logged_steps = 0
-        self._block_seen: dict[str, tuple] = {}
         self._t_status = 0.0
         self._t_progress = time.monotonic()
         self._rows = np.zeros((16, 7))
-        self._log_every = (
-            max(1, round(1.0 / (cfg.log_state_hz * self.dt))) if cfg.log_state_hz > 0 else 0
-        )
+        log_every = max(1, round(1.0 / (cfg.log_state_hz * self.dt))) if cfg.log_state_hz > 0 else 0
+        self.relay = LogRelay(logger, log_every, ns.log_depth) if logger else None
         # screening of footstep arrays (motion_pc.answer_screen)
         self.rejected = dict.fromkeys(REJECT_KINDS, 0)
         self._decode_seen = 0
@@ -686,44 +683,17 @@ class MotionNode:
                 self._truncate("no fresh plan")
 
     def post_tick(self, lp: Loop) -> None:
-        c, t, lg = self.controller, self.world.t_s, self.logger
+        c, t = self.controller, self.world.t_s
         if not self.lockstep and lp.ticks % self.cfg.world_state_every_ticks == 0:
             self.pub_world.put(self.world_state_msg())
         if c.gait.phase == STANDING and c.sdb.n_steps == 0:
             if self.standing_since_s is None:
                 self.standing_since_s = t
-        if lg:
-            st = lp.stats
-            if st.n:
-                i = st.n - 1
-                lg.log_tick(
-                    t,
-                    float(st.period_ms[i]),
-                    float(st.compute_ms[i]),
-                    float(st.slack_ms[i]),
-                    bool(st.compute_ms[i] > 2.0),
-                    lp.ticks,
-                )
-            if self._log_every and lp.ticks % self._log_every == 0:
-                e = c.estimator
-                lg.log_state(
-                    t,
-                    com_ref=c.com_ref.tolist(),
-                    com=e.com.tolist(),
-                    zmp_ref=c.zref.zmp[0].tolist(),
-                    zmp=e.zmp.tolist(),
-                    cp_ref=c.preview.com.tolist(),
-                    cp=e.cp.tolist(),
-                    swing_ref=c.feet_ref[c.gait.swing_side, :3].tolist()
-                    if c.gait.phase == SINGLE
-                    else [0.0, 0.0, 0.0],
-                    phase=int(c.gait.phase),
-                    q=self.loop.obs.q.tolist() if hasattr(self.loop.obs, "q") else [],
-                    q_ref=c.q_cmd.tolist(),
-                )
-            self.post_tick_steps()
-        if lg and lp.ticks % 25 == 0:
-            self._record_vision_side(lg)
+        if self.relay is not None:
+            self.relay.tick(lp, c, self.loop.obs, t)
+            self.relay.landed(self.loop.steps, self.world.blocks_now)
+            if lp.ticks % 25 == 0:
+                self.relay.vision_side(self.maps_in, self.depth_in)
         now = time.monotonic()
         if now - self._t_status >= self.cfg.status_period_s:
             self._t_status = now
@@ -744,54 +714,6 @@ class MotionNode:
                 f"(refused {self.n_refused}, failed {self.n_failed_plans})  mid-swing replans {self.midswing_replans}",
                 flush=True,
             )
-
-    def _record_vision_side(self, lg) -> None:
-        """Newest map summary (and every `--log-depth`-th depth frame) into the log; 20 Hz at most."""
-        if self.maps_in is not None:
-            ms, _ = self.maps_in.take()
-            if ms is not None:
-                lg.log_map_summary(
-                    ms.frame_seq,
-                    {k: v / 1e6 for k, v in ms.stage_ns.items()},
-                    ms.regions,
-                    ms.sim_time_s,
-                )
-                if ms.grid_z is not None:
-                    lg.log_grid(ms.grid_z, ms.grid_origin_xy, ms.grid_resolution_m, ms.sim_time_s)
-        if self.depth_in is not None:
-            fr, _ = self.depth_in.take()
-            if fr is not None:
-                self._n_depth += 1
-                if self._n_depth % max(1, self.ns.log_depth) == 0:
-                    k = fr.intrinsics
-                    lg.log_depth(
-                        np.asarray(fr.depth, np.float32) * 1e-3,
-                        frame_seq=fr.seq,
-                        intrinsics=(k.fx, k.fy, k.cx, k.cy),
-                        camera_pos=fr.camera.pos,
-                        camera_quat_wxyz=fr.camera.quat,
-                        sim_time_s=fr.sim_time_s,
-                        odom_base_pos=fr.odom_base.pos if fr.odom_base else None,
-                        odom_base_quat_wxyz=fr.odom_base.quat if fr.odom_base else None,
-                    )
-
-    def post_tick_steps(self) -> None:
-        """Log every newly landed step, and blocks that moved since the last look."""
-        lg, steps = self.logger, self.loop.steps
-        if lg is None or self._logged_steps >= len(steps):
-            return
-        while self._logged_steps < len(steps):
-            s = steps[self._logged_steps]
-            rec = s.to_json()
-            rec["landing_error_m"] = round(
-                math.hypot(s.landed[0] - s.target[0], s.landed[1] - s.target[1]), 4
-            )
-            lg.log_step_landed(rec, s.t_s)
-            self._logged_steps += 1
-        for b in self.world.blocks_now():
-            if b.movable and self._block_seen.get(b.id, b.center) != b.center:
-                lg.log_block_moved(b.id, list(b.center), b.yaw)
-            self._block_seen[b.id] = b.center
 
     def done(self, lp: Loop) -> bool:
         if self.stop_requested:
@@ -923,7 +845,8 @@ class MotionNode:
                     bool(st.compute_ms[i] > 2.0),
                     lp.ticks,
                 )
-            self.post_tick_steps()
+            if self.relay is not None:
+                self.relay.landed(self.loop.steps, self.world.blocks_now)
             if result == "fell":
                 self.logger.log_event("fall", self.world.fall_reason or "", level="error")
             else:

@@ -1,0 +1,105 @@
+"""What the motion process writes into the run's MCAP log beside the 500 Hz loop: each tick's
+timing, the controller's state at `log_state_hz`, every landed step and every block that moved, and
+what the vision side published (map summaries, every `--log-depth`-th depth frame)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from motion_pc.controller import SINGLE
+
+
+class LogRelay:
+    """Feeds `logger` (a `shared.run_logger.RunLogger`) from the loop's hooks; allocation-light,
+    the logger's own thread does the encoding."""
+
+    def __init__(self, logger, log_state_every_ticks: int, depth_every: int):
+        self.logger = logger
+        self.log_every = log_state_every_ticks  # 0: no /robot/state
+        self.depth_every = max(1, depth_every)
+        self._logged_steps = 0
+        self._block_seen: dict[str, tuple] = {}
+        self._n_depth = 0
+
+    def tick(self, lp, c, obs, t: float) -> None:
+        """The tick just done (/loop) and, every `log_every` ticks, the controller's state."""
+        lg, st = self.logger, lp.stats
+        if st.n:
+            i = st.n - 1
+            lg.log_tick(
+                t,
+                float(st.period_ms[i]),
+                float(st.compute_ms[i]),
+                float(st.slack_ms[i]),
+                bool(st.compute_ms[i] > 2.0),
+                lp.ticks,
+            )
+        if self.log_every and lp.ticks % self.log_every == 0:
+            e = c.estimator
+            lg.log_state(
+                t,
+                com_ref=c.com_ref.tolist(),
+                com=e.com.tolist(),
+                zmp_ref=c.zref.zmp[0].tolist(),
+                zmp=e.zmp.tolist(),
+                cp_ref=c.preview.com.tolist(),
+                cp=e.cp.tolist(),
+                swing_ref=c.feet_ref[c.gait.swing_side, :3].tolist()
+                if c.gait.phase == SINGLE
+                else [0.0, 0.0, 0.0],
+                phase=int(c.gait.phase),
+                q=obs.q.tolist() if hasattr(obs, "q") else [],
+                q_ref=c.q_cmd.tolist(),
+            )
+
+    def landed(self, steps: Sequence, blocks_now: Callable[[], Sequence]) -> None:
+        """Every newly landed step, and the blocks that moved since the last landing."""
+        lg = self.logger
+        if self._logged_steps >= len(steps):
+            return
+        while self._logged_steps < len(steps):
+            s = steps[self._logged_steps]
+            rec = s.to_json()
+            rec["landing_error_m"] = round(
+                math.hypot(s.landed[0] - s.target[0], s.landed[1] - s.target[1]), 4
+            )
+            lg.log_step_landed(rec, s.t_s)
+            self._logged_steps += 1
+        for b in blocks_now():
+            if b.movable and self._block_seen.get(b.id, b.center) != b.center:
+                lg.log_block_moved(b.id, list(b.center), b.yaw)
+            self._block_seen[b.id] = b.center
+
+    def vision_side(self, maps_in, depth_in) -> None:
+        """The newest map summary (and every `depth_every`-th depth frame) from the mailboxes."""
+        lg = self.logger
+        if maps_in is not None:
+            ms, _ = maps_in.take()
+            if ms is not None:
+                lg.log_map_summary(
+                    ms.frame_seq,
+                    {k: v / 1e6 for k, v in ms.stage_ns.items()},
+                    ms.regions,
+                    ms.sim_time_s,
+                )
+                if ms.grid_z is not None:
+                    lg.log_grid(ms.grid_z, ms.grid_origin_xy, ms.grid_resolution_m, ms.sim_time_s)
+        if depth_in is not None:
+            fr, _ = depth_in.take()
+            if fr is not None:
+                self._n_depth += 1
+                if self._n_depth % self.depth_every == 0:
+                    k = fr.intrinsics
+                    lg.log_depth(
+                        np.asarray(fr.depth, np.float32) * 1e-3,
+                        frame_seq=fr.seq,
+                        intrinsics=(k.fx, k.fy, k.cx, k.cy),
+                        camera_pos=fr.camera.pos,
+                        camera_quat_wxyz=fr.camera.quat,
+                        sim_time_s=fr.sim_time_s,
+                        odom_base_pos=fr.odom_base.pos if fr.odom_base else None,
+                        odom_base_quat_wxyz=fr.odom_base.quat if fr.odom_base else None,
+                    )
