@@ -9,7 +9,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from motion_pc.controller import SINGLE
+from motion_pc.zmp_reference import SINGLE
 
 
 class LogRelay:
@@ -24,12 +24,12 @@ class LogRelay:
         self._block_seen: dict[str, tuple] = {}
         self._n_depth = 0
 
-    def tick(self, lp, c, obs, t: float) -> None:
-        """The tick just done (/loop) and, every `log_every` ticks, the controller's state."""
-        lg, st = self.logger, lp.stats
+    def tick_timing(self, lp, t: float) -> None:
+        """The newest tick's period, compute and slack (/loop)."""
+        st = lp.stats
         if st.n:
             i = st.n - 1
-            lg.log_tick(
+            self.logger.log_tick(
                 t,
                 float(st.period_ms[i]),
                 float(st.compute_ms[i]),
@@ -37,6 +37,11 @@ class LogRelay:
                 bool(st.compute_ms[i] > 2.0),
                 lp.ticks,
             )
+
+    def tick(self, lp, c, obs, t: float) -> None:
+        """The tick just done (/loop) and, every `log_every` ticks, the controller's state."""
+        lg = self.logger
+        self.tick_timing(lp, t)
         if self.log_every and lp.ticks % self.log_every == 0:
             e = c.estimator
             lg.log_state(

@@ -60,6 +60,7 @@ from motion_pc.deadband import snap_to_held
 from motion_pc.log_relay import LogRelay
 from motion_pc.loop import Loop, LoopConfig
 from motion_pc.plan_intake import next_liftoff, rows_ahead
+from motion_pc.run_failure import failure_record
 from motion_pc.walk import start_poses
 from shared import config as shared_config
 from shared.bus import (
@@ -835,17 +836,8 @@ class MotionNode:
             result = "completed" if self.goal_reached else "stopped"
         st = lp.stats
         if self.logger:
-            if st.n:  # post_tick logs the tick before it; the last one is logged here
-                i = st.n - 1
-                self.logger.log_tick(
-                    self.world.t_s,
-                    float(st.period_ms[i]),
-                    float(st.compute_ms[i]),
-                    float(st.slack_ms[i]),
-                    bool(st.compute_ms[i] > 2.0),
-                    lp.ticks,
-                )
-            if self.relay is not None:
+            if self.relay is not None:  # post_tick logs the tick before it; the last one here
+                self.relay.tick_timing(lp, self.world.t_s)
                 self.relay.landed(self.loop.steps, self.world.blocks_now)
             if result == "fell":
                 self.logger.log_event("fall", self.world.fall_reason or "", level="error")
@@ -905,24 +897,19 @@ class MotionNode:
         """Why the run did not complete, for `stepstone eval`: the kind, the reason, where the feet
         were, which step and phase; the newest planner failure and the landings off their block.
         None when it completed with every landing on a block."""
-        off = steps_off_block(self.loop.steps, self.world.blocks_now())
-        if result == "completed" and not off:
-            return None
         g = self.controller.gait
-        phase = {STANDING: "standing", SINGLE: "single"}.get(g.phase, "double")
-        mid = self._feet_mid()
-        reason = {"fell": self.world.fall_reason, "stopped": self.stop_reason}.get(result)
-        return {
-            "kind": result if result != "completed" else "off_block",
-            "reason": reason or ("time limit" if result == "timeout" else None),
-            "sim_time_s": round(self.world.t_s, 3),
-            "feet_mid_xy": [round(mid[0], 3), round(mid[1], 3)],
-            "step": self.liftoffs,
-            "phase": phase,
-            "swing_side": robot.SIDES[g.swing_side] if g.phase == SINGLE else None,
-            "last_plan_failure": self.last_plan_failure,
-            "steps_off_block": off,
-        }
+        return failure_record(
+            result,
+            steps_off_block(self.loop.steps, self.world.blocks_now()),
+            fall_reason=self.world.fall_reason,
+            stop_reason=self.stop_reason,
+            sim_time_s=self.world.t_s,
+            feet_mid_xy=self._feet_mid(),
+            liftoffs=self.liftoffs,
+            phase=g.phase,
+            swing_side=g.swing_side,
+            last_plan_failure=self.last_plan_failure,
+        )
 
 
 class _TolerantStream:
