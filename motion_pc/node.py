@@ -53,12 +53,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-import robot
 from motion_pc.answer_screen import REJECT_KINDS, AnswerScreen, SentRequest
 from motion_pc.controller import LIFTOFF, SINGLE, STANDING, TOUCHDOWN, Controller, ControllerConfig
 from motion_pc.deadband import snap_to_held
 from motion_pc.log_relay import LogRelay
 from motion_pc.loop import Loop, LoopConfig
+from motion_pc.outgoing import odom_torso_pose, plan_request_message, world_state_message
 from motion_pc.plan_intake import next_liftoff, rows_ahead
 from motion_pc.run_failure import failure_record
 from motion_pc.walk import start_poses
@@ -71,12 +71,9 @@ from shared.bus import (
 from shared.cpu_usage import cpu_section, process_cpu_s
 from shared.latency import clock_domain, link_half_rtt_ns, link_one_way_ns, replan_latency_ns
 from shared.messages import (
-    BlockPose,
-    Footstep,
     FootstepArray,
     Goal,
     PlanRequest,
-    Pose,
     Status,
     WorldState,
 )
@@ -241,130 +238,29 @@ class MotionNode:
         )
 
     def world_state_msg(self) -> WorldState:
-        ws = self.world.world_state()
-        c = self.controller
         self.world_seq += 1
-
-        def pose(p4) -> Pose:
-            return Pose(
-                pos=(p4[0], p4[1], p4[2]), quat=(math.cos(p4[3] / 2), 0.0, 0.0, math.sin(p4[3] / 2))
-            )
-
-        blocks = tuple(
-            BlockPose(
-                id=bid,
-                pos=(b[0], b[1], b[2]),
-                quat=(math.cos(b[3] / 2), 0.0, 0.0, math.sin(b[3] / 2)),
-            )
-            for bid, b in ws.blocks.items()
-        )
-        q = ws.torso_quat / np.linalg.norm(ws.torso_quat)
-        phase = {STANDING: "standing", SINGLE: "single"}.get(c.gait.phase, "double")
-        single = c.gait.phase == SINGLE
-        prog = 0.0
-        if math.isfinite(c.gait.duration_s) and c.gait.duration_s > 0:
-            prog = min(max(c.gait.elapsed_s / c.gait.duration_s, 0.0), 1.0)
-        return WorldState(
-            seq=self.world_seq,
-            stamp_ns=time.monotonic_ns(),
-            sim_time_s=max(ws.t_s, 0.0),
-            torso=Pose(pos=tuple(float(v) for v in ws.torso_pos), quat=tuple(float(v) for v in q)),
-            left_foot=pose(ws.feet["left"]),
-            right_foot=pose(ws.feet["right"]),
-            left_contact=not (single and c.gait.swing_side == 0),
-            right_contact=not (single and c.gait.swing_side == 1),
-            blocks=blocks,
-            phase=phase,
-            swing_side=robot.SIDES[c.gait.swing_side] if single else None,
-            phase_progress=prog,
-            step_index=self.liftoffs,
-            qpos=None,
-            odom_torso=self._odom_torso(),
-        )
-
-    def _odom_torso(self) -> Pose | None:
-        """The controller's own torso pose (leg odometry position, IMU orientation): the frame of
-        its SDB, in which vision must answer. None before the first tick. It is one tick older than
-        the world's truth beside it (the estimate of the tick's sense, ~1 mm at walking speed)."""
-        obs = self.loop.obs
-        if self.loop.ticks == 0 or obs is None:
-            return None
-        p = self.controller.estimator.p_torso
-        q = np.asarray(obs.quat, dtype=float)
-        n = float(np.linalg.norm(q))
-        if not (n > 0.0 and np.all(np.isfinite(p))):
-            return None
-        return Pose(
-            pos=(float(p[0]), float(p[1]), float(p[2])), quat=tuple(float(v) / n for v in q)
+        odom = odom_torso_pose(self.controller, self.loop.obs, self.loop.ticks)
+        return world_state_message(
+            self.world.world_state(), self.controller, self.world_seq, self.liftoffs, odom
         )
 
     def request_msg(self, reason: str, frame_world_seq: int | None) -> PlanRequest:
-        c, sdb = self.controller, self.controller.sdb
-        single = c.gait.phase == SINGLE
-        if single:
-            swing = c.gait.swing_side
-            stance = 1 - swing
-            t = sdb.peek(0)
-            target = Footstep(
-                side=robot.SIDES[swing],
-                x=float(t[1]),
-                y=float(t[2]),
-                z=float(t[3]),
-                yaw=float(t[4]),
-            )
-            sp = c.feet_ref[swing]
-            swing_pos = (float(sp[0]), float(sp[1]), float(sp[2]))
-            remaining = max(float(c.swing.remaining_s(c.gait.elapsed_s)), 0.0)
-        else:
-            first = sdb.required_first_side
-            if first not in (0, 1):
-                # standing, either foot may go: swing the rear one (after a mid-course stop the
-                # front foot is the stance; side by side at the start: left first)
-                h = self.course.start[2]
-                ahead = [
-                    sdb.stance_pose(k)[0] * math.cos(h) + sdb.stance_pose(k)[1] * math.sin(h)
-                    for k in (0, 1)
-                ]
-                first = 1 if ahead[1] < ahead[0] - 0.05 else 0
-            swing = first
-            stance = 1 - swing
-            target, swing_pos, remaining = None, None, 0.0
-        other = None
-        if not single:  # both soles on the ground: the one to swing too
-            op = sdb.stance_pose(swing)
-            other = Footstep(
-                side=robot.SIDES[swing],
-                x=float(op[0]),
-                y=float(op[1]),
-                z=float(op[2]),
-                yaw=float(op[3]),
-            )
-        sp = sdb.stance_pose(stance)
         self.req_seq += 1
         stamp = time.monotonic_ns()
         sim_t = max(self.world.t_s, 0.0)
+        single = self.controller.gait.phase == SINGLE
         self.screen.sent(SentRequest(self.req_seq, sim_t, single, self.liftoffs, stamp))
-        return PlanRequest(
+        goal = Goal(x=self.course.goal[0] + self.cfg.goal_inset_m, y=self.course.goal[1])
+        return plan_request_message(
+            self.controller,
             seq=self.req_seq,
             stamp_ns=stamp,
             sim_time_s=sim_t,
             reason=reason,
-            phase="single" if single else ("standing" if c.gait.phase == STANDING else "double"),
-            swing_side=robot.SIDES[swing] if single else None,
             step_index=self.liftoffs,
-            target=target,
-            stance=Footstep(
-                side=robot.SIDES[stance],
-                x=float(sp[0]),
-                y=float(sp[1]),
-                z=float(sp[2]),
-                yaw=float(sp[3]),
-            ),
-            swing_pos=swing_pos,
-            swing_remaining_s=remaining,
-            goal=Goal(x=self.course.goal[0] + self.cfg.goal_inset_m, y=self.course.goal[1]),
+            start_heading=self.course.start[2],
+            goal=goal,
             frame_world_seq=frame_world_seq,
-            other_foot=other,
         )
 
     def send_request(self, reason: str) -> None:
