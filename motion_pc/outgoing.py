@@ -8,14 +8,9 @@ import time
 
 import numpy as np
 
-from motion_pc.zmp_reference import SINGLE, STANDING
+from motion_pc.zmp_reference import SINGLE, phase_name
 from robot.side import SIDE_NAMES
 from shared.messages import BlockPose, Footstep, Goal, PlanRequest, Pose, WorldState
-
-
-def phase_name(phase: int) -> str:
-    """The gait phase as the messages and the summary name it."""
-    return {STANDING: "standing", SINGLE: "single"}.get(phase, "double")
 
 
 def _yaw_pose(p4) -> Pose:

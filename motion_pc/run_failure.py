@@ -4,7 +4,7 @@ failure and the landings off their block."""
 
 from __future__ import annotations
 
-from motion_pc.zmp_reference import SINGLE, STANDING
+from motion_pc.zmp_reference import SINGLE, phase_name
 from robot.side import SIDE_NAMES
 
 
@@ -33,7 +33,7 @@ def failure_record(
         "sim_time_s": round(sim_time_s, 3),
         "feet_mid_xy": [round(feet_mid_xy[0], 3), round(feet_mid_xy[1], 3)],
         "step": liftoffs,
-        "phase": {STANDING: "standing", SINGLE: "single"}.get(phase, "double"),
+        "phase": phase_name(phase),
         "swing_side": SIDE_NAMES[swing_side] if phase == SINGLE else None,
         "last_plan_failure": last_plan_failure,
         "steps_off_block": steps_off_block,

@@ -35,6 +35,12 @@ DOUBLE = 1
 SINGLE = 2
 PHASE_NAMES = ("standing", "double", "single")
 
+
+def phase_name(phase: int) -> str:
+    """The gait phase as the messages and the summary name it."""
+    return PHASE_NAMES[phase] if 0 <= phase < len(PHASE_NAMES) else "double"
+
+
 SHAPES = ("linear", "smooth")
 
 
