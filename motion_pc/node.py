@@ -42,27 +42,25 @@ from __future__ import annotations
 import argparse
 import array
 import dataclasses
-import json
 import math
 import os
 import signal
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from motion_pc.answer_screen import REJECT_KINDS, AnswerScreen, SentRequest
-from motion_pc.controller import LIFTOFF, SINGLE, STANDING, TOUCHDOWN, Controller, ControllerConfig
+from motion_pc.controller import LIFTOFF, SINGLE, STANDING, TOUCHDOWN, Controller
 from motion_pc.deadband import snap_to_held
 from motion_pc.log_relay import LogRelay
 from motion_pc.loop import Loop, LoopConfig
+from motion_pc.node_config import MotionNodeConfig, load_motion_config
 from motion_pc.outgoing import odom_torso_pose, plan_request_message, world_state_message
 from motion_pc.plan_intake import next_liftoff, rows_ahead
 from motion_pc.run_failure import failure_record
 from motion_pc.walk import start_poses
-from shared import config as shared_config
 from shared.bus import (
     StatusBoard,
     topic_mailbox,
@@ -77,7 +75,12 @@ from shared.messages import (
     Status,
     WorldState,
 )
-from shared.process import StartupError, start_process, write_json_file
+from shared.process import (
+    StartupError,
+    TolerantStream,
+    start_process,
+    write_summary_or_stderr,
+)
 from shared.summary import (
     build_summary,
     latency_block,
@@ -91,52 +94,6 @@ from sim.referee import steps_off_block
 from sim.world import World
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
-
-
-@dataclass(frozen=True)
-class MotionNodeConfig:
-    world_state_every_ticks: int = 8  # realtime world-state rate = 500 / 8 = 62.5 Hz
-    # [s] plan refresh during single support (lockstep: one frame each)
-    refresh_period_s: float = 1.0 / 30.0
-    plan_timeout_s: float = 1.0  # [s] sim: a step starts only with a plan accepted this recently
-    stop_timeout_s: float = 3.0  # [s] sim: standing this long without an accepted plan -> "stopped"
-    standing_request_period_s: float = 0.25  # [s] sim: requests while standing without footsteps
-    lockstep_latency_s: float = 0.05  # [s] sim: request -> plan applied, in lockstep
-    lockstep_reply_timeout_s: float = (
-        20.0  # [s] wall: wait for the answer to a request, in lockstep
-    )
-    lockstep_lost_timeout_s: float = (
-        1.0  # [s] wall: the same wait while the last one went unanswered
-    )
-    double_support_ratio: float = 0.2  # double-support share of each step's duration
-    retarget_deadband_m: float = 0.03  # [m] mid-swing target moves smaller than this are ignored
-    retarget_deadband_rad: float = 0.08  # [rad] likewise for its yaw
-    goal_lateral_m: float = 0.5  # [m] |midpoint y - goal.y| allowed at the goal (INTERFACES.md §2)
-    # [m] the planner is sent a goal this far past goal.x: the run completes when the feet are
-    # past goal.x, and a planner that stops at the goal itself stops on the line (a turning course
-    # approached from the side: half the time short of it)
-    goal_inset_m: float = 0.10
-    time_limit_s: float = 90.0  # [s] sim-time limit when no --timeout is given
-    status_period_s: float = 0.5  # [s] wall: heartbeat period
-    progress_period_s: float = 2.0  # [s] wall: progress line period
-    log_state_hz: float = 100.0  # /robot/state rate in the MCAP log
-    max_answer_age_s: float = 1.0  # [s] sim: an answer to a request older than this is stale
-    max_frame_age_s: float = 1.0  # [s] wall, realtime: a plan from an older depth frame is refused
-    rejected_print_first: int = 5  # print the first N rejections of each kind, then every 50th
-    rejected_events_max: int = 200  # MCAP events per rejection kind, then every 100th
-    # [s] realtime: busy-wait before each tick's deadline (docs/architecture.md, "Measured defaults")
-    loop_spin_s: float = LoopConfig.spin_s
-    controller: ControllerConfig = field(default_factory=ControllerConfig)
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.loop_spin_s < 0.002:
-            raise ValueError(f"loop_spin_s must be in [0, 0.002) s, got {self.loop_spin_s!r}")
-
-
-def load_motion_config(source: str | None) -> MotionNodeConfig:
-    """Section [motion] of the run's config TOML (defaults without one); `stepstone run` checks
-    a --config file with this same function before it starts any process."""
-    return shared_config.load(MotionNodeConfig, source, section="motion")
 
 
 CPU_PEERS = ("vision", "camera")  # the processes whose CPU over the walk the summary gives
@@ -808,53 +765,6 @@ class MotionNode:
         )
 
 
-class _TolerantStream:
-    """stdout/stderr that never raise: the launcher may be gone (its pipe closed, SIGKILL) while
-    this process still has a summary and a log to finish. Lines that cannot be written are lost."""
-
-    def __init__(self, inner):
-        self._inner = inner
-        self.broken = False
-
-    def write(self, text: str) -> int:
-        if not self.broken:
-            try:
-                return self._inner.write(text)
-            except (OSError, ValueError):
-                self.broken = True
-        return len(text)
-
-    def flush(self) -> None:
-        if not self.broken:
-            try:
-                self._inner.flush()
-            except (OSError, ValueError):
-                self.broken = True
-
-    def __getattr__(self, name: str):
-        return getattr(self._inner, name)
-
-
-def _write_summary_or_stderr(path: str, summary: dict) -> bool:
-    """The summary to `path` (atomically: never a partial or empty file); if that fails (a full
-    disk), one message naming the path and why, then the summary JSON on one line, on stderr.
-    True if written."""
-    why = write_json_file(path, summary)
-    if why is None:
-        return True
-    print(
-        f"stepstone motion: cannot write the summary to {path}: {why}; "
-        "the summary JSON follows on stderr",
-        file=sys.stderr,
-        flush=True,
-    )
-    try:
-        print(json.dumps(summary), file=sys.stderr, flush=True)
-    except (TypeError, ValueError) as e:
-        print(f"stepstone motion: the summary cannot be encoded either: {e}", file=sys.stderr)
-    return False
-
-
 def main(
     ns: argparse.Namespace, apply_realtime: Callable[[argparse.Namespace], dict] | None = None
 ) -> int:
@@ -866,8 +776,8 @@ def main(
     ends at once when it does; while waiting for the peers, the wait ends within 0.1 s; walking,
     at the next tick (a lockstep wait for an answer within 0.5 s). Then, as always, the log is
     closed and the summary written (result "stopped", `motion.stop_reason` "signal SIGTERM")."""
-    sys.stdout = _TolerantStream(sys.stdout)
-    sys.stderr = _TolerantStream(sys.stderr)
+    sys.stdout = TolerantStream(sys.stdout)
+    sys.stderr = TolerantStream(sys.stderr)
     pending = {"node": None, "reason": None}
 
     def on_signal(signum, frame):  # noqa: ARG001 - signal handler signature
@@ -987,7 +897,9 @@ def _run_motion(
     if ns.log:
         summary["motion"]["log_complete"] = log_error is None
         summary["motion"]["log_error"] = log_error
-    written = _write_summary_or_stderr(ns.summary, summary) if ns.summary else True
+    written = (
+        write_summary_or_stderr(ns.summary, summary, "stepstone motion") if ns.summary else True
+    )
     print(
         f"[motion] result: {summary['result']}"
         + (f" ({summary['motion']['stop_reason']})" if summary["motion"]["stop_reason"] else "")

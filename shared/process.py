@@ -85,7 +85,7 @@ class StartupInterrupted(Exception):  # noqa: N818 - it is what happened, not a 
 # file's path (and the run's seed) and returns the process's config, or raises ConfigError /
 # ValueError; the processes call the same functions, so the pre-check cannot disagree with them.
 CONFIG_SECTIONS: dict[str, tuple[str, str]] = {
-    "motion": ("motion_pc.node", "load_motion_config"),
+    "motion": ("motion_pc.node_config", "load_motion_config"),
     "vision": ("vision_pc.node", "load_vision_config"),
     "camera": ("sim.camera_node", "load_camera_config"),
 }
@@ -447,3 +447,49 @@ class RateLimiter:
             return False
         self._next = now + self.period_s
         return True
+
+
+class TolerantStream:
+    """stdout/stderr that never raise: the launcher may be gone (its pipe closed, SIGKILL) while
+    this process still has a summary and a log to finish. Lines that cannot be written are lost."""
+
+    def __init__(self, inner):
+        self._inner = inner
+        self.broken = False
+
+    def write(self, text: str) -> int:
+        if not self.broken:
+            try:
+                return self._inner.write(text)
+            except (OSError, ValueError):
+                self.broken = True
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.broken:
+            try:
+                self._inner.flush()
+            except (OSError, ValueError):
+                self.broken = True
+
+    def __getattr__(self, name: str):
+        return getattr(self._inner, name)
+
+
+def write_summary_or_stderr(path: str, summary: dict, who: str) -> bool:
+    """The summary to `path` (atomically: never a partial or empty file); if that fails (a full
+    disk), one message from `who` naming the path and why, then the summary JSON on one line, on
+    stderr. True if written."""
+    why = write_json_file(path, summary)
+    if why is None:
+        return True
+    print(
+        f"{who}: cannot write the summary to {path}: {why}; the summary JSON follows on stderr",
+        file=sys.stderr,
+        flush=True,
+    )
+    try:
+        print(json.dumps(summary), file=sys.stderr, flush=True)
+    except (TypeError, ValueError) as e:
+        print(f"{who}: the summary cannot be encoded either: {e}", file=sys.stderr)
+    return False

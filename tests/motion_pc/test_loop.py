@@ -74,7 +74,7 @@ def test_a_spin_outside_the_period_is_refused(spin_s):
 
 
 def test_the_motion_config_sets_the_loop_spin_and_refuses_a_bad_one(tmp_path):
-    from motion_pc.node import MotionNodeConfig
+    from motion_pc.node_config import MotionNodeConfig
     from shared import config as shared_config
 
     p = tmp_path / "c.toml"
