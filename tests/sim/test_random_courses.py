@@ -11,6 +11,7 @@ import pytest
 
 from deploy.cli import main as cli_main
 from robot import SOLE_LENGTH_M
+from robot.geometry import wrap_angle
 from robot.sole import sole_corners
 from sim.catalog import load_course
 from sim.course import DEFAULT_STEP_TIME_S, Block, Course, parse_course
@@ -32,10 +33,6 @@ FAMILIES = list(RANDOM_FAMILIES)
 SEEDS = range(30)
 CASES = [(f, s) for f in FAMILIES for s in SEEDS]
 EPS = 1e-6
-
-
-def wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def layout(c: Course) -> tuple:
@@ -125,7 +122,7 @@ def test_block_ranges(name, seed):
     c = d.course
     for b in c.blocks:
         m = d.meta[b.id]
-        rel = wrap(b.yaw - m.heading)
+        rel = wrap_angle(b.yaw - m.heading)
         if m.kind == "stone":
             assert 0.24 - EPS <= b.size[0] <= 0.34 + EPS and 0.20 - EPS <= b.size[1] <= 0.34 + EPS
             assert abs(rel) <= 0.35 + EPS and abs(b.top_z) <= 0.06 + EPS
@@ -200,11 +197,11 @@ def test_narrow_beams(name, seed):
         before, after = _platform_around(d, seg)
         assert len(beams) in (1, 2)
         assert 2.0 - EPS <= sum(b.size[0] for b in beams) <= 3.0 + EPS
-        assert abs(wrap(beams[0].yaw - before.yaw)) <= 0.05 + EPS
+        assert abs(wrap_angle(beams[0].yaw - before.yaw)) <= 0.05 + EPS
         assert 0.03 - EPS <= gap(before, beams[0]) <= 0.08 + EPS
         assert 0.03 - EPS <= gap(beams[-1], after) <= 0.08 + EPS
         if len(beams) == 2:
-            bend = abs(wrap(beams[1].yaw - beams[0].yaw))
+            bend = abs(wrap_angle(beams[1].yaw - beams[0].yaw))
             assert math.radians(10) - EPS <= bend <= math.radians(20) + EPS
             g, dz = gap(*beams), abs(beams[0].top_z - beams[1].top_z)
             assert 0.03 - EPS <= g <= 0.06 + EPS or (g <= EPS and dz >= 0.03 - EPS)
@@ -247,7 +244,7 @@ def test_turns(name, seed):
         if kind != "turn":
             continue
         before, after = _platform_around(d, seg)
-        turn = abs(wrap(after.yaw - before.yaw))
+        turn = abs(wrap_angle(after.yaw - before.yaw))
         assert math.radians(45) - EPS <= turn <= math.radians(120) + EPS
         beams = _segment_blocks(d, seg, "beam")
         seq = [before, *beams, after]

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from robot.geometry import rot_x, rot_y, rot_z
 from robot.pinhole import Intrinsics
 from sim.camera import CameraConfig, DepthCamera, standing_torso_pose
 from sim.course import Block, Course, parse_course
@@ -41,7 +42,7 @@ class TopTruth:
     @classmethod
     def of(cls, b: Block) -> TopTruth:
         roll, pitch = b.tilt
-        R = _rz(b.yaw) @ _ry(pitch) @ _rx(roll)
+        R = rot_z(b.yaw) @ rot_y(pitch) @ rot_x(roll)
         hx, hy, hz = (s / 2 for s in b.size)
         loc = np.array([[hx, hy, hz], [-hx, hy, hz], [-hx, -hy, hz], [hx, -hy, hz]])
         w = loc @ R.T + np.asarray(b.center)
@@ -60,21 +61,6 @@ class TopTruth:
             e = (b - a) / np.linalg.norm(b - a)
             d = np.minimum(d, e[0] * (xy[..., 1] - a[1]) - e[1] * (xy[..., 0] - a[0]))
         return d
-
-
-def _rx(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def _ry(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-
-
-def _rz(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
 def top_groups(blocks: list[Block], touch_m: float = 0.002, dz_m: float = 0.002) -> list[int]:
