@@ -6,9 +6,10 @@ A thin shell around `motion_pc.loop.Loop` (the stages live in their own files). 
 - footstep arrays from the vision process land in a newest-only mailbox that the tick reads without
   blocking, and go into the Step Data Buffer through its validated, all-or-nothing write;
 - the world state for the depth camera (62.5 Hz in realtime);
-- safety: a new step starts only with footsteps from a plan accepted within `plan_timeout_s`; otherwise
-  the robot finishes the step it is in and stands in double support, keeps asking, resumes when plans
-  come back, and ends the run `stopped` after `stop_timeout_s` without any;
+- safety (`motion_pc.supervisor`): a new step starts only with footsteps from a plan accepted within
+  `plan_timeout_s`; otherwise the robot finishes the step it is in and stands in double support,
+  keeps asking, resumes when plans come back, and ends the run `stopped` after `stop_timeout_s`
+  without any;
 - lockstep (deterministic) mode per /work protocol (README "Two-process protocol"): world state and request
   only at request instants, a bounded wait for the answer, and the plan applied `lockstep_latency_s` of
   sim time after the request;
@@ -60,6 +61,7 @@ from motion_pc.node_config import MotionNodeConfig, load_motion_config
 from motion_pc.outgoing import odom_torso_pose, plan_request_message, world_state_message
 from motion_pc.plan_intake import next_liftoff, rows_ahead
 from motion_pc.run_failure import failure_record
+from motion_pc.supervisor import Supervisor
 from motion_pc.walk import start_poses
 from shared.bus import (
     StatusBoard,
@@ -147,14 +149,7 @@ class MotionNode:
         self.liftoffs = 0
         self.next_refresh_s = math.inf
         self.next_standing_request_s = 0.0
-        self.last_plan_ok_s = -math.inf
-        self.standing_since_s: float | None = 0.0
-        self.goal_reached = False
-        self.stop_reason: str | None = None
-        self.stop_requested = False  # end the run now (a signal, a Control "shutdown")
-        # a Control "stop": who asked, then finish the step under way and stand in double support
-        self.operator_stop: str | None = None
-        self.vision_lost = False
+        self.sup = Supervisor(cfg.plan_timeout_s, cfg.stop_timeout_s)
         # every sample of the run for the summary's percentiles, 8 bytes each (a float list: 32)
         self.latency: dict[str, array.array] = {
             k: array.array("d") for k in ("mapping", "planning", "link", "replan")
@@ -168,7 +163,6 @@ class MotionNode:
         self.last_plan_failure: dict | None = None  # the newest failed plan: sim time, reason
         self.midswing_replans = 0
         self._unanswered = False
-        self.halted = False  # a safety stop is in progress: plans wait until the robot stands
         self._t_status = 0.0
         self._t_progress = time.monotonic()
         self._rows = np.zeros((16, 7))
@@ -243,7 +237,7 @@ class MotionNode:
             else self.cfg.lockstep_reply_timeout_s
         )
         deadline = time.monotonic() + wait
-        while not self.stop_requested:
+        while not self.sup.shutdown:
             self.poll_control()
             self._check_decode_failures()
             msg, rx = self.steps_in.take()
@@ -313,10 +307,9 @@ class MotionNode:
             lg.log_latency("planning", msg.planning_ns / 1e6)
             lg.log_latency("link", link_ms)
             lg.log_latency("link_half_rtt", half_rtt_ms)
-        if self.halted and c.gait.phase != STANDING:
-            return  # after a safety stop, walking restarts from a full stand, never mid-transfer
-        self.halted = False
-        if msg.status == "failed" or not msg.footsteps or req is None or self.goal_reached:
+        if not self.sup.may_apply(c.gait.phase == STANDING):
+            return
+        if msg.status == "failed" or not msg.footsteps or req is None or self.sup.goal_reached:
             if msg.status == "failed":
                 self.n_failed_plans += 1
                 self.last_plan_failure = {
@@ -354,7 +347,7 @@ class MotionNode:
             target_invalid=msg.target_invalid,
         )
         if same == n and n <= sdb.n_steps:
-            self.last_plan_ok_s = self.world.t_s  # the plan confirms what the robot holds
+            self.sup.plan_confirmed(self.world.t_s)  # the plan confirms what the robot holds
             self._note_frame(msg)
             return
         prev0 = sdb.peek(0).copy() if sdb.n_steps > 0 else None
@@ -403,12 +396,11 @@ class MotionNode:
                     flush=True,
                 )
             return
-        self.last_plan_ok_s = self.world.t_s
+        resumed = self.sup.plan_accepted(self.world.t_s)
         self._note_frame(msg)
         if mid:
             self.midswing_replans += 1
-        if self.vision_lost:
-            self.vision_lost = False
+        if resumed:
             print(f"[motion] t={self.world.t_s:6.2f} s plans are back: walking on", flush=True)
             if lg:
                 lg.log_event("vision_back", "plans are back")
@@ -479,7 +471,7 @@ class MotionNode:
     def pre_tick(self, lp: Loop) -> None:
         c, t = self.controller, self.world.t_s
         self.poll_control()
-        if self.operator_stop:  # no plan may start another step: drop what comes in
+        if not self.sup.takes_plans:  # no plan may start another step: drop what comes in
             self.pending.clear()
             self.steps_in.take()
             return
@@ -492,7 +484,7 @@ class MotionNode:
             msg, rx = self.steps_in.take()
             if msg is not None and self._guarded(self.take_footsteps, msg, rx):
                 self._guarded(self.apply_plan, msg, rx)
-        if self.goal_reached or self.stop_requested:
+        if not self.sup.may_request:
             return
         if c.gait.phase == SINGLE:
             if t >= self.next_refresh_s and (self.ns.mode == "realtime" or not self.pending):
@@ -507,42 +499,32 @@ class MotionNode:
         t = self.world.t_s
         if ev == LIFTOFF:
             self.liftoffs += 1
-            self.standing_since_s = None
             self.next_refresh_s = t + self.cfg.refresh_period_s
-            if not self.goal_reached and not self.operator_stop:
+            if self.sup.on_liftoff():
                 self.send_request("single_support_start")
         elif ev == TOUCHDOWN:
             mid = self._feet_mid()
             gx, gy = self.course.goal
-            if mid[0] > gx and abs(mid[1] - gy) <= self.cfg.goal_lateral_m:
-                self.goal_reached = True
-                self._truncate("goal reached")
-            elif self.operator_stop:  # the step is done: no further one
-                self._truncate(self.operator_stop)
-            elif t - self.last_plan_ok_s > self.cfg.plan_timeout_s:
-                if not self.vision_lost:
-                    print(
-                        f"[motion] t={t:6.2f} s no fresh plan for {t - self.last_plan_ok_s:.2f} s: "
-                        "stopping in double support",
-                        flush=True,
+            at_goal = mid[0] > gx and abs(mid[1] - gy) <= self.cfg.goal_lateral_m
+            verdict = self.sup.on_touchdown(t, at_goal)
+            if verdict.report:  # a loss of plans, once
+                print(
+                    f"[motion] t={t:6.2f} s no fresh plan for {t - self.sup.last_plan_ok_s:.2f} s: "
+                    "stopping in double support",
+                    flush=True,
+                )
+                if self.logger:
+                    self.logger.log_event(
+                        "vision_lost", "no fresh plan: stopping in double support", level="warning"
                     )
-                    if self.logger:
-                        self.logger.log_event(
-                            "vision_lost",
-                            "no fresh plan: stopping in double support",
-                            level="warning",
-                        )
-                self.vision_lost = True
-                self.halted = True
-                self._truncate("no fresh plan")
+            if verdict.end_steps:
+                self._truncate(verdict.reason)
 
     def post_tick(self, lp: Loop) -> None:
         c, t = self.controller, self.world.t_s
         if not self.lockstep and lp.ticks % self.cfg.world_state_every_ticks == 0:
             self.pub_world.put(self.world_state_msg())
-        if c.gait.phase == STANDING and c.sdb.n_steps == 0:
-            if self.standing_since_s is None:
-                self.standing_since_s = t
+        self.sup.on_tick(t, c.gait.phase == STANDING and c.sdb.n_steps == 0)
         if self.relay is not None:
             self.relay.tick(lp, c, self.loop.obs, t)
             self.relay.landed(self.loop.steps, self.world.blocks_now)
@@ -570,20 +552,8 @@ class MotionNode:
             )
 
     def done(self, lp: Loop) -> bool:
-        if self.stop_requested:
-            self.stop_reason = self.stop_reason or "stop requested"
-            return True
         c = self.controller
-        if self.goal_reached and c.gait.phase == STANDING:
-            return True
-        if self.operator_stop and c.gait.phase == STANDING:
-            self.stop_reason = self.operator_stop
-            return True
-        if self.standing_since_s is not None and c.gait.phase == STANDING and c.sdb.n_steps == 0:
-            if self.world.t_s - self.standing_since_s > self.cfg.stop_timeout_s:
-                self.stop_reason = f"no accepted plan for {self.cfg.stop_timeout_s:.1f} s"
-                return True
-        return False
+        return self.sup.done(self.world.t_s, c.gait.phase == STANDING, c.sdb.n_steps == 0)
 
     def _link_method(self) -> dict:
         """How the summary's `link` was measured: "one_clock" (every sample one-way, vision on this
@@ -610,9 +580,7 @@ class MotionNode:
     def request_stop(self, reason: str) -> None:
         """End the run now (a signal, a Control "shutdown"): the loop returns at its next tick,
         a lockstep wait for an answer within 0.5 s, the peer wait within 0.1 s."""
-        if not self.stop_requested:
-            self.stop_reason = reason
-        self.stop_requested = True
+        self.sup.request_shutdown(reason)
 
     def poll_control(self) -> bool:
         """Take a Control message, if one came: "shutdown" ends the run now (`request_stop`);
@@ -627,22 +595,18 @@ class MotionNode:
             )
             if msg.command == "shutdown":
                 self.request_stop(why)
-            elif msg.command == "stop" and not self.operator_stop:
-                self.operator_stop = why
-                c = self.controller
-                print(
-                    f"[motion] t={self.world.t_s:6.2f} s {why}: finishing the step, then standing",
-                    flush=True,
-                )
-                if self.logger:
-                    self.logger.log_event("stop_requested", why, level="warning")
-                if (
-                    c.gait.phase != SINGLE
-                ):  # between steps: no further one (mid-swing: at touchdown)
-                    self._truncate(why)
-        return self.stop_requested or (
-            self.operator_stop is not None and self.controller.gait.phase == STANDING
-        )
+            elif msg.command == "stop":
+                verdict = self.sup.request_stop(why, self.controller.gait.phase == SINGLE)
+                if verdict.report:
+                    print(
+                        f"[motion] t={self.world.t_s:6.2f} s {why}: finishing the step, then standing",
+                        flush=True,
+                    )
+                    if self.logger:
+                        self.logger.log_event("stop_requested", why, level="warning")
+                if verdict.end_steps:  # between steps: no further one (mid-swing: at touchdown)
+                    self._truncate(verdict.reason)
+        return self.sup.should_end(self.controller.gait.phase == STANDING)
 
     # ------------------------------------------------------------------ run
     def link_chain(self, timeout_s: float) -> bool:
@@ -685,8 +649,7 @@ class MotionNode:
         result = lp.run(self.done, self.max_sim_s)
         wall_s = time.monotonic() - wall0
         cpu = cpu_section(wall_s, cpu0, self._cpu(peers))
-        if result == "completed":
-            result = "completed" if self.goal_reached else "stopped"
+        result = self.sup.result(result)
         st = lp.stats
         if self.logger:
             if self.relay is not None:  # post_tick logs the tick before it; the last one here
@@ -695,7 +658,7 @@ class MotionNode:
             if result == "fell":
                 self.logger.log_event("fall", self.world.fall_reason or "", level="error")
             else:
-                self.logger.log_event("stop", f"{result}: {self.stop_reason or ''}")
+                self.logger.log_event("stop", f"{result}: {self.sup.stop_reason or ''}")
         distance = path_length_m(mid0, touchdown_mids(*feet0, lp.steps))
         return build_summary(
             course=self.course.name,
@@ -718,7 +681,7 @@ class MotionNode:
                     "requests": self.req_seq,
                     "requests_unanswered": self.n_no_answer,
                     "mid_swing_replans": self.midswing_replans,
-                    "stop_reason": self.stop_reason,
+                    "stop_reason": self.sup.stop_reason,
                     "fall_reason": self.world.fall_reason,
                     "skipped_ticks": st.skipped,
                     "footsteps_decode_failures": self.steps_in.decode_failures,
@@ -755,7 +718,7 @@ class MotionNode:
             result,
             steps_off_block(self.loop.steps, self.world.blocks_now()),
             fall_reason=self.world.fall_reason,
-            stop_reason=self.stop_reason,
+            stop_reason=self.sup.stop_reason,
             sim_time_s=self.world.t_s,
             feet_mid_xy=self._feet_mid(),
             liftoffs=self.liftoffs,
@@ -852,14 +815,15 @@ def _run_motion(
     # this (main) thread runs the 500 Hz loop; after the session, whose threads must not inherit it
     node.realtime = apply_realtime(ns) if apply_realtime is not None else {}
     t0 = time.monotonic()
-    if not node.stop_requested:
+    sup = node.sup
+    if not sup.shutdown:
         print(f"[motion] waiting up to {ns.wait_peers:g} s for vision and camera", flush=True)
-    ok = not node.stop_requested and node.board.wait_for(
+    ok = not sup.shutdown and node.board.wait_for(
         ["vision", "camera"], ["ready", "running"], ns.wait_peers, stop=node.poll_control
     )
-    if node.stop_requested or node.operator_stop:
+    if sup.shutdown or sup.operator_stop:
         print(
-            f"[motion] stopped before walking ({node.operator_stop or node.stop_reason})",
+            f"[motion] stopped before walking ({sup.operator_stop or sup.stop_reason})",
             flush=True,
         )
     elif not ok:
@@ -869,7 +833,7 @@ def _run_motion(
         )
         node.link_chain(0.0)  # no wait now; the recorder's subscriber is declared
     elif not node.link_chain(max(1.0, ns.wait_peers - (time.monotonic() - t0))):
-        if not node.stop_requested:
+        if not sup.shutdown:
             print(
                 "[motion] vision/camera ready but not subscribed to the world state and the "
                 "requests; the first requests may go unanswered",
