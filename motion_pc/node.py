@@ -61,6 +61,7 @@ from motion_pc.node_config import MotionNodeConfig, load_motion_config
 from motion_pc.outgoing import odom_torso_pose, plan_request_message, world_state_message
 from motion_pc.plan_intake import next_liftoff, rows_ahead
 from motion_pc.run_failure import failure_record
+from motion_pc.run_summary import InboxCounts, PlanCounts, feet_mid, motion_summary
 from motion_pc.supervisor import Supervisor
 from motion_pc.walk import start_poses
 from shared.bus import (
@@ -82,14 +83,6 @@ from shared.process import (
     TolerantStream,
     start_process,
     write_summary_or_stderr,
-)
-from shared.summary import (
-    build_summary,
-    latency_block,
-    latency_entry,
-    loop_block,
-    path_length_m,
-    touchdown_mids,
 )
 from sim.course import Course
 from sim.referee import steps_off_block
@@ -159,9 +152,7 @@ class MotionNode:
         self.clock_domain = clock_domain()
         self.link_half_rtt = array.array("d")
         self.n_link_one_clock = 0
-        self.n_plans = self.n_refused = self.n_failed_plans = self.n_no_answer = 0
-        self.last_plan_failure: dict | None = None  # the newest failed plan: sim time, reason
-        self.midswing_replans = 0
+        self.counts = PlanCounts()
         self._unanswered = False
         self._t_status = 0.0
         self._t_progress = time.monotonic()
@@ -171,7 +162,6 @@ class MotionNode:
         # screening of footstep arrays (motion_pc.answer_screen)
         self.rejected = dict.fromkeys(REJECT_KINDS, 0)
         self._decode_seen = 0
-        self.internal_errors = 0
         self.realtime: dict = {}
 
     # ------------------------------------------------------------------ messages out
@@ -222,7 +212,7 @@ class MotionNode:
             self.pub_request.put(req)
             msg, rx = self._await_reply(req.seq)
             if msg is None:
-                self.n_no_answer += 1
+                self.counts.unanswered += 1
                 return
             self.pending.append((self.world.t_s + self.cfg.lockstep_latency_s, msg, rx))
         else:
@@ -293,7 +283,7 @@ class MotionNode:
         """Footstep array → SDB (validated). Skips footsteps that were landed since the request."""
         c, sdb, lg = self.controller, self.controller.sdb, self.logger
         req = self.screen.requests.get(msg.request_seq)
-        self.n_plans += 1
+        self.counts.received += 1
         if msg.mapping_ns is not None:
             self.latency["mapping"].append(msg.mapping_ns / 1e6)
         self.latency["planning"].append(msg.planning_ns / 1e6)
@@ -311,13 +301,13 @@ class MotionNode:
             return
         if msg.status == "failed" or not msg.footsteps or req is None or self.sup.goal_reached:
             if msg.status == "failed":
-                self.n_failed_plans += 1
-                self.last_plan_failure = {
+                self.counts.failed += 1
+                self.counts.last_failure = {
                     "sim_time_s": round(self.world.t_s, 3),
                     "request_seq": msg.request_seq,
                     "reason": msg.reason,
                 }
-                if self.n_failed_plans <= 5 or self.n_failed_plans % 50 == 0:
+                if self.counts.failed <= 5 or self.counts.failed % 50 == 0:
                     print(
                         f"[motion] t={self.world.t_s:6.2f} s plan for request {msg.request_seq} failed: {msg.reason}",
                         flush=True,
@@ -386,12 +376,12 @@ class MotionNode:
                 request_seq=msg.request_seq,
             )
         if not res.ok:
-            self.n_refused += 1
+            self.counts.refused += 1
             if (
-                self.n_refused <= 5 or self.n_refused % 50 == 0
+                self.counts.refused <= 5 or self.counts.refused % 50 == 0
             ):  # every refusal is in the log's /sdb
                 print(
-                    f"[motion] t={self.world.t_s:6.2f} s plan {msg.seq} refused ({self.n_refused} so far): "
+                    f"[motion] t={self.world.t_s:6.2f} s plan {msg.seq} refused ({self.counts.refused} so far): "
                     f"{res.reason}",
                     flush=True,
                 )
@@ -399,7 +389,7 @@ class MotionNode:
         resumed = self.sup.plan_accepted(self.world.t_s)
         self._note_frame(msg)
         if mid:
-            self.midswing_replans += 1
+            self.counts.mid_swing_replans += 1
         if resumed:
             print(f"[motion] t={self.world.t_s:6.2f} s plans are back: walking on", flush=True)
             if lg:
@@ -431,12 +421,12 @@ class MotionNode:
         try:
             return fn(msg, rx_ns, *args)
         except Exception as e:  # noqa: BLE001 - one bad array must never stop the loop
-            self.internal_errors += 1
+            self.counts.internal_errors += 1
             text = (
                 f"internal error handling footstep array seq {msg.seq} (request {msg.request_seq}): "
                 f"{type(e).__name__}: {e}"
             )
-            if self.internal_errors <= 5 or self.internal_errors % 50 == 0:
+            if self.counts.internal_errors <= 5 or self.counts.internal_errors % 50 == 0:
                 import traceback
 
                 print(
@@ -538,7 +528,7 @@ class MotionNode:
                 "running",
                 f"ticks={lp.ticks} overruns={st.overruns} skipped={st.skipped} "
                 f"steps={len(lp.steps)} x={self._feet_mid()[0]:.2f} "
-                f"plans={self.n_plans} refused={self.n_refused} "
+                f"plans={self.counts.received} refused={self.counts.refused} "
                 f"rejected={sum(self.rejected.values())} "
                 f"bad={self.steps_in.decode_failures}",
             )
@@ -546,8 +536,8 @@ class MotionNode:
             self._t_progress = now
             mid = self._feet_mid()
             print(
-                f"[motion] t={t:6.2f} s  steps {len(lp.steps):3d}  x={mid[0]:5.2f} m  plans {self.n_plans} "
-                f"(refused {self.n_refused}, failed {self.n_failed_plans})  mid-swing replans {self.midswing_replans}",
+                f"[motion] t={t:6.2f} s  steps {len(lp.steps):3d}  x={mid[0]:5.2f} m  plans {self.counts.received} "
+                f"(refused {self.counts.refused}, failed {self.counts.failed})  mid-swing replans {self.counts.mid_swing_replans}",
                 flush=True,
             )
 
@@ -555,26 +545,8 @@ class MotionNode:
         c = self.controller
         return self.sup.done(self.world.t_s, c.gait.phase == STANDING, c.sdb.n_steps == 0)
 
-    def _link_method(self) -> dict:
-        """How the summary's `link` was measured: "one_clock" (every sample one-way, vision on this
-        host's clock), "half_round_trip", "mixed" or None (no plan); the half-round-trip figure of
-        the same answers beside it."""
-        n, n1 = len(self.link_half_rtt), self.n_link_one_clock
-        if n == 0:
-            method = None
-        elif n1 == n:
-            method = "one_clock"
-        else:
-            method = "half_round_trip" if n1 == 0 else "mixed"
-        return {
-            "method": method,
-            "one_clock_n": n1,
-            "half_round_trip_ms": latency_entry(self.link_half_rtt),
-        }
-
     def _feet_mid(self) -> tuple[float, float]:
-        a, b = self.world.sole_pose("left"), self.world.sole_pose("right")
-        return (0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]))
+        return feet_mid(self.world.sole_pose("left"), self.world.sole_pose("right"))
 
     # ------------------------------------------------------------------ stopping
     def request_stop(self, reason: str) -> None:
@@ -635,7 +607,6 @@ class MotionNode:
         lp.pre_tick, lp.post_tick, lp.on_event = self.pre_tick, self.post_tick, self.on_event
         if self.logger:
             self.logger.log_course(self.course)
-        mid0 = self._feet_mid()
         feet0 = (self.world.sole_pose("left"), self.world.sole_pose("right"))
         self._status("ready")
         print(
@@ -650,7 +621,6 @@ class MotionNode:
         wall_s = time.monotonic() - wall0
         cpu = cpu_section(wall_s, cpu0, self._cpu(peers))
         result = self.sup.result(result)
-        st = lp.stats
         if self.logger:
             if self.relay is not None:  # post_tick logs the tick before it; the last one here
                 self.relay.tick_timing(lp, self.world.t_s)
@@ -659,46 +629,37 @@ class MotionNode:
                 self.logger.log_event("fall", self.world.fall_reason or "", level="error")
             else:
                 self.logger.log_event("stop", f"{result}: {self.sup.stop_reason or ''}")
-        distance = path_length_m(mid0, touchdown_mids(*feet0, lp.steps))
-        return build_summary(
+        return motion_summary(
             course=self.course.name,
             seed=self.ns.seed,
             mode=self.ns.mode,
             result=result,
             sim_time_s=self.world.t_s,
-            distance_m=distance,
+            feet0=feet0,
+            steps=lp.steps,
             first_liftoff_s=lp.first_liftoff_s,
             last_touchdown_s=lp.last_touchdown_s,
-            steps=[s.to_json() for s in lp.steps],
-            loop=loop_block(st.period_ms[: st.n], st.compute_ms[: st.n], st.overruns),
-            latency=latency_block(self.latency),
+            stats=lp.stats,
+            latency_ms=self.latency,
+            link_half_rtt_ms=self.link_half_rtt,
+            link_one_clock_n=self.n_link_one_clock,
+            counts=self.counts,
+            requests=self.req_seq,
+            stop_reason=self.sup.stop_reason,
+            fall_reason=self.world.fall_reason,
+            footsteps_in=InboxCounts(
+                self.steps_in.decode_failures,
+                self.steps_in.last_error,
+                self.steps_in.received,
+                self.steps_in.dropped,
+            ),
+            rejected=self.rejected,
+            lockstep_latency_s=self.cfg.lockstep_latency_s if self.lockstep else None,
+            realtime=self.realtime,
             log=self.ns.log,
-            extra={
-                "motion": {
-                    "plans_received": self.n_plans,
-                    "plans_refused": self.n_refused,
-                    "plans_failed": self.n_failed_plans,
-                    "requests": self.req_seq,
-                    "requests_unanswered": self.n_no_answer,
-                    "mid_swing_replans": self.midswing_replans,
-                    "stop_reason": self.sup.stop_reason,
-                    "fall_reason": self.world.fall_reason,
-                    "skipped_ticks": st.skipped,
-                    "footsteps_decode_failures": self.steps_in.decode_failures,
-                    "footsteps_last_decode_error": self.steps_in.last_error,
-                    "footsteps_received": self.steps_in.received,
-                    "footsteps_overwritten": self.steps_in.dropped,
-                    "footsteps_rejected": dict(self.rejected),
-                    "internal_errors": self.internal_errors,
-                    "lockstep_latency_s": self.cfg.lockstep_latency_s if self.lockstep else None,
-                    "realtime": self.realtime or None,
-                    "link": self._link_method(),
-                    "last_plan_failure": self.last_plan_failure,
-                },
-                "failure": self._failure(result),
-                "wall_s": round(wall_s, 4),
-                "cpu": cpu,
-            },
+            failure=self._failure(result),
+            wall_s=wall_s,
+            cpu=cpu,
         )
 
     @staticmethod
@@ -724,7 +685,7 @@ class MotionNode:
             liftoffs=self.liftoffs,
             phase=g.phase,
             swing_side=g.swing_side,
-            last_plan_failure=self.last_plan_failure,
+            last_plan_failure=self.counts.last_failure,
         )
 
 
