@@ -1,15 +1,56 @@
 """What the motion process writes into the run's MCAP log beside the 500 Hz loop: each tick's
 timing, the controller's state at `log_state_hz`, every landed step and every block that moved, and
-what the vision side published (map summaries, every `--log-depth`-th depth frame)."""
+what the vision side published (map summaries, every `--log-depth`-th depth frame); and opening
+that log (`open_motion_log`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from motion_pc.node_config import MotionNodeConfig, MotionOptions
 from motion_pc.zmp_reference import SINGLE
+
+
+def open_motion_log(opts: MotionOptions, cfg: MotionNodeConfig, course_json: dict):
+    """(the run's MCAP logger, None), or (None, why) when it cannot be opened: a warning, the run
+    goes on without one and the summary says why in `motion.log_error`."""
+    from shared.run_logger import open_run_log  # lazy: 0.19 s of MCAP imports that --no-log skips
+
+    def on_write_error(why: str) -> None:  # the recorder's thread, once
+        print(
+            f"[motion] warning: the log {opts.log} is incomplete from here on: {why}; "
+            "the walk goes on",
+            flush=True,
+        )
+
+    rotate_mb = opts.log_rotate_mb
+    try:
+        logger = open_run_log(
+            opts.log,
+            state_rate_hz=cfg.log_state_hz,
+            depth_every=1 if opts.log_depth else 0,
+            max_file_bytes=int(rotate_mb * 1e6) if rotate_mb else None,
+            max_file_s=opts.log_rotate_s or None,
+            max_files=opts.log_keep or None,
+            on_write_error=on_write_error,
+        )
+    except (OSError, ValueError) as e:
+        why = f"cannot open the log {opts.log}: {e}"
+        print(f"[motion] warning: {why}; the walk goes on without one", flush=True)
+        return None, why
+    logger.log_config(
+        {
+            "motion": dataclasses.asdict(cfg),
+            "course": course_json,
+            "seed": opts.seed,
+            "mode": opts.mode,
+        }
+    )
+    return logger, None
 
 
 class LogRelay:

@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import argparse
 import array
-import dataclasses
 import math
 import os
 import signal
@@ -55,9 +54,9 @@ import numpy as np
 from motion_pc.answer_screen import REJECT_KINDS, AnswerScreen, SentRequest
 from motion_pc.controller import LIFTOFF, SINGLE, STANDING, TOUCHDOWN, Controller
 from motion_pc.deadband import snap_to_held
-from motion_pc.log_relay import LogRelay
+from motion_pc.log_relay import LogRelay, open_motion_log
 from motion_pc.loop import Loop, LoopConfig
-from motion_pc.node_config import MotionNodeConfig, load_motion_config
+from motion_pc.node_config import MotionNodeConfig, MotionOptions, load_motion_config
 from motion_pc.outgoing import odom_torso_pose, plan_request_message, world_state_message
 from motion_pc.plan_intake import next_liftoff, rows_ahead
 from motion_pc.run_failure import failure_record
@@ -95,13 +94,14 @@ CPU_PEERS = ("vision", "camera")  # the processes whose CPU over the walk the su
 
 
 class MotionNode:
-    """The bus side of the motion process: requests out, footsteps in, world state out."""
+    """The bus side of the motion process: requests out, footsteps in, world state out; built from
+    typed options (`MotionOptions`) and the config."""
 
     def __init__(
-        self, ns: argparse.Namespace, cfg: MotionNodeConfig, course: Course, session, keys, logger
+        self, opts: MotionOptions, cfg: MotionNodeConfig, course: Course, session, keys, logger
     ):
-        self.ns, self.cfg, self.course = ns, cfg, course
-        self.lockstep = ns.mode == "lockstep"
+        self.opts, self.cfg, self.course = opts, cfg, course
+        self.lockstep = opts.lockstep
         self.session, self.keys, self.logger = session, keys, logger
         self.pub_world = topic_publisher(session, keys, "world_state", lockstep=self.lockstep)
         self.pub_request = topic_publisher(session, keys, "plan_request", lockstep=self.lockstep)
@@ -114,18 +114,18 @@ class MotionNode:
         # lockstep: declared once the chain is linked (`link_chain`), so that the camera's wait for
         # a depth-frame subscriber is vision's, not this recorder's
         self.depth_in = None
-        if logger and ns.log_depth and not self.lockstep:
+        if logger and opts.log_depth and not self.lockstep:
             self.depth_in = topic_mailbox(session, keys, "depth_frame")
         left, right = start_poses(course)
         self.world = World(course)
         self.controller = Controller(cfg.controller, left, right)
         self.dt = self.controller.cfg.dt_s
-        self.max_sim_s = ns.timeout if ns.timeout is not None else cfg.time_limit_s
+        self.max_sim_s = opts.timeout_s if opts.timeout_s is not None else cfg.time_limit_s
         self.loop = Loop(
             self.controller,
             self.world,
             LoopConfig(
-                mode=ns.mode, max_ticks=int(self.max_sim_s / self.dt) + 10, spin_s=cfg.loop_spin_s
+                mode=opts.mode, max_ticks=int(self.max_sim_s / self.dt) + 10, spin_s=cfg.loop_spin_s
             ),
         )
         t_step = course.step_time_s
@@ -158,7 +158,7 @@ class MotionNode:
         self._t_progress = time.monotonic()
         self._rows = np.zeros((16, 7))
         log_every = max(1, round(1.0 / (cfg.log_state_hz * self.dt))) if cfg.log_state_hz > 0 else 0
-        self.relay = LogRelay(logger, log_every, ns.log_depth) if logger else None
+        self.relay = LogRelay(logger, log_every, opts.log_depth) if logger else None
         # screening of footstep arrays (motion_pc.answer_screen)
         self.rejected = dict.fromkeys(REJECT_KINDS, 0)
         self._decode_seen = 0
@@ -477,7 +477,7 @@ class MotionNode:
         if not self.sup.may_request:
             return
         if c.gait.phase == SINGLE:
-            if t >= self.next_refresh_s and (self.ns.mode == "realtime" or not self.pending):
+            if t >= self.next_refresh_s and (not self.lockstep or not self.pending):
                 self.next_refresh_s = t + self.cfg.refresh_period_s
                 if c.swing.remaining_s(c.gait.elapsed_s) > 0.1:
                     self.send_request("swing_refresh")
@@ -593,7 +593,7 @@ class MotionNode:
             pub.wait_matched(max(0.0, deadline - time.monotonic()), stop=self.poll_control)
             for pub in (self.pub_world, self.pub_request)
         )
-        if self.logger and self.ns.log_depth:
+        if self.logger and self.opts.log_depth:
             self.depth_in = topic_mailbox(self.session, self.keys, "depth_frame")
         return ok
 
@@ -610,11 +610,13 @@ class MotionNode:
         feet0 = (self.world.sole_pose("left"), self.world.sole_pose("right"))
         self._status("ready")
         print(
-            f"[motion] {self.course.name} (seed {self.ns.seed}), mode {self.ns.mode}, goal x={self.course.goal[0]:.2f} m",
+            f"[motion] {self.course.name} (seed {self.opts.seed}), mode {self.opts.mode}, goal x={self.course.goal[0]:.2f} m",
             flush=True,
         )
         if self.logger:
-            self.logger.log_event("start", f"{self.course.name} seed {self.ns.seed} {self.ns.mode}")
+            self.logger.log_event(
+                "start", f"{self.course.name} seed {self.opts.seed} {self.opts.mode}"
+            )
         peers = {n: st.pid for n, (st, _) in self.board.latest().items() if n in CPU_PEERS}
         cpu0, wall0 = self._cpu(peers), time.monotonic()
         result = lp.run(self.done, self.max_sim_s)
@@ -631,8 +633,8 @@ class MotionNode:
                 self.logger.log_event("stop", f"{result}: {self.sup.stop_reason or ''}")
         return motion_summary(
             course=self.course.name,
-            seed=self.ns.seed,
-            mode=self.ns.mode,
+            seed=self.opts.seed,
+            mode=self.opts.mode,
             result=result,
             sim_time_s=self.world.t_s,
             feet0=feet0,
@@ -656,7 +658,7 @@ class MotionNode:
             rejected=self.rejected,
             lockstep_latency_s=self.cfg.lockstep_latency_s if self.lockstep else None,
             realtime=self.realtime,
-            log=self.ns.log,
+            log=self.opts.log,
             failure=self._failure(result),
             wall_s=wall_s,
             cpu=cpu,
@@ -702,6 +704,8 @@ def main(
     closed and the summary written (result "stopped", `motion.stop_reason` "signal SIGTERM")."""
     sys.stdout = TolerantStream(sys.stdout)
     sys.stderr = TolerantStream(sys.stderr)
+    opts = MotionOptions.from_args(ns)  # the one reading of the flags; the node sees only opts
+    realtime = (lambda: apply_realtime(ns)) if apply_realtime is not None else dict
     pending = {"node": None, "reason": None}
 
     def on_signal(signum, frame):  # noqa: ARG001 - signal handler signature
@@ -718,7 +722,7 @@ def main(
         print(f"stepstone motion: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
-        return _run_motion(ns, cfg, course, keys, session, pending, apply_realtime)
+        return _run_motion(opts, cfg, course, keys, session, pending, realtime)
     finally:
         try:
             session.close()
@@ -726,61 +730,29 @@ def main(
             pass
 
 
-def _open_log(ns: argparse.Namespace, cfg: MotionNodeConfig, course: Course):
-    """The run's MCAP logger, or None (a log that cannot be opened is a warning: the run goes
-    on without one, and the summary says why in `motion.log_error`)."""
-    from shared.run_logger import open_run_log  # lazy: 0.19 s of MCAP imports that --no-log skips
-
-    def on_write_error(why: str) -> None:  # the recorder's thread, once
-        print(
-            f"[motion] warning: the log {ns.log} is incomplete from here on: {why}; "
-            "the walk goes on",
-            flush=True,
-        )
-
-    rotate_mb = getattr(ns, "log_rotate_mb", None)
-    try:
-        logger = open_run_log(
-            ns.log,
-            state_rate_hz=cfg.log_state_hz,
-            depth_every=1 if ns.log_depth else 0,
-            max_file_bytes=int(rotate_mb * 1e6) if rotate_mb else None,
-            max_file_s=getattr(ns, "log_rotate_s", None) or None,
-            max_files=getattr(ns, "log_keep", None) or None,
-            on_write_error=on_write_error,
-        )
-    except (OSError, ValueError) as e:
-        why = f"cannot open the log {ns.log}: {e}"
-        print(f"[motion] warning: {why}; the walk goes on without one", flush=True)
-        return None, why
-    logger.log_config(
-        {
-            "motion": dataclasses.asdict(cfg),
-            "course": course.to_json(),
-            "seed": ns.seed,
-            "mode": ns.mode,
-        }
-    )
-    return logger, None
-
-
 def _run_motion(
-    ns, cfg: MotionNodeConfig, course: Course, keys, session, pending: dict, apply_realtime=None
+    opts: MotionOptions,
+    cfg: MotionNodeConfig,
+    course: Course,
+    keys,
+    session,
+    pending: dict,
+    apply_realtime: Callable[[], dict],
 ) -> int:
-    logger, log_error = _open_log(ns, cfg, course) if ns.log else (None, None)
-    node = MotionNode(ns, cfg, course, session, keys, logger)
+    logger, log_error = open_motion_log(opts, cfg, course.to_json()) if opts.log else (None, None)
+    node = MotionNode(opts, cfg, course, session, keys, logger)
     pending["node"] = node
     if pending["reason"]:  # a signal while starting
         node.request_stop(pending["reason"])
     node._status("starting")
     # this (main) thread runs the 500 Hz loop; after the session, whose threads must not inherit it
-    node.realtime = apply_realtime(ns) if apply_realtime is not None else {}
+    node.realtime = apply_realtime()
     t0 = time.monotonic()
     sup = node.sup
     if not sup.shutdown:
-        print(f"[motion] waiting up to {ns.wait_peers:g} s for vision and camera", flush=True)
+        print(f"[motion] waiting up to {opts.wait_peers_s:g} s for vision and camera", flush=True)
     ok = not sup.shutdown and node.board.wait_for(
-        ["vision", "camera"], ["ready", "running"], ns.wait_peers, stop=node.poll_control
+        ["vision", "camera"], ["ready", "running"], opts.wait_peers_s, stop=node.poll_control
     )
     if sup.shutdown or sup.operator_stop:
         print(
@@ -789,11 +761,11 @@ def _run_motion(
         )
     elif not ok:
         print(
-            f"[motion] vision/camera not ready after {ns.wait_peers:.0f} s; walking starts only with plans",
+            f"[motion] vision/camera not ready after {opts.wait_peers_s:.0f} s; walking starts only with plans",
             flush=True,
         )
         node.link_chain(0.0)  # no wait now; the recorder's subscriber is declared
-    elif not node.link_chain(max(1.0, ns.wait_peers - (time.monotonic() - t0))):
+    elif not node.link_chain(max(1.0, opts.wait_peers_s - (time.monotonic() - t0))):
         if not sup.shutdown:
             print(
                 "[motion] vision/camera ready but not subscribed to the world state and the "
@@ -816,14 +788,14 @@ def _run_motion(
     if logger:
         logger.log_summary(summary)
         st = logger.close()
-        summary["motion"]["log_files"] = st.get("files", [ns.log])
+        summary["motion"]["log_files"] = st.get("files", [opts.log])
         summary["motion"]["log_bytes"] = st.get("bytes_on_disk")
         log_error = log_error or st.get("write_error")
-    if ns.log:
+    if opts.log:
         summary["motion"]["log_complete"] = log_error is None
         summary["motion"]["log_error"] = log_error
     written = (
-        write_summary_or_stderr(ns.summary, summary, "stepstone motion") if ns.summary else True
+        write_summary_or_stderr(opts.summary, summary, "stepstone motion") if opts.summary else True
     )
     print(
         f"[motion] result: {summary['result']}"

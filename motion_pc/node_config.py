@@ -1,9 +1,11 @@
 """The motion process's config (section [motion] of the run's TOML): its bus and supervision
-settings around the controller's own `ControllerConfig`."""
+settings around the controller's own `ControllerConfig`; and its command-line options
+(`MotionOptions`)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from motion_pc.controller import ControllerConfig
 from motion_pc.loop import LoopConfig
@@ -54,3 +56,40 @@ def load_motion_config(source: str | None) -> MotionNodeConfig:
     """Section [motion] of the run's config TOML (defaults without one); `stepstone run` checks
     a --config file with this same function before it starts any process."""
     return shared_config.load(MotionNodeConfig, source, section="motion")
+
+
+@dataclass(frozen=True)
+class MotionOptions:
+    """The options of one `stepstone motion` run (flags: deploy/cli.py), typed; `from_args` is the
+    one place that reads them from the command line."""
+
+    mode: str  # "lockstep" or "realtime"
+    seed: int
+    timeout_s: float | None = None  # [s] sim-time limit; None: the config's `time_limit_s`
+    log: str | None = None  # the MCAP log's path; None: no log
+    log_depth: int = 0  # log depth frames too (nonzero)
+    log_rotate_mb: float | None = None  # start a new log file at this size [MB]
+    log_rotate_s: float | None = None  # start a new log file this often [s, wall]
+    log_keep: int | None = None  # keep at most this many log files
+    wait_peers_s: float = 30.0  # [s] wall: the wait for vision and camera
+    summary: str | None = None  # the summary JSON's path; None: none written
+
+    @property
+    def lockstep(self) -> bool:
+        return self.mode == "lockstep"
+
+    @classmethod
+    def from_args(cls, ns: Any) -> MotionOptions:
+        """From the parsed arguments (an argparse Namespace); the log rotation flags may be absent."""
+        return cls(
+            mode=ns.mode,
+            seed=ns.seed,
+            timeout_s=ns.timeout,
+            log=ns.log,
+            log_depth=ns.log_depth,
+            log_rotate_mb=getattr(ns, "log_rotate_mb", None),
+            log_rotate_s=getattr(ns, "log_rotate_s", None),
+            log_keep=getattr(ns, "log_keep", None),
+            wait_peers_s=ns.wait_peers,
+            summary=ns.summary,
+        )
