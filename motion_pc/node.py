@@ -41,7 +41,6 @@ A thin shell around `motion_pc.loop.Loop` (the stages live in their own files). 
 from __future__ import annotations
 
 import argparse
-import array
 import math
 import os
 import signal
@@ -60,7 +59,13 @@ from motion_pc.node_config import MotionNodeConfig, MotionOptions, load_motion_c
 from motion_pc.outgoing import odom_torso_pose, plan_request_message, world_state_message
 from motion_pc.plan_intake import next_liftoff, rows_ahead
 from motion_pc.run_failure import failure_record
-from motion_pc.run_summary import InboxCounts, PlanCounts, feet_mid, motion_summary
+from motion_pc.run_summary import (
+    AnswerLatencies,
+    InboxCounts,
+    PlanCounts,
+    feet_mid,
+    motion_summary,
+)
 from motion_pc.supervisor import Supervisor
 from motion_pc.walk import start_poses
 from shared.bus import (
@@ -69,7 +74,7 @@ from shared.bus import (
     topic_publisher,
 )
 from shared.cpu_usage import cpu_section, process_cpu_s
-from shared.latency import clock_domain, link_half_rtt_ns, link_one_way_ns, replan_latency_ns
+from shared.latency import clock_domain
 from shared.messages import (
     FootstepArray,
     Goal,
@@ -143,15 +148,7 @@ class MotionNode:
         self.next_refresh_s = math.inf
         self.next_standing_request_s = 0.0
         self.sup = Supervisor(cfg.plan_timeout_s, cfg.stop_timeout_s)
-        # every sample of the run for the summary's percentiles, 8 bytes each (a float list: 32)
-        self.latency: dict[str, array.array] = {
-            k: array.array("d") for k in ("mapping", "planning", "link", "replan")
-        }
-        # the link is measured one-way where vision reads this process's clock (one host), else as
-        # half a round trip; the round-trip figure is kept beside it for comparison
-        self.clock_domain = clock_domain()
-        self.link_half_rtt = array.array("d")
-        self.n_link_one_clock = 0
+        self.latency = AnswerLatencies(clock_domain())
         self.counts = PlanCounts()
         self._unanswered = False
         self._t_status = 0.0
@@ -284,14 +281,7 @@ class MotionNode:
         c, sdb, lg = self.controller, self.controller.sdb, self.logger
         req = self.screen.requests.get(msg.request_seq)
         self.counts.received += 1
-        if msg.mapping_ns is not None:
-            self.latency["mapping"].append(msg.mapping_ns / 1e6)
-        self.latency["planning"].append(msg.planning_ns / 1e6)
-        link_ns, one_clock = link_one_way_ns(msg, rx_ns, self.clock_domain)
-        link_ms, half_rtt_ms = link_ns / 1e6, link_half_rtt_ns(msg, rx_ns) / 1e6
-        self.latency["link"].append(link_ms)
-        self.link_half_rtt.append(half_rtt_ms)
-        self.n_link_one_clock += one_clock
+        link_ms, half_rtt_ms = self.latency.answer(msg, rx_ns)
         if lg:
             lg.log_latency("mapping", msg.mapping_ns / 1e6) if msg.mapping_ns is not None else None
             lg.log_latency("planning", msg.planning_ns / 1e6)
@@ -394,12 +384,9 @@ class MotionNode:
             print(f"[motion] t={self.world.t_s:6.2f} s plans are back: walking on", flush=True)
             if lg:
                 lg.log_event("vision_back", "plans are back")
-        replan_ns = replan_latency_ns(msg, rx_ns, applied_ns, self.clock_domain)  # None: no frame
-        replan_ms = None if replan_ns is None else replan_ns / 1e6
-        if replan_ms is not None:
-            self.latency["replan"].append(replan_ms)
-            if lg:
-                lg.log_latency("replan", replan_ms)
+        replan_ms = self.latency.applied(msg, rx_ns, applied_ns)  # None: no frame
+        if replan_ms is not None and lg:
+            lg.log_latency("replan", replan_ms)
         if lg:
             lg.log_footsteps_received(
                 msg.seq,
@@ -642,9 +629,9 @@ class MotionNode:
             first_liftoff_s=lp.first_liftoff_s,
             last_touchdown_s=lp.last_touchdown_s,
             stats=lp.stats,
-            latency_ms=self.latency,
-            link_half_rtt_ms=self.link_half_rtt,
-            link_one_clock_n=self.n_link_one_clock,
+            latency_ms=self.latency.samples,
+            link_half_rtt_ms=self.latency.link_half_rtt,
+            link_one_clock_n=self.latency.one_clock_n,
             counts=self.counts,
             requests=self.req_seq,
             stop_reason=self.sup.stop_reason,

@@ -3,12 +3,16 @@ values (counts, samples, the loop's records), with no bus, log or simulator."""
 
 from __future__ import annotations
 
+from array import array
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from motion_pc.loop import StepRecord, TickStats
+from shared.latency import link_half_rtt_ns, link_one_way_ns, replan_latency_ns
+from shared.messages import FootstepArray
 from shared.summary import (
+    LATENCY_KEYS,
     build_summary,
     latency_block,
     latency_entry,
@@ -29,6 +33,38 @@ class PlanCounts:
     mid_swing_replans: int = 0
     internal_errors: int = 0  # exceptions while handling one footstep array
     last_failure: dict | None = None  # the newest failed plan: sim time, request, reason
+
+
+class AnswerLatencies:
+    """Every latency sample of the run [ms] for the summary's percentiles, 8 bytes each (a float
+    list: 32). The link is one-way where vision reads this process's clock (`own_clock_domain`: one
+    host), else half a round trip; the half-round-trip figure is kept beside it."""
+
+    def __init__(self, own_clock_domain: str):
+        self.clock_domain = own_clock_domain
+        self.samples: dict[str, array] = {k: array("d") for k in LATENCY_KEYS}
+        self.link_half_rtt = array("d")
+        self.one_clock_n = 0  # link samples measured on one clock
+
+    def answer(self, msg: FootstepArray, rx_ns: int) -> tuple[float, float]:
+        """Records an answer's mapping, planning and link; returns (link, half round trip) [ms]."""
+        if msg.mapping_ns is not None:
+            self.samples["mapping"].append(msg.mapping_ns / 1e6)
+        self.samples["planning"].append(msg.planning_ns / 1e6)
+        link_ns, one_clock = link_one_way_ns(msg, rx_ns, self.clock_domain)
+        link_ms, half_rtt_ms = link_ns / 1e6, link_half_rtt_ns(msg, rx_ns) / 1e6
+        self.samples["link"].append(link_ms)
+        self.link_half_rtt.append(half_rtt_ms)
+        self.one_clock_n += one_clock
+        return link_ms, half_rtt_ms
+
+    def applied(self, msg: FootstepArray, rx_ns: int, applied_ns: int) -> float | None:
+        """Records depth-frame capture -> applied in the SDB [ms]; None for a plan from no frame."""
+        replan_ns = replan_latency_ns(msg, rx_ns, applied_ns, self.clock_domain)
+        if replan_ns is None:
+            return None
+        self.samples["replan"].append(replan_ns / 1e6)
+        return replan_ns / 1e6
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,15 @@ import math
 import pytest
 
 from motion_pc.loop import StepRecord, TickStats
-from motion_pc.run_summary import InboxCounts, PlanCounts, feet_mid, link_method, motion_summary
+from motion_pc.run_summary import (
+    AnswerLatencies,
+    InboxCounts,
+    PlanCounts,
+    feet_mid,
+    link_method,
+    motion_summary,
+)
+from shared.messages import Footstep, FootstepArray
 
 LEFT0, RIGHT0 = (0.0, 0.1, 0.0, 0.0), (0.0, -0.1, 0.0, 0.0)
 
@@ -150,3 +158,54 @@ def test_the_link_method_says_how_the_link_was_measured(
     assert link["half_round_trip_ms"]["n"] == n
     if n:
         assert math.isclose(link["half_round_trip_ms"]["p50"], 2.0)
+
+
+MS = 1_000_000
+
+
+def _answer(**kw) -> FootstepArray:
+    """An answer sent at 100 ms, to a request stamped at 0 that vision held 80 ms, from a frame
+    30 ms old, measured on the clock "boot-a"."""
+    fields = dict(
+        seq=1,
+        stamp_ns=100 * MS,
+        sim_time_s=1.0,
+        request_seq=1,
+        request_stamp_ns=0,
+        request_sim_time_s=1.0,
+        frame_seq=7,
+        request_to_publish_ns=80 * MS,
+        planning_ns=4 * MS,
+        mapping_ns=6 * MS,
+        frame_age_ns=30 * MS,
+        clock_domain="boot-a",
+        footsteps=(Footstep(side="left", x=0.3, y=0.1, z=0.0, yaw=0.0),),
+        safety=(0.05,),
+        score=1.0,
+        samples=10,
+        status="ok",
+    )
+    fields.update(kw)
+    return FootstepArray(**fields)
+
+
+def test_an_answer_on_one_clock_records_its_one_way_link() -> None:
+    lat = AnswerLatencies("boot-a")
+    link_ms, half_rtt_ms = lat.answer(_answer(), 110 * MS)  # received 10 ms after it was sent
+    assert (link_ms, half_rtt_ms) == (10.0, 15.0)  # (110 - 0 - 80) / 2
+    assert list(lat.samples["mapping"]) == [6.0] and list(lat.samples["planning"]) == [4.0]
+    assert list(lat.samples["link"]) == [10.0] and list(lat.link_half_rtt) == [15.0]
+    assert lat.one_clock_n == 1 and len(lat.samples["replan"]) == 0
+
+
+def test_an_answer_from_another_clock_records_half_the_round_trip() -> None:
+    lat = AnswerLatencies("boot-b")
+    assert lat.answer(_answer(mapping_ns=None), 110 * MS) == (15.0, 15.0)
+    assert lat.one_clock_n == 0 and len(lat.samples["mapping"]) == 0
+
+
+def test_the_replan_latency_runs_from_the_frame_to_the_sdb() -> None:
+    lat = AnswerLatencies("boot-a")
+    assert lat.applied(_answer(), 110 * MS, 112 * MS) == 30.0 + 10.0 + 2.0
+    assert lat.applied(_answer(frame_seq=None, frame_age_ns=None), 110 * MS, 112 * MS) is None
+    assert list(lat.samples["replan"]) == [42.0]
