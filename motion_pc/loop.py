@@ -1,4 +1,4 @@
-"""The 500 Hz loop: controller tick -> world step, paced by one of two clocks.
+"""The 500 Hz loop: controller tick -> backend step, paced by one of two clocks.
 
 - `lockstep`: as fast as possible, deterministic (same course, seed and footsteps -> same run).
 - `realtime`: each tick starts on a wall-clock deadline, t0 + k * dt. After the tick's work the loop
@@ -11,11 +11,13 @@
 
 Per tick the loop records, into preallocated arrays, the period (start to start), the compute time
 (controller + physics) and the slack (deadline minus end of work; lockstep: period budget minus
-compute). Lift-offs are reported to the world (`notify_liftoff`, for the course's events) and every
-touchdown's landed pose is measured in the world and kept in `steps`.
+compute). The body is a `motion_pc.backend.Backend` (the process shell's: the simulator or the
+hardware). Lift-offs are reported to it (`notify_liftoff`, for the course's events) and every
+touchdown's landed pose is kept in `steps`: measured by the `LandingReferee` when there is one (the
+simulator's ground truth), else the robot's own estimate with no block.
 
 Hooks for the two-process system: `pre_tick(loop)` runs before each controller tick (e.g. SDB
-writes from a mailbox), `post_tick(loop)` after each world step (e.g. publishing `world_state()`).
+writes from a mailbox), `post_tick(loop)` after each backend step (e.g. publishing `world_state()`).
 """
 
 from __future__ import annotations
@@ -28,8 +30,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 import robot
+from motion_pc.backend import Backend, LandingReferee
 from motion_pc.controller import LIFTOFF, STANDING, STOPPED, TOUCHDOWN, Controller
-from sim.world import World
 
 
 @dataclass(frozen=True)
@@ -96,15 +98,22 @@ class TickStats:
 
 
 class Loop:
-    """Runs `controller` on `world` tick by tick."""
+    """Runs `controller` on the `backend` tick by tick; `referee` measures the landings."""
 
-    def __init__(self, controller: Controller, world: World, cfg: LoopConfig | None = None):
+    def __init__(
+        self,
+        controller: Controller,
+        backend: Backend,
+        cfg: LoopConfig | None = None,
+        referee: LandingReferee | None = None,
+    ):
         self.controller = controller
-        self.world = world
+        self.backend = backend
+        self.referee = referee
         self.cfg = cfg or LoopConfig()
         self.dt = controller.cfg.dt_s
-        if abs(world.tick_s - self.dt) > 1e-12:
-            raise ValueError(f"world tick {world.tick_s} s != controller tick {self.dt} s")
+        if abs(backend.tick_s - self.dt) > 1e-12:
+            raise ValueError(f"backend tick {backend.tick_s} s != controller tick {self.dt} s")
         self.stats = TickStats(self.cfg.max_ticks)
         self.steps: list[StepRecord] = []
         self.first_liftoff_s: float | None = None
@@ -121,7 +130,7 @@ class Loop:
     def reset(self) -> None:
         """Put the robot in its standing posture at the course start and reset the controller."""
         q0 = self.controller.standing_posture()
-        self.obs = self.world.reset(q0)
+        self.obs = self.backend.reset(q0)
         self.controller.reset(self.obs)
         self.stats = TickStats(self.cfg.max_ticks)
         self.steps.clear()
@@ -131,8 +140,8 @@ class Loop:
 
     # ------------------------------------------------------------------ one tick
     def tick(self) -> None:
-        """Controller tick + world step + event bookkeeping (no pacing)."""
-        c, w = self.controller, self.world
+        """Controller tick + backend step + event bookkeeping (no pacing)."""
+        c, w = self.controller, self.backend
         if self.pre_tick is not None:
             self.pre_tick(self)
         q = c.tick(self.obs)
@@ -144,20 +153,25 @@ class Loop:
                 self.first_liftoff_s = self.obs.t_s
         elif ev == TOUCHDOWN:
             self.last_touchdown_s = self.obs.t_s
-        if c.landed_side >= 0:  # the landed pose is final: measure it in the world
+        if c.landed_side >= 0:  # the landed pose is final: record it
             side = robot.SIDES[c.landed_side]
-            land = w.landing(side)
+            estimate = tuple(float(v) for v in c.last_landed)
+            if self.referee is not None:
+                land = self.referee.landing(side)
+                block, pose, margin = land.block, land.pose, land.edge_margin_m
+            else:
+                block, pose, margin = None, estimate, None
             self.steps.append(
                 StepRecord(
                     len(self.steps),
                     side,
-                    land.block,
+                    block,
                     tuple(float(v) for v in c.last_target),
-                    land.pose,
-                    land.edge_margin_m,
+                    pose,
+                    margin,
                     bool(c.last_replanned),
                     self.last_touchdown_s or self.obs.t_s,
-                    tuple(float(v) for v in c.last_landed),
+                    estimate,
                 )
             )
         if ev and self.on_event is not None:
@@ -192,7 +206,7 @@ class Loop:
         deadline = t_start + dt
         prev_start = t_start
         while True:
-            if self.world.fallen:
+            if self.backend.fallen:
                 return "fell"
             if done(self):
                 return "completed"

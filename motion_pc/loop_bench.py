@@ -18,6 +18,7 @@ from motion_pc.loop import Loop, LoopConfig
 from motion_pc.walk import FootstepFeed, footstep_rows, start_poses, straight_footholds
 from shared.stats import bench_entry, summarize_ms
 from sim.courses import flat
+from sim.referee import Referee
 from sim.world import World
 
 
@@ -33,7 +34,9 @@ def bench_loop(n: int = 5000, seed: int = 0, warmup: int = 100) -> dict[str, obj
     left, right = start_poses(course)
     world = World(course)
     controller = Controller(ControllerConfig(), left, right)
-    loop = Loop(controller, world, LoopConfig(mode="lockstep", max_ticks=n + warmup + 10))
+    loop = Loop(
+        controller, world, LoopConfig(mode="lockstep", max_ticks=n + warmup + 10), Referee(world)
+    )
     feed = FootstepFeed(rows, 6)
     loop.reset()
     feed.top_up(controller)

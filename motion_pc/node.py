@@ -89,7 +89,7 @@ from shared.process import (
     write_summary_or_stderr,
 )
 from sim.course import Course
-from sim.referee import steps_off_block
+from sim.referee import Referee, steps_off_block
 from sim.world import World
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -132,6 +132,7 @@ class MotionNode:
             LoopConfig(
                 mode=opts.mode, max_ticks=int(self.max_sim_s / self.dt) + 10, spin_s=cfg.loop_spin_s
             ),
+            Referee(self.world),
         )
         t_step = course.step_time_s
         self.t_double = cfg.double_support_ratio * t_step

@@ -34,6 +34,7 @@ from shared.summary import (
 from sim.catalog import load_course
 from sim.course import Course
 from sim.courses import footholds_from_geometry
+from sim.referee import Referee
 from sim.world import World
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -163,6 +164,7 @@ def main(ns: argparse.Namespace) -> int:
         controller,
         world,
         LoopConfig(mode=ns.mode, max_ticks=int(max_sim_s / controller.cfg.dt_s) + 10),
+        Referee(world),
     )
     feed = FootstepFeed(rows, cfg.lookahead_steps)
     loop.reset()

@@ -1,14 +1,44 @@
 """The referee: what the simulator's ground truth says of a run's landings (for the summary only;
-the robot's software never reads it)."""
+the robot's software never reads it). `Referee` measures each landing in the world for the motion
+loop's step records (`motion_pc.backend.LandingReferee`); `steps_off_block` judges them."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 
 from robot.sole import sole_corners
 from sim.course import Block
+from sim.world import World
 
 SUPPORT_DZ_M = 0.01  # [m] a top this close to a landed sole's height holds what of it lies on it
+
+
+@dataclass(frozen=True)
+class Landing:
+    """A sole's measured pose and its block (INTERFACES.md §3 `steps`)."""
+
+    side: str
+    pose: tuple[float, float, float, float]  # x, y, z (sole bottom), yaw
+    block: str | None  # block under the sole centre
+    edge_margin_m: float | None  # sole outline to its block top's edge, negative = overhang
+
+
+class Referee:
+    """Ground truth of `world`'s landings."""
+
+    def __init__(self, world: World):
+        self.world = world
+
+    def landing(self, side: str) -> Landing:
+        """The `side` sole's pose now, the block under its centre and its edge margin."""
+        w = self.world
+        x, y, z, yaw = w.sole_pose(side)
+        b = w.block_under(x, y)
+        margin = None
+        if b is not None:
+            margin = float(b.edge_distance_xy(sole_corners(x, y, yaw)).min())
+        return Landing(side, (x, y, z, yaw), None if b is None else b.id, margin)
 
 
 def landing_held(

@@ -1,9 +1,11 @@
 """The physics world: the biped (robot/biped.xml) on a course, stepped once per 2 ms tick.
 
-Small interface in the manner of upkie's backends: `reset(q_joints) -> Observation`,
-`step(joint_targets) -> Observation`, `close()`. What the controller may use (joint encoders, IMU,
-ankle F/T, sim time) is the `Observation`; ground truth (`truth()`, `sole_pose()`, `landing()`,
-`world_state()`) is for bookkeeping, the depth camera and tests.
+The MuJoCo implementation of the motion loop's `motion_pc.backend.Backend` (in the manner of
+upkie's backends): `reset(q_joints) -> Observation`, `step(joint_targets) -> Observation`,
+`notify_liftoff`, `fallen`, `close()`. What the controller may use (joint encoders, IMU, ankle F/T,
+sim time) is the `Observation` (robot/observation.py); ground truth (`truth()`, `sole_pose()`,
+`world_state()`, and the landings through `sim.referee.Referee`) is for bookkeeping, the depth
+camera and tests.
 
 The world also runs the course's events (`shift_block` on the lift-off of the swing onto a block,
 which the controller reports with `notify_liftoff`, or at a sim time) and detects falls
@@ -16,14 +18,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 import robot
 from robot.geometry import yaw_of
-from robot.sole import sole_corners
+from robot.observation import Observation
 from sim.course import Block, Course
 from sim.scene import add_course, block_body_name
 
@@ -65,43 +67,12 @@ class WorldConfig:
     spawn_clearance_m: float = 0.0005  # [m] soles start this far above the start block
 
 
-@dataclass
-class Observation:
-    """What the controller may read, updated in place every tick (arrays are preallocated)."""
-
-    t_s: float = 0.0  # [s] sim time
-    q: np.ndarray = field(default_factory=lambda: np.zeros(robot.N_JOINTS))  # [rad] joint encoders
-    qd: np.ndarray = field(default_factory=lambda: np.zeros(robot.N_JOINTS))  # [rad/s]
-    tau: np.ndarray = field(default_factory=lambda: np.zeros(robot.N_JOINTS))  # [N m] servo torques
-    gyro: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [rad/s] torso IMU, IMU frame
-    acc: np.ndarray = field(
-        default_factory=lambda: np.zeros(3)
-    )  # [m/s^2] specific force, IMU frame
-    quat: np.ndarray = field(
-        default_factory=lambda: np.array([1.0, 0, 0, 0])
-    )  # IMU orientation wxyz
-    # ankle F/T [N, N m] in the sensor (foot) frame, rows LEFT/RIGHT, columns fx fy fz tx ty tz:
-    # the wrench the leg applies to the foot, about the ankle (standing: fz = -weight above the foot);
-    # the ground's push on the sole is its opposite plus the foot's own weight.
-    ft: np.ndarray = field(default_factory=lambda: np.zeros((2, 6)))
-
-
 @dataclass(frozen=True)
 class Truth:
     torso_pos: np.ndarray  # [m]
     torso_quat: np.ndarray  # wxyz
     com: np.ndarray  # [m] whole-body CoM
     com_vel: np.ndarray  # [m/s]
-
-
-@dataclass(frozen=True)
-class Landing:
-    """A sole's measured pose and its block (INTERFACES.md §3 `steps`)."""
-
-    side: str
-    pose: tuple[float, float, float, float]  # x, y, z (sole bottom), yaw
-    block: str | None  # block under the sole centre
-    edge_margin_m: float | None  # sole outline to its block top's edge, negative = overhang
 
 
 @dataclass(frozen=True)
@@ -367,15 +338,6 @@ class World:
         p = self.data.site_xpos[sid]
         R = self.data.site_xmat[sid].reshape(3, 3)
         return (float(p[0]), float(p[1]), float(p[2]), yaw_of(R))
-
-    def landing(self, side: str) -> Landing:
-        """The `side` sole's pose now, the block under its centre and its edge margin."""
-        x, y, z, yaw = self.sole_pose(side)
-        b = self.block_under(x, y)
-        margin = None
-        if b is not None:
-            margin = float(b.edge_distance_xy(sole_corners(x, y, yaw)).min())
-        return Landing(side, (x, y, z, yaw), None if b is None else b.id, margin)
 
     def truth(self) -> Truth:
         d = self.data

@@ -8,6 +8,7 @@ import pytest
 
 from motion_pc.loop import Loop, LoopConfig
 from motion_pc.loop_bench import bench_loop
+from sim.referee import Referee
 from tests.motion_pc.walking import Walk
 
 
@@ -29,7 +30,9 @@ def test_lockstep_is_deterministic():
 
 def test_realtime_skips_missed_ticks_after_a_stall_and_keeps_going():
     w = Walk.standing()
-    loop = Loop(w.controller, w.world, LoopConfig(mode="realtime", max_ticks=1000))
+    loop = Loop(
+        w.controller, w.world, LoopConfig(mode="realtime", max_ticks=1000), Referee(w.world)
+    )
     loop.obs = w.loop.obs
     stalled = []
 

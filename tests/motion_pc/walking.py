@@ -11,6 +11,7 @@ from motion_pc.walk import FootstepFeed, footstep_rows, start_poses, straight_fo
 from sim.catalog import load_course
 from sim.course import Course
 from sim.courses import footholds_from_geometry
+from sim.referee import Referee
 from sim.world import World
 
 
@@ -32,7 +33,9 @@ class Walk:
         left, right = start_poses(course)
         self.world = World(course)
         self.controller = Controller(cfg or ControllerConfig(), left, right)
-        self.loop = Loop(self.controller, self.world, LoopConfig(mode="lockstep"))
+        self.loop = Loop(
+            self.controller, self.world, LoopConfig(mode="lockstep"), Referee(self.world)
+        )
         self.feed = FootstepFeed(self.rows, lookahead)
         self.loop.reset()
         self.feed.top_up(self.controller)

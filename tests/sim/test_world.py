@@ -11,6 +11,7 @@ import robot
 from motion_pc import kinematics as kin
 from sim.course import Block, Course, Event
 from sim.courses import flat, moving_stone, stepping_stones
+from sim.referee import Referee
 from sim.world import World, build_mjcf
 
 
@@ -185,7 +186,7 @@ def test_time_triggered_event():
 def test_landing_reports_block_and_edge_margin():
     w = World(flat())
     w.reset(stance())
-    land = w.landing("left")
+    land = Referee(w).landing("left")
     b = w.course.blocks[0]
     assert land.block == b.id
     x, y = land.pose[0], land.pose[1]
