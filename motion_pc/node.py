@@ -15,16 +15,10 @@ A thin shell around `motion_pc.loop.Loop` (the stages live in their own files). 
   sim time after the request;
 - latencies on one clock (link = half the round trip less vision's own time; replan = frame capture →
   applied in the SDB), the summary JSON and the MCAP log;
-- screening of every footstep array before it can reach the SDB (`motion_pc.answer_screen`): an answer to a
-  request this process never sent, a request echo that does not match (forged or time-jumped
-  stamps), an exact duplicate, an answer older than one already taken (out of order / stale), a
-  second answer to one request (unless a re-plan on a newer map), a plan naming no depth frame, and
-  timing that cannot be true (a frame from the future of the simulation, frame sim time going
-  backwards, vision holding a request longer than the round trip, a map from a frame older than
-  `max_frame_age_s`) are refused with a reason, counted, printed
-  (rate-limited) and logged as `footsteps_rejected` events; payloads that do not decode (random
-  bytes, wrong schema version, missing fields, NaN, too many footsteps, oversize) are counted and
-  logged as `bad_input` events. The motion loop never stops for any of them;
+- screening of every footstep array before it can reach the SDB (`motion_pc.answer_screen` has the
+  rules): a refused answer is counted, printed (rate-limited) and logged as a `footsteps_rejected`
+  event with its reason; payloads that do not decode are counted and logged as `bad_input` events.
+  The motion loop never stops for any of them;
 - `--core N --fifo PRIO [--no-mlock]`: the `apply_realtime` hook that `main` is given (the CLI's:
   `deploy.realtime.apply_realtime_flags`) runs in the loop's thread once the bus is open;
 - Control on P/control: "stop" (an operator's; the shipped ACL lets only the operator user send
@@ -52,12 +46,11 @@ import numpy as np
 
 from motion_pc.answer_screen import REJECT_KINDS, AnswerScreen, SentRequest
 from motion_pc.controller import LIFTOFF, SINGLE, STANDING, TOUCHDOWN, Controller
-from motion_pc.deadband import snap_to_held
 from motion_pc.log_relay import LogRelay, open_motion_log
 from motion_pc.loop import Loop, LoopConfig
 from motion_pc.node_config import MotionNodeConfig, MotionOptions, load_motion_config
 from motion_pc.outgoing import odom_torso_pose, plan_request_message, world_state_message
-from motion_pc.plan_intake import next_liftoff, rows_ahead
+from motion_pc.plan_intake import next_liftoff, write_plan
 from motion_pc.run_failure import failure_record
 from motion_pc.run_summary import (
     AnswerLatencies,
@@ -142,9 +135,7 @@ class MotionNode:
         self.req_seq = 0
         max_frame_age_s = cfg.lockstep_reply_timeout_s if self.lockstep else cfg.max_frame_age_s
         self.screen = AnswerScreen(cfg.max_answer_age_s, max_frame_age_s)
-        self.pending: list[
-            tuple[float, FootstepArray, int]
-        ] = []  # lockstep: (apply at sim t, msg, rx ns)
+        self.pending: list[tuple[float, FootstepArray, int]] = []  # lockstep: (apply at t, msg, rx)
         self.liftoffs = 0
         self.next_refresh_s = math.inf
         self.next_standing_request_s = 0.0
@@ -279,7 +270,7 @@ class MotionNode:
 
     def apply_plan(self, msg: FootstepArray, rx_ns: int) -> None:
         """Footstep array → SDB (validated). Skips footsteps that were landed since the request."""
-        c, sdb, lg = self.controller, self.controller.sdb, self.logger
+        c, lg = self.controller, self.logger
         req = self.screen.requests.get(msg.request_seq)
         self.counts.received += 1
         link_ms, half_rtt_ms = self.latency.answer(msg, rx_ns)
@@ -305,55 +296,41 @@ class MotionNode:
                     )
             return
         single_now = c.gait.phase == SINGLE
-        n = rows_ahead(
+        intake = write_plan(
+            c,
             msg.footsteps,
             next_liftoff(req.liftoffs, req.phase_single),
             next_liftoff(self.liftoffs, single_now),
             self._rows,
             self.t_single,
             self.t_double,
-        )
-        if n == 0:
-            return
-        rows = self._rows[:n]
-        if single_now and sdb.n_steps > 0:
-            rows[0, 5:7] = sdb.peek(0)[5:7]  # the swing under way keeps its timing
-        planned = rows.copy()  # as vision planned them (each reachable from the one before it)
-        same = snap_to_held(
-            rows,
-            sdb,
             swinging=single_now,
             deadband_m=self.cfg.retarget_deadband_m,
             deadband_rad=self.cfg.retarget_deadband_rad,
             target_invalid=msg.target_invalid,
         )
-        if same == n and n <= sdb.n_steps:
+        if intake is None:
+            return
+        if intake.confirmed:
             self.sup.plan_confirmed(self.world.t_s)  # the plan confirms what the robot holds
             self._note_frame(msg)
             return
-        prev0 = sdb.peek(0).copy() if sdb.n_steps > 0 else None
-        res = c.write_footsteps(rows, source="planner", from_index=0)
-        if not res.ok and same > 0:
-            # the later footsteps were planned from vision's footstep `same - 1`, not from the held
-            # one it was snapped to (up to the deadband away): a chain that no longer fits the limits
-            # is taken as vision planned it, or not at all
-            if lg:
+        applied_ns = time.monotonic_ns()
+        res, rows, prev0, mid = intake.result, intake.rows, intake.previous_index0, intake.mid_swing
+        if lg:
+            if intake.snap_refused is not None:
+                why, snapped = intake.snap_refused
                 lg.log_sdb(
                     "planner",
                     False,
-                    f"deadband snap refused ({res.reason}); plan as sent",
+                    f"deadband snap refused ({why}); plan as sent",
                     False,
-                    rows.tolist(),
+                    snapped,
                     False,
                     self.world.t_s,
                     plan_seq=msg.seq,
                     request_seq=msg.request_seq,
                 )
-            rows = planned
-            res = c.write_footsteps(rows, source="planner", from_index=0)
-        applied_ns = time.monotonic_ns()
-        mid = bool(res.ok and single_now and res.index0_changed)
-        if lg:
             lg.log_sdb(
                 "planner",
                 bool(res.ok),
@@ -368,9 +345,7 @@ class MotionNode:
             )
         if not res.ok:
             self.counts.refused += 1
-            if (
-                self.counts.refused <= 5 or self.counts.refused % 50 == 0
-            ):  # every refusal is in the log's /sdb
+            if self.counts.refused <= 5 or self.counts.refused % 50 == 0:  # all are in /sdb
                 print(
                     f"[motion] t={self.world.t_s:6.2f} s plan {msg.seq} refused ({self.counts.refused} so far): "
                     f"{res.reason}",
@@ -588,10 +563,9 @@ class MotionNode:
     def run(self) -> dict:
         lp = self.loop
         lp.reset()
+        # commit the preallocated tick records now: no page faults, no RSS creep later
         for a in (lp.stats.period_ms, lp.stats.compute_ms, lp.stats.slack_ms):
-            a.fill(
-                0.0
-            )  # commit the preallocated tick records now: no page faults, no RSS creep later
+            a.fill(0.0)
         lp.pre_tick, lp.post_tick, lp.on_event = self.pre_tick, self.post_tick, self.on_event
         if self.logger:
             self.logger.log_course(self.course)
