@@ -13,13 +13,13 @@ are given as (w, x, y, z) like MuJoCo and `shared.messages.Pose`, and written as
 from __future__ import annotations
 
 import base64
+import io
 import math
-import struct
-import zlib
 from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
+from PIL import Image
 
 # ---------------------------------------------------------------------------------------------
 # JSON-schema building blocks
@@ -524,64 +524,35 @@ def compressed_image(
 
 
 # ---------------------------------------------------------------------------------------------
-# 16-bit grayscale PNG, for depth images (no imaging library needed)
+# 16-bit grayscale PNG, for depth images (Pillow; Foxglove's CompressedImage "png")
 
-_PNG_SIG = b"\x89PNG\r\n\x1a\n"
-
-
-def _chunk(tag: bytes, data: bytes) -> bytes:
-    return (
-        struct.pack(">I", len(data))
-        + tag
-        + data
-        + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
-    )
+_PNG16_MODES = ("I;16", "I;16B", "I;16L", "I")  # Pillow's modes of a 16-bit grayscale PNG
+_Z_RLE = 3  # zlib strategy: depth rows are runs of close values; faster and smaller than default
 
 
 def encode_png16(img: np.ndarray, level: int = 6) -> bytes:
-    """A 16-bit grayscale PNG of a 2-D uint16 array (rows filtered with PNG filter 2, "Up")."""
+    """A 16-bit grayscale PNG of a 2-D uint16 array, zlib `level` 0-9."""
     a = np.asarray(img)
     if a.ndim != 2 or a.dtype != np.uint16:
         raise ValueError(f"encode_png16 needs a 2-D uint16 array, got {a.dtype} {a.shape}")
-    h, w = a.shape
-    rows = a.astype(">u2").view(np.uint8).reshape(h, 2 * w)
-    up = rows.copy()
-    up[1:] = rows[1:] - rows[:-1]  # uint8 arithmetic wraps mod 256, as PNG's Up filter does
-    raw = np.empty((h, 2 * w + 1), dtype=np.uint8)
-    raw[:, 0] = 2
-    raw[:, 1:] = up
-    ihdr = struct.pack(">IIBBBBB", w, h, 16, 0, 0, 0, 0)
-    return (
-        _PNG_SIG
-        + _chunk(b"IHDR", ihdr)
-        + _chunk(b"IDAT", zlib.compress(raw.tobytes(), level))
-        + _chunk(b"IEND", b"")
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(a)).save(
+        buf, "PNG", compress_level=level, compress_type=_Z_RLE
     )
+    return buf.getvalue()
 
 
 def decode_png16(data: bytes) -> np.ndarray:
-    """Inverse of `encode_png16` (16-bit grayscale, filters None or Up; others are refused)."""
-    if data[:8] != _PNG_SIG:
-        raise ValueError("not a PNG")
-    pos, w, h = 8, 0, 0
-    idat: list[bytes] = []
-    while pos < len(data):
-        (n,) = struct.unpack(">I", data[pos : pos + 4])
-        tag, body = data[pos + 4 : pos + 8], data[pos + 8 : pos + 8 + n]
-        pos += 12 + n
-        if tag == b"IHDR":
-            w, h, depth, ctype, _, _, interlace = struct.unpack(">IIBBBBB", body)
-            if depth != 16 or ctype != 0 or interlace != 0:
-                raise ValueError("only 16-bit grayscale, non-interlaced PNGs are supported")
-        elif tag == b"IDAT":
-            idat.append(body)
-        elif tag == b"IEND":
-            break
-    raw = np.frombuffer(zlib.decompress(b"".join(idat)), dtype=np.uint8).reshape(h, 2 * w + 1)
-    filters, rows = raw[:, 0], raw[:, 1:].copy()
-    if np.any((filters != 0) & (filters != 2)):
-        raise ValueError("PNG filter types other than None/Up are not supported")
-    for r in range(1, h):
-        if filters[r] == 2:
-            rows[r] += rows[r - 1]
-    return rows.view(">u2").reshape(h, w).astype(np.uint16)
+    """A 16-bit grayscale PNG as a 2-D uint16 array; ValueError for anything else (8-bit, colour)."""
+    try:
+        with Image.open(io.BytesIO(data)) as im:
+            if im.format != "PNG":
+                raise ValueError(f"not a PNG ({im.format})")
+            if im.mode not in _PNG16_MODES:
+                raise ValueError(f"not a 16-bit grayscale PNG (mode {im.mode})")
+            a = np.asarray(im)
+    except (OSError, SyntaxError) as e:  # Pillow's "cannot identify image file", a broken chunk
+        raise ValueError(f"not a readable PNG: {e}") from None
+    if a.ndim != 2:
+        raise ValueError(f"not a 2-D image: shape {a.shape}")
+    return a.astype(np.uint16)

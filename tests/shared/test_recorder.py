@@ -11,6 +11,7 @@ import math
 import os
 import shutil
 import signal
+import struct
 import subprocess
 import sys
 import textwrap
@@ -425,13 +426,27 @@ def test_depth_frames_are_16bit_pngs(walk: tuple[Path, dict]) -> None:
     assert frames == sorted(frames) and frames[1] - frames[0] == 3  # depth_every=3
 
 
-def test_png16_round_trip_and_other_decoders() -> None:
+def test_png16_round_trip_and_other_decoders(tmp_path: Path) -> None:
     rng = np.random.default_rng(1)
     img = (rng.random((37, 53)) * 65535).astype(np.uint16)
     png = fg.encode_png16(img)
     assert np.array_equal(fg.decode_png16(png), img)
+    # Foxglove's CompressedImage "png": a 16-bit (bit depth 16), grayscale (colour type 0) PNG
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and png[12:16] == b"IHDR"
+    w, h, bits, colour = struct.unpack(">IIBB", png[16:26])
+    assert (w, h, bits, colour) == (53, 37, 16, 0)
+    # another decoder (libpng, through open3d) reads the same values
+    o3d = pytest.importorskip("open3d")
+    (tmp_path / "d.png").write_bytes(png)
+    assert np.array_equal(np.asarray(o3d.io.read_image(str(tmp_path / "d.png"))), img)
+    # and ours refuses what is not 16-bit grayscale, saying so
     pil = pytest.importorskip("PIL.Image")
-    assert np.array_equal(np.asarray(pil.open(io.BytesIO(png))).astype(np.uint16), img)
+    buf = io.BytesIO()
+    pil.fromarray((img >> 8).astype(np.uint8)).save(buf, "PNG")
+    with pytest.raises(ValueError, match="16-bit"):
+        fg.decode_png16(buf.getvalue())
+    with pytest.raises(ValueError, match="PNG"):
+        fg.decode_png16(b"not a png at all")
 
 
 def test_read_log_matches_the_mcap_reader(walk: tuple[Path, dict]) -> None:
