@@ -380,6 +380,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=_lazy("vision_pc.replay"))
 
+    s = sub.add_parser(
+        "map",
+        help="a depth recording (16-bit PNG + intrinsics, or a PLY/PCD cloud) -> the steppable "
+        "map as a coloured point cloud",
+    )
+    from deploy.map_command import add_map_args
+
+    add_map_args(s)
+    s.set_defaults(func=_lazy("deploy.map_command"))
+
     s = sub.add_parser("bench", help="micro-benchmarks (INTERFACES.md §4)")
     s.add_argument("which", nargs="?", default="all", choices=[*BENCHES, "all"])
     s.add_argument("--json", action="store_true")
