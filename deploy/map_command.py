@@ -145,6 +145,7 @@ def build(ns: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
         ],
         "steppable_area_m2": round(sum(r.n_cells for r in grid.regions) * area_cell, 4),
         "out": None,
+        "points_written": 0,
         "timings_ms": {"read": round((t1 - t0) * 1e3, 2)}
         | {f"map_{s}": round(v, 2) for s, v in grid.timings_ms.items()},
     }
@@ -184,7 +185,10 @@ def main(ns: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     import open3d  # noqa: F401 - imported once here, so that the timings below are the work's
 
+    import shared.process  # noqa: F401
     import sim.camera  # noqa: F401
+    import vision_pc.core  # noqa: F401
+    import vision_pc.mapping  # noqa: F401
     from vision_pc.recording import RecordingError, write_map_cloud
 
     import_ms = (time.perf_counter() - t0) * 1e3

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Creates .venv and installs stepstone with everything it needs, on a fresh machine.
-# open3d 0.20 needs Debian's libusb-1.0-0 at import time: install it when missing.
+# open3d 0.20 (`stepstone map`'s PLY/PCD I/O) needs Debian's libusb-1.0-0 at import time: its pip
+# wheel's libOpen3D.so.0.20 lists libusb-1.0.so.0 as NEEDED (readelf -d), so install it when missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
@@ -15,7 +16,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e '.[dev,cluster]'
-.venv/bin/python -c "import open3d, mujoco, zenoh, osqp, mcap, msgpack, numba" \
+.venv/bin/python -c "import open3d, mujoco, zenoh, osqp, mcap, msgpack, numba, PIL" \
   || { echo "setup: an installed package does not import" >&2; exit 1; }
 touch .venv/.installed
 echo "setup: done"
