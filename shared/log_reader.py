@@ -13,10 +13,13 @@ from typing import Any, NamedTuple
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
+from mcap.reader import SeekingReader
 from mcap.records import (
     Channel,
     Chunk,
     ChunkIndex,
+    DataEnd,
+    Footer,
     Header,
     Message,
     MessageIndex,
@@ -25,7 +28,7 @@ from mcap.records import (
     Schema,
     Statistics,
 )
-from mcap.stream_reader import MAGIC_SIZE, breakup_chunk
+from mcap.stream_reader import MAGIC_SIZE, StreamReader, breakup_chunk
 from mcap.writer import Writer
 
 from shared.recorder import (
@@ -96,8 +99,8 @@ def _read_summary(f: io.BufferedReader, size: int) -> tuple[_Summary | None, Los
         or int.from_bytes(tail[1:9], "little") != 20
     ):
         return None, None
-    start = int.from_bytes(tail[9:17], "little")
-    crc = int.from_bytes(tail[25:29], "little")
+    footer = Footer.read(ReadDataStream(io.BytesIO(tail[9:_FOOTER_RECORD])))
+    start = footer.summary_start
     if start == 0:
         return None, None
     damaged = LostData(Path(getattr(f, "name", "")), "summary", "", start, footer_pos - start)
@@ -106,32 +109,26 @@ def _read_summary(f: io.BufferedReader, size: int) -> tuple[_Summary | None, Los
         return None, damaged
     f.seek(start)
     body = f.read(footer_pos - start)
-    if crc and zlib.crc32(body + tail[:25]) != crc:
+    # mcap's get_summary() does not check the summary CRC
+    if footer.summary_crc and zlib.crc32(body + tail[:25]) != footer.summary_crc:
         damaged.reason = "bad CRC"
         return None, damaged
-    out = _Summary(None, [], [], {}, {}, start)
-    pos = 0
     try:
-        while pos + 9 <= len(body):
-            opcode, length = body[pos], int.from_bytes(body[pos + 1 : pos + 9], "little")
-            stream = ReadDataStream(io.BytesIO(body[pos + 9 : pos + 9 + length]))
-            pos += 9 + length
-            if opcode == Opcode.STATISTICS:
-                out.statistics = Statistics.read(stream)
-            elif opcode == Opcode.CHUNK_INDEX:
-                out.chunk_indexes.append(ChunkIndex.read(stream))
-            elif opcode == Opcode.METADATA_INDEX:
-                out.metadata_indexes.append(MetadataIndex.read(stream))
-            elif opcode == Opcode.SCHEMA:
-                sc = Schema.read(stream)
-                out.schemas.setdefault(sc.id, sc)
-            elif opcode == Opcode.CHANNEL:
-                ch = Channel.read(stream)
-                out.channels.setdefault(ch.id, ch)
+        f.seek(0)
+        sm = SeekingReader(f, record_size_limit=size).get_summary()
     except Exception:  # noqa: BLE001 - a summary that does not parse is no summary
         damaged.reason = "unparsable"
         return None, damaged
-    return out, None
+    if sm is None:
+        return None, None
+    return _Summary(
+        sm.statistics,
+        sm.chunk_indexes,
+        sm.metadata_indexes,
+        sm.schemas,
+        sm.channels,
+        start,
+    ), None
 
 
 def _indexed_messages(f: io.BufferedReader, size: int, ci: ChunkIndex) -> int | None:
@@ -156,6 +153,23 @@ def _chunk_times(body: bytes) -> tuple[int | None, int | None]:
     if len(body) < 16:
         return None, None
     return int.from_bytes(body[0:8], "little"), int.from_bytes(body[8:16], "little")
+
+
+# the record types this reader parses itself (a damaged one stops the walk, as before)
+_PARSED = {
+    Opcode.CHUNK,
+    Opcode.MESSAGE,
+    Opcode.SCHEMA,
+    Opcode.CHANNEL,
+    Opcode.METADATA,
+    Opcode.HEADER,
+}
+
+
+def _stream_records(f: io.BufferedReader, pos: int, size: int) -> Iterator[Any]:
+    """mcap's sequential reader from byte `pos` on (chunks not broken up: a bad one is skipped)."""
+    f.seek(pos)
+    return StreamReader(f, skip_magic=True, emit_chunks=True, record_size_limit=size).records
 
 
 def _bad_chunk_reason(e: Exception) -> str:
@@ -246,36 +260,40 @@ class LogReader:
             raise LogError(f"{path}: not an MCAP file (bad magic)")
 
     def _chunk_records(
-        self, body: bytes, pos: int, part: Path, ok: set[int]
+        self, chunk: Chunk, pos: int, length: int, part: Path, ok: set[int]
     ) -> tuple[list[Any], LostData | None]:
-        """The records of the chunk record at `pos` (body `body`), or a `LostData` for it."""
-        start_ns, end_ns = _chunk_times(body)
+        """The records of the chunk record at `pos` (`length` bytes), or a `LostData` for it."""
         try:
-            chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
             recs = breakup_chunk(chunk, validate_crc=True)
         except Exception as e:  # noqa: BLE001 - bad CRC / undecodable: skip this chunk
-            self.bad_chunks += 1
-            return [], LostData(
-                part, "chunk", _bad_chunk_reason(e), pos, 9 + len(body), start_ns, end_ns
-            )
+            return [], self._bad_chunk(e, pos, length, part, chunk)
         ok.add(pos)
         self._part_records += 1
         return recs, None
 
+    def _bad_chunk(
+        self, e: Exception, pos: int, length: int, part: Path, chunk: Chunk | None = None
+    ) -> LostData:
+        self.bad_chunks += 1
+        if chunk is not None:
+            start_ns, end_ns = chunk.message_start_time, chunk.message_end_time
+        else:
+            start_ns, end_ns = None, None
+        return LostData(part, "chunk", _bad_chunk_reason(e), pos, length, start_ns, end_ns)
+
     def _records(self, f: io.BufferedReader, size: int, part: Path | None = None) -> Iterator[Any]:
         """The records of one file, in file order; what could not be read goes to `_part_lost`.
 
-        Walks the records from the magic on. A chunk that does not decode (bad CRC, bad data) is
-        skipped (the message index records after it count its messages). Reading stops at a
-        record that runs past the end of the file (cut off) or does not parse; in a finished file
-        (a valid footer and summary section) the summary's chunk and metadata indexes then lead to
-        the records after the damage, and say which chunks were lost, when, with how many
-        messages."""
+        Walks the records from the magic on (mcap's `StreamReader`). A chunk that does not decode
+        (bad CRC, bad data) is skipped (the message index records after it count its messages).
+        Reading stops at a record that runs past the end of the file (cut off) or does not parse;
+        in a finished file (a valid footer and summary section) the summary's chunk and metadata
+        indexes then lead to the records after the damage, and say which chunks were lost, when,
+        with how many messages."""
         part = self.path if part is None else part
         summary, summary_damage = _read_summary(f, size)
         self._summary = summary
         pos = MAGIC_SIZE
-        f.seek(pos)
         self._part_complete = False
         self._truncated = 0
         self._part_lost = lost = []
@@ -287,63 +305,81 @@ class LogReader:
         pending: LostData | None = None  # a lost chunk whose message indexes follow it
         stop: tuple[int, str, int | None] | None = None  # where reading stopped, why, the opcode
         data_end = False
-        while pos + 9 <= size:
-            head = f.read(9)
-            opcode, length = head[0], int.from_bytes(head[1:9], "little")
-            if pos + 9 + length > size:
-                stop = (pos, "cut off", opcode)
-                break
-            body = f.read(length)
-            at, pos = pos, pos + 9 + length
-            stream = ReadDataStream(io.BytesIO(body))
-            if opcode != Opcode.MESSAGE_INDEX:
-                pending = None
+        records = _stream_records(f, pos, size)
+        while pos < size:
+            err: Exception | None = None
             try:
-                if opcode == Opcode.CHUNK:
-                    recs, bad = self._chunk_records(body, at, part, ok)
-                    if bad is not None:
+                rec = next(records)
+            except Exception as e:  # noqa: BLE001 - the record's framing says what went wrong
+                rec, err = None, e
+            end = f.tell()
+            if err is not None or end >= size:
+                # mcap reads a record cut off by the end of the file short, without an error:
+                # its length field says whether it is whole
+                if pos + 9 > size:
+                    stop = (pos, "cut off", None)
+                    break
+                f.seek(pos)
+                head = f.read(9)
+                opcode, length = head[0], int.from_bytes(head[1:9], "little")
+                if pos + 9 + length > size:
+                    stop = (pos, "cut off", opcode)
+                    break
+                at, pos = pos, pos + 9 + length
+                f.seek(pos)
+                if err is not None:
+                    if opcode != Opcode.MESSAGE_INDEX:
+                        pending = None
+                    if opcode == Opcode.CHUNK:  # a chunk record that does not parse: skip it
+                        f.seek(at + 9)
+                        start_ns, end_ns = _chunk_times(f.read(16))
+                        bad = self._bad_chunk(err, at, 9 + length, part)
+                        bad.start_ns, bad.end_ns = start_ns, end_ns
                         lost.append(bad)
                         reasons[at] = bad.reason
                         pending = bad
-                    for rec in recs:
-                        if isinstance(rec, Message):
-                            self._part_messages += 1
-                        yield rec
-                elif opcode == Opcode.MESSAGE_INDEX:
-                    if pending is not None:
-                        mi = MessageIndex.read(stream)
-                        pending.messages = (pending.messages or 0) + len(mi.records)
-                elif opcode == Opcode.MESSAGE:
-                    msg = Message.read(stream, length)
-                    self._part_messages += 1
-                    self._part_records += 1
-                    yield msg
-                elif opcode == Opcode.SCHEMA:
-                    sc = Schema.read(stream)
-                    self._part_records += 1
-                    yield sc
-                elif opcode == Opcode.CHANNEL:
-                    ch = Channel.read(stream)
-                    self._part_records += 1
-                    yield ch
-                elif opcode == Opcode.METADATA:
-                    md = Metadata.read(stream)
-                    self._part_records += 1
-                    yield md
-                elif opcode == Opcode.HEADER:
-                    header = Header.read(stream)
-                    self._part_records += 1
-                    if self.header is None:
-                        self.header = header
-                elif opcode == Opcode.DATA_END:
-                    data_end = True
-                    self._part_records += 1
-                elif opcode == Opcode.FOOTER:
-                    self._part_complete = True
-                    self._part_records += 1
-                    break
-            except Exception:  # noqa: BLE001 - a malformed record body: stop reading here
-                stop = (at, "damaged record", opcode)
+                    elif opcode in _PARSED or (
+                        opcode == Opcode.MESSAGE_INDEX and pending is not None
+                    ):
+                        stop = (at, "damaged record", opcode)
+                        break
+                    # else: a record this reader has no use for; read on after it
+                    records = _stream_records(f, pos, size)
+                    continue
+            else:
+                at, pos = pos, end
+            if not isinstance(rec, MessageIndex):
+                pending = None
+            if isinstance(rec, Chunk):
+                recs, bad = self._chunk_records(rec, at, pos - at, part, ok)
+                if bad is not None:
+                    lost.append(bad)
+                    reasons[at] = bad.reason
+                    pending = bad
+                for r in recs:
+                    if isinstance(r, Message):
+                        self._part_messages += 1
+                    yield r
+            elif isinstance(rec, MessageIndex):
+                if pending is not None:
+                    pending.messages = (pending.messages or 0) + len(rec.records)
+            elif isinstance(rec, Message):
+                self._part_messages += 1
+                self._part_records += 1
+                yield rec
+            elif isinstance(rec, Schema | Channel | Metadata):
+                self._part_records += 1
+                yield rec
+            elif isinstance(rec, Header):
+                self._part_records += 1
+                if self.header is None:
+                    self.header = rec
+            elif isinstance(rec, DataEnd):
+                data_end = True
+                self._part_records += 1
+            elif isinstance(rec, Footer):
+                self._part_complete = True
+                self._part_records += 1
                 break
         if not self._part_complete:
             self._truncated = max(size - pos, 0)
@@ -414,20 +450,24 @@ class LogReader:
             length = int.from_bytes(head[1:9], "little")
             if 9 + length != n:
                 continue
-            body = f.read(length)
-            if ci is not None and head[0] == Opcode.CHUNK:
-                recs, _ = self._chunk_records(body, at, part, ok)
-                for rec in recs:
-                    if isinstance(rec, Message):
+            is_chunk = ci is not None
+            if head[0] != (Opcode.CHUNK if is_chunk else Opcode.METADATA):
+                continue
+            try:
+                rec = next(_stream_records(f, at, size))
+            except Exception as e:  # noqa: BLE001 - a damaged record: skip it
+                if is_chunk:
+                    self._bad_chunk(e, at, n, part)
+                continue
+            if isinstance(rec, Chunk):
+                recs, _ = self._chunk_records(rec, at, n, part, ok)
+                for r in recs:
+                    if isinstance(r, Message):
                         self._part_messages += 1
-                    yield rec
-            elif ci is None and head[0] == Opcode.METADATA:
-                try:
-                    md = Metadata.read(ReadDataStream(io.BytesIO(body)))
-                except Exception:  # noqa: BLE001 - a damaged metadata record: skip it
-                    continue
+                    yield r
+            elif isinstance(rec, Metadata):
                 self._part_records += 1
-                yield md
+                yield rec
 
     def _channel(self, rec: Channel, schemas: dict[int, Schema]) -> ChannelInfo:
         ci = self._by_topic.get(rec.topic)
