@@ -43,11 +43,12 @@ import atexit
 import base64
 import collections
 import dataclasses
-import io
+import itertools
 import json
 import math
 import re
 import secrets
+import struct
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -55,12 +56,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.data_stream import ReadDataStream
-from mcap.opcode import Opcode
-from mcap.records import (
-    Metadata,
-)
-from mcap.stream_reader import MAGIC_SIZE
+from mcap.exceptions import McapError
+from mcap.records import Metadata
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from shared.stats import summarize_ms
@@ -167,21 +165,11 @@ def _part_meta(path: Path) -> dict[str, str]:
     """The "stepstone" metadata record near the start of an MCAP file ({} if none or unreadable)."""
     try:
         with open(path, "rb") as f:
-            if f.read(MAGIC_SIZE) != MCAP_MAGIC:
-                return {}
-            for _ in range(8):  # header, then the metadata records written at start
-                head = f.read(9)
-                if len(head) < 9:
-                    return {}
-                opcode, length = head[0], int.from_bytes(head[1:9], "little")
-                if length > 1 << 20:
-                    return {}
-                body = f.read(length)
-                if opcode == Opcode.METADATA:
-                    md = Metadata.read(ReadDataStream(io.BytesIO(body)))
-                    if md.name == "stepstone":
-                        return dict(md.metadata)
-    except (OSError, ValueError, EOFError):
+            reader = StreamReader(f, emit_chunks=True, record_size_limit=1 << 20)
+            for rec in itertools.islice(reader.records, 8):  # the header, the start's metadata
+                if isinstance(rec, Metadata) and rec.name == "stepstone":
+                    return dict(rec.metadata)
+    except (OSError, ValueError, EOFError, McapError, struct.error):
         return {}
     return {}
 
