@@ -172,6 +172,14 @@ def _stream_records(f: io.BufferedReader, pos: int, size: int) -> Iterator[Any]:
     return StreamReader(f, skip_magic=True, emit_chunks=True, record_size_limit=size).records
 
 
+def _one_record(raw: bytes) -> tuple[Any, Exception | None]:
+    """The record whose bytes (opcode, length, body) are `raw`, parsed by mcap, or the error."""
+    try:
+        return next(StreamReader(io.BytesIO(raw), skip_magic=True, emit_chunks=True).records), None
+    except Exception as e:  # noqa: BLE001 - any parse error: the caller decides
+        return None, e
+
+
 def _bad_chunk_reason(e: Exception) -> str:
     return (
         "bad CRC"
@@ -313,41 +321,38 @@ class LogReader:
             except Exception as e:  # noqa: BLE001 - the record's framing says what went wrong
                 rec, err = None, e
             end = f.tell()
-            if err is not None or end >= size:
-                # mcap reads a record cut off by the end of the file short, without an error:
-                # its length field says whether it is whole
-                if pos + 9 > size:
-                    stop = (pos, "cut off", None)
-                    break
+            # the record's own length field: mcap reads a record cut off by the end of the file
+            # short without an error, and past its end when a length inside it is damaged
+            if pos + 9 > size:
+                stop = (pos, "cut off", None)
+                break
+            f.seek(pos)
+            head = f.read(9)
+            opcode, length = head[0], int.from_bytes(head[1:9], "little")
+            if pos + 9 + length > size:
+                stop = (pos, "cut off", opcode)
+                break
+            at, pos = pos, pos + 9 + length
+            if err is None and end == pos:
                 f.seek(pos)
-                head = f.read(9)
-                opcode, length = head[0], int.from_bytes(head[1:9], "little")
-                if pos + 9 + length > size:
-                    stop = (pos, "cut off", opcode)
+            else:  # parse it again from its own bytes only, then go on after it
+                rec, err = _one_record(head + f.read(length))
+                records = _stream_records(f, pos, size)
+            if err is not None:
+                if opcode != Opcode.MESSAGE_INDEX:
+                    pending = None
+                if opcode == Opcode.CHUNK:  # a chunk record that does not parse: skip it
+                    f.seek(at + 9)
+                    bad = self._bad_chunk(err, at, 9 + length, part)
+                    bad.start_ns, bad.end_ns = _chunk_times(f.read(16))
+                    f.seek(pos)
+                    lost.append(bad)
+                    reasons[at] = bad.reason
+                    pending = bad
+                elif opcode in _PARSED or (opcode == Opcode.MESSAGE_INDEX and pending is not None):
+                    stop = (at, "damaged record", opcode)
                     break
-                at, pos = pos, pos + 9 + length
-                f.seek(pos)
-                if err is not None:
-                    if opcode != Opcode.MESSAGE_INDEX:
-                        pending = None
-                    if opcode == Opcode.CHUNK:  # a chunk record that does not parse: skip it
-                        f.seek(at + 9)
-                        start_ns, end_ns = _chunk_times(f.read(16))
-                        bad = self._bad_chunk(err, at, 9 + length, part)
-                        bad.start_ns, bad.end_ns = start_ns, end_ns
-                        lost.append(bad)
-                        reasons[at] = bad.reason
-                        pending = bad
-                    elif opcode in _PARSED or (
-                        opcode == Opcode.MESSAGE_INDEX and pending is not None
-                    ):
-                        stop = (at, "damaged record", opcode)
-                        break
-                    # else: a record this reader has no use for; read on after it
-                    records = _stream_records(f, pos, size)
-                    continue
-            else:
-                at, pos = pos, end
+                continue  # else: a record this reader has no use for
             if not isinstance(rec, MessageIndex):
                 pending = None
             if isinstance(rec, Chunk):
