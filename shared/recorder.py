@@ -16,9 +16,10 @@ The data section of an MCAP file is a sequence of self-delimiting records (opcod
 the summary and footer come only at `close()`. The recorder writes small chunks (64 KiB) and
 flushes the chunk in progress every `flush_interval_s` (0.1 s), so a killed writer leaves a file
 whose data section is complete up to the last flushed chunk, followed perhaps by a partly written
-record, and no footer. `read_log(path)` walks the records from the start (like mcap's non-seeking
-`StreamReader`, without needing the summary), decodes every complete chunk (checking its CRC),
-and stops quietly at the first record that runs past the end of the file. What is lost is what had
+record, and no footer. `read_log(path)` walks the records from the start with mcap's non-seeking
+`StreamReader` (without needing the summary), checking each record against its length field,
+decodes every complete chunk (checking its CRC), and stops quietly at the first record that runs
+past the end of the file. What is lost is what had
 not been flushed: at most the last `flush_interval_s` of messages plus whatever was still queued.
 `recover_log(src, dst)` rewrites the recovered messages into a finished, indexed file for tools that
 need the index (the Go `mcap recover` CLI does the same job).
