@@ -393,18 +393,20 @@ def scene_entity(
     t_ns: int,
     *,
     frame_id: str = "world",
+    frame_locked: bool = False,
     cubes: list | None = None,
     lines: list | None = None,
     texts: list | None = None,
     metadata: dict[str, str] | None = None,
 ) -> dict[str, Any]:
-    """A `foxglove.SceneEntity` that stays until replaced (lifetime 0)."""
+    """A `foxglove.SceneEntity` that stays until replaced (lifetime 0); `frame_locked` makes it
+    follow `frame_id` as that frame's `/tf` moves (else it stays where it was first drawn)."""
     return {
         "timestamp": timestamp(t_ns),
         "frame_id": frame_id,
         "id": entity_id,
         "lifetime": {"sec": 0, "nsec": 0},
-        "frame_locked": False,
+        "frame_locked": bool(frame_locked),
         "metadata": [{"key": k, "value": str(v)} for k, v in (metadata or {}).items()],
         "arrows": [],
         "cubes": cubes or [],

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from robot import SOLE_LENGTH_M, SOLE_WIDTH_M
+from robot import SOLE_LENGTH_M, SOLE_THICKNESS_M, SOLE_WIDTH_M
 from robot.side import LEFT
 from shared import foxglove as fg
 from shared.log_schemas import CHANNELS, LATCHED, schema_of
@@ -29,6 +29,12 @@ RGBA_LANDED = (0.15, 0.75, 0.2, 0.9)
 RGBA_LANDED_BAD = (0.9, 0.15, 0.15, 0.9)
 _RATE_EPS_S = 1e-6  # [s] tolerance of the rate decimation against float drift of sim time
 FOOT_MARK_H_M = 0.01  # height of the footstep boxes drawn in the scene [m]
+# the robot in /scene: boxes in the torso and sole frames (robot/biped.xml's torso geom and soles)
+TORSO_BOX_CENTER_M = (0.0, 0.0, 0.13)  # torso geom centre in the torso frame
+TORSO_BOX_SIZE_M = (0.16, 0.28, 0.30)  # full size of the torso geom
+RGBA_TORSO = (0.7, 0.7, 0.75, 0.8)
+RGBA_FOOT = {"left": (0.95, 0.55, 0.1, 0.9), "right": (0.6, 0.2, 0.85, 0.9)}
+FOOT_FRAMES = ("left_foot", "right_foot")  # /tf children: the soles' bottom centres (world parent)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -108,8 +114,33 @@ def _latency_dict(p: tuple) -> dict[str, Any]:
     return {"sim_time_s": float(p[0]), "kind": str(p[1]), "ms": float(p[2])}
 
 
+def _rows_to_quat(m: Sequence[Sequence[float]]) -> tuple[float, float, float, float]:
+    """A rotation matrix (3 rows of floats) as a unit quaternion wxyz, w >= 0; plain floats (a
+    few us, where numpy's small-array calls cost ~50 us per message on the writer thread)."""
+    (a, b, c), (d, e, f), (g, h, i) = m
+    tr = a + e + i
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = (0.25 * s, (h - f) / s, (c - g) / s, (d - b) / s)
+    elif a >= e and a >= i:
+        s = 2.0 * math.sqrt(max(1.0 + a - e - i, 1e-300))
+        q = ((h - f) / s, 0.25 * s, (b + d) / s, (c + g) / s)
+    elif e >= i:
+        s = 2.0 * math.sqrt(max(1.0 + e - a - i, 1e-300))
+        q = ((c - g) / s, (b + d) / s, 0.25 * s, (f + h) / s)
+    else:
+        s = 2.0 * math.sqrt(max(1.0 + i - a - e, 1e-300))
+        q = ((d - b) / s, (c + g) / s, (f + h) / s, 0.25 * s)
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    n = -n if q[0] < 0.0 else n
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
 def _tf_dict(p: tuple) -> dict[str, Any]:
-    return fg.frame_transform(p[0], p[1], p[2], p[3], p[4])
+    q = p[4]
+    if len(q) == 3:  # a rotation matrix (rows): converted here, off the real-time thread
+        q = _rows_to_quat(q)
+    return fg.frame_transform(p[0], p[1], p[2], p[3], q)
 
 
 def _depth_png(p: tuple) -> dict[str, Any]:
@@ -181,6 +212,7 @@ class RunLogger:
         self._block_home: dict[str, tuple[float, float, float]] = {}
         self._landed_cubes: collections.deque = collections.deque(maxlen=LANDED_CUBES_MAX)
         self._last_sdb: list[list[Any]] = []
+        self._robot_drawn: bool | None = None  # None: not drawn; else whether with the feet
         conv: dict[str, Callable[[Any], Any]] = {
             "/loop": _loop_dict,
             "/robot/state": _state_dict,
@@ -301,8 +333,15 @@ class RunLogger:
         camera_pos_in_torso: Any = None,
         camera_quat_in_torso_wxyz: Any = None,
         force: bool = False,
+        *,
+        feet_pos: Any = None,
+        feet_rot: Any = None,
     ) -> bool:
-        """`/tf`: world -> torso and (if given) torso -> camera, at `state_rate_hz`."""
+        """`/tf` at `state_rate_hz`: world -> torso (rotation as a quaternion wxyz or a 3x3
+        matrix, as the feet's), (if given) torso -> camera and (if given)
+        world -> left_foot / right_foot, the soles' bottom centres: `feet_pos` (2, 3) [m] and
+        `feet_rot` (2, 3, 3) rotation matrices or (2, 4) quaternions wxyz, left then right. The
+        first call also draws the robot in `/scene` (boxes locked to these frames, latched)."""
         try:
             if not force and sim_time_s < self._next_tf_s - _RATE_EPS_S:
                 return False
@@ -325,6 +364,23 @@ class RunLogger:
                     t,
                     (t, "torso", "camera", _copy_vec(camera_pos_in_torso), _copy_vec(qc)),
                 )
+            if feet_pos is not None and feet_rot is not None:
+                for k, child in enumerate(FOOT_FRAMES):
+                    ok &= self.rec.record_id(
+                        self._c_tf,
+                        t,
+                        (
+                            t,
+                            "world",
+                            child,
+                            _copy_vec(feet_pos[k]),
+                            _copy_vec(feet_rot[k]),
+                        ),
+                    )
+            feet = feet_pos is not None and feet_rot is not None
+            if self._robot_drawn is None or (feet and not self._robot_drawn):
+                self._robot_drawn = feet  # drawn once (again if the feet come later)
+                self._scene_robot(t, feet=feet)
             return ok
         except Exception:  # noqa: BLE001
             return self._fail()
@@ -598,6 +654,29 @@ class RunLogger:
             return ok
         except Exception:  # noqa: BLE001
             return self._fail()
+
+    def _scene_robot(self, t: int, *, feet: bool) -> None:
+        """The robot's torso and soles as boxes locked to their `/tf` frames: one message, which
+        Foxglove moves with the transforms (and the latch repeats in every rotated part)."""
+        ents = [
+            fg.scene_entity(
+                "robot_torso",
+                t,
+                frame_id="torso",
+                frame_locked=True,
+                cubes=[fg.cube(TORSO_BOX_CENTER_M, TORSO_BOX_SIZE_M, 0.0, RGBA_TORSO)],
+            )
+        ]
+        if feet:
+            sole = (SOLE_LENGTH_M, SOLE_WIDTH_M, SOLE_THICKNESS_M)
+            for side, frame in zip(("left", "right"), FOOT_FRAMES, strict=True):
+                box = fg.cube((0.0, 0.0, SOLE_THICKNESS_M / 2), sole, 0.0, RGBA_FOOT[side])
+                ents.append(
+                    fg.scene_entity(
+                        f"robot_{frame}", t, frame_id=frame, frame_locked=True, cubes=[box]
+                    )
+                )
+        self.rec.record_id(self._cid["/scene"], t, fg.scene_update(ents))
 
     def _scene_planned(self, t: int, rows: list[list[Any]]) -> None:
         cubes = [

@@ -93,6 +93,7 @@ def write_fake_walk(
     next_map, next_grid, map_seq, plan_seq = 0.0, 0.0, 0, 0
     q = np.zeros(12)
     moved = False
+    feet = {"left": [0.0, 0.1, 0.0, 0.0], "right": [0.0, -0.1, 0.0, 0.0]}  # sole poses x, y, z, yaw
     for tick in range(n_ticks):
         if pause_every and tick % pause_every == 0:
             time.sleep(0.002)
@@ -134,7 +135,17 @@ def write_fake_walk(
             q=q,
             q_ref=q * 0.9,
         )
-        lg.log_tf(t, com, (1.0, 0.0, 0.0, 0.0), (0.1, 0.0, 0.3), (0.96, 0.0, 0.28, 0.0))
+        if swing is not None:  # the swinging sole follows its reference, the other one stands
+            feet[plan[k][0]] = [*swing, plan[k][4]]
+        lg.log_tf(
+            t,
+            com,
+            (1.0, 0.0, 0.0, 0.0),
+            (0.1, 0.0, 0.3),
+            (0.96, 0.0, 0.28, 0.0),
+            feet_pos=[feet["left"][:3], feet["right"][:3]],
+            feet_rot=[fg.quat_yaw(feet["left"][3]), fg.quat_yaw(feet["right"][3])],
+        )
         # the movable stone is pulled 0.1 s into the swing onto it; vision replans mid-swing
         if single and plan[k][0] and k == 2 and not moved and tau >= 0.1:
             moved = True
@@ -410,7 +421,15 @@ def test_scene_and_grid_contents(walk: tuple[Path, dict]) -> None:
     assert {(t["parent_frame_id"], t["child_frame_id"]) for t in tfs} == {
         ("world", "torso"),
         ("torso", "camera"),
+        ("world", "left_foot"),
+        ("world", "right_foot"),
     }
+    robot_ents = [e for s in scenes for e in s["entities"] if e["id"].startswith("robot_")]
+    assert sorted((e["id"], e["frame_id"], e["frame_locked"]) for e in robot_ents) == [
+        ("robot_left_foot", "left_foot", True),
+        ("robot_right_foot", "right_foot", True),
+        ("robot_torso", "torso", True),
+    ]
 
 
 def test_depth_frames_are_16bit_pngs(walk: tuple[Path, dict]) -> None:
@@ -748,6 +767,8 @@ def test_rotated_parts_are_each_a_complete_self_contained_mcap(tmp_path: Path) -
             assert sum(1 for t, _ in msgs if t == "/config") >= 1, f.name  # latched copy
             scene = [json.loads(m.data) for t, m in msgs if t == "/scene"]
             assert any(e["id"] == "course" for s_ in scene for e in s_["entities"]), f.name
+            # the robot, drawn once at the start, is latched into every part
+            assert any(e["id"] == "robot_torso" for s_ in scene for e in s_["entities"]), f.name
             meta = {m.name: m.metadata for m in reader.iter_metadata()}
             assert "run_logger" in meta and meta["stepstone"]["first_file"] == "rot.mcap"
             run_ids.add(meta["stepstone"]["run_id"])
