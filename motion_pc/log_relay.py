@@ -1,7 +1,7 @@
 """What the motion process writes into the run's MCAP log beside the 500 Hz loop: each tick's
-timing, the controller's state at `log_state_hz`, every landed step and every block that moved, and
-what the vision side published (map summaries, every `--log-depth`-th depth frame); and opening
-that log (`open_motion_log`)."""
+timing, the controller's state and the robot's frames (`/tf`) at `log_state_hz`, every landed step
+and every block that moved, and what the vision side published (map summaries, every
+`--log-depth`-th depth frame); and opening that log (`open_motion_log`)."""
 
 from __future__ import annotations
 
@@ -80,7 +80,8 @@ class LogRelay:
             )
 
     def tick(self, lp, c, obs, t: float) -> None:
-        """The tick just done (/loop) and, every `log_every` ticks, the controller's state."""
+        """The tick just done (/loop) and, every `log_every` ticks, the controller's state and
+        `/tf` (world -> torso, left_foot, right_foot from its estimator)."""
         lg = self.logger
         self.tick_timing(lp, t)
         if self.log_every and lp.ticks % self.log_every == 0:
@@ -100,6 +101,8 @@ class LogRelay:
                 q=obs.q.tolist() if hasattr(obs, "q") else [],
                 q_ref=c.q_cmd.tolist(),
             )
+            # the controller's own estimate (as /robot/state's CoM), not the simulator's truth
+            lg.log_tf(t, e.p_torso, e.R_torso, feet_pos=e.p_sole, feet_rot=e.R_sole)
 
     def landed(self, steps: Sequence, blocks_now: Callable[[], Sequence]) -> None:
         """Every newly landed step, and the blocks that moved since the last landing."""
