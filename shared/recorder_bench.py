@@ -24,11 +24,13 @@ def bench_logging_overhead(
     block: int = 50,
     path: str | Path | None = None,
 ) -> dict[str, Any]:
-    """What `log_tick` + `log_state` cost a paced synthetic 500 Hz tick, recorder thread live.
+    """What `log_tick` + `log_state` + `log_tf` cost a paced synthetic 500 Hz tick, recorder
+    thread live.
 
     One paced run of 2 * `n` ticks of the same synthetic tick body (small numpy linear algebra of
-    a 12-joint controller's size), alternating blocks of `block` ticks without and with the two
-    logging calls (`log_state` decimated to 100 Hz) on a recorder writing a temporary file.
+    a 12-joint controller's size), alternating blocks of `block` ticks without and with the
+    logging calls (`log_state` and `log_tf` of the torso and both soles decimated to 100 Hz) on a
+    recorder writing a temporary file.
     Interleaving exposes both halves to the same machine noise. Reports p50/p99 of the calls
     themselves (`p50_ms`, `p99_ms`) and of the whole tick in both halves; `added_p50_ms` /
     `added_p99_ms` are the differences, which include the writer thread's GIL interference.
@@ -42,6 +44,9 @@ def bench_logging_overhead(
     com, com_ref = np.array([0.0, 0.0, 0.8]), np.array([0.0, 0.0, 0.8])
     zmp, zmp_ref, cp, cp_ref = np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)
     swing = np.zeros(3)
+    # the estimator's frames, as motion_pc.log_relay passes them to log_tf
+    p_torso, r_torso = np.array([0.0, 0.0, 0.75]), np.eye(3)
+    p_sole, r_sole = np.array([[0.0, 0.1, 0.0], [0.0, -0.1, 0.0]]), np.stack([np.eye(3)] * 2)
     period = 1.0 / rate_hz
 
     def body(k: int) -> None:
@@ -82,6 +87,7 @@ def bench_logging_overhead(
                     q=q,
                     q_ref=q_ref,
                 )
+                logger.log_tf(st, p_torso, r_torso, feet_pos=p_sole, feet_rot=r_sole)
             t2 = time.perf_counter_ns()
             if on:
                 with_.append((t2 - t0) / 1e6)
@@ -114,5 +120,5 @@ def bench_logging_overhead(
         "compression": st["compression"],
         "rate_hz": rate_hz,
         "block_ticks": block,
-        "what": "log_tick + log_state (100 Hz) in a paced 500 Hz tick; p50/p99 = the calls",
+        "what": "log_tick + log_state + log_tf (100 Hz), paced 500 Hz tick; p50/p99 = the calls",
     }

@@ -683,9 +683,8 @@ def test_unreadable_files_raise_log_error(tmp_path: Path) -> None:
 def test_bench_logging_overhead_reports_its_figures() -> None:
     r = bench_logging_overhead(n=40, block=10)
     assert r["n"] == 40 and r["tick_without_ms"]["n"] == 40 and r["dropped"] == 0
-    assert (
-        r["messages"] == 40 + 8
-    )  # 40 ticks, state at 100 Hz over 40 ticks at 500 Hz in blocks of 10
+    # 40 ticks; state and 3 frames at 100 Hz over 40 ticks at 500 Hz in blocks of 10; the robot
+    assert r["messages"] == 40 + 8 + 3 * 8 + 1
     assert {"p50_ms", "p99_ms", "added_p50_ms", "added_p99_ms"} <= set(r)
 
 
