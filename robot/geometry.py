@@ -56,6 +56,28 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
     return -qa if qa[0] < 0 else qa
 
 
+def rows_to_quat(m: Sequence[Sequence[float]]) -> tuple[float, float, float, float]:
+    """`matrix_to_quat` of a rotation given as 3 rows of floats, in plain floats: a few us where
+    numpy's small-array calls cost ~50 us (the log writer's thread, per `/tf` frame)."""
+    (a, b, c), (d, e, f), (g, h, i) = m
+    tr = a + e + i
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = (0.25 * s, (h - f) / s, (c - g) / s, (d - b) / s)
+    elif a >= e and a >= i:
+        s = 2.0 * math.sqrt(max(1.0 + a - e - i, 1e-300))
+        q = ((h - f) / s, 0.25 * s, (b + d) / s, (c + g) / s)
+    elif e >= i:
+        s = 2.0 * math.sqrt(max(1.0 + e - a - i, 1e-300))
+        q = ((c - g) / s, (b + d) / s, 0.25 * s, (f + h) / s)
+    else:
+        s = 2.0 * math.sqrt(max(1.0 + i - a - e, 1e-300))
+        q = ((d - b) / s, (c + g) / s, (f + h) / s, 0.25 * s)
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    n = -n if q[0] < 0.0 else n
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
 def rot_x(a: float) -> np.ndarray:
     c, s = math.cos(a), math.sin(a)
     return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from robot import SOLE_LENGTH_M, SOLE_THICKNESS_M, SOLE_WIDTH_M
+from robot.geometry import rows_to_quat
 from robot.side import LEFT
 from shared import foxglove as fg
 from shared.log_schemas import CHANNELS, LATCHED, schema_of
@@ -114,32 +115,10 @@ def _latency_dict(p: tuple) -> dict[str, Any]:
     return {"sim_time_s": float(p[0]), "kind": str(p[1]), "ms": float(p[2])}
 
 
-def _rows_to_quat(m: Sequence[Sequence[float]]) -> tuple[float, float, float, float]:
-    """A rotation matrix (3 rows of floats) as a unit quaternion wxyz, w >= 0; plain floats (a
-    few us, where numpy's small-array calls cost ~50 us per message on the writer thread)."""
-    (a, b, c), (d, e, f), (g, h, i) = m
-    tr = a + e + i
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = (0.25 * s, (h - f) / s, (c - g) / s, (d - b) / s)
-    elif a >= e and a >= i:
-        s = 2.0 * math.sqrt(max(1.0 + a - e - i, 1e-300))
-        q = ((h - f) / s, 0.25 * s, (b + d) / s, (c + g) / s)
-    elif e >= i:
-        s = 2.0 * math.sqrt(max(1.0 + e - a - i, 1e-300))
-        q = ((c - g) / s, (b + d) / s, 0.25 * s, (f + h) / s)
-    else:
-        s = 2.0 * math.sqrt(max(1.0 + i - a - e, 1e-300))
-        q = ((d - b) / s, (c + g) / s, (f + h) / s, 0.25 * s)
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    n = -n if q[0] < 0.0 else n
-    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-
-
 def _tf_dict(p: tuple) -> dict[str, Any]:
     q = p[4]
     if len(q) == 3:  # a rotation matrix (rows): converted here, off the real-time thread
-        q = _rows_to_quat(q)
+        q = rows_to_quat(q)
     return fg.frame_transform(p[0], p[1], p[2], p[3], q)
 
 
