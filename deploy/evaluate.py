@@ -30,8 +30,8 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
+from deploy.config_check import check_config
 from deploy.launcher import child_preexec
-from shared.process import check_config
 from sim.catalog import load_course
 from sim.course import CourseError
 

@@ -17,7 +17,7 @@ so a latency tail can be told apart from the host's.
 Faults (issue 17) never hang a run or lose its result:
 - every setting of the three processes is checked before any of them starts (`precheck`: the
   flags with `shared.process.check_args`, the `--config` file with the processes' own loaders,
-  `shared.process.check_config`, the course): exit 2 and one line naming the field;
+  `deploy.config_check.check_config`, the course): exit 2 and one line naming the field;
 - an explicit `--log` that exists already is refused (exit 2: a run never overwrites a log); the
   default `runs/...` name gets a `-2`, `-3`, ... suffix instead, and says so. The log's path is
   reserved (created empty, exclusively) before the processes start, so two runs started at once
@@ -50,9 +50,10 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from deploy.config_check import check_config
 from shared.bus import free_tcp_port
 from shared.host_stalls import Sentinel, Stalls, host_section
-from shared.process import check_args, check_config, write_json_file
+from shared.process import check_args, write_json_file
 from shared.summary import write_summary
 from sim.catalog import load_course
 
@@ -332,7 +333,7 @@ def precheck(ns: argparse.Namespace) -> str | None:
     """Why `stepstone run` refuses these settings (one line naming the flag or the config field),
     or None; before any process starts. The flags with the check every process makes of them
     (`shared.process.check_args`), the course (a bad one raises CourseError: exit 2 in deploy.cli),
-    the `--config` file with the three processes' own loaders (`shared.process.check_config`), and
+    the `--config` file with the three processes' own loaders (`deploy.config_check.check_config`), and
     an explicit `--log` that exists already (a run never overwrites a log)."""
     why = check_args(ns)
     if why:

@@ -65,8 +65,8 @@ class _Bad(Exception):
 
 
 def _configs(path: str | None) -> tuple[Any, Any]:
+    from deploy.config_check import check_config
     from shared.config import load
-    from shared.process import check_config
     from sim.camera import CameraConfig
     from vision_pc.core import VisionConfig
 

@@ -25,15 +25,14 @@ motion_pc/node.py); vision and camera log it once and keep serving until a shutd
 process started again finds them ready). Progress and problems
 go to stdout, one line each, prefixed "[<process>]" (the launcher passes such lines through).
 
-`check_args` and `check_config` are the checks every process makes of its flags and of the
-`--config` file, as functions the launcher (`stepstone run`, `stepstone eval`) calls before it
-starts any process.
+`check_args` is the check every process makes of its flags, as a function the launcher
+(`stepstone run`, `stepstone eval`) calls before it starts any process; the `--config` file's is
+`deploy.config_check.check_config` (it imports the three processes' loaders).
 """
 
 from __future__ import annotations
 
 import contextlib
-import importlib
 import json
 import math
 import os
@@ -42,7 +41,6 @@ import sys
 import tempfile
 import threading
 import time
-import tomllib
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, TextIO
@@ -60,7 +58,7 @@ from shared.bus import (
     topic_mailbox,
     topic_publisher,
 )
-from shared.config import ConfigError, in_toml_terms
+from shared.config import ConfigError
 from shared.keys import KeyExprError, Keys
 from shared.messages import Status
 from sim.catalog import load_course
@@ -79,50 +77,6 @@ class StartupError(Exception):
 
 class StartupInterrupted(Exception):  # noqa: N818 - it is what happened, not a fault
     """SIGTERM/SIGINT while the process was still starting (`ProcessShell`): leave at once."""
-
-
-# The sections of the run's config TOML and who reads them: (module, loader). A loader takes the
-# file's path (and the run's seed) and returns the process's config, or raises ConfigError /
-# ValueError; the processes call the same functions, so the pre-check cannot disagree with them.
-CONFIG_SECTIONS: dict[str, tuple[str, str]] = {
-    "motion": ("motion_pc.node_config", "load_motion_config"),
-    "vision": ("vision_pc.node", "load_vision_config"),
-    "camera": ("sim.camera_node", "load_camera_config"),
-}
-
-
-def check_config(path: str | None, seed: int = 0) -> str | None:
-    """Why the processes would refuse the `--config` file at `path` (one line, the field named in
-    the file's own terms, e.g. "[vision] bogus: unknown setting"), or None if all three take it.
-
-    Refused: an unreadable file, invalid TOML, a top-level table or key that no process reads, and
-    whatever the owning process's loader refuses. Only the loaders of the sections present are
-    imported (a missing section gives that process its defaults)."""
-    if path is None:
-        return None
-    try:
-        text = Path(path).read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        return f"cannot read it: {getattr(e, 'strerror', None) or e}"
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        return f"not valid TOML: {e}"
-    tables = ", ".join(f"[{k}]" for k in CONFIG_SECTIONS)
-    for key, value in doc.items():
-        if key not in CONFIG_SECTIONS:
-            what = "unknown section" if isinstance(value, dict) else "unknown setting"
-            return f"[{key}]: {what} (the processes read {tables})"
-        if not isinstance(value, dict):
-            return f"{key}: expected a table [{key}], got {type(value).__name__}"
-    for name in doc:
-        module, func = CONFIG_SECTIONS[name]
-        loader = getattr(importlib.import_module(module), func)
-        try:
-            loader(str(path), seed) if name == "camera" else loader(str(path))
-        except (ConfigError, ValueError, TypeError) as e:
-            return in_toml_terms(str(e).removeprefix(f"{path}: "))
-    return None
 
 
 def _positive(value: Any) -> bool:
