@@ -57,8 +57,15 @@ class LogRelay:
     """Feeds `logger` (a `shared.run_logger.RunLogger`) from the loop's hooks; allocation-light,
     the logger's own thread does the encoding."""
 
-    def __init__(self, logger, log_state_every_ticks: int, depth_every: int):
+    def __init__(
+        self,
+        logger,
+        log_state_every_ticks: int,
+        depth_every: int,
+        camera_in_torso: tuple[tuple[float, ...], tuple[float, ...]] | None = None,
+    ):
         self.logger = logger
+        self.camera = camera_in_torso  # (position, quaternion wxyz): torso -> camera in `/tf`
         self.log_every = log_state_every_ticks  # 0: no /robot/state
         self.depth_every = max(1, depth_every)
         self._logged_steps = 0
@@ -81,7 +88,8 @@ class LogRelay:
 
     def tick(self, lp, c, obs, t: float) -> None:
         """The tick just done (/loop) and, every `log_every` ticks, the controller's state and
-        `/tf` (world -> torso, left_foot, right_foot from its estimator)."""
+        `/tf` (world -> torso, left_foot, right_foot from its estimator; torso -> camera, the
+        mount, when known)."""
         lg = self.logger
         self.tick_timing(lp, t)
         if self.log_every and lp.ticks % self.log_every == 0:
@@ -102,7 +110,8 @@ class LogRelay:
                 q_ref=c.q_cmd.tolist(),
             )
             # the controller's own estimate (as /robot/state's CoM), not the simulator's truth
-            lg.log_tf(t, e.p_torso, e.R_torso, feet_pos=e.p_sole, feet_rot=e.R_sole)
+            cam_p, cam_q = self.camera if self.camera is not None else (None, None)
+            lg.log_tf(t, e.p_torso, e.R_torso, cam_p, cam_q, feet_pos=e.p_sole, feet_rot=e.R_sole)
 
     def landed(self, steps: Sequence, blocks_now: Callable[[], Sequence]) -> None:
         """Every newly landed step, and the blocks that moved since the last landing."""

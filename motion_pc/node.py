@@ -35,6 +35,7 @@ A thin shell around `motion_pc.loop.Loop` (the stages live in their own files). 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import signal
@@ -61,6 +62,8 @@ from motion_pc.run_summary import (
 )
 from motion_pc.supervisor import Supervisor
 from motion_pc.walk import start_poses
+from robot.geometry import matrix_to_quat
+from shared import config as shared_config
 from shared.bus import (
     StatusBoard,
     topic_mailbox,
@@ -81,6 +84,7 @@ from shared.process import (
     start_process,
     write_summary_or_stderr,
 )
+from sim.camera import CameraConfig
 from sim.course import Course
 from sim.referee import Referee, steps_off_block
 from sim.world import World
@@ -147,7 +151,9 @@ class MotionNode:
         self._t_progress = time.monotonic()
         self._rows = np.zeros((16, 7))
         log_every = max(1, round(1.0 / (cfg.log_state_hz * self.dt))) if cfg.log_state_hz > 0 else 0
-        self.relay = LogRelay(logger, log_every, opts.log_depth) if logger else None
+        self.relay = (
+            LogRelay(logger, log_every, opts.log_depth, opts.camera_in_torso) if logger else None
+        )
         # screening of footstep arrays (motion_pc.answer_screen)
         self.rejected = dict.fromkeys(REJECT_KINDS, 0)
         self._decode_seen = 0
@@ -683,6 +689,8 @@ def main(
     except StartupError as e:
         print(f"stepstone motion: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if opts.log:
+        opts = dataclasses.replace(opts, camera_in_torso=camera_mount(getattr(ns, "config", None)))
     try:
         return _run_motion(opts, cfg, course, keys, session, pending, realtime)
     finally:
@@ -690,6 +698,14 @@ def main(
             session.close()
         except Exception:  # noqa: BLE001 - closing is best effort; the process is leaving
             pass
+
+
+def camera_mount(config: str | None) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The camera's mount in the torso frame (position [m], quaternion wxyz) as the run's
+    [camera] section sets it (the camera process reads the same section)."""
+    cam = shared_config.load(CameraConfig, config, section="camera") if config else CameraConfig()
+    T = cam.T_torso_cam()
+    return tuple(float(v) for v in T[:3, 3]), tuple(float(v) for v in matrix_to_quat(T[:3, :3]))
 
 
 def _run_motion(

@@ -73,6 +73,8 @@ class MotionOptions:
     log_keep: int | None = None  # keep at most this many log files
     wait_peers_s: float = 30.0  # [s] wall: the wait for vision and camera
     summary: str | None = None  # the summary JSON's path; None: none written
+    # the camera's mount (position [m], quaternion wxyz) in the torso frame, for the log's `/tf`
+    camera_in_torso: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
     @property
     def lockstep(self) -> bool:

@@ -34,6 +34,9 @@ FOOT_MARK_H_M = 0.01  # height of the footstep boxes drawn in the scene [m]
 TORSO_BOX_CENTER_M = (0.0, 0.0, 0.13)  # torso geom centre in the torso frame
 TORSO_BOX_SIZE_M = (0.16, 0.28, 0.30)  # full size of the torso geom
 RGBA_TORSO = (0.7, 0.7, 0.75, 0.8)
+# the depth camera as a box in its optical frame (z: the viewing axis), the Azure Kinect's size
+CAMERA_BOX_SIZE_M = (0.10, 0.04, 0.04)
+RGBA_CAMERA = (0.15, 0.15, 0.15, 0.9)
 RGBA_FOOT = {"left": (0.95, 0.55, 0.1, 0.9), "right": (0.6, 0.2, 0.85, 0.9)}
 FOOT_FRAMES = ("left_foot", "right_foot")  # /tf children: the soles' bottom centres (world parent)
 
@@ -359,7 +362,7 @@ class RunLogger:
             feet = feet_pos is not None and feet_rot is not None
             if self._robot_drawn is None or (feet and not self._robot_drawn):
                 self._robot_drawn = feet  # drawn once (again if the feet come later)
-                self._scene_robot(t, feet=feet)
+                self._scene_robot(t, feet=feet, camera=camera_pos_in_torso is not None)
             return ok
         except Exception:  # noqa: BLE001
             return self._fail()
@@ -634,9 +637,9 @@ class RunLogger:
         except Exception:  # noqa: BLE001
             return self._fail()
 
-    def _scene_robot(self, t: int, *, feet: bool) -> None:
-        """The robot's torso and soles as boxes locked to their `/tf` frames: one message, which
-        Foxglove moves with the transforms (and the latch repeats in every rotated part)."""
+    def _scene_robot(self, t: int, *, feet: bool, camera: bool = False) -> None:
+        """The robot's torso, soles and camera as boxes locked to their `/tf` frames: one message,
+        which Foxglove moves with the transforms (and the latch repeats in every rotated part)."""
         ents = [
             fg.scene_entity(
                 "robot_torso",
@@ -646,6 +649,13 @@ class RunLogger:
                 cubes=[fg.cube(TORSO_BOX_CENTER_M, TORSO_BOX_SIZE_M, 0.0, RGBA_TORSO)],
             )
         ]
+        if camera:
+            box = fg.cube((0.0, 0.0, 0.0), CAMERA_BOX_SIZE_M[::-1], 0.0, RGBA_CAMERA)
+            ents.append(
+                fg.scene_entity(
+                    "robot_camera", t, frame_id="camera", frame_locked=True, cubes=[box]
+                )
+            )
         if feet:
             sole = (SOLE_LENGTH_M, SOLE_WIDTH_M, SOLE_THICKNESS_M)
             for side, frame in zip(("left", "right"), FOOT_FRAMES, strict=True):

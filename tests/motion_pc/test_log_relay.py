@@ -1,6 +1,7 @@
-"""The robot in the run log: `LogRelay` on a real lockstep walk writes `/tf` for the torso and both
-soles from the controller's estimator at `log_state_hz`, the feet's frames land where the steps
-landed, and `/scene` holds the robot's boxes locked to those frames (issue 18.5)."""
+"""The robot in the run log: `LogRelay` on a real lockstep walk writes `/tf` for the torso, both
+soles (from the controller's estimator) and the camera's mount at `log_state_hz`, the feet's frames
+land where the steps landed, and `/scene` holds the robot's boxes locked to those frames (issue
+18.5)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ import pytest
 
 import robot
 from motion_pc.log_relay import LogRelay
+from motion_pc.node import camera_mount
+from robot.geometry import quat_to_matrix
 from shared import foxglove as fg
 from shared.log_reader import read_log
 from shared.run_logger import open_run_log
@@ -25,7 +28,7 @@ def walked(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Walk]:
     path = tmp_path_factory.mktemp("relay") / "walk.mcap"
     w = Walk.straight(4, 0.25, 0.5)
     logger = open_run_log(path, t0_ns=0, state_rate_hz=STATE_HZ)
-    relay = LogRelay(logger, round(1.0 / (STATE_HZ * w.controller.cfg.dt_s)), 0)
+    relay = LogRelay(logger, round(1.0 / (STATE_HZ * w.controller.cfg.dt_s)), 0, camera_mount(None))
 
     def post(lp) -> None:  # what motion_pc.node's post_tick does with the relay
         relay.tick(lp, lp.controller, lp.obs, lp.obs.t_s)
@@ -48,10 +51,15 @@ def _tfs(path: Path) -> dict[tuple[str, str], list[tuple[float, dict]]]:
     return out
 
 
-def test_tf_has_torso_and_both_feet_at_the_state_rate(walked: tuple[Path, Walk]) -> None:
+def test_tf_has_torso_both_feet_and_camera_at_the_state_rate(walked: tuple[Path, Walk]) -> None:
     path, w = walked
     tfs = _tfs(path)
-    assert set(tfs) == {("world", "torso"), ("world", "left_foot"), ("world", "right_foot")}
+    assert set(tfs) == {
+        ("world", "torso"),
+        ("world", "left_foot"),
+        ("world", "right_foot"),
+        ("torso", "camera"),
+    }
     n_states = sum(1 for _ in read_log(path, topics=["/robot/state"]))
     for pair, rows in tfs.items():
         t = np.array([r[0] for r in rows])
@@ -106,6 +114,7 @@ def test_scene_draws_the_robot_once_locked_to_its_frames(walked: tuple[Path, Wal
         "robot_torso": "torso",
         "robot_left_foot": "left_foot",
         "robot_right_foot": "right_foot",
+        "robot_camera": "camera",
     }
     assert all(e["frame_locked"] for e in ents.values())
     sole = ents["robot_left_foot"]["cubes"][0]["size"]
@@ -121,3 +130,27 @@ def test_scene_draws_the_robot_once_locked_to_its_frames(walked: tuple[Path, Wal
     for rows in _tfs(path).values():
         for _, d in rows:
             v_tf.validate(d)
+
+
+def _matrix(d: dict) -> np.ndarray:
+    q = d["rotation"]
+    T = np.eye(4)
+    T[:3, :3] = quat_to_matrix((q["w"], q["x"], q["y"], q["z"]))
+    T[:3, 3] = [d["translation"][k] for k in "xyz"]
+    return T
+
+
+def test_the_camera_frame_is_the_mount_ahead_of_the_head_looking_down_the_path(
+    walked: tuple[Path, Walk],
+) -> None:
+    path, _ = walked
+    tfs = _tfs(path)
+    mount = {_matrix(d).round(9).tobytes() for _, d in tfs[("torso", "camera")]}
+    assert len(mount) == 1  # a fixed mount
+    T_tc = _matrix(tfs[("torso", "camera")][0][1])
+    for (_, torso), _ in zip(tfs[("world", "torso")][::50], range(10), strict=False):
+        T_wc = _matrix(torso) @ T_tc
+        p_torso = _matrix(torso)[:3, 3]
+        assert T_wc[2, 3] > p_torso[2] and T_wc[0, 3] > p_torso[0]  # above and ahead of the torso
+        look = T_wc[:3, 2]  # the optical axis
+        assert look[0] > 0.3 and look[2] < -0.6  # forward and down, at the mount's 59 deg pitch

@@ -426,6 +426,7 @@ def test_scene_and_grid_contents(walk: tuple[Path, dict]) -> None:
     }
     robot_ents = [e for s in scenes for e in s["entities"] if e["id"].startswith("robot_")]
     assert sorted((e["id"], e["frame_id"], e["frame_locked"]) for e in robot_ents) == [
+        ("robot_camera", "camera", True),
         ("robot_left_foot", "left_foot", True),
         ("robot_right_foot", "right_foot", True),
         ("robot_torso", "torso", True),
