@@ -279,6 +279,15 @@ def print_summary(s: dict) -> None:
             f"  cpu: {shares} cores; total {total if total is not None else '-'} of "
             f"{os.cpu_count()} over {s['wall_s']:.1f} s wall ({rtf:.2f}x real time)"
         )
+        threads = (cpu.get("motion") or {}).get("threads") or {}
+        if any(threads.values()):
+            print(
+                "  motion threads: "
+                + ", ".join(
+                    f"{n} {t['core_share']:.2f}" if t else f"{n} -" for n, t in threads.items()
+                )
+                + " cores"
+            )
     host = s.get("host")
     if host:
         policies = {x.get("sentinel", {}).get("policy", "?") for x in host.get("sentinels", [])}

@@ -40,6 +40,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 
@@ -69,7 +70,7 @@ from shared.bus import (
     topic_mailbox,
     topic_publisher,
 )
-from shared.cpu_usage import cpu_section, process_cpu_s
+from shared.cpu_usage import cpu_section, process_cpu_s, thread_cpu_s, thread_shares
 from shared.latency import clock_domain
 from shared.messages import (
     FootstepArray,
@@ -586,10 +587,12 @@ class MotionNode:
                 "start", f"{self.course.name} seed {self.opts.seed} {self.opts.mode}"
             )
         peers = {n: st.pid for n, (st, _) in self.board.latest().items() if n in CPU_PEERS}
-        cpu0, wall0 = self._cpu(peers), time.monotonic()
+        cpu0, threads0, wall0 = self._cpu(peers), self._thread_cpu(), time.monotonic()
         result = lp.run(self.done, self.max_sim_s)
         wall_s = time.monotonic() - wall0
         cpu = cpu_section(wall_s, cpu0, self._cpu(peers))
+        if cpu.get("motion") is not None:  # where motion's share goes: the loop, the log writer
+            cpu["motion"]["threads"] = thread_shares(wall_s, threads0, self._thread_cpu())
         result = self.sup.result(result)
         if self.logger:
             if self.relay is not None:  # post_tick logs the tick before it; the last one here
@@ -631,6 +634,11 @@ class MotionNode:
             wall_s=wall_s,
             cpu=cpu,
         )
+
+    def _thread_cpu(self) -> dict[str, float | None]:
+        """CPU seconds so far of the loop thread (this one) and of the log's writer thread."""
+        writer = self.logger.rec.writer_tid if self.logger is not None else None
+        return {"loop": thread_cpu_s(threading.get_native_id()), "log_writer": thread_cpu_s(writer)}
 
     @staticmethod
     def _cpu(peers: dict[str, int]) -> dict[str, float | None]:

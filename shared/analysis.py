@@ -314,6 +314,11 @@ def _cpu_lines(wall_s: float | None, cpu: dict | None) -> list[str]:
     for name, c in cpu.items():
         if isinstance(c, dict):
             lines.append(f"  {name:8s} {c['cpu_s']:8.2f} s  {c['core_share']:.3f} cores")
+            for tname, t in (c.get("threads") or {}).items():  # motion's: loop, log writer
+                if t:
+                    lines.append(
+                        f"    {tname:10s} {t['cpu_s']:6.2f} s  {t['core_share']:.3f} cores"
+                    )
         elif c is None:
             lines.append(f"  {name:8s} not measured (another host)")
     return lines

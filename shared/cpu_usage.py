@@ -36,6 +36,19 @@ def process_cpu_s(pid: int | None = None, role: str | None = None) -> float | No
     return (int(fields[11]) + int(fields[12])) / _CLK_TCK  # utime, stime: fields 14 and 15
 
 
+def thread_cpu_s(native_id: int | None) -> float | None:
+    """User + system CPU seconds of one thread of this process (`threading.get_native_id()` or
+    `Thread.native_id`); None when unknown or gone."""
+    if native_id is None:
+        return None
+    try:
+        stat = Path(f"/proc/self/task/{native_id}/stat").read_text()
+    except OSError:
+        return None
+    fields = stat.rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / _CLK_TCK
+
+
 def cpu_section(
     wall_s: float, start: Mapping[str, float | None], end: Mapping[str, float | None]
 ) -> dict:
@@ -55,3 +68,11 @@ def cpu_section(
     out["total_core_share"] = round(total / wall_s, 4) if measured else None
     out["measured"] = measured
     return out
+
+
+def thread_shares(
+    wall_s: float, start: Mapping[str, float | None], end: Mapping[str, float | None]
+) -> dict:
+    """{"<thread>": {"cpu_s", "core_share"} or None}: as `cpu_section`, for threads of one process."""
+    out = cpu_section(wall_s, start, end)
+    return {k: v for k, v in out.items() if k in start}

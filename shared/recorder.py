@@ -286,6 +286,7 @@ class Recorder:
         self._n_holds = 0
         self._thread = threading.Thread(target=self._run, name="mcap-recorder", daemon=True)
         self._thread.start()
+        self.writer_tid = self._thread.native_id  # its CPU share in the run summary
         atexit.register(self.close)  # a normal interpreter exit still finishes the file
 
     # -- set-up (not real-time) -----------------------------------------------------------------

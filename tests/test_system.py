@@ -250,6 +250,9 @@ def assert_cpu_section(doc: dict) -> None:
         assert c["cpu_s"] > 0 and c["core_share"] == pytest.approx(c["cpu_s"] / wall, abs=1e-4)
     total = sum(cpu[n]["cpu_s"] for n in cpu["measured"])
     assert cpu["total_core_share"] == pytest.approx(total / wall, abs=1e-3)
+    # and motion's share by thread: the loop's, and no log writer (these runs have --no-log)
+    threads = cpu["motion"]["threads"]
+    assert threads["loop"]["cpu_s"] > 0 and threads["log_writer"] is None
 
 
 def test_stepping_stones_completes_with_every_sole_on_a_stone(tmp_path):

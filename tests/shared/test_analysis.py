@@ -154,6 +154,7 @@ def test_main_json_and_text(walk: tuple[Path, dict], capsys: pytest.CaptureFixtu
     assert out["wall_s"] == 2.0 and out["cpu"]["total_core_share"] == 0.625
     assert "cpu over the walk (2.00 s wall): total 0.625 cores" in text
     assert "vision       0.75 s  0.375 cores" in text and "camera   not measured" in text
+    assert "loop         0.40 s  0.200 cores" in text and "log_writer" not in text
 
 
 def test_plots_are_produced(walk: tuple[Path, dict], tmp_path: Path) -> None:

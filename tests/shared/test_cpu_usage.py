@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import threading
 
 import pytest
 
-from shared.cpu_usage import cpu_section, process_cpu_s
+from shared.cpu_usage import cpu_section, process_cpu_s, thread_cpu_s, thread_shares
 
 SPIN = "import sys\nx = 0\nfor i in range(3_000_000): x += i\nprint('done', flush=True)\nsys.stdin.read()"
 
@@ -54,3 +55,36 @@ def test_cpu_section_divides_by_the_walls_time_and_skips_the_unmeasured():
     # a run stopped before it walked: 20 ms of CPU over 1 ms of walk is not 20 cores
     s = cpu_section(0.001, {"motion": 1.0}, {"motion": 1.02})
     assert s["motion"] is None and s["total_core_share"] is None
+
+
+def test_a_thread_counts_its_own_work_and_a_gone_one_is_none():
+    go, done = threading.Event(), threading.Event()
+    tid: list[int] = []
+
+    def spin() -> None:
+        tid.append(threading.get_native_id())
+        go.wait()
+        sum(i * i for i in range(3_000_000))
+        done.set()
+        go.clear()
+        go.wait()  # parked until the test has read it
+
+    t = threading.Thread(target=spin)
+    t.start()
+    while not tid:
+        pass
+    before = thread_cpu_s(tid[0])
+    go.set()
+    done.wait()
+    after = thread_cpu_s(tid[0])
+    assert before is not None and after > before
+    go.set()
+    t.join()
+    assert thread_cpu_s(tid[0]) is None  # gone
+    assert thread_cpu_s(None) is None
+    assert thread_cpu_s(threading.get_native_id()) is not None  # this (main) thread
+
+
+def test_thread_shares_name_only_the_threads():
+    s = thread_shares(2.0, {"loop": 1.0, "log_writer": None}, {"loop": 2.0, "log_writer": None})
+    assert s == {"loop": {"cpu_s": 1.0, "core_share": 0.5}, "log_writer": None}

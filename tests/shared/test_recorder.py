@@ -287,7 +287,11 @@ def write_fake_walk(
         "log": str(path),
         "wall_s": 2.0,
         "cpu": {
-            "motion": {"cpu_s": 0.5, "core_share": 0.25},
+            "motion": {
+                "cpu_s": 0.5,
+                "core_share": 0.25,
+                "threads": {"loop": {"cpu_s": 0.4, "core_share": 0.2}, "log_writer": None},
+            },
             "vision": {"cpu_s": 0.75, "core_share": 0.375},
             "camera": None,
             "total_core_share": 0.625,
