@@ -121,6 +121,7 @@ class MotionNode:
             self.depth_in = topic_mailbox(session, keys, "depth_frame")
         left, right = start_poses(course)
         self.world = World(course)
+        self.referee = Referee(self.world)  # ground truth, for the summary and the log only
         self.controller = Controller(cfg.controller, left, right)
         self.dt = self.controller.cfg.dt_s
         self.max_sim_s = opts.timeout_s if opts.timeout_s is not None else cfg.time_limit_s
@@ -130,7 +131,7 @@ class MotionNode:
             LoopConfig(
                 mode=opts.mode, max_ticks=int(self.max_sim_s / self.dt) + 10, spin_s=cfg.loop_spin_s
             ),
-            Referee(self.world),
+            self.referee,
         )
         t_step = course.step_time_s
         self.t_double = cfg.double_support_ratio * t_step
@@ -487,7 +488,7 @@ class MotionNode:
         self.sup.on_tick(t, c.gait.phase == STANDING and c.sdb.n_steps == 0)
         if self.relay is not None:
             self.relay.tick(lp, c, self.loop.obs, t)
-            self.relay.landed(self.loop.steps, self.world.blocks_now)
+            self.relay.landed(self.loop.steps, self.referee.blocks_now)
             if lp.ticks % 25 == 0:
                 self.relay.vision_side(self.maps_in, self.depth_in)
         now = time.monotonic()
@@ -516,7 +517,9 @@ class MotionNode:
         return self.sup.done(self.world.t_s, c.gait.phase == STANDING, c.sdb.n_steps == 0)
 
     def _feet_mid(self) -> tuple[float, float]:
-        return feet_mid(self.world.sole_pose("left"), self.world.sole_pose("right"))
+        """The feet's midpoint as the controller estimates it (the goal check, progress lines)."""
+        p = self.controller.estimator.p_sole
+        return feet_mid(p[0], p[1])
 
     # ------------------------------------------------------------------ stopping
     def request_stop(self, reason: str) -> None:
@@ -576,7 +579,7 @@ class MotionNode:
         lp.pre_tick, lp.post_tick, lp.on_event = self.pre_tick, self.post_tick, self.on_event
         if self.logger:
             self.logger.log_course(self.course)
-        feet0 = (self.world.sole_pose("left"), self.world.sole_pose("right"))
+        feet0 = self.referee.soles()  # the summary's distance counts from the true start
         self._status("ready")
         print(
             f"[motion] {self.course.name} (seed {self.opts.seed}), mode {self.opts.mode}, goal x={self.course.goal[0]:.2f} m",
@@ -597,9 +600,9 @@ class MotionNode:
         if self.logger:
             if self.relay is not None:  # post_tick logs the tick before it; the last one here
                 self.relay.tick_timing(lp, self.world.t_s)
-                self.relay.landed(self.loop.steps, self.world.blocks_now)
+                self.relay.landed(self.loop.steps, self.referee.blocks_now)
             if result == "fell":
-                self.logger.log_event("fall", self.world.fall_reason or "", level="error")
+                self.logger.log_event("fall", self.referee.fall_reason or "", level="error")
             else:
                 self.logger.log_event("stop", f"{result}: {self.sup.stop_reason or ''}")
         return motion_summary(
@@ -619,7 +622,7 @@ class MotionNode:
             counts=self.counts,
             requests=self.req_seq,
             stop_reason=self.sup.stop_reason,
-            fall_reason=self.world.fall_reason,
+            fall_reason=self.referee.fall_reason,
             footsteps_in=InboxCounts(
                 self.steps_in.decode_failures,
                 self.steps_in.last_error,
@@ -655,11 +658,11 @@ class MotionNode:
         g = self.controller.gait
         return failure_record(
             result,
-            steps_off_block(self.loop.steps, self.world.blocks_now()),
-            fall_reason=self.world.fall_reason,
+            steps_off_block(self.loop.steps, self.referee.blocks_now()),
+            fall_reason=self.referee.fall_reason,
             stop_reason=self.sup.stop_reason,
             sim_time_s=self.world.t_s,
-            feet_mid_xy=self._feet_mid(),
+            feet_mid_xy=self.referee.feet_mid(),
             liftoffs=self.liftoffs,
             phase=g.phase,
             swing_side=g.swing_side,

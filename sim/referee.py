@@ -25,10 +25,28 @@ class Landing:
 
 
 class Referee:
-    """Ground truth of `world`'s landings."""
+    """Ground truth of `world`'s landings, and what the run summary says of the robot from it."""
 
     def __init__(self, world: World):
         self.world = world
+
+    @property
+    def fall_reason(self) -> str | None:
+        """Why the world judged the robot fallen (None while it stands)."""
+        return self.world.fall_reason
+
+    def blocks_now(self) -> list[Block]:
+        """The course's blocks where they are now (a moved stone included)."""
+        return self.world.blocks_now()
+
+    def soles(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Both soles' poses (x, y, z, yaw), left then right."""
+        return self.world.sole_pose("left"), self.world.sole_pose("right")
+
+    def feet_mid(self) -> tuple[float, float]:
+        """The midpoint (x, y) of the two soles."""
+        (lx, ly, _, _), (rx, ry, _, _) = self.soles()
+        return (0.5 * (lx + rx), 0.5 * (ly + ry))
 
     def landing(self, side: str) -> Landing:
         """The `side` sole's pose now, the block under its centre and its edge margin."""

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
+from sim.catalog import load_course
 from sim.course import Block
-from sim.referee import landing_held, steps_off_block
+from sim.referee import Referee, landing_held, steps_off_block
+from sim.world import World
 
 # two 0.4 m tops meeting flush at x = 0.4 at one height, and a lower one beyond a gap
 A = Block("a", (0.2, 0.0, -0.05), (0.4, 0.4, 0.1))
@@ -40,3 +42,15 @@ def test_steps_off_block_names_the_landings_that_do_not_stand() -> None:
         SimpleNamespace(index=2, block=None, edge_margin_m=None, landed=(0.9, 0.0, -0.1, 0.0)),
     ]
     assert steps_off_block(steps, BLOCKS) == [1, 2]
+
+
+def test_the_referee_reads_the_worlds_truth_for_the_summary() -> None:
+    course = load_course("stepping-stones")
+    world = World(course)
+    ref = Referee(world)
+    left, right = ref.soles()
+    assert left == world.sole_pose("left") and right == world.sole_pose("right")
+    assert left[1] > right[1]  # left is left
+    assert ref.feet_mid() == ((left[0] + right[0]) / 2, (left[1] + right[1]) / 2)
+    assert [b.id for b in ref.blocks_now()] == [b.id for b in course.blocks]
+    assert ref.fall_reason is None  # standing
