@@ -57,6 +57,7 @@ def add_map_args(s: argparse.ArgumentParser) -> None:
         "--config", default=None, help="config TOML: [vision] mapping, [camera] mount and size"
     )
     s.add_argument("--out", required=True, metavar="MAP.ply|.pcd", help="write the map here")
+    s.add_argument("--force", action="store_true", help="overwrite an --out that exists")
     s.add_argument("--json", action="store_true", help="the summary as JSON on stdout")
 
 
@@ -115,6 +116,8 @@ def build(ns: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
         raise _Bad(f"--out: {out} must end in .ply or .pcd")
     if not out.parent.is_dir():
         raise _Bad(f"--out: no such folder {out.parent}")
+    if out.exists() and not ns.force:  # as `run --log`: a map written before is not lost
+        raise _Bad(f"--out: {out} exists (give --force to overwrite it)")
     t0 = time.perf_counter()
     vcfg, ccfg = _configs(ns.config)
     depth, k, T_cam, kind, n_in = _inputs(ns, ccfg)

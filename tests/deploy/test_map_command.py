@@ -283,3 +283,17 @@ def test_png16_reader_takes_other_encoders_png(tmp_path: Path) -> None:
     (tmp_path / "b.png").write_bytes(buf.getvalue())
     for name in ("a.png", "b.png"):
         assert np.array_equal(rec.read_depth_png(tmp_path / name, k, 1.0), img.astype(np.float32))
+
+
+def test_an_existing_out_is_kept_unless_forced(
+    scene: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    from deploy.cli import main
+
+    out = tmp_path / "m.ply"
+    out.write_text("a map written before")
+    argv = ["map", "--depth", str(scene["png"]), "--intrinsics", str(scene["k"]), "--out", str(out)]
+    assert main(argv) == 2
+    assert "--out" in capsys.readouterr().err and out.read_text() == "a map written before"
+    assert main([*argv, "--force"]) == 0
+    assert out.read_bytes().startswith(b"ply")
