@@ -97,6 +97,13 @@ def leg_fk(side: str, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return R, p
 
 
+def leg_points(side: str, q: np.ndarray) -> tuple[tuple[float, float, float], ...]:
+    """The leg's hip, knee and ankle centres in the torso frame for its 6 joint angles (the
+    links the log draws)."""
+    knee, ankle = _knee_ankle(side, q)
+    return tuple(float(v) for v in _HIP[side]), knee, ankle
+
+
 def _knee_ankle(
     side: str, q: np.ndarray
 ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:

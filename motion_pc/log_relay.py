@@ -1,5 +1,6 @@
 """What the motion process writes into the run's MCAP log beside the 500 Hz loop: each tick's
-timing, the controller's state and the robot's frames (`/tf`) at `log_state_hz`, every landed step
+timing, the controller's state and the robot's frames (`/tf`) at `log_state_hz` (and the legs'
+shape in `/scene` at a fifth of it), every landed step
 and every block that moved, and what the vision side published (map summaries, every
 `--log-depth`-th depth frame); and opening that log (`open_motion_log`)."""
 
@@ -11,8 +12,14 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+import robot
+from motion_pc.kinematics import leg_points
 from motion_pc.node_config import MotionNodeConfig, MotionOptions
 from motion_pc.zmp_reference import SINGLE
+
+# the legs' shape goes to `/scene` every this many logged states (20 Hz at 100 Hz): between
+# updates they move with the torso's frame
+LEGS_EVERY_STATES = 5
 
 
 def open_motion_log(opts: MotionOptions, cfg: MotionNodeConfig, course_json: dict):
@@ -66,6 +73,7 @@ class LogRelay:
     ):
         self.logger = logger
         self.camera = camera_in_torso  # (position, quaternion wxyz): torso -> camera in `/tf`
+        self.legs_every = LEGS_EVERY_STATES * log_state_every_ticks  # the legs' shape in `/scene`
         self.log_every = log_state_every_ticks  # 0: no /robot/state
         self.depth_every = max(1, depth_every)
         self._logged_steps = 0
@@ -112,6 +120,9 @@ class LogRelay:
             # the controller's own estimate (as /robot/state's CoM), not the simulator's truth
             cam_p, cam_q = self.camera if self.camera is not None else (None, None)
             lg.log_tf(t, e.p_torso, e.R_torso, cam_p, cam_q, feet_pos=e.p_sole, feet_rot=e.R_sole)
+            if lp.ticks % self.legs_every == 0 and hasattr(obs, "q"):
+                q = obs.q
+                lg.log_legs(t, [leg_points(s, q[robot.LEG_SLICE[s]]) for s in robot.SIDES])
 
     def landed(self, steps: Sequence, blocks_now: Callable[[], Sequence]) -> None:
         """Every newly landed step, and the blocks that moved since the last landing."""

@@ -37,6 +37,7 @@ RGBA_TORSO = (0.7, 0.7, 0.75, 0.8)
 # the depth camera as a box in its optical frame (z: the viewing axis), the Azure Kinect's size
 CAMERA_BOX_SIZE_M = (0.10, 0.04, 0.04)
 RGBA_CAMERA = (0.15, 0.15, 0.15, 0.9)
+LEG_THICKNESS_M = 0.05  # the legs' links as lines this thick
 RGBA_FOOT = {"left": (0.95, 0.55, 0.1, 0.9), "right": (0.6, 0.2, 0.85, 0.9)}
 FOOT_FRAMES = ("left_foot", "right_foot")  # /tf children: the soles' bottom centres (world parent)
 
@@ -634,6 +635,21 @@ class RunLogger:
                     f"block {block_id} moved by [{d[0]:.3f}, {d[1]:.3f}, {d[2]:.3f}] m",
                 )
             return ok
+        except Exception:  # noqa: BLE001
+            return self._fail()
+
+    def log_legs(self, sim_time_s: float, legs: Any) -> bool:
+        """The legs in `/scene`: per leg (left, right) its hip, knee and ankle (3, 3) [m] in the
+        torso frame, drawn as a thick line locked to the torso's `/tf` frame (the caller picks
+        the rate; each call replaces the last)."""
+        try:
+            t = self._t(sim_time_s)
+            lines = [
+                fg.line([_copy_vec(p) for p in pts], RGBA_FOOT[side], LEG_THICKNESS_M)
+                for side, pts in zip(("left", "right"), legs, strict=True)
+            ]
+            ent = fg.scene_entity("robot_legs", t, frame_id="torso", frame_locked=True, lines=lines)
+            return self.rec.record_id(self._cid["/scene"], t, fg.scene_update([ent]))
         except Exception:  # noqa: BLE001
             return self._fail()
 

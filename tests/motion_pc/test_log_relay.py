@@ -115,6 +115,7 @@ def test_scene_draws_the_robot_once_locked_to_its_frames(walked: tuple[Path, Wal
         "robot_left_foot": "left_foot",
         "robot_right_foot": "right_foot",
         "robot_camera": "camera",
+        "robot_legs": "torso",  # re-drawn as the joints move (its own test below)
     }
     assert all(e["frame_locked"] for e in ents.values())
     sole = ents["robot_left_foot"]["cubes"][0]["size"]
@@ -154,3 +155,34 @@ def test_the_camera_frame_is_the_mount_ahead_of_the_head_looking_down_the_path(
         assert T_wc[2, 3] > p_torso[2] and T_wc[0, 3] > p_torso[0]  # above and ahead of the torso
         look = T_wc[:3, 2]  # the optical axis
         assert look[0] > 0.3 and look[2] < -0.6  # forward and down, at the mount's 59 deg pitch
+
+
+def test_the_legs_are_drawn_from_the_hips_to_the_ankles_above_the_feet(
+    walked: tuple[Path, Walk],
+) -> None:
+    path, w = walked
+    scenes = [(m.log_time_ns / 1e9, m.data) for m in read_log(path, topics=["/scene"])]
+    legs = [(t, e) for t, s in scenes for e in s["entities"] if e["id"] == "robot_legs"]
+    n_states = sum(1 for _ in read_log(path, topics=["/robot/state"]))
+    assert abs(len(legs) - n_states / 5) <= 1  # a fifth of the state rate
+    assert all(e["frame_id"] == "torso" and e["frame_locked"] for _, e in legs)
+    tfs = _tfs(path)
+    torso = {round(t, 4): d for t, d in tfs[("world", "torso")]}
+    feet = {
+        side: {round(t, 4): d for t, d in tfs[("world", f"{side}_foot")]} for side in robot.SIDES
+    }
+    checked = 0
+    for t, e in legs[::10]:
+        T = _matrix(torso[round(t, 4)])
+        for side, line in zip(robot.SIDES, e["lines"], strict=True):
+            hip, knee, ankle = (np.array([p["x"], p["y"], p["z"], 1.0]) for p in line["points"])
+            assert hip[1] * (1 if side == "left" else -1) > 0  # each leg on its own side
+            a = (T @ ankle)[:3]
+            foot = _matrix(feet[side][round(t, 4)])
+            # the ankle is the ankle height above the sole, along the sole's z
+            assert np.linalg.norm(a - (foot[:3, 3] + robot.ANKLE_HEIGHT_M * foot[:3, 2])) < 0.02
+            assert np.linalg.norm(knee[:3] - hip[:3]) == pytest.approx(
+                robot.THIGH_LENGTH_M, abs=1e-6
+            )
+            checked += 1
+    assert checked >= 10
