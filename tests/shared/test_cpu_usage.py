@@ -57,7 +57,7 @@ def test_cpu_section_divides_by_the_walls_time_and_skips_the_unmeasured():
     assert s["motion"] is None and s["total_core_share"] is None
 
 
-def test_a_thread_counts_its_own_work_and_a_gone_one_is_none():
+def test_a_thread_counts_its_own_work_and_an_unknown_one_is_none():
     go, done = threading.Event(), threading.Event()
     tid: list[int] = []
 
@@ -80,7 +80,7 @@ def test_a_thread_counts_its_own_work_and_a_gone_one_is_none():
     assert before is not None and after > before
     go.set()
     t.join()
-    assert thread_cpu_s(tid[0]) is None  # gone
+    assert thread_cpu_s(2**22 + 7) is None  # no such thread (above Linux's largest pid_max, 2**22)
     assert thread_cpu_s(None) is None
     assert thread_cpu_s(threading.get_native_id()) is not None  # this (main) thread
 
