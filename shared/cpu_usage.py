@@ -32,6 +32,11 @@ def process_cpu_s(pid: int | None = None, role: str | None = None) -> float | No
         stat = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
         return None
+    return _stat_cpu_s(stat)
+
+
+def _stat_cpu_s(stat: str) -> float:
+    """utime + stime [s] of a `/proc/.../stat` line."""
     fields = stat.rsplit(")", 1)[1].split()  # after the command name, which may hold spaces
     return (int(fields[11]) + int(fields[12])) / _CLK_TCK  # utime, stime: fields 14 and 15
 
@@ -45,8 +50,7 @@ def thread_cpu_s(native_id: int | None) -> float | None:
         stat = Path(f"/proc/self/task/{native_id}/stat").read_text()
     except OSError:
         return None
-    fields = stat.rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / _CLK_TCK
+    return _stat_cpu_s(stat)
 
 
 def cpu_section(

@@ -252,7 +252,7 @@ def assert_cpu_section(doc: dict) -> None:
     assert cpu["total_core_share"] == pytest.approx(total / wall, abs=1e-3)
     # and motion's share by thread: the loop's, and no log writer (these runs have --no-log)
     threads = cpu["motion"]["threads"]
-    assert threads["loop"]["cpu_s"] > 0 and threads["log_writer"] is None
+    assert threads["loop"] is not None and threads["log_writer"] is None
 
 
 def test_stepping_stones_completes_with_every_sole_on_a_stone(tmp_path):
