@@ -662,7 +662,7 @@ class MotionNode:
             fall_reason=self.referee.fall_reason,
             stop_reason=self.sup.stop_reason,
             sim_time_s=self.world.t_s,
-            feet_mid_xy=self.referee.feet_mid(),
+            feet_mid_xy=feet_mid(*self.referee.soles()),
             liftoffs=self.liftoffs,
             phase=g.phase,
             swing_side=g.swing_side,

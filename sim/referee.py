@@ -43,11 +43,6 @@ class Referee:
         """Both soles' poses (x, y, z, yaw), left then right."""
         return self.world.sole_pose("left"), self.world.sole_pose("right")
 
-    def feet_mid(self) -> tuple[float, float]:
-        """The midpoint (x, y) of the two soles."""
-        (lx, ly, _, _), (rx, ry, _, _) = self.soles()
-        return (0.5 * (lx + rx), 0.5 * (ly + ry))
-
     def landing(self, side: str) -> Landing:
         """The `side` sole's pose now, the block under its centre and its edge margin."""
         w = self.world

@@ -51,6 +51,5 @@ def test_the_referee_reads_the_worlds_truth_for_the_summary() -> None:
     left, right = ref.soles()
     assert left == world.sole_pose("left") and right == world.sole_pose("right")
     assert left[1] > right[1]  # left is left
-    assert ref.feet_mid() == ((left[0] + right[0]) / 2, (left[1] + right[1]) / 2)
     assert [b.id for b in ref.blocks_now()] == [b.id for b in course.blocks]
     assert ref.fall_reason is None  # standing
