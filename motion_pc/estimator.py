@@ -19,9 +19,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 import robot
 from motion_pc import kinematics as kin
+
+_ANKLE_HEIGHT_M = float(robot.ANKLE_HEIGHT_M)
+_HALF_SOLE = (0.5 * robot.SOLE_SIZE_M[0], 0.5 * robot.SOLE_SIZE_M[1])
 
 
 @dataclass(frozen=True)
@@ -31,6 +35,7 @@ class EstimatorConfig:
     anchor_filter_s: float = 0.02  # [s] time constant of the anchors' force weights (bouncing feet)
 
 
+@njit(cache=True, nogil=True)
 def quat_to_matrix(q: np.ndarray, out: np.ndarray) -> np.ndarray:
     """Rotation matrix of a unit quaternion (w, x, y, z), written into `out` (3, 3)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -46,6 +51,7 @@ def quat_to_matrix(q: np.ndarray, out: np.ndarray) -> np.ndarray:
     return out
 
 
+@njit(cache=True, nogil=True, error_model="numpy")
 def sole_cop(ft: np.ndarray) -> tuple[float, float, float]:
     """(fz, cop_x, cop_y): ground force [N] and centre of pressure [m] in the sole frame.
 
@@ -53,12 +59,98 @@ def sole_cop(ft: np.ndarray) -> tuple[float, float, float]:
     the ankle, foot frame. The ground's wrench is its opposite (the foot's own weight neglected);
     the CoP lies on the sole plane, `ANKLE_HEIGHT_M` below the ankle. cop = 0 when unloaded.
     """
-    h = robot.ANKLE_HEIGHT_M
+    h = _ANKLE_HEIGHT_M
     fx, fy, fz = -ft[0], -ft[1], -ft[2]
     tx, ty = -ft[3], -ft[4]
     if fz <= 1e-6:
         return fz, 0.0, 0.0
     return fz, (-ty - h * fx) / fz, (tx - h * fy) / fz
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _estimate(
+    quat,
+    ft,
+    anchors,
+    anchor_weight,
+    R,
+    R_sole_t,
+    p_sole_t,
+    com_t,
+    fz_out,
+    fxy,
+    cop_local,
+    p,
+    com,
+    R_sole,
+    p_sole,
+    comd,
+    prev_com,
+    cp,
+    zmp,
+    pt,
+    have_prev,
+    alpha,
+    dt,
+    omega,
+    contact_force_n,
+):
+    """`Estimator.update` past the leg kinematics (compiled, numba; the interpreted version took
+    ~60 us a tick: docs/2026-12-22-compiled-kinematics.md); returns whether the ZMP is valid."""
+    quat_to_matrix(quat, R)
+    hx, hy = _HALF_SOLE[0], _HALF_SOLE[1]
+    for k in range(2):
+        fz, cx, cy = sole_cop(ft[k])
+        fz_out[k] = fz
+        fxy[k, 0] = -ft[k, 0]
+        fxy[k, 1] = -ft[k, 1]
+        if fz > contact_force_n:
+            cx, cy = min(hx, max(-hx, cx)), min(hy, max(-hy, cy))
+        else:
+            cx = cy = 0.0
+        cop_local[k, 0] = cx
+        cop_local[k, 1] = cy
+    # torso position from the anchoring soles, each at its CoP point
+    wsum = anchor_weight[0] + anchor_weight[1]
+    p[:] = 0.0
+    for k in range(2):
+        w = anchor_weight[k] / wsum
+        if w > 0.0:
+            cx, cy = cop_local[k, 0], cop_local[k, 1]
+            a = anchors[k]
+            c, s = math.cos(a[3]), math.sin(a[3])
+            Rs = R_sole_t[k]
+            for j in range(3):  # the CoP point in the torso frame
+                pt[j] = p_sole_t[k, j] + Rs[j, 0] * cx + Rs[j, 1] * cy
+            pw = R @ pt
+            p[0] += w * (a[0] + c * cx - s * cy - pw[0])
+            p[1] += w * (a[1] + s * cx + c * cy - pw[1])
+            p[2] += w * (a[2] - pw[2])
+    com[:] = p + R @ com_t
+    for k in range(2):
+        R_sole[k] = R @ R_sole_t[k]
+        p_sole[k] = p + R @ p_sole_t[k]
+    # CoM velocity
+    if have_prev:
+        for j in range(3):
+            comd[j] += alpha * ((com[j] - prev_com[j]) / dt - comd[j])
+    prev_com[:] = com
+    cp[0] = com[0] + comd[0] / omega
+    cp[1] = com[1] + comd[1] / omega
+    # measured ZMP
+    fz_tot = zx = zy = 0.0
+    for k in range(2):
+        fz, cx, cy = fz_out[k], cop_local[k, 0], cop_local[k, 1]
+        if fz > contact_force_n:
+            Rk, pk = R_sole[k], p_sole[k]
+            zx += fz * (pk[0] + Rk[0, 0] * cx + Rk[0, 1] * cy)
+            zy += fz * (pk[1] + Rk[1, 0] * cx + Rk[1, 1] * cy)
+            fz_tot += fz
+    valid = fz_tot > 0.0
+    if valid:
+        zmp[0] = zx / fz_tot
+        zmp[1] = zy / fz_tot
+    return valid
 
 
 class Estimator:
@@ -106,68 +198,39 @@ class Estimator:
         """One tick: joint angles `q` (12), IMU quaternion, F/T (2, 6), the supporting soles' world
         poses `anchors` (2, 4: x, y, z, yaw, flat on the ground) and their anchoring weights (2,)
         (0 for a swinging foot; see `anchor_weights`)."""
-        R = quat_to_matrix(quat, self.R_torso)
         for k, side in enumerate(robot.SIDES):
-            Rs, ps = kin.leg_fk(side, q[6 * k : 6 * k + 6])
-            self.R_sole_t[k] = Rs
-            self.p_sole_t[k] = ps
+            kin.leg_fk(side, q[6 * k : 6 * k + 6], self.R_sole_t[k], self.p_sole_t[k])
         kin.com_in_torso(q, self.com_t)
-        hx, hy = 0.5 * robot.SOLE_SIZE_M[0], 0.5 * robot.SOLE_SIZE_M[1]
-        for k in range(2):
-            fz, cx, cy = sole_cop(ft[k])
-            self.fz[k] = fz
-            self.fxy[k, 0] = -ft[k, 0]
-            self.fxy[k, 1] = -ft[k, 1]
-            if fz > self.cfg.contact_force_n:
-                cx, cy = min(hx, max(-hx, cx)), min(hy, max(-hy, cy))
-            else:
-                cx = cy = 0.0
-            self.cop_local[k, 0] = cx
-            self.cop_local[k, 1] = cy
-        # torso position from the anchoring soles, each at its CoP point
-        wsum = anchor_weight[0] + anchor_weight[1]
-        p = self.p_torso
-        p[:] = 0.0
-        pt = self._pt
-        for k in range(2):
-            w = anchor_weight[k] / wsum
-            if w > 0.0:
-                cx, cy = self.cop_local[k, 0], self.cop_local[k, 1]
-                a = anchors[k]
-                c, s = math.cos(a[3]), math.sin(a[3])
-                Rs = self.R_sole_t[k]
-                for j in range(3):  # the CoP point in the torso frame
-                    pt[j] = self.p_sole_t[k, j] + Rs[j, 0] * cx + Rs[j, 1] * cy
-                pw = R @ pt
-                p[0] += w * (a[0] + c * cx - s * cy - pw[0])
-                p[1] += w * (a[1] + s * cx + c * cy - pw[1])
-                p[2] += w * (a[2] - pw[2])
-        self.com[:] = p + R @ self.com_t
-        for k in range(2):
-            self.R_sole[k] = R @ self.R_sole_t[k]
-            self.p_sole[k] = p + R @ self.p_sole_t[k]
-        # CoM velocity
-        if self._have_prev:
-            a = self._alpha
-            self.comd += a * ((self.com - self._prev_com) / self.dt - self.comd)
-        self._prev_com[:] = self.com
+        self.zmp_valid = bool(
+            _estimate(
+                quat,
+                ft,
+                anchors,
+                anchor_weight,
+                self.R_torso,
+                self.R_sole_t,
+                self.p_sole_t,
+                self.com_t,
+                self.fz,
+                self.fxy,
+                self.cop_local,
+                self.p_torso,
+                self.com,
+                self.R_sole,
+                self.p_sole,
+                self.comd,
+                self._prev_com,
+                self.cp,
+                self.zmp,
+                self._pt,
+                self._have_prev,
+                self._alpha,
+                self.dt,
+                self.omega,
+                self.cfg.contact_force_n,
+            )
+        )
         self._have_prev = True
-        om = self.omega
-        self.cp[0] = self.com[0] + self.comd[0] / om
-        self.cp[1] = self.com[1] + self.comd[1] / om
-        # measured ZMP
-        fz_tot = zx = zy = 0.0
-        for k in range(2):
-            fz, cx, cy = self.fz[k], self.cop_local[k, 0], self.cop_local[k, 1]
-            if fz > self.cfg.contact_force_n:
-                Rk, pk = self.R_sole[k], self.p_sole[k]
-                zx += fz * (pk[0] + Rk[0, 0] * cx + Rk[0, 1] * cy)
-                zy += fz * (pk[1] + Rk[1, 0] * cx + Rk[1, 1] * cy)
-                fz_tot += fz
-        self.zmp_valid = fz_tot > 0.0
-        if self.zmp_valid:
-            self.zmp[0] = zx / fz_tot
-            self.zmp[1] = zy / fz_tot
 
     def anchor_weights(self, in_contact: tuple[bool, bool], out: np.ndarray) -> np.ndarray:
         """Anchoring weights for `update` from the gait's contact flags and the last forces.

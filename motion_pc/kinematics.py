@@ -5,7 +5,10 @@ per leg: hip yaw (z), hip roll (x), hip pitch (y), knee (y), ankle pitch (y), an
 axes intersect at the hip point and the ankle axes at the ankle point, so the 6-DoF leg has the
 closed-form inverse of Kajita et al., *Introduction to Humanoid Robotics* §2.5 (IK_leg).
 
-The scalar code (math, not numpy) is deliberate: these run twice per 2 ms tick.
+They run twice per 2 ms tick, so their bodies are compiled (numba, `cache=True`; the interpreted
+source took 8-34 us a call: docs/2026-12-22-compiled-kinematics.md). Each `_kernel.py_func` is the
+same source run by CPython, and the tests hold the two bit-equal. The kernels live in this one file:
+numba's on-disk cache notices edits of a kernel's own file only.
 """
 
 from __future__ import annotations
@@ -13,28 +16,37 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 import robot
-from robot.geometry import rot_x, rot_y, rot_z
 
-A = robot.THIGH_LENGTH_M
-B = robot.SHANK_LENGTH_M
-H = robot.ANKLE_HEIGHT_M
+A = float(robot.THIGH_LENGTH_M)
+B = float(robot.SHANK_LENGTH_M)
+H = float(robot.ANKLE_HEIGHT_M)
 MAX_REACH_M = A + B  # hip -> ankle when the knee is straight
 _LIMITS = {s: np.array(robot.JOINT_LIMITS[s], dtype=float) for s in robot.SIDES}
 _HIP = {s: robot.HIP_OFFSET_M[s] for s in robot.SIDES}
+_HIP_ARRAY = {s: np.array(robot.HIP_OFFSET_M[s], dtype=float) for s in robot.SIDES}
+# the links' masses and CoM offsets (_leg_moment), as plain floats the compiled code folds in
+_D_THIGH = float(-robot.THIGH_COM_M[2])
+_D_SHANK = float(-robot.SHANK_COM_M[2])
+_D_FOOT = float(robot.FOOT_COM_M[2])
+_M_HIP = float(robot.HIP_LINKS_MASS_KG)
+_M_THIGH = float(robot.THIGH_MASS_KG)
+_M_SHANK = float(robot.SHANK_MASS_KG)
+_M_ANKLE = float(robot.ANKLE_LINK_MASS_KG)
+_M_FOOT = float(robot.FOOT_MASS_KG)
+_M_TORSO = float(robot.TORSO_MASS_KG)
+_TORSO_COM = tuple(float(v) for v in robot.TORSO_COM_M)
+_INV_MASS = 1.0 / robot.TOTAL_MASS_KG
+
+_jit = njit(cache=True, nogil=True)
 
 
-def leg_ik(
-    side: str, R_sole: np.ndarray, p_sole: np.ndarray, out: np.ndarray | None = None
-) -> tuple[np.ndarray, bool]:
-    """Joint angles placing the `side` sole at pose (R_sole, p_sole) in the torso frame.
-
-    Returns (q (6,), exact): `exact` is False when the ankle was out of reach (the knee is then
-    straight and the leg points at the target) or a joint hit its limit (the angle is clamped).
-    """
-    q = np.empty(6) if out is None else out
-    hx, hy, hz = _HIP[side]
+@_jit
+def _leg_ik_kernel(hip, lim, R_sole, p_sole, q):
+    """IK_leg into `q` (6,); returns `exact` (see `leg_ik`)."""
+    hx, hy, hz = hip[0], hip[1], hip[2]
     # ankle = sole + R_sole (0, 0, H)
     ax = p_sole[0] + R_sole[0, 2] * H
     ay = p_sole[1] + R_sole[1, 2] * H
@@ -79,35 +91,52 @@ def leg_ik(
     hip_roll = math.atan2(r21, -r01 * sz + r11 * cz)
     hip_pitch = math.atan2(-r20, r22)
     q[0], q[1], q[2], q[3], q[4], q[5] = yaw, hip_roll, hip_pitch, knee, pitch, roll
-    lim = _LIMITS[side]
     for i in range(6):
         lo, hi = lim[i, 0], lim[i, 1]
         if q[i] < lo:
             q[i], exact = lo, False
         elif q[i] > hi:
             q[i], exact = hi, False
-    return q, exact
+    return exact
 
 
-def leg_fk(side: str, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sole pose (R_sole (3, 3), p_sole (3,)) in the torso frame for the leg's 6 joint angles."""
-    R = rot_z(q[0]) @ rot_x(q[1]) @ rot_y(q[2] + q[3] + q[4]) @ rot_x(q[5])
-    knee, ankle = _knee_ankle(side, q)
-    p = np.array(ankle) - R[:, 2] * H
-    return R, p
+def leg_ik(
+    side: str, R_sole: np.ndarray, p_sole: np.ndarray, out: np.ndarray | None = None
+) -> tuple[np.ndarray, bool]:
+    """Joint angles placing the `side` sole at pose (R_sole, p_sole) in the torso frame.
+
+    Returns (q (6,), exact): `exact` is False when the ankle was out of reach (the knee is then
+    straight and the leg points at the target) or a joint hit its limit (the angle is clamped).
+    """
+    q = np.empty(6) if out is None else out
+    exact = _leg_ik_kernel(
+        _HIP_ARRAY[side], _LIMITS[side], _f64(R_sole, (3, 3)), _f64(p_sole, (3,)), q
+    )
+    return q, bool(exact)
 
 
-def leg_points(side: str, q: np.ndarray) -> tuple[tuple[float, float, float], ...]:
-    """The leg's hip, knee and ankle centres in the torso frame for its 6 joint angles (the
-    links the log draws)."""
-    knee, ankle = _knee_ankle(side, q)
-    return tuple(float(v) for v in _HIP[side]), knee, ankle
+@_jit
+def _rot_x(a):
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
-def _knee_ankle(
-    side: str, q: np.ndarray
-) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    hx, hy, hz = _HIP[side]
+@_jit
+def _rot_y(a):
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+@_jit
+def _rot_z(a):
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@_jit
+def _knee_ankle_kernel(hip, q):
+    """(kx, ky, kz, ax, ay, az): knee and ankle centres in the torso frame."""
+    hx, hy, hz = hip[0], hip[1], hip[2]
     cz, sz = math.cos(q[0]), math.sin(q[0])
     cx, sx = math.cos(q[1]), math.sin(q[1])
     t = q[2]
@@ -120,12 +149,49 @@ def _knee_ankle(
     ax = kx + B * (-cz * s - sz * sx * c)
     ay = ky + B * (-sz * s + cz * sx * c)
     az = kz + B * (-cx * c)
-    return (kx, ky, kz), (ax, ay, az)
+    return kx, ky, kz, ax, ay, az
 
 
-def _leg_moment(side: str, q: np.ndarray) -> tuple[float, float, float]:
+@_jit
+def _leg_fk_kernel(hip, q, R_out, p_out):
+    R = _rot_z(q[0]) @ _rot_x(q[1]) @ _rot_y(q[2] + q[3] + q[4]) @ _rot_x(q[5])
+    _, _, _, ax, ay, az = _knee_ankle_kernel(hip, q)
+    p_out[0] = ax - R[0, 2] * H
+    p_out[1] = ay - R[1, 2] * H
+    p_out[2] = az - R[2, 2] * H
+    R_out[:, :] = R
+
+
+def leg_fk(
+    side: str, q: np.ndarray, R_out: np.ndarray | None = None, p_out: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sole pose (R_sole (3, 3), p_sole (3,)) in the torso frame for the leg's 6 joint angles
+    (written into `R_out`, `p_out` when given)."""
+    R = np.empty((3, 3)) if R_out is None else R_out
+    p = np.empty(3) if p_out is None else p_out
+    _leg_fk_kernel(_HIP_ARRAY[side], _f64(q, (6,)), R, p)
+    return R, p
+
+
+def _f64(a, shape: tuple[int, ...]) -> np.ndarray:
+    """`a` as a contiguous float64 array of `shape` (no copy when it already is one)."""
+    a = np.ascontiguousarray(a, dtype=float)
+    if a.shape != shape:
+        raise ValueError(f"expected shape {shape}, got {a.shape}")
+    return a
+
+
+def leg_points(side: str, q: np.ndarray) -> tuple[tuple[float, float, float], ...]:
+    """The leg's hip, knee and ankle centres in the torso frame for its 6 joint angles (the
+    links the log draws)."""
+    kx, ky, kz, ax, ay, az = _knee_ankle_kernel(_HIP_ARRAY[side], _f64(q, (6,)))
+    return tuple(float(v) for v in _HIP[side]), (kx, ky, kz), (ax, ay, az)
+
+
+@_jit
+def _leg_moment_kernel(hip, q):
     """Sum of m_i * c_i over one leg's links, in the torso frame [kg m]."""
-    hx, hy, hz = _HIP[side]
+    hx, hy, hz = hip[0], hip[1], hip[2]
     cz, sz = math.cos(q[0]), math.sin(q[0])
     cx, sx = math.cos(q[1]), math.sin(q[1])
     t = q[2]
@@ -144,32 +210,55 @@ def _leg_moment(side: str, q: np.ndarray) -> tuple[float, float, float]:
     fx0, fy0, fz0 = s * cr, -sr, c * cr
     wy, wz = cx * fy0 - sx * fz0, sx * fy0 + cx * fz0
     wx, wy = cz * fx0 - sz * wy, sz * fx0 + cz * wy
-    dt_, ds_, df_ = -robot.THIGH_COM_M[2], -robot.SHANK_COM_M[2], robot.FOOT_COM_M[2]
-    mh, mt, ms = robot.HIP_LINKS_MASS_KG, robot.THIGH_MASS_KG, robot.SHANK_MASS_KG
-    ma, mf = robot.ANKLE_LINK_MASS_KG, robot.FOOT_MASS_KG
+    dt_, ds_, df_ = _D_THIGH, _D_SHANK, _D_FOOT
+    mh, mt, ms = _M_HIP, _M_THIGH, _M_SHANK
+    ma, mf = _M_ANKLE, _M_FOOT
     mx = mh * hx + mt * (hx + dt_ * ux) + ms * (kx + ds_ * vx) + (ma + mf) * ax + mf * df_ * wx
     my = mh * hy + mt * (hy + dt_ * uy) + ms * (ky + ds_ * vy) + (ma + mf) * ay + mf * df_ * wy
     mz = mh * hz + mt * (hz + dt_ * uz) + ms * (kz + ds_ * vz) + (ma + mf) * az + mf * df_ * wz
     return mx, my, mz
 
 
-def com_in_torso(q12: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """Whole-body centre of mass in the torso frame for the 12 joint angles (left leg first)."""
-    c = np.empty(3) if out is None else out
-    lx, ly, lz = _leg_moment("left", q12[0:6])
-    rx, ry, rz = _leg_moment("right", q12[6:12])
-    mt = robot.TORSO_MASS_KG
-    tx, ty, tz = robot.TORSO_COM_M
-    inv = 1.0 / robot.TOTAL_MASS_KG
+@_jit
+def _com_kernel(hip_left, hip_right, q12, c):
+    lx, ly, lz = _leg_moment_kernel(hip_left, q12[0:6])
+    rx, ry, rz = _leg_moment_kernel(hip_right, q12[6:12])
+    mt = _M_TORSO
+    tx, ty, tz = _TORSO_COM
+    inv = _INV_MASS
     c[0] = (mt * tx + lx + rx) * inv
     c[1] = (mt * ty + ly + ry) * inv
     c[2] = (mt * tz + lz + rz) * inv
+
+
+def com_in_torso(q12: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Whole-body centre of mass in the torso frame for the 12 joint angles (left leg first)."""
+    c = np.empty(3) if out is None else out
+    _com_kernel(_HIP_ARRAY["left"], _HIP_ARRAY["right"], _f64(q12, (12,)), c)
     return c
 
 
-def sole_in_torso(
-    R_torso: np.ndarray, p_torso: np.ndarray, R_sole: np.ndarray, p_sole: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """A world-frame sole pose expressed in the torso frame."""
+@_jit
+def _sole_in_torso_kernel(R_torso, p_torso, R_sole, p_sole, R_out, p_out):
     Rt = R_torso.T
-    return Rt @ R_sole, Rt @ (p_sole - p_torso)
+    R_out[:, :] = Rt @ R_sole
+    p_out[:] = Rt @ (p_sole - p_torso)
+
+
+def sole_in_torso(
+    R_torso: np.ndarray,
+    p_torso: np.ndarray,
+    R_sole: np.ndarray,
+    p_sole: np.ndarray,
+    R_out: np.ndarray | None = None,
+    p_out: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A world-frame sole pose expressed in the torso frame (written into `R_out`, `p_out` when
+    given)."""
+    R = np.empty((3, 3)) if R_out is None else R_out
+    p = np.empty(3) if p_out is None else p_out
+    m3, v3 = (3, 3), (3,)
+    _sole_in_torso_kernel(
+        _f64(R_torso, m3), _f64(p_torso, v3), _f64(R_sole, m3), _f64(p_sole, v3), R, p
+    )
+    return R, p

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -97,6 +98,25 @@ def preview_gains(cfg: PreviewConfig) -> PreviewGains:
         gd[j] = bt_row @ x
         x = ac.T @ x
     return PreviewGains(gi, gx, gd, p)
+
+
+@njit(cache=True, nogil=True)
+def _step(zmp_ref, x, xp, dx, xn, bu, e, u, du, tmp, zmp, gd_diff, gx, gi, a, b_col, c):
+    """`PreviewController.step`'s arithmetic (compiled, numba: 21 us a tick as numpy calls, 6.5 us
+    here, the same BLAS products: docs/2026-12-22-compiled-kinematics.md)."""
+    np.subtract(zmp, zmp_ref[0], e)
+    du[:] = np.dot(gd_diff, zmp_ref)
+    np.subtract(x, xp, dx)
+    tmp[:] = np.dot(gx, dx)
+    du += tmp
+    np.multiply(e, gi, tmp)
+    du += tmp
+    u -= du
+    xp[:, :] = x
+    xn[:, :] = np.dot(a, x)
+    np.multiply(b_col, u, bu)
+    np.add(xn, bu, x)
+    zmp[:] = np.dot(c, x)
 
 
 class PreviewController:
@@ -175,19 +195,23 @@ class PreviewController:
         """Advance one dt given the (N, 2) ZMP reference, row j = p_ref at now + j dt."""
         if zmp_ref.shape != (self.n, 2):
             raise ValueError(f"zmp_ref must be ({self.n}, 2), got {zmp_ref.shape}")
-        x = self._x
-        du = self._du
-        np.subtract(self.zmp, zmp_ref[0], out=self._e)
-        np.dot(self._gd_diff, zmp_ref, out=du)
-        np.subtract(x, self._xp, out=self._dx)
-        np.dot(self._gx, self._dx, out=self._tmp)
-        du += self._tmp
-        np.multiply(self._e, self._gi, out=self._tmp)
-        du += self._tmp
-        self._u -= du
-        np.copyto(self._xp, x)
-        np.dot(self._a, x, out=self._xn)
-        np.multiply(self._b_col, self._u, out=self._bu)
-        np.add(self._xn, self._bu, out=x)
-        np.dot(self._c, x, out=self.zmp)
+        _step(
+            zmp_ref,
+            self._x,
+            self._xp,
+            self._dx,
+            self._xn,
+            self._bu,
+            self._e,
+            self._u,
+            self._du,
+            self._tmp,
+            self.zmp,
+            self._gd_diff,
+            self._gx,
+            self._gi,
+            self._a,
+            self._b_col,
+            self._c,
+        )
         self.ticks += 1

@@ -13,8 +13,10 @@ paper §VI-A: a footstep rewritten mid-swing shows up in the next tick's referen
   `stop_double_s` and stays (the robot stops in double support when the SDB runs out).
 
 Knots (time, x, y, support z) are built with a short scalar loop over the footsteps inside the
-horizon; the N samples are then filled in one vectorised pass (`np.interp` of the knot index, its
-fractional part re-shaped by a linear or minimum-jerk blend, then `np.interp` of each coordinate).
+horizon; the N samples are then filled in one compiled pass (`_fill_rows`, numba: the linear
+interpolation of the knot index, its fractional part re-shaped by a linear or minimum-jerk blend,
+then that of each coordinate, with `np.interp`'s own arithmetic and bit-equal to it; the numpy
+version took 54 us a tick: docs/2026-12-22-compiled-kinematics.md).
 The same knots give the gait its timing (`phase_remaining_s`, `touchdown_in_s`), so reference and
 gait cannot disagree. `support_z` is the height of the support point along the same timeline: the
 controller keeps its LIPM height above it.
@@ -26,6 +28,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from motion_pc.sdb import F_SIDE, F_T_DOUBLE, F_T_SINGLE, F_X, F_Y, F_Z, StepDataBuffer
 from robot.side import NO_SIDE
@@ -72,6 +75,72 @@ class ZmpReferenceConfig:
         return int(round(self.horizon_s / self.dt_s))
 
 
+_jit = njit(cache=True, nogil=True)
+
+
+@_jit
+def _interp_ascending(x, xp, fp, out):
+    """`out[:, c] = np.interp(x, xp, fp[:, c])` for every column c of `fp` (K, C), x ascending
+    (mostly: a step back is found too), with numpy's own arithmetic (its special cases at knots,
+    ends and NaN included): bit-equal to it, one pass for all columns."""
+    n, m = xp.shape[0], fp.shape[1]
+    j = 0
+    last = xp[n - 1]
+    slope = np.empty(m)
+    seg = -1  # the segment `slope` holds
+    for i in range(x.shape[0]):
+        xv = x[i]
+        if math.isnan(xv):
+            out[i, :] = xv
+            continue
+        if xv > last:
+            out[i, :] = fp[n - 1]
+            continue
+        if xv < xp[0]:
+            out[i, :] = fp[0]
+            continue
+        while j + 1 < n and xp[j + 1] <= xv:
+            j += 1
+        while j > 0 and xp[j] > xv:
+            j -= 1
+        if j == n - 1 or xp[j] == xv:
+            out[i, :] = fp[j]
+            continue
+        if seg != j:
+            seg = j
+            for c in range(m):
+                slope[c] = (fp[j + 1, c] - fp[j, c]) / (xp[j + 1] - xp[j])
+        for c in range(m):
+            r = slope[c] * (xv - xp[j]) + fp[j, c]
+            if math.isnan(r):  # as numpy: from the other end, then a flat segment's value
+                r = slope[c] * (xv - xp[j + 1]) + fp[j + 1, c]
+                if math.isnan(r) and fp[j, c] == fp[j + 1, c]:
+                    r = fp[j, c]
+            out[i, c] = r
+
+
+@_jit
+def _fill_rows(t, kt, idx, kp, smooth, u, w, out, zmp, support_z):
+    """The rows of `ZmpReference.fill` from its knots (see there)."""
+    _interp_ascending(t, kt, idx.reshape(-1, 1), u.reshape(-1, 1))
+    if smooth:  # minimum-jerk blend 10 s^3 - 15 s^4 + 6 s^5 within each segment
+        for i in range(u.shape[0]):
+            fl = np.floor(u[i])
+            s = u[i] - fl
+            v = s * 6.0
+            v -= 15.0
+            v *= s
+            v += 10.0
+            v *= s
+            v *= s
+            v *= s
+            w[i] = v + fl
+        u = w
+    _interp_ascending(u, idx, kp, out)
+    zmp[:, :] = out[:, :2]
+    support_z[:] = out[:, 2]
+
+
 class ZmpReference:
     """Fills the (N, 2) ZMP reference and (N,) support height for the preview controller.
 
@@ -99,9 +168,8 @@ class ZmpReference:
         self._smooth = self.cfg.transfer_shape == "smooth"
         self._knot_index = np.arange(k, dtype=float)
         self._u = np.zeros(self.n)
-        self._floor = np.zeros(self.n)
-        self._s = np.zeros(self.n)
         self._w = np.zeros(self.n)
+        self._rows = np.zeros((self.n, 3))
 
     # ------------------------------------------------------------------ knots
     def _knot(self, t: float, x: float, y: float, z: float) -> None:
@@ -263,29 +331,18 @@ class ZmpReference:
         k = self.build_knots(
             sdb, phase, elapsed_s, from_standing=from_standing, zmp_start_xy=zmp_start_xy
         )
-        kt = self.knot_t[:k]
-        kp = self.knot_p[:k]
-        idx = self._knot_index[:k]
-        # fractional knot index of every row; its fractional part is re-shaped by the blend, then
-        # every coordinate is a plain interpolation over the knot index
-        u = self._u
-        u[:] = np.interp(self.t, kt, idx)
-        if self._smooth:  # minimum-jerk blend 10 s^3 - 15 s^4 + 6 s^5 within each segment
-            fl, s, w = self._floor, self._s, self._w
-            np.floor(u, out=fl)
-            np.subtract(u, fl, out=s)
-            np.multiply(s, 6.0, out=w)
-            w -= 15.0
-            w *= s
-            w += 10.0
-            w *= s
-            w *= s
-            w *= s
-            w += fl
-            u = w
-        self.zmp[:, 0] = np.interp(u, idx, kp[:, 0])
-        self.zmp[:, 1] = np.interp(u, idx, kp[:, 1])
-        self.support_z[:] = np.interp(u, idx, kp[:, 2])
+        _fill_rows(
+            self.t,
+            self.knot_t[:k],
+            self._knot_index[:k],
+            self.knot_p[:k],
+            self._smooth,
+            self._u,
+            self._w,
+            self._rows,
+            self.zmp,
+            self.support_z,
+        )
         return self.zmp
 
 

@@ -10,10 +10,12 @@ import pytest
 from motion_pc.sdb import F_SIDE, Footstep, SdbConfig, StepDataBuffer
 from motion_pc.zmp_reference import (
     DOUBLE,
+    SHAPES,
     SINGLE,
     STANDING,
     ZmpReference,
     ZmpReferenceConfig,
+    _interp_ascending,
     reference_point,
 )
 from robot.side import LEFT, RIGHT
@@ -262,3 +264,62 @@ def test_single_phase_without_a_swing_is_refused():
     sdb = sdb_with(walk(2))
     with pytest.raises(ValueError):
         ZmpReference().fill(sdb, SINGLE, 0.0)
+
+
+def _numpy_rows(t, kt, idx, kp, smooth):
+    """The rows as numpy composes them (np.interp, the blend by whole-array ops)."""
+    u = np.interp(t, kt, idx)
+    if smooth:
+        fl = np.floor(u)
+        s = u - fl
+        w = s * 6.0
+        w -= 15.0
+        w *= s
+        w += 10.0
+        w *= s
+        w *= s
+        w *= s
+        u = w + fl
+    return np.stack([np.interp(u, idx, kp[:, c]) for c in range(3)], axis=-1)
+
+
+def test_the_compiled_interpolation_is_bit_equal_to_numpys():
+    """`_interp_ascending` against `np.interp` itself: repeated knots, samples on knots, infinite
+    values, one knot, and a descending stretch of samples."""
+    rng = np.random.default_rng(7)
+    for trial in range(3000):
+        k = int(rng.integers(1, 12))
+        xp = np.sort(rng.uniform(-1.0, 2.0, k))
+        if k > 2 and trial % 3 == 0:
+            xp[1] = xp[0]
+        if trial % 5 == 0:
+            xp = np.round(xp / 0.002) * 0.002
+        fp = rng.normal(size=(k, 3))
+        if trial % 11 == 0:
+            fp[:, 0] = np.inf
+        if k > 1 and trial % 13 == 0:
+            fp[1] = fp[0]
+        x = np.sort(np.concatenate([np.arange(300) * 0.002 - 0.2, xp, rng.uniform(-1.5, 2.5, 50)]))
+        if trial % 17 == 0:
+            x[100:120] = x[100:120][::-1]
+        out = np.empty((len(x), 3))
+        _interp_ascending(x, xp, fp, out)
+        want = np.stack([np.interp(x, xp, fp[:, c]) for c in range(3)], axis=-1)
+        assert np.array_equal(out, want, equal_nan=True), trial
+
+
+@pytest.mark.parametrize("shape", SHAPES)
+def test_the_compiled_rows_are_bit_equal_to_numpys(shape):
+    """`fill` writes what numpy's composition of the same rows gives, bit for bit, on the knots of
+    a walk in every phase (so the compiled fill changes no run)."""
+    z = ZmpReference(ZmpReferenceConfig(transfer_shape=shape))
+    sdb = sdb_with(walk(6, rise=0.03))
+    for phase, elapsed in ((STANDING, 0.0), (DOUBLE, 0.05), (DOUBLE, 0.3), (SINGLE, 0.41)):
+        if phase == SINGLE:
+            sdb.begin_swing(LEFT)
+        z.fill(sdb, phase, elapsed, from_standing=phase != SINGLE)
+        k = z.n_knots
+        want = _numpy_rows(
+            z.t, z.knot_t[:k], np.arange(k, dtype=float), z.knot_p[:k], shape == "smooth"
+        )
+        assert np.array_equal(z.zmp, want[:, :2]) and np.array_equal(z.support_z, want[:, 2])
