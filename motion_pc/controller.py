@@ -30,7 +30,6 @@ swing state the SDB needs for the retarget limits), at any time between ticks.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -46,7 +45,7 @@ from motion_pc.stabilizer import Stabilizer, StabilizerConfig
 from motion_pc.swing import SwingConfig, SwingTrajectory
 from motion_pc.swing_zmp import SwingZmp, SwingZmpConfig
 from motion_pc.zmp_reference import DOUBLE, SINGLE, STANDING, ZmpReference, ZmpReferenceConfig
-from robot.geometry import wrap_angle, yaw_of
+from robot.geometry import yaw_of
 from robot.side import NO_SIDE
 
 __all__ = [
@@ -114,25 +113,6 @@ _SERVO_KP = robot.SERVO_KP * 2  # per joint of the controller's order (left leg,
 _SERVO_KV = tuple(kv + robot.JOINT_DAMPING for kv in robot.SERVO_KV * 2)  # servo + joint damping
 
 
-def _pose_matrix(yaw: float, out: np.ndarray) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    out[0, 0], out[0, 1], out[0, 2] = c, -s, 0.0
-    out[1, 0], out[1, 1], out[1, 2] = s, c, 0.0
-    out[2, 0], out[2, 1], out[2, 2] = 0.0, 0.0, 1.0
-    return out
-
-
-def _tilted_sole(yaw: float, pitch: float, roll: float, out: np.ndarray) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll), written into `out`."""
-    cz, sz = math.cos(yaw), math.sin(yaw)
-    cy, sy = math.cos(pitch), math.sin(pitch)
-    cx, sx = math.cos(roll), math.sin(roll)
-    out[0, 0], out[0, 1], out[0, 2] = cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx
-    out[1, 0], out[1, 1], out[1, 2] = sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx
-    out[2, 0], out[2, 1], out[2, 2] = -sy, cy * sx, cy * cx
-    return out
-
-
 class Controller:
     """The walking controller. `tick(obs) -> joint set points (12,)`; after a tick `event` is one of
     NO_EVENT / LIFTOFF / TOUCHDOWN / STOPPED and `event_side` its foot (0 left, 1 right)."""
@@ -175,13 +155,7 @@ class Controller:
         self.com_ref = np.zeros(3)  # [m] commanded CoM (after the stabiliser)
         self.p_torso_ref = np.zeros(3)
         self.R_torso_ref = np.eye(3)
-        self._R_sole_w = np.eye(3)
-        self._R_blend = np.eye(3)
-        self._R_tmp = np.eye(3)
-        self._p_tmp = np.zeros(3)
         self.frame_weight = np.zeros(2)  # per foot: 0 = reference torso frame, 1 = measured
-        self._p_blend = np.zeros(3)
-        self._p_sole_w = np.zeros(3)
         self._com_t = np.zeros(3)
         self._anchors = np.zeros((2, 4))
         self._weights = np.zeros(2)
@@ -467,42 +441,20 @@ class Controller:
 
     def _whole_body(self, cx: float, cy: float, cz: float) -> None:
         """Torso pose putting the model CoM at (cx, cy, cz), then leg IK; fills `q_cmd`."""
-        fr = self.feet_ref
-        yl, yr = fr[0, 3], fr[1, 3]
-        yaw = yr + 0.5 * wrap_angle(yl - yr)
-        Rt = _pose_matrix(yaw, self.R_torso_ref)
-        ct = self._com_t
-        self.com_ref[0], self.com_ref[1], self.com_ref[2] = cx, cy, cz
-        pt = self.p_torso_ref
-        pt[0] = cx - (Rt[0, 0] * ct[0] + Rt[0, 1] * ct[1])
-        pt[1] = cy - (Rt[1, 0] * ct[0] + Rt[1, 1] * ct[1])
-        pt[2] = cz - ct[2]
         st = self.stabilizer
-        for k, side in enumerate(robot.SIDES):
-            f = fr[k]
-            p = self._p_sole_w
-            # the ankle damping offsets tilt the commanded sole about the ankle (torso held): on a
-            # sole flat on the ground this becomes ankle torque, not a lean of the whole body
-            Rw = _tilted_sole(f[3], st.ankle_dq[k, 0], st.ankle_dq[k, 1], self._R_sole_w)
-            p[0] = f[0] + Rw[0, 2] * -kin.H
-            p[1] = f[1] + Rw[1, 2] * -kin.H
-            p[2] = f[2] + kin.H + Rw[2, 2] * -kin.H
-            a = self.frame_weight[k]
-            if a > 0.0:
-                est = self.estimator
-                Rb, pb = self._R_blend, self._p_blend
-                np.multiply(est.R_torso, a, out=Rb)
-                np.multiply(Rt, 1.0 - a, out=self._R_tmp)
-                Rb += self._R_tmp
-                np.multiply(est.p_torso, a, out=pb)
-                np.multiply(pt, 1.0 - a, out=self._p_tmp)
-                pb += self._p_tmp
-                R_s, p_s = kin.sole_in_torso(Rb, pb, Rw, p)
-            else:
-                R_s, p_s = kin.sole_in_torso(Rt, pt, Rw, p)
-            q = self.q_cmd[6 * k : 6 * k + 6]
-            kin.leg_ik(side, R_s, p_s, q)
-        kin.com_in_torso(self.q_cmd, self._com_t)
+        kin.whole_body_ik(
+            self.feet_ref,
+            st.ankle_dq,
+            self.frame_weight,
+            self.estimator.R_torso,
+            self.estimator.p_torso,
+            (cx, cy, cz),
+            self.R_torso_ref,
+            self.p_torso_ref,
+            self.com_ref,
+            self._com_t,
+            self.q_cmd,
+        )
 
     # ------------------------------------------------------------------ read-outs
     @property

@@ -262,3 +262,91 @@ def sole_in_torso(
         _f64(R_torso, m3), _f64(p_torso, v3), _f64(R_sole, m3), _f64(p_sole, v3), R, p
     )
     return R, p
+
+
+@_jit
+def _yaw_matrix(yaw, out):
+    c, s = math.cos(yaw), math.sin(yaw)
+    out[0, 0], out[0, 1], out[0, 2] = c, -s, 0.0
+    out[1, 0], out[1, 1], out[1, 2] = s, c, 0.0
+    out[2, 0], out[2, 1], out[2, 2] = 0.0, 0.0, 1.0
+
+
+@_jit
+def _tilted_sole(yaw, pitch, roll, out):
+    """R = Rz(yaw) Ry(pitch) Rx(roll), written into `out`."""
+    cz, sz = math.cos(yaw), math.sin(yaw)
+    cy, sy = math.cos(pitch), math.sin(pitch)
+    cx, sx = math.cos(roll), math.sin(roll)
+    out[0, 0], out[0, 1], out[0, 2] = cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx
+    out[1, 0], out[1, 1], out[1, 2] = sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx
+    out[2, 0], out[2, 1], out[2, 2] = -sy, cy * sx, cy * cx
+
+
+@_jit
+def _whole_body_kernel(
+    feet, ankle_dq, frame_weight, R_est, p_est, cx, cy, cz, hips, lims, Rt, pt, com_ref, com_t, q
+):
+    """`whole_body_ik` (see there)."""
+    yl, yr = feet[0, 3], feet[1, 3]
+    yaw = yr + 0.5 * ((yl - yr + math.pi) % (2.0 * math.pi) - math.pi)
+    _yaw_matrix(yaw, Rt)
+    com_ref[0], com_ref[1], com_ref[2] = cx, cy, cz
+    pt[0] = cx - (Rt[0, 0] * com_t[0] + Rt[0, 1] * com_t[1])
+    pt[1] = cy - (Rt[1, 0] * com_t[0] + Rt[1, 1] * com_t[1])
+    pt[2] = cz - com_t[2]
+    Rw, p = np.empty((3, 3)), np.empty(3)
+    R_s, p_s = np.empty((3, 3)), np.empty(3)
+    for k in range(2):
+        f = feet[k]
+        # the ankle damping offsets tilt the commanded sole about the ankle (torso held): on a
+        # sole flat on the ground this becomes ankle torque, not a lean of the whole body
+        _tilted_sole(f[3], ankle_dq[k, 0], ankle_dq[k, 1], Rw)
+        p[0] = f[0] + Rw[0, 2] * -H
+        p[1] = f[1] + Rw[1, 2] * -H
+        p[2] = f[2] + H + Rw[2, 2] * -H
+        a = frame_weight[k]
+        if a > 0.0:  # the torso frame blended toward the estimate's (a landing foot's own frame)
+            Rb = R_est * a
+            Rb += Rt * (1.0 - a)
+            pb = p_est * a
+            pb += pt * (1.0 - a)
+            _sole_in_torso_kernel(Rb, pb, Rw, p, R_s, p_s)
+        else:
+            _sole_in_torso_kernel(Rt, pt, Rw, p, R_s, p_s)
+        _leg_ik_kernel(hips[k], lims[k], R_s, p_s, q[6 * k : 6 * k + 6])
+    _com_kernel(hips[0], hips[1], q, com_t)
+
+
+_HIPS = np.stack([_HIP_ARRAY[s] for s in robot.SIDES])
+_LIMS = np.stack([_LIMITS[s] for s in robot.SIDES])
+
+
+def whole_body_ik(
+    feet: np.ndarray,
+    ankle_dq: np.ndarray,
+    frame_weight: np.ndarray,
+    R_est: np.ndarray,
+    p_est: np.ndarray,
+    com_xyz: tuple[float, float, float],
+    R_torso: np.ndarray,
+    p_torso: np.ndarray,
+    com_ref: np.ndarray,
+    com_t: np.ndarray,
+    q: np.ndarray,
+) -> None:
+    """The torso pose that puts the model CoM at `com_xyz` (world), then both legs' IK into `q`
+    (12,), in place.
+
+    The torso's yaw is halfway between the feet's (`feet` (2, 4): x, y, z, yaw), its origin from
+    `com_t`, the CoM in the torso frame of the last posture commanded, which is then updated to
+    the new one. Each sole is tilted about its ankle by `ankle_dq` (2, 2: pitch, roll offsets of
+    the ankle damping) and put in a torso frame blended toward the estimated one (`R_est`,
+    `p_est`) by `frame_weight` (2,). Writes `R_torso`, `p_torso`, `com_ref` (= `com_xyz`),
+    `com_t` and `q`.
+    """
+    cx, cy, cz = com_xyz
+    _whole_body_kernel(
+        feet, ankle_dq, frame_weight, R_est, p_est, float(cx), float(cy), float(cz),
+        _HIPS, _LIMS, R_torso, p_torso, com_ref, com_t, q,
+    )  # fmt: skip

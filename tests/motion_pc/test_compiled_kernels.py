@@ -114,3 +114,21 @@ def test_quaternion_and_centre_of_pressure_compiled_equal_interpreted():
         ft = rng.normal(0.0, 30.0, 6)
         ft[2] = -abs(ft[2]) if i % 4 else 0.0
         assert estimator.sole_cop(ft) == estimator.sole_cop.py_func(ft)
+
+
+def test_whole_body_ik_compiled_equal_interpreted():
+    rng = np.random.default_rng(6)
+    for i in range(300):
+        feet = np.array([[0.0, 0.1, 0.0, 0.0], [0.0, -0.1, 0.0, 0.0]]) + rng.normal(0, 0.05, (2, 4))
+        feet[:, 3] += rng.uniform(-3.2, 3.2)  # both yaws past +-pi now and then
+        ankle_dq = rng.normal(0.0, 0.03, (2, 2))
+        weight = rng.uniform(0.0, 1.0, 2) * (i % 3 != 0)
+        R_est = Rotation.from_euler("xyz", rng.normal(0.0, 0.05, 3)).as_matrix()
+        p_est = np.array([0.0, 0.0, 0.75]) + rng.normal(0.0, 0.02, 3)
+        com = tuple(np.array([0.0, 0.0, 0.78]) + rng.normal(0.0, 0.03, 3))
+        args = (
+            feet, ankle_dq, weight, R_est, p_est, *com, kinematics._HIPS, kinematics._LIMS,
+            np.zeros((3, 3)), np.zeros(3), np.zeros(3), rng.normal(0.0, 0.02, 3), np.zeros(12),
+        )  # fmt: skip
+        (_, a1), (_, a2) = _both(kinematics._whole_body_kernel, args)
+        assert _equal(a1, a2)
