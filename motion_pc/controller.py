@@ -30,6 +30,7 @@ swing state the SDB needs for the retarget limits), at any time between ticks.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -46,6 +47,7 @@ from motion_pc.swing import SwingConfig, SwingTrajectory
 from motion_pc.swing_zmp import SwingZmp, SwingZmpConfig
 from motion_pc.zmp_reference import DOUBLE, SINGLE, STANDING, ZmpReference, ZmpReferenceConfig
 from robot.geometry import yaw_of
+from robot.observation import Observation
 from robot.side import NO_SIDE
 
 __all__ = [
@@ -464,3 +466,23 @@ class Controller:
     def fall(self) -> None:
         """The world reported a fall: stop stepping (set points freeze)."""
         self.gait.fall()
+
+
+def warm_up(cfg: ControllerConfig | None = None) -> float:
+    """Compile every kernel of the tick now (or load it from numba's on-disk cache); seconds spent.
+
+    The kernels (kinematics, estimator, ZMP rows, preview) compile on first use: with a cold cache
+    that takes 10-20 s, loading cached ones a few tenths. A process whose loop must not stall on
+    its first ticks calls this at start: a controller standing on a flat floor, ticked a few times
+    with the sensors of a robot standing still.
+    """
+    t0 = time.perf_counter()
+    c = Controller(cfg or ControllerConfig(), (0.0, 0.1, 0.0, 0.0), (0.0, -0.1, 0.0, 0.0))
+    obs = Observation()
+    obs.q[:] = c.standing_posture()
+    obs.ft[:, 2] = -0.5 * robot.TOTAL_MASS_KG * robot.GRAVITY_MPS2  # each leg carries half
+    c.reset(obs)
+    for _ in range(3):
+        obs.t_s += c.cfg.dt_s
+        c.tick(obs)
+    return time.perf_counter() - t0

@@ -48,6 +48,7 @@ import numpy as np
 
 from motion_pc.answer_screen import REJECT_KINDS, AnswerScreen, SentRequest
 from motion_pc.controller import LIFTOFF, SINGLE, STANDING, TOUCHDOWN, Controller
+from motion_pc.controller import warm_up as controller_warm_up
 from motion_pc.log_relay import LogRelay, open_motion_log
 from motion_pc.loop import Loop, LoopConfig
 from motion_pc.node_config import MotionNodeConfig, MotionOptions, load_motion_config
@@ -728,6 +729,9 @@ def _run_motion(
     pending: dict,
     apply_realtime: Callable[[], dict],
 ) -> int:
+    spent = controller_warm_up(cfg.controller)  # before the loop: its first ticks must not compile
+    if spent > 2.0:
+        print(f"[motion] compiled the tick's kernels in {spent:.1f} s (a cold cache)", flush=True)
     logger, log_error = open_motion_log(opts, cfg, course.to_json()) if opts.log else (None, None)
     node = MotionNode(opts, cfg, course, session, keys, logger)
     pending["node"] = node

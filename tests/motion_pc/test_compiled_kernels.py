@@ -9,7 +9,9 @@ from scipy.spatial.transform import Rotation
 
 import robot
 from motion_pc import estimator, kinematics, preview
+from motion_pc.controller import warm_up
 from motion_pc.preview import PreviewController
+from motion_pc.zmp_reference import _fill_rows
 
 
 def _both(kernel, args: tuple):
@@ -132,3 +134,16 @@ def test_whole_body_ik_compiled_equal_interpreted():
         )  # fmt: skip
         (_, a1), (_, a2) = _both(kinematics._whole_body_kernel, args)
         assert _equal(a1, a2)
+
+
+def test_warm_up_compiles_every_kernel_of_the_tick():
+    assert warm_up() >= 0.0
+    kernels = (
+        kinematics._whole_body_kernel,
+        kinematics._leg_fk_kernel,
+        kinematics._com_kernel,
+        estimator._estimate,
+        preview._step,
+        _fill_rows,
+    )
+    assert all(k.signatures for k in kernels)
