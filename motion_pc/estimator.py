@@ -95,8 +95,8 @@ def _estimate(
     omega,
     contact_force_n,
 ):
-    """`Estimator.update` past the leg kinematics (compiled, numba; the interpreted version took
-    ~60 us a tick: docs/2026-12-22-compiled-kinematics.md); returns whether the ZMP is valid."""
+    """`Estimator.update` past the leg kinematics, compiled (numba: the interpreted scalar code was
+    a third of the tick, docs/2026-12-22-compiled-kinematics.md); returns whether the ZMP is valid."""
     quat_to_matrix(quat, R)
     hx, hy = _HALF_SOLE[0], _HALF_SOLE[1]
     for k in range(2):

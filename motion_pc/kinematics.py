@@ -5,8 +5,8 @@ per leg: hip yaw (z), hip roll (x), hip pitch (y), knee (y), ankle pitch (y), an
 axes intersect at the hip point and the ankle axes at the ankle point, so the 6-DoF leg has the
 closed-form inverse of Kajita et al., *Introduction to Humanoid Robotics* §2.5 (IK_leg).
 
-They run twice per 2 ms tick, so their bodies are compiled (numba, `cache=True`; the interpreted
-source took 8-34 us a call: docs/2026-12-22-compiled-kinematics.md). Each `_kernel.py_func` is the
+They run twice per 2 ms tick, so their bodies are compiled (numba, `cache=True`; 3-7x faster than
+the interpreted source, docs/2026-12-22-compiled-kinematics.md). Each `_kernel.py_func` is the
 same source run by CPython, and the tests hold the two bit-equal. The kernels live in this one file:
 numba's on-disk cache notices edits of a kernel's own file only.
 """

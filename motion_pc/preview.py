@@ -102,8 +102,8 @@ def preview_gains(cfg: PreviewConfig) -> PreviewGains:
 
 @njit(cache=True, nogil=True)
 def _step(zmp_ref, x, xp, dx, xn, bu, e, u, du, tmp, zmp, gd_diff, gx, gi, a, b_col, c):
-    """`PreviewController.step`'s arithmetic (compiled, numba: 21 us a tick as numpy calls, 6.5 us
-    here, the same BLAS products: docs/2026-12-22-compiled-kinematics.md)."""
+    """`PreviewController.step`'s arithmetic, compiled (numba: a third of the numpy calls' time,
+    the same BLAS products, docs/2026-12-22-compiled-kinematics.md)."""
     np.subtract(zmp, zmp_ref[0], e)
     du[:] = np.dot(gd_diff, zmp_ref)
     np.subtract(x, xp, dx)

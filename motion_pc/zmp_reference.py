@@ -15,8 +15,8 @@ paper §VI-A: a footstep rewritten mid-swing shows up in the next tick's referen
 Knots (time, x, y, support z) are built with a short scalar loop over the footsteps inside the
 horizon; the N samples are then filled in one compiled pass (`_fill_rows`, numba: the linear
 interpolation of the knot index, its fractional part re-shaped by a linear or minimum-jerk blend,
-then that of each coordinate, with `np.interp`'s own arithmetic and bit-equal to it; the numpy
-version took 54 us a tick: docs/2026-12-22-compiled-kinematics.md).
+then that of each coordinate, with `np.interp`'s own arithmetic and bit-equal to it; a third of
+the numpy version's time, docs/2026-12-22-compiled-kinematics.md).
 The same knots give the gait its timing (`phase_remaining_s`, `touchdown_in_s`), so reference and
 gait cannot disagree. `support_z` is the height of the support point along the same timeline: the
 controller keeps its LIPM height above it.
