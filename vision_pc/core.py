@@ -165,6 +165,9 @@ class VisionCore:
         # and (entry, the regions recalled, the entry's map with them)
         self._memory: SteppableMap | None = None
         self._memory_entry: MapEntry | None = None
+        self._memory_of: tuple[SteppableMap, tuple] | None = (
+            None  # the base and soles it was made of
+        )
         self._recalled: tuple = ()
         # the swing's landing stone as its first map knew it, and how far it was found moved
         self._landing_memory = LandingMemory()
@@ -321,6 +324,14 @@ class VisionCore:
             return self._soled[2]
         base = self._with_memory(entry, feet, *self._landing(mreq))
         # the known footholds first: a sole the camera cannot see join to then finds its plane
+        mem = self._memory_of
+        if not known and mem is not None and mem[0] is base and mem[1] == feet:
+            self._soled = (
+                entry,
+                soles,
+                self._memory,
+            )  # the memory is this map: made once, not twice
+            return self._memory
         grid = with_soles(base, soles[len(feet) :], grow_m=KNOWN_GROW_M) if known else base
         grid = with_soles(grid, feet)
         self._soled = (entry, soles, grid)
@@ -386,6 +397,7 @@ class VisionCore:
         self._recalled = (entry, key, base)
         if self._memory_entry is None or entry.frame_seq > self._memory_entry.frame_seq:
             self._memory, self._memory_entry = with_soles(base, feet), entry
+            self._memory_of = (base, feet)
         return base
 
     def _answer(
