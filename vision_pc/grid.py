@@ -47,6 +47,10 @@ class SteppableMap:
     stamp_ns: int = 0
     reason: str | None = None  # why the map is empty, when it is
     timings_ms: dict[str, float] = field(default_factory=dict)
+    # `regions` were described from this map's own cells on its own extent (`from_labels`), so a
+    # relabelled copy may keep those whose cells did not change (a map grown or built otherwise
+    # holds regions described on another extent: their cell centres round differently)
+    regions_from_cells: bool = field(default=False, repr=False, compare=False)
 
     # ---- construction -------------------------------------------------------------------------
     @classmethod
@@ -83,9 +87,11 @@ class SteppableMap:
         x_min_m: float,
         y_min_m: float,
         normals: dict[int, tuple[float, float, float]] | None = None,
+        keep: dict[int, Region] | None = None,
         **kw,
     ) -> SteppableMap:
-        """Build a map from a label grid and a height grid: computes edge distance and regions."""
+        """Build a map from a label grid and a height grid: computes edge distance and regions
+        (`keep`: regions known to be described already, by id, used as they are)."""
         region = np.ascontiguousarray(region, dtype=np.int16)
         height = np.where(region >= 0, height, np.nan).astype(np.float32)
         m = cls(
@@ -99,7 +105,8 @@ class SteppableMap:
             **kw,
         )
         m.edge_distance = edge_distance_grid(region, resolution_m)
-        m.regions = m._describe_regions(normals or {})
+        m.regions = m._describe_regions(normals or {}, keep or {})
+        m.regions_from_cells = True
         return m
 
     def relabelled(
@@ -108,7 +115,8 @@ class SteppableMap:
         height: np.ndarray,
         normals: dict[int, tuple[float, float, float]] | None = None,
     ) -> SteppableMap:
-        """This map's frame, extent and stamps with new labels and heights (regions recomputed)."""
+        """This map's frame, extent and stamps with new labels and heights (regions recomputed,
+        except those whose cells, heights and normal are this map's: they are kept as they are)."""
         return SteppableMap.from_labels(
             region,
             height,
@@ -117,13 +125,28 @@ class SteppableMap:
             self.x_min_m,
             self.y_min_m,
             normals,
+            keep=self._unchanged_regions(region, height),
             frame_seq=self.frame_seq,
             stamp_ns=self.stamp_ns,
             timings_ms=dict(self.timings_ms),
         )
 
+    def _unchanged_regions(self, region: np.ndarray, height: np.ndarray) -> dict[int, Region]:
+        """This map's regions that no cell of (region, height) changes: same cells, same heights
+        (a region's description depends on nothing else but its normal)."""
+        if not self.regions_from_cells or np.shape(region) != self.region.shape or not self.regions:
+            return {}
+        region = np.asarray(region)
+        h = np.where(region >= 0, height, np.nan).astype(np.float32)
+        same_h = (h == self.height) | (np.isnan(h) & np.isnan(self.height))
+        diff = (region != self.region) | ~same_h
+        if not diff.any():
+            return {r.id: r for r in self.regions}
+        touched = set(np.unique(self.region[diff]).tolist()) | set(np.unique(region[diff]).tolist())
+        return {r.id: r for r in self.regions if r.id not in touched}
+
     def _describe_regions(
-        self, normals: dict[int, tuple[float, float, float]]
+        self, normals: dict[int, tuple[float, float, float]], keep: dict[int, Region]
     ) -> tuple[Region, ...]:
         from scipy.spatial import ConvexHull, QhullError
 
@@ -157,6 +180,10 @@ class SteppableMap:
         h = self.resolution_m / 2
         out = []
         for rid in np.flatnonzero(cnt):
+            kept = keep.get(int(rid))
+            if kept is not None and kept.normal == normals.get(int(rid), (0.0, 0.0, 1.0)):
+                out.append(kept)  # its cells and heights are the ones it was described from
+                continue
             xy = bxy[starts[rid] : starts[rid + 1]]
             outline = xy
             if len(xy) >= 3:
@@ -291,5 +318,6 @@ def ground_truth_map(
         m.height[upd] = b.top_z
         best[upd] = b.top_z
     m.edge_distance = edge_distance_grid(m.region, resolution_m)
-    m.regions = m._describe_regions({})
+    m.regions = m._describe_regions({}, {})
+    m.regions_from_cells = True
     return m
