@@ -249,7 +249,7 @@ class ProcessShell:
         finally:
             self._starting = starting
         if starting and self.stop.is_set():
-            self._starting = False
+            self._starting = self._interrupt_lost = False
             raise StartupInterrupted(self.stop_reason)
 
     def request_stop(self, reason: str) -> None:
@@ -276,7 +276,7 @@ class ProcessShell:
         state but "starting" ends the start-up (signals only set `stop` from then on); a stop
         requested while starting whose StartupInterrupted was lost (`_on_unraisable`) is raised
         here instead."""
-        if self._interrupt_lost and state != "starting":
+        if self._interrupt_lost and state not in ("starting", "stopped"):
             self._interrupt_lost = self._interrupt_startup = self._starting = False
             raise StartupInterrupted(self.stop_reason)
         self._starting = self._interrupt_startup and state == "starting"
@@ -288,6 +288,19 @@ class ProcessShell:
         self._beat()
 
     def _beat(self) -> None:
+        # a signal while starting raises StartupInterrupted wherever the main thread is; inside
+        # Zenoh's put (native) it escaped the start-up `try` from the very first beat, in
+        # `__init__`: here it only sets `stop`, and the start-up ends at the next step that can
+        # raise (the end of an `uninterrupted()` step, or `set_state`)
+        starting, self._starting = self._starting, False
+        try:
+            self._put_status()
+        finally:
+            self._starting = starting
+            if starting and self.stop.is_set():
+                self._interrupt_lost = True
+
+    def _put_status(self) -> None:
         self._seq += 1
         self._status.put(
             Status(

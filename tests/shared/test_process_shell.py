@@ -80,3 +80,42 @@ def test_a_signal_whose_interruption_a_native_callback_swallows_ends_the_start_u
     with pytest.raises(StartupInterrupted, match="SIGTERM"):
         shell.set_state("ready")
     shell.set_state("ready")  # raised once
+
+
+def test_a_signal_during_a_status_beat_ends_the_start_up_at_the_next_step(shell) -> None:
+    """The handler runs inside the status put (Zenoh's native call): the put is not cut short and
+    nothing is raised there; the start-up ends at the end of the next `uninterrupted()` step, and
+    the process can still publish "stopped" (what happened when SIGTERM came as vision said
+    "starting": a traceback, exit 1)."""
+    put = shell._status.put
+
+    def put_with_a_signal(msg):
+        os.kill(os.getpid(), signal.SIGTERM)
+        signal.pthread_sigmask(signal.SIG_BLOCK, [])  # a C call: the handler has run by now
+        return put(msg)
+
+    shell._status.put = put_with_a_signal
+    shell.set_state("starting")  # no StartupInterrupted out of the beat
+    shell._status.put = put
+    assert shell.stop.is_set()
+    steps = []
+    with pytest.raises(StartupInterrupted, match="SIGTERM"):
+        with shell.uninterrupted():
+            steps.append("declared")
+    assert steps == ["declared"]
+    shell.finish()  # "stopped" is published, nothing raised
+
+
+def test_a_signal_during_a_status_beat_is_raised_by_the_next_state(shell) -> None:
+    put = shell._status.put
+
+    def put_with_a_signal(msg):
+        os.kill(os.getpid(), signal.SIGTERM)
+        signal.pthread_sigmask(signal.SIG_BLOCK, [])
+        return put(msg)
+
+    shell._status.put = put_with_a_signal
+    shell.set_state("starting")
+    shell._status.put = put
+    with pytest.raises(StartupInterrupted, match="SIGTERM"):
+        shell.set_state("ready")  # a start-up without an uninterrupted step ends here
