@@ -142,7 +142,9 @@ class MotionNode:
         self.req_seq = 0
         max_frame_age_s = cfg.lockstep_reply_timeout_s if self.lockstep else cfg.max_frame_age_s
         self.screen = AnswerScreen(cfg.max_answer_age_s, max_frame_age_s)
-        self.pending: list[tuple[float, FootstepArray, int]] = []  # lockstep: (apply at t, msg, rx)
+        # lockstep: (apply at sim time, msg, rx); msg None while the answer is still in flight
+        self.pending: list[tuple[float, FootstepArray | None, int]] = []
+        self._in_flight: tuple[int, float] | None = None  # lockstep: (request seq, its sim time)
         self.liftoffs = 0
         self.next_refresh_s = math.inf
         self.next_standing_request_s = 0.0
@@ -204,21 +206,38 @@ class MotionNode:
 
     def send_request(self, reason: str) -> None:
         if self.lockstep:
+            self._settle_in_flight()  # vision keeps the newest request only: one in flight
             ws = self.world_state_msg()
             self.pub_world.put(ws)
             req = self.request_msg(reason, ws.seq)
             self.pub_request.put(req)
-            msg, rx = self._await_reply(req.seq)
-            if msg is None:
-                self.counts.unanswered += 1
-                return
-            self.pending.append((self.world.t_s + self.cfg.lockstep_latency_s, msg, rx))
+            # the loop ticks on while vision works; the answer is taken when it is due (or before
+            # the next request), screened as of now: the run is the one a wait here would give
+            self._in_flight = (req.seq, self.world.t_s)
+            self.pending.append((self.world.t_s + self.cfg.lockstep_latency_s, None, 0))
         else:
             self.pub_request.put(self.request_msg(reason, None))
 
-    def _await_reply(self, seq: int) -> tuple[FootstepArray | None, int]:
-        """Lockstep: block (bounded) until the answer to request `seq`. After one request went
-        unanswered the wait is short, so a dead vision process costs seconds, not minutes."""
+    def _settle_in_flight(self) -> None:
+        """Lockstep: take the answer to the request in flight into its `pending` slot, waiting for
+        it (bounded); no answer drops the slot."""
+        if self._in_flight is None:
+            return
+        seq, t_request = self._in_flight
+        self._in_flight = None
+        msg, rx = self._await_reply(seq, t_request)
+        slot = next((i for i, p in enumerate(self.pending) if p[1] is None), None)
+        if msg is None:
+            self.counts.unanswered += 1
+            if slot is not None:
+                del self.pending[slot]
+        elif slot is not None:
+            self.pending[slot] = (self.pending[slot][0], msg, rx)
+
+    def _await_reply(self, seq: int, now_sim_s: float) -> tuple[FootstepArray | None, int]:
+        """Lockstep: block (bounded) until the answer to request `seq`, screened at `now_sim_s` (the
+        request's sim time). After one request went unanswered the wait is short, so a dead
+        vision process costs seconds, not minutes."""
         wait = (
             self.cfg.lockstep_lost_timeout_s
             if self._unanswered
@@ -229,7 +248,7 @@ class MotionNode:
             self.poll_control()
             self._check_decode_failures()
             msg, rx = self.steps_in.take()
-            if msg is not None and self._guarded(self.take_footsteps, msg, rx, seq):
+            if msg is not None and self._guarded(self.take_footsteps, msg, rx, seq, now_sim_s):
                 self._unanswered = False
                 return msg, rx
             left = deadline - time.monotonic()
@@ -245,10 +264,18 @@ class MotionNode:
         return None, 0
 
     # ------------------------------------------------------------------ footsteps in
-    def take_footsteps(self, msg: FootstepArray, rx_ns: int, awaited: int | None = None) -> bool:
-        """Screen `msg` (`motion_pc.answer_screen`); True if it is taken as the answer to its
-        request. Lockstep passes the `awaited` request seq: only its answer is taken."""
-        verdict = self.screen.screen(msg, rx_ns, self.world.t_s, awaited)
+    def take_footsteps(
+        self,
+        msg: FootstepArray,
+        rx_ns: int,
+        awaited: int | None = None,
+        now_sim_s: float | None = None,
+    ) -> bool:
+        """Screen `msg` (`motion_pc.answer_screen`) at sim time `now_sim_s` (default now); True if
+        it is taken as the answer to its request. Lockstep passes the `awaited` request seq: only
+        its answer is taken."""
+        now = self.world.t_s if now_sim_s is None else now_sim_s
+        verdict = self.screen.screen(msg, rx_ns, now, awaited)
         if verdict is not None:
             self._reject(verdict[0], verdict[1], msg)
             return False
@@ -434,11 +461,17 @@ class MotionNode:
         c, t = self.controller, self.world.t_s
         self.poll_control()
         if not self.sup.takes_plans:  # no plan may start another step: drop what comes in
+            self._settle_in_flight()
             self.pending.clear()
             self.steps_in.take()
             return
         if self.lockstep:
             while self.pending and self.pending[0][0] <= t:
+                if self.pending[0][1] is None:
+                    if self._in_flight is None:  # a slot whose wait ended in an error
+                        self.pending.pop(0)
+                    self._settle_in_flight()
+                    continue
                 _, msg, rx = self.pending.pop(0)
                 self._guarded(self.apply_plan, msg, rx)
         else:
@@ -594,6 +627,7 @@ class MotionNode:
         cpu0, threads0, wall0 = self._cpu(peers), self._thread_cpu(), time.monotonic()
         result = lp.run(self.done, self.max_sim_s)
         wall_s = time.monotonic() - wall0
+        self._settle_in_flight()  # its answer counted as a wait at the request would have
         cpu = cpu_section(wall_s, cpu0, self._cpu(peers))
         if cpu.get("motion") is not None:  # where motion's share goes: the loop, the log writer
             cpu["motion"]["threads"] = thread_shares(wall_s, threads0, self._thread_cpu())
