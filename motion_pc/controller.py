@@ -159,6 +159,7 @@ class Controller:
         self.R_torso_ref = np.eye(3)
         self.frame_weight = np.zeros(2)  # per foot: 0 = reference torso frame, 1 = measured
         self._com_t = np.zeros(3)
+        self._ik_work = (np.zeros((3, 3, 3)), np.zeros((3, 3)))  # whole_body_ik's scratch
         self._anchors = np.zeros((2, 4))
         self._weights = np.zeros(2)
         self._swing_target = np.zeros(4)  # x, y, z, yaw the swing is heading to
@@ -456,6 +457,7 @@ class Controller:
             self.com_ref,
             self._com_t,
             self.q_cmd,
+            self._ik_work,
         )
 
     # ------------------------------------------------------------------ read-outs

@@ -285,9 +285,25 @@ def _tilted_sole(yaw, pitch, roll, out):
 
 @_jit
 def _whole_body_kernel(
-    feet, ankle_dq, frame_weight, R_est, p_est, cx, cy, cz, hips, lims, Rt, pt, com_ref, com_t, q
+    feet,
+    ankle_dq,
+    frame_weight,
+    R_est,
+    p_est,
+    cx,
+    cy,
+    cz,
+    hips,
+    lims,
+    Rt,
+    pt,
+    com_ref,
+    com_t,
+    q,
+    work_m,
+    work_v,
 ):
-    """`whole_body_ik` (see there)."""
+    """`whole_body_ik` (see there); `work_m` (3, 3, 3), `work_v` (3, 3) its scratch."""
     yl, yr = feet[0, 3], feet[1, 3]
     yaw = yr + 0.5 * ((yl - yr + math.pi) % (2.0 * math.pi) - math.pi)
     _yaw_matrix(yaw, Rt)
@@ -295,8 +311,8 @@ def _whole_body_kernel(
     pt[0] = cx - (Rt[0, 0] * com_t[0] + Rt[0, 1] * com_t[1])
     pt[1] = cy - (Rt[1, 0] * com_t[0] + Rt[1, 1] * com_t[1])
     pt[2] = cz - com_t[2]
-    Rw, p = np.empty((3, 3)), np.empty(3)
-    R_s, p_s = np.empty((3, 3)), np.empty(3)
+    Rw, R_s, Rb = work_m[0], work_m[1], work_m[2]
+    p, p_s, pb = work_v[0], work_v[1], work_v[2]
     for k in range(2):
         f = feet[k]
         # the ankle damping offsets tilt the commanded sole about the ankle (torso held): on a
@@ -307,10 +323,11 @@ def _whole_body_kernel(
         p[2] = f[2] + H + Rw[2, 2] * -H
         a = frame_weight[k]
         if a > 0.0:  # the torso frame blended toward the estimate's (a landing foot's own frame)
-            Rb = R_est * a
-            Rb += Rt * (1.0 - a)
-            pb = p_est * a
-            pb += pt * (1.0 - a)
+            b = 1.0 - a
+            for i in range(3):
+                pb[i] = p_est[i] * a + pt[i] * b
+                for j in range(3):
+                    Rb[i, j] = R_est[i, j] * a + Rt[i, j] * b
             _sole_in_torso_kernel(Rb, pb, Rw, p, R_s, p_s)
         else:
             _sole_in_torso_kernel(Rt, pt, Rw, p, R_s, p_s)
@@ -334,6 +351,7 @@ def whole_body_ik(
     com_ref: np.ndarray,
     com_t: np.ndarray,
     q: np.ndarray,
+    work: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> None:
     """The torso pose that puts the model CoM at `com_xyz` (world), then both legs' IK into `q`
     (12,), in place.
@@ -343,10 +361,11 @@ def whole_body_ik(
     the new one. Each sole is tilted about its ankle by `ankle_dq` (2, 2: pitch, roll offsets of
     the ankle damping) and put in a torso frame blended toward the estimated one (`R_est`,
     `p_est`) by `frame_weight` (2,). Writes `R_torso`, `p_torso`, `com_ref` (= `com_xyz`),
-    `com_t` and `q`.
+    `com_t` and `q`. `work`: scratch arrays (3, 3, 3) and (3, 3), made here when not given.
     """
     cx, cy, cz = com_xyz
+    wm, wv = work if work is not None else (np.empty((3, 3, 3)), np.empty((3, 3)))
     _whole_body_kernel(
         feet, ankle_dq, frame_weight, R_est, p_est, float(cx), float(cy), float(cz),
-        _HIPS, _LIMS, R_torso, p_torso, com_ref, com_t, q,
+        _HIPS, _LIMS, R_torso, p_torso, com_ref, com_t, q, wm, wv,
     )  # fmt: skip

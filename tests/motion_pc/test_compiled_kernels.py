@@ -131,6 +131,7 @@ def test_whole_body_ik_compiled_equal_interpreted():
         args = (
             feet, ankle_dq, weight, R_est, p_est, *com, kinematics._HIPS, kinematics._LIMS,
             np.zeros((3, 3)), np.zeros(3), np.zeros(3), rng.normal(0.0, 0.02, 3), np.zeros(12),
+            np.zeros((3, 3, 3)), np.zeros((3, 3)),
         )  # fmt: skip
         (_, a1), (_, a2) = _both(kinematics._whole_body_kernel, args)
         assert _equal(a1, a2)
