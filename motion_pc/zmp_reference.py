@@ -79,14 +79,13 @@ _jit = njit(cache=True, nogil=True)
 
 
 @_jit
-def _interp_ascending(x, xp, fp, out):
+def _interp_ascending(x, xp, fp, out, slope):
     """`out[:, c] = np.interp(x, xp, fp[:, c])` for every column c of `fp` (K, C), x ascending
     (mostly: a step back is found too), with numpy's own arithmetic (its special cases at knots,
-    ends and NaN included): bit-equal to it, one pass for all columns."""
+    ends and NaN included): bit-equal to it, one pass for all columns; `slope` (>= C,) scratch."""
     n, m = xp.shape[0], fp.shape[1]
     j = 0
     last = xp[n - 1]
-    slope = np.empty(m)
     seg = -1  # the segment `slope` holds
     for i in range(x.shape[0]):
         xv = x[i]
@@ -120,9 +119,9 @@ def _interp_ascending(x, xp, fp, out):
 
 
 @_jit
-def _fill_rows(t, kt, idx, kp, smooth, u, w, out, zmp, support_z):
+def _fill_rows(t, kt, idx, kp, smooth, u, w, out, zmp, support_z, slope):
     """The rows of `ZmpReference.fill` from its knots (see there)."""
-    _interp_ascending(t, kt, idx.reshape(-1, 1), u.reshape(-1, 1))
+    _interp_ascending(t, kt, idx.reshape(-1, 1), u.reshape(-1, 1), slope)
     if smooth:  # minimum-jerk blend 10 s^3 - 15 s^4 + 6 s^5 within each segment
         for i in range(u.shape[0]):
             fl = np.floor(u[i])
@@ -136,7 +135,7 @@ def _fill_rows(t, kt, idx, kp, smooth, u, w, out, zmp, support_z):
             v *= s
             w[i] = v + fl
         u = w
-    _interp_ascending(u, idx, kp, out)
+    _interp_ascending(u, idx, kp, out, slope)
     zmp[:, :] = out[:, :2]
     support_z[:] = out[:, 2]
 
@@ -170,6 +169,7 @@ class ZmpReference:
         self._u = np.zeros(self.n)
         self._w = np.zeros(self.n)
         self._rows = np.zeros((self.n, 3))
+        self._slope = np.zeros(3)
 
     # ------------------------------------------------------------------ knots
     def _knot(self, t: float, x: float, y: float, z: float) -> None:
@@ -342,6 +342,7 @@ class ZmpReference:
             self._rows,
             self.zmp,
             self.support_z,
+            self._slope,
         )
         return self.zmp
 

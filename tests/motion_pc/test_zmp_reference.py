@@ -303,7 +303,7 @@ def test_the_compiled_interpolation_is_bit_equal_to_numpys():
         if trial % 17 == 0:
             x[100:120] = x[100:120][::-1]
         out = np.empty((len(x), 3))
-        _interp_ascending(x, xp, fp, out)
+        _interp_ascending(x, xp, fp, out, np.empty(3))
         want = np.stack([np.interp(x, xp, fp[:, c]) for c in range(3)], axis=-1)
         assert np.array_equal(out, want, equal_nan=True), trial
 
