@@ -498,7 +498,9 @@ class MotionNode:
             if self.sup.on_liftoff():
                 self.send_request("single_support_start")
         elif ev == TOUCHDOWN:
-            mid = self._feet_mid()
+            # the course's end is the referee's verdict (INTERFACES.md §2), as every result is: the
+            # estimate drifts past the line's millimetres (docs/2026-12-22-compiled-kinematics.md)
+            mid = feet_mid(*self.referee.soles())
             gx, gy = self.course.goal
             at_goal = mid[0] > gx and abs(mid[1] - gy) <= self.cfg.goal_lateral_m
             verdict = self.sup.on_touchdown(t, at_goal)
@@ -551,7 +553,7 @@ class MotionNode:
         return self.sup.done(self.world.t_s, c.gait.phase == STANDING, c.sdb.n_steps == 0)
 
     def _feet_mid(self) -> tuple[float, float]:
-        """The feet's midpoint as the controller estimates it (the goal check, progress lines)."""
+        """The feet's midpoint as the controller estimates it (the progress lines)."""
         p = self.controller.estimator.p_sole
         return feet_mid(p[0], p[1])
 
